@@ -1,0 +1,311 @@
+//! Element-wise ops. Binary ops broadcast as NumPy/PyTorch do; their backward sums the
+//! gradient back down to each input's shape. Unary ops declare only `f` and `df`, where `df`
+//! is written in terms of the input `x` or of the output `y`, whichever the backward keeps.
+
+use std::rc::Rc;
+
+use crate::autograd::tensor::{broadcast_shape, map, sum_to_shape, zip_map};
+use crate::autograd::{Float, Var};
+
+/// Which value a unary op's derivative is written in.
+enum Keep {
+    Input,
+    Output,
+}
+
+impl<F: Float> Var<F> {
+    fn binary_shape(&self, other: &Var<F>, op: &str) -> Vec<usize> {
+        broadcast_shape(self.shape(), other.shape()).unwrap_or_else(|| {
+            panic!(
+                "{op}: shapes {:?} and {:?} do not broadcast",
+                self.shape(),
+                other.shape()
+            )
+        })
+    }
+
+    /// `self + other` (broadcasting).
+    pub fn add(&self, other: &Var<F>) -> Var<F> {
+        self.binary_shape(other, "add");
+        let y = self.value() + other.value();
+        let (sa, sb) = (self.shape().to_vec(), other.shape().to_vec());
+        Var::from_op("add", y, &[self, other], move |g, need| {
+            vec![
+                need[0].then(|| sum_to_shape(g, &sa)),
+                need[1].then(|| sum_to_shape(g, &sb)),
+            ]
+        })
+    }
+
+    /// `self - other` (broadcasting).
+    pub fn sub(&self, other: &Var<F>) -> Var<F> {
+        self.binary_shape(other, "sub");
+        let y = self.value() - other.value();
+        let (sa, sb) = (self.shape().to_vec(), other.shape().to_vec());
+        Var::from_op("sub", y, &[self, other], move |g, need| {
+            vec![
+                need[0].then(|| sum_to_shape(g, &sa)),
+                need[1].then(|| sum_to_shape(&g.mapv(|v| -v), &sb)),
+            ]
+        })
+    }
+
+    /// `self * other` (broadcasting). d/da = g*b, d/db = g*a.
+    pub fn mul(&self, other: &Var<F>) -> Var<F> {
+        self.binary_shape(other, "mul");
+        let y = self.value() * other.value();
+        let (a, b) = (self.value_rc(), other.value_rc());
+        Var::from_op("mul", y, &[self, other], move |g, need| {
+            vec![
+                need[0].then(|| sum_to_shape(&(g * &*b), a.shape())),
+                need[1].then(|| sum_to_shape(&(g * &*a), b.shape())),
+            ]
+        })
+    }
+
+    /// `self / other` (broadcasting). d/da = g/b, d/db = -g*a/b^2.
+    pub fn div(&self, other: &Var<F>) -> Var<F> {
+        self.binary_shape(other, "div");
+        let y = self.value() / other.value();
+        let (a, b) = (self.value_rc(), other.value_rc());
+        Var::from_op("div", y, &[self, other], move |g, need| {
+            vec![
+                need[0].then(|| sum_to_shape(&(g / &*b), a.shape())),
+                need[1].then(|| {
+                    let gb = -(g * &*a) / (&*b * &*b);
+                    sum_to_shape(&gb, b.shape())
+                }),
+            ]
+        })
+    }
+
+    /// `self + c`.
+    pub fn add_scalar(&self, c: f64) -> Var<F> {
+        let c = F::cast(c);
+        let y = map(self.value(), |x| x + c);
+        Var::from_op("add_scalar", y, &[self], |g, _| vec![Some(g.clone())])
+    }
+
+    /// `self * c`.
+    pub fn mul_scalar(&self, c: f64) -> Var<F> {
+        let c = F::cast(c);
+        let y = map(self.value(), |x| x * c);
+        Var::from_op("mul_scalar", y, &[self], move |g, _| {
+            vec![Some(map(g, |v| v * c))]
+        })
+    }
+
+    /// `-self`.
+    pub fn neg(&self) -> Var<F> {
+        self.mul_scalar(-1.0)
+    }
+
+    fn unary(
+        &self,
+        name: &'static str,
+        keep: Keep,
+        f: impl Fn(F) -> F + Sync + Send,
+        df: impl Fn(F) -> F + Sync + Send + 'static,
+    ) -> Var<F> {
+        let y = Rc::new(map(self.value(), f));
+        let kept = match keep {
+            Keep::Input => self.value_rc(),
+            Keep::Output => Rc::clone(&y),
+        };
+        Var::from_op_shared(name, y, &[self], move |g, _| {
+            vec![Some(zip_map(g, &kept, |gi, k| gi * df(k)))]
+        })
+    }
+
+    /// `exp(x)`; d = y.
+    pub fn exp(&self) -> Var<F> {
+        self.unary("exp", Keep::Output, |x| x.exp(), |y| y)
+    }
+
+    /// `ln(x)`; d = 1/x.
+    pub fn log(&self) -> Var<F> {
+        self.unary("log", Keep::Input, |x| x.ln(), |x| x.recip())
+    }
+
+    /// `sqrt(x)`; d = 1/(2y).
+    pub fn sqrt(&self) -> Var<F> {
+        let half = F::cast(0.5);
+        self.unary("sqrt", Keep::Output, |x| x.sqrt(), move |y| half / y)
+    }
+
+    /// `x^p` for a constant exponent; d = p x^(p-1).
+    pub fn pow_scalar(&self, p: f64) -> Var<F> {
+        let p = F::cast(p);
+        self.unary(
+            "pow_scalar",
+            Keep::Input,
+            move |x| x.powf(p),
+            move |x| p * x.powf(p - F::one()),
+        )
+    }
+
+    /// `|x|`; d = sign(x) (0 at 0, as PyTorch).
+    pub fn abs(&self) -> Var<F> {
+        self.unary(
+            "abs",
+            Keep::Input,
+            |x| x.abs(),
+            |x| {
+                if x > F::zero() {
+                    F::one()
+                } else if x < F::zero() {
+                    -F::one()
+                } else {
+                    F::zero()
+                }
+            },
+        )
+    }
+
+    /// `clamp(x, lo, hi)`; d = 1 strictly inside, 0 outside (PyTorch passes the gradient
+    /// at the bounds themselves; so do we: `lo <= x <= hi`).
+    pub fn clamp(&self, lo: f64, hi: f64) -> Var<F> {
+        let (lo, hi) = (F::cast(lo), F::cast(hi));
+        self.unary(
+            "clamp",
+            Keep::Input,
+            move |x| x.max(lo).min(hi),
+            move |x| {
+                if x >= lo && x <= hi {
+                    F::one()
+                } else {
+                    F::zero()
+                }
+            },
+        )
+    }
+
+    /// `max(x, 0)`; d = [y > 0].
+    pub fn relu(&self) -> Var<F> {
+        self.unary(
+            "relu",
+            Keep::Output,
+            |x| x.max(F::zero()),
+            |y| if y > F::zero() { F::one() } else { F::zero() },
+        )
+    }
+
+    /// `x` for x > 0, `slope * x` otherwise.
+    pub fn leaky_relu(&self, slope: f64) -> Var<F> {
+        let s = F::cast(slope);
+        self.unary(
+            "leaky_relu",
+            Keep::Input,
+            move |x| if x > F::zero() { x } else { x * s },
+            move |x| if x > F::zero() { F::one() } else { s },
+        )
+    }
+
+    /// `1 / (1 + exp(-x))`; d = y (1 - y).
+    pub fn sigmoid(&self) -> Var<F> {
+        self.unary(
+            "sigmoid",
+            Keep::Output,
+            |x| (F::one() + (-x).exp()).recip(),
+            |y| y * (F::one() - y),
+        )
+    }
+
+    /// `tanh(x)`; d = 1 - y^2.
+    pub fn tanh(&self) -> Var<F> {
+        self.unary("tanh", Keep::Output, |x| x.tanh(), |y| F::one() - y * y)
+    }
+
+    /// Exact GELU, `x * Phi(x)` with `Phi(x) = (1 + erf(x / sqrt 2)) / 2` (`nn.GELU()`);
+    /// d = Phi(x) + x * phi(x).
+    pub fn gelu(&self) -> Var<F> {
+        let half = F::cast(0.5);
+        let inv_sqrt2 = F::cast(std::f64::consts::FRAC_1_SQRT_2);
+        let inv_sqrt_2pi = F::cast(1.0 / (2.0 * std::f64::consts::PI).sqrt());
+        self.unary(
+            "gelu",
+            Keep::Input,
+            move |x| x * half * (F::one() + (x * inv_sqrt2).erf()),
+            move |x| {
+                let cdf = half * (F::one() + (x * inv_sqrt2).erf());
+                cdf + x * inv_sqrt_2pi * (-half * x * x).exp()
+            },
+        )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::autograd::gradcheck::{gradcheck, random_away_from, random_input};
+    use crate::autograd::Var;
+
+    #[test]
+    fn binary_ops_broadcast() {
+        let a = random_input(&[2, 3, 4], 1);
+        let b = random_input(&[3, 1], 2);
+        gradcheck("add", &[a.clone(), b.clone()], |v| v[0].add(&v[1]));
+        gradcheck("sub", &[a.clone(), b.clone()], |v| v[0].sub(&v[1]));
+        gradcheck("mul", &[a.clone(), b.clone()], |v| v[0].mul(&v[1]));
+        let den = random_input(&[3, 1], 3).mapv(|x| x.abs() + 0.5);
+        gradcheck("div", &[a, den], |v| v[0].div(&v[1]));
+    }
+
+    #[test]
+    fn repeated_input() {
+        let a = random_input(&[3, 5], 4);
+        gradcheck("mul", std::slice::from_ref(&a), |v| v[0].mul(&v[0]));
+        gradcheck("add", &[a], |v| v[0].add(&v[0].mul(&v[0])));
+    }
+
+    #[test]
+    fn scalar_ops() {
+        let a = random_input(&[2, 3, 5], 5);
+        gradcheck("add_scalar", std::slice::from_ref(&a), |v| {
+            v[0].add_scalar(0.7)
+        });
+        gradcheck("mul_scalar", std::slice::from_ref(&a), |v| {
+            v[0].mul_scalar(-1.3)
+        });
+        gradcheck("mul_scalar", &[a], |v| v[0].neg());
+    }
+
+    #[test]
+    fn unary_ops() {
+        let a = random_input(&[2, 3, 5, 7], 6);
+        let pos = a.mapv(|x| x.abs() + 0.2);
+        let kinked = random_away_from(&[2, 3, 5, 7], 7, 0.0, 0.05);
+        gradcheck("exp", std::slice::from_ref(&a), |v| v[0].exp());
+        gradcheck("log", std::slice::from_ref(&pos), |v| v[0].log());
+        gradcheck("sqrt", std::slice::from_ref(&pos), |v| v[0].sqrt());
+        gradcheck("pow_scalar", std::slice::from_ref(&pos), |v| {
+            v[0].pow_scalar(1.7)
+        });
+        gradcheck("abs", std::slice::from_ref(&kinked), |v| v[0].abs());
+        gradcheck("relu", std::slice::from_ref(&kinked), |v| v[0].relu());
+        gradcheck("leaky_relu", std::slice::from_ref(&kinked), |v| {
+            v[0].leaky_relu(0.1)
+        });
+        gradcheck("sigmoid", std::slice::from_ref(&a), |v| v[0].sigmoid());
+        gradcheck("tanh", std::slice::from_ref(&a), |v| v[0].tanh());
+        gradcheck("gelu", std::slice::from_ref(&a), |v| v[0].gelu());
+        let in_or_out = random_away_from(&[2, 3, 5, 7], 8, 0.5, 0.05);
+        gradcheck("clamp", &[in_or_out], |v| v[0].clamp(-0.5, 0.5));
+    }
+
+    #[test]
+    fn gelu_matches_pytorch_values() {
+        // x/2 * (1 + erf(x/sqrt 2)) with Python's math.erf, the definition torch.nn.GELU() uses.
+        let x = ndarray::arr1(&[-1.5f64, -0.3, 0.0, 0.8, 2.0]).into_dyn();
+        let y = Var::constant(x).gelu();
+        let expect = [
+            -0.100_210_801_903_287_13,
+            -0.114_626_573_343_314_2,
+            0.0,
+            0.630_515_681_133_282_7,
+            1.954_499_736_103_641_6,
+        ];
+        for (a, b) in y.value().iter().zip(expect) {
+            assert!((a - b).abs() < 1e-12, "{a} vs {b}");
+        }
+    }
+}

@@ -1,0 +1,96 @@
+//! Array helpers shared by the ops: construction, broadcasting, parallel element maps.
+
+use ndarray::{ArrayD, Axis, IxDyn, Zip};
+use rand::Rng;
+use rand_distr::{Distribution, StandardNormal};
+
+use super::Float;
+
+/// Arrays with at least this many elements are mapped in parallel.
+const PAR_THRESHOLD: usize = 1 << 15;
+
+/// `f(x)` for every element, in parallel for large arrays. The result is standard layout.
+pub fn map<F: Float>(a: &ArrayD<F>, f: impl Fn(F) -> F + Sync + Send) -> ArrayD<F> {
+    if a.len() >= PAR_THRESHOLD {
+        Zip::from(a).par_map_collect(|&x| f(x))
+    } else {
+        Zip::from(a).map_collect(|&x| f(x))
+    }
+}
+
+/// `f(x, y)` for two arrays of the same shape, in parallel for large arrays.
+pub fn zip_map<F: Float>(
+    a: &ArrayD<F>,
+    b: &ArrayD<F>,
+    f: impl Fn(F, F) -> F + Sync + Send,
+) -> ArrayD<F> {
+    assert_eq!(a.shape(), b.shape(), "zip_map: shapes differ");
+    if a.len() >= PAR_THRESHOLD {
+        Zip::from(a).and(b).par_map_collect(|&x, &y| f(x, y))
+    } else {
+        Zip::from(a).and(b).map_collect(|&x, &y| f(x, y))
+    }
+}
+
+/// The shape two arrays broadcast to (NumPy rules), or `None` if they do not.
+pub fn broadcast_shape(a: &[usize], b: &[usize]) -> Option<Vec<usize>> {
+    let n = a.len().max(b.len());
+    let dim = |s: &[usize], i: usize| {
+        if i < n - s.len() {
+            1
+        } else {
+            s[i - (n - s.len())]
+        }
+    };
+    (0..n)
+        .map(|i| match (dim(a, i), dim(b, i)) {
+            (x, y) if x == y => Some(x),
+            (1, y) => Some(y),
+            (x, 1) => Some(x),
+            _ => None,
+        })
+        .collect()
+}
+
+/// Sums `g` down to `shape`: the adjoint of broadcasting `shape` to `g.shape()`.
+pub fn sum_to_shape<F: Float>(g: &ArrayD<F>, shape: &[usize]) -> ArrayD<F> {
+    if g.shape() == shape {
+        return g.clone();
+    }
+    let lead = g.ndim() - shape.len();
+    let mut out = g.clone();
+    for _ in 0..lead {
+        out = out.sum_axis(Axis(0));
+    }
+    for (i, &s) in shape.iter().enumerate() {
+        if s == 1 && out.shape()[i] != 1 {
+            out = out.sum_axis(Axis(i)).insert_axis(Axis(i));
+        }
+    }
+    out
+}
+
+/// Broadcasts `a` to `shape` and returns an owned standard-layout copy.
+pub fn broadcast_owned<F: Float>(a: &ArrayD<F>, shape: &[usize]) -> ArrayD<F> {
+    a.broadcast(IxDyn(shape))
+        .unwrap_or_else(|| panic!("cannot broadcast {:?} to {:?}", a.shape(), shape))
+        .to_owned()
+}
+
+/// An array of the given shape with elements drawn uniformly from `[lo, hi)`.
+pub fn uniform<F: Float>(shape: &[usize], lo: f64, hi: f64, rng: &mut impl Rng) -> ArrayD<F> {
+    ArrayD::from_shape_simple_fn(IxDyn(shape), || F::cast(rng.gen_range(lo..hi)))
+}
+
+/// An array of the given shape with standard-normal elements times `std`.
+pub fn normal<F: Float>(shape: &[usize], std: f64, rng: &mut impl Rng) -> ArrayD<F> {
+    ArrayD::from_shape_simple_fn(IxDyn(shape), || {
+        let z: f64 = StandardNormal.sample(rng);
+        F::cast(z * std)
+    })
+}
+
+/// Converts an array between element types.
+pub fn convert<A: Float, B: Float>(a: &ArrayD<A>) -> ArrayD<B> {
+    a.mapv(|x| B::cast(x.as_f64()))
+}

@@ -1,0 +1,35 @@
+//! The `focusflow` command line. Each subcommand lives in `focusflow::cli::<name>`.
+
+use clap::{Parser, Subcommand};
+use focusflow::cli;
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "focusflow",
+    version,
+    about = "FocusFlow: key-point-focused optical flow, on the CPU"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Synthetic FlyingChairs -> pre-train RAFT -> fine-tune RAFT and FocusRAFT -> compare.
+    Demo(cli::demo::DemoArgs),
+    /// Speed benchmarks (JSON lines).
+    Bench(cli::bench::BenchArgs),
+}
+
+fn main() {
+    let cli = Cli::parse();
+    let result = match &cli.command {
+        Command::Demo(a) => cli::demo::run(a),
+        Command::Bench(a) => cli::bench::run(a),
+    };
+    if let Err(e) = result {
+        eprintln!("error: {e:#}");
+        std::process::exit(1);
+    }
+}

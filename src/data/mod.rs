@@ -1,0 +1,3 @@
+//! Datasets on disk, their file formats, augmentation and key-point detection. No tape here.
+
+pub mod keypoints;

@@ -1,0 +1,16 @@
+//! focusflow: a pure-CPU Rust reference implementation of FocusFlow (key-point-focused
+//! optical flow): the autograd it runs on, the host networks (PWC-Net, RAFT, FlowFormer-lite)
+//! with their Condition Control Encoders, the CPCL and mix losses, the datasets, key-point
+//! detectors, training and evaluation.
+//!
+//! Data flows one way: files -> [`data`] -> batches -> [`nets`] (through [`autograd`]) ->
+//! [`losses`] -> [`train`]. `autograd` knows nothing of nets; `nets` know nothing of files;
+//! `data` knows nothing of the tape.
+
+pub mod autograd;
+pub mod cli;
+pub mod data;
+pub mod losses;
+pub mod nets;
+pub mod train;
+pub mod viz;

@@ -1,0 +1,1 @@
+//! Each network's original loss, the paper's CPCL and the mix loss.

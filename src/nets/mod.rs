@@ -1,0 +1,1 @@
+//! The host networks (RAFT, PWC-Net, FlowFormer-lite) and their FocusFlow variants.

@@ -1,0 +1,1 @@
+//! Pictures: flow colour wheel, key-point matches, loss curves, PCA scatter.
