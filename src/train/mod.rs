@@ -1,1 +1,5 @@
 //! Training, evaluation and metrics.
+
+pub mod metrics;
+pub mod config;
+pub mod atomic;

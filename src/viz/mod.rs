@@ -1,1 +1,3 @@
 //! Pictures: flow colour wheel, key-point matches, loss curves, PCA scatter.
+
+pub mod plot;

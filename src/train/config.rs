@@ -1,0 +1,420 @@
+//! Experiment configs: TOML files with the official YAML's sections, keys and meanings
+//! (`FocusFlow_official/core/models/ff-raft/config/*.yaml`), so an official experiment is
+//! reproduced by copying its values. Unknown keys and bad values are errors naming the key and
+//! the file; `--set SECTION.KEY=VALUE` overrides any value from the command line.
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+/// A whole experiment.
+#[derive(Clone, Debug, Default, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct Config {
+    /// `GLOBAL`: name and seed.
+    #[serde(rename = "GLOBAL")]
+    pub global: Global,
+    /// `TRAIN`: data, loss and schedule.
+    #[serde(rename = "TRAIN")]
+    pub train: Train,
+    /// `MODEL`: network and fine-tuning mode.
+    #[serde(rename = "MODEL")]
+    pub model: Model,
+    /// `CRITERION`: validation datasets.
+    #[serde(rename = "CRITERION")]
+    pub criterion: Criterion,
+    /// `OPTIMIZER`: AdamW.
+    #[serde(rename = "OPTIMIZER")]
+    pub optimizer: Optimizer,
+    /// `SCHEDULER`: OneCycleLR.
+    #[serde(rename = "SCHEDULER")]
+    pub scheduler: Scheduler,
+}
+
+/// `GLOBAL` section.
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields, default, rename_all = "SCREAMING_SNAKE_CASE")]
+pub struct Global {
+    /// Experiment name (run folder suffix).
+    pub name: String,
+    /// Seed of initialization, shuffling and augmentation.
+    pub seed: u64,
+}
+
+impl Default for Global {
+    fn default() -> Self {
+        Global {
+            name: "experiment".into(),
+            seed: 1234,
+        }
+    }
+}
+
+/// `TRAIN` section.
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields, default, rename_all = "SCREAMING_SNAKE_CASE")]
+pub struct Train {
+    /// `chairs`, `things`, `sintel` (C+T+S) or `kitti` (C+T+S+K).
+    pub stage: String,
+    /// Dataset root folder (holds `FlyingChairs_release/`, `mask/`, ...).
+    pub data_root: PathBuf,
+    /// Add Gaussian noise of std U(0, 5) to the images (official `ADD_NOISE`).
+    pub add_noise: bool,
+    /// Optimizer steps.
+    pub num_steps: usize,
+    /// Pairs per step.
+    pub batch_size: usize,
+    /// Crop size `[H, W]`.
+    pub image_size: [usize; 2],
+    /// `EPELoss` (L_p), `CPCL` or `MixLoss`.
+    pub loss_type: String,
+    /// Key-point detector whose masks are used: `orb`, `sift`, `goodfeature`, `silk`, ...
+    pub mask_type: String,
+    /// Input pattern: `point`, `neighborE`, `neighborG`, `context`, `frame`.
+    pub mask_modal: String,
+    /// Mask channels fed to the CFE (1 or 3).
+    pub mask_channel: usize,
+    /// Diameter of the neighbour patterns' dilation.
+    pub mask_dilate: usize,
+    /// Gaussian kernel size of `neighborG`.
+    pub kernel_size: usize,
+    /// Gaussian sigma of `neighborG`.
+    pub kernel_sigma: f64,
+    /// Gradient-norm clip.
+    pub clip: f64,
+    /// Sequence-loss decay.
+    pub loss_gamma: f64,
+    /// Ground truth at or above this magnitude is not supervised.
+    pub max_flow: f64,
+    /// CPCL `mu`.
+    pub loss_kernel_size: usize,
+    /// CPCL `sigma`.
+    pub loss_sigma: f64,
+    /// Mix-loss `lambda` (the official spelling).
+    pub loss_lamda: f64,
+    /// CPCL definition: `official` or `paper`.
+    pub cpcl_mode: String,
+    /// Validate every this many steps (0: only at the end).
+    pub val_freq: usize,
+    /// Write a checkpoint every this many steps (0: only at the end).
+    pub checkpoint_freq: usize,
+    /// On a non-finite loss or gradient: `skip` the step or `stop`.
+    pub on_nonfinite: String,
+}
+
+impl Default for Train {
+    fn default() -> Self {
+        Train {
+            stage: "chairs".into(),
+            data_root: PathBuf::from("data"),
+            add_noise: false,
+            num_steps: 100,
+            batch_size: 4,
+            image_size: [96, 128],
+            loss_type: "EPELoss".into(),
+            mask_type: "orb".into(),
+            mask_modal: "point".into(),
+            mask_channel: 3,
+            mask_dilate: 31,
+            kernel_size: 31,
+            kernel_sigma: 5.0,
+            clip: 1.0,
+            loss_gamma: 0.8,
+            max_flow: 400.0,
+            loss_kernel_size: 1,
+            loss_sigma: 0.01,
+            loss_lamda: 1.0,
+            cpcl_mode: "official".into(),
+            val_freq: 0,
+            checkpoint_freq: 0,
+            on_nonfinite: "skip".into(),
+        }
+    }
+}
+
+/// `MODEL` section.
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields, default, rename_all = "SCREAMING_SNAKE_CASE")]
+pub struct Model {
+    /// `raft`, `raft-small`, `focusraft`, `pwcnet`, `focuspwc`, `flowformer-lite`, ...
+    pub name: String,
+    /// CCE fusion: `1x1conv`, `1x1conv-unidirection`, `concat`, `SA`, `CA`.
+    pub fusion_type: String,
+    /// Weights to start from (.safetensors or .pth); empty: from scratch.
+    pub load_module: String,
+    /// Also copy the FFE weights into the CFE (branch init).
+    pub load_module_to_branch: bool,
+    /// Freeze the host network, train CFE and fusion only (prompt tuning).
+    pub freeze_module: bool,
+    /// RAFT-small instead of RAFT.
+    pub small: bool,
+    /// Make the context encoder a CCE too.
+    pub fuse_cnet: bool,
+    /// Refinement iterations.
+    pub iters: usize,
+    /// Dropout in the encoders.
+    pub dropout: f64,
+}
+
+impl Default for Model {
+    fn default() -> Self {
+        Model {
+            name: "raft".into(),
+            fusion_type: "1x1conv".into(),
+            load_module: String::new(),
+            load_module_to_branch: false,
+            freeze_module: false,
+            small: false,
+            fuse_cnet: true,
+            iters: 12,
+            dropout: 0.0,
+        }
+    }
+}
+
+/// `CRITERION` section.
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields, default, rename_all = "SCREAMING_SNAKE_CASE")]
+pub struct Criterion {
+    /// Datasets validated on.
+    pub val_dataset: Vec<String>,
+    /// Key-point detectors whose EPE is reported.
+    pub val_masks: Vec<String>,
+}
+
+impl Default for Criterion {
+    fn default() -> Self {
+        Criterion {
+            val_dataset: vec!["chairs".into()],
+            val_masks: vec!["orb".into()],
+        }
+    }
+}
+
+/// `OPTIMIZER` section (AdamW).
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields, default, rename_all = "SCREAMING_SNAKE_CASE")]
+pub struct Optimizer {
+    /// Learning rate.
+    pub lr: f64,
+    /// Decoupled weight decay.
+    pub weight_decay: f64,
+    /// Adam epsilon.
+    pub epsilon: f64,
+}
+
+impl Default for Optimizer {
+    fn default() -> Self {
+        Optimizer {
+            lr: 4e-4,
+            weight_decay: 1e-5,
+            epsilon: 1e-8,
+        }
+    }
+}
+
+/// `SCHEDULER` section (OneCycleLR, `total_steps = NUM_STEPS + 100`, `pct_start = 0.05`).
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields, default, rename_all = "SCREAMING_SNAKE_CASE")]
+pub struct Scheduler {
+    /// Peak learning rate.
+    pub lr: f64,
+    /// Fraction of steps spent warming up.
+    pub pct_start: f64,
+    /// `linear` or `cos`.
+    pub anneal_strategy: String,
+}
+
+impl Default for Scheduler {
+    fn default() -> Self {
+        Scheduler {
+            lr: 4e-4,
+            pct_start: 0.05,
+            anneal_strategy: "linear".into(),
+        }
+    }
+}
+
+/// A config that could not be read.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// The file could not be read.
+    #[error("{path}: {source}")]
+    Read {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// Not TOML, an unknown key, or a value of the wrong type.
+    #[error("{path}: {message}")]
+    Invalid {
+        /// The file (or `--set` for overrides).
+        path: PathBuf,
+        /// What was wrong, naming the key.
+        message: String,
+    },
+}
+
+impl Config {
+    /// Reads a config file and applies `SECTION.KEY=VALUE` overrides (values in TOML syntax;
+    /// bare words are taken as strings).
+    pub fn load(path: &Path, overrides: &[String]) -> Result<Config, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Self::parse(&text, path, overrides)
+    }
+
+    /// Parses config text; `path` is only used in messages.
+    pub fn parse(text: &str, path: &Path, overrides: &[String]) -> Result<Config, ConfigError> {
+        let invalid = |message: String| ConfigError::Invalid {
+            path: path.to_path_buf(),
+            message,
+        };
+        let mut value: toml::Value = toml::from_str(text).map_err(|e| invalid(e.to_string()))?;
+        for item in overrides {
+            apply_override(&mut value, item).map_err(|message| ConfigError::Invalid {
+                path: PathBuf::from("--set"),
+                message,
+            })?;
+        }
+        let config: Config = value.try_into().map_err(|e: toml::de::Error| invalid(e.to_string()))?;
+        config.validate().map_err(invalid)?;
+        Ok(config)
+    }
+
+    /// Checks values serde cannot (names from closed sets, ranges).
+    pub fn validate(&self) -> Result<(), String> {
+        let one_of = |key: &str, v: &str, allowed: &[&str]| {
+            if allowed.contains(&v) {
+                Ok(())
+            } else {
+                Err(format!("{key} = {v:?} is not one of {allowed:?}"))
+            }
+        };
+        let t = &self.train;
+        one_of("TRAIN.STAGE", &t.stage, &["chairs", "things", "sintel", "kitti"])?;
+        one_of("TRAIN.LOSS_TYPE", &t.loss_type, &["EPELoss", "CPCL", "MixLoss"])?;
+        one_of(
+            "TRAIN.MASK_MODAL",
+            &t.mask_modal,
+            &["point", "neighborE", "neighborG", "context", "frame"],
+        )?;
+        one_of("TRAIN.CPCL_MODE", &t.cpcl_mode, &["official", "paper"])?;
+        one_of("TRAIN.ON_NONFINITE", &t.on_nonfinite, &["skip", "stop"])?;
+        one_of(
+            "MODEL.FUSION_TYPE",
+            &self.model.fusion_type,
+            &["1x1conv", "1x1conv-unidirection", "concat", "SA", "CA"],
+        )?;
+        one_of(
+            "SCHEDULER.ANNEAL_STRATEGY",
+            &self.scheduler.anneal_strategy,
+            &["linear", "cos"],
+        )?;
+        if ![1, 3].contains(&t.mask_channel) {
+            return Err(format!("TRAIN.MASK_CHANNEL must be 1 or 3, got {}", t.mask_channel));
+        }
+        if t.loss_kernel_size % 2 == 0 {
+            return Err(format!(
+                "TRAIN.LOSS_KERNEL_SIZE must be odd, got {}",
+                t.loss_kernel_size
+            ));
+        }
+        if t.num_steps == 0 || t.batch_size == 0 || self.model.iters == 0 {
+            return Err("TRAIN.NUM_STEPS, TRAIN.BATCH_SIZE and MODEL.ITERS must be positive".into());
+        }
+        if t.image_size.iter().any(|&s| s == 0 || s % 8 != 0) {
+            return Err(format!(
+                "TRAIN.IMAGE_SIZE must be positive multiples of 8, got {:?}",
+                t.image_size
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Sets `SECTION.KEY` in a parsed TOML document from `SECTION.KEY=VALUE`.
+fn apply_override(doc: &mut toml::Value, item: &str) -> Result<(), String> {
+    let (key, raw) = item
+        .split_once('=')
+        .ok_or_else(|| format!("override {item:?} is not SECTION.KEY=VALUE"))?;
+    let (section, field) = key
+        .trim()
+        .split_once('.')
+        .ok_or_else(|| format!("override key {key:?} is not SECTION.KEY"))?;
+    let raw = raw.trim();
+    let value = toml::from_str::<toml::Table>(&format!("v = {raw}"))
+        .ok()
+        .and_then(|mut t| t.remove("v"))
+        .unwrap_or_else(|| toml::Value::String(raw.to_string()));
+    let table = doc
+        .as_table_mut()
+        .ok_or("config is not a table")?
+        .entry(section.to_string())
+        .or_insert_with(|| toml::Value::Table(Default::default()));
+    table
+        .as_table_mut()
+        .ok_or_else(|| format!("{section} is not a section"))?
+        .insert(field.to_string(), value);
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse(text: &str, overrides: &[&str]) -> Result<Config, ConfigError> {
+        let o: Vec<String> = overrides.iter().map(|s| s.to_string()).collect();
+        Config::parse(text, Path::new("test.toml"), &o)
+    }
+
+    #[test]
+    fn reads_official_keys() {
+        let c = parse(
+            "[TRAIN]\nLOSS_TYPE = \"MixLoss\"\nNUM_STEPS = 250000\nIMAGE_SIZE = [368, 496]\n\
+             [MODEL]\nFUSION_TYPE = \"SA\"\nFUSE_CNET = true\n[OPTIMIZER]\nLR = 0.0004\n",
+            &[],
+        )
+        .unwrap();
+        assert_eq!(c.train.loss_type, "MixLoss");
+        assert_eq!(c.train.num_steps, 250000);
+        assert_eq!(c.train.image_size, [368, 496]);
+        assert_eq!(c.model.fusion_type, "SA");
+        assert_eq!(c.optimizer.lr, 4e-4);
+    }
+
+    #[test]
+    fn unknown_keys_name_the_key_and_file() {
+        let e = parse("[TRAIN]\nNUM_STEP = 5\n", &[]).unwrap_err().to_string();
+        assert!(e.contains("test.toml") && e.contains("NUM_STEP"), "{e}");
+    }
+
+    #[test]
+    fn bad_values_are_rejected() {
+        let e = parse("[TRAIN]\nLOSS_TYPE = \"L2\"\n", &[]).unwrap_err().to_string();
+        assert!(e.contains("TRAIN.LOSS_TYPE"), "{e}");
+        let e = parse("[TRAIN]\nNUM_STEPS = \"many\"\n", &[]).unwrap_err().to_string();
+        assert!(e.contains("NUM_STEPS"), "{e}");
+        let e = parse("[TRAIN]\nIMAGE_SIZE = [100, 128]\n", &[]).unwrap_err().to_string();
+        assert!(e.contains("multiples of 8"), "{e}");
+    }
+
+    #[test]
+    fn overrides_replace_values() {
+        let c = parse(
+            "[TRAIN]\nNUM_STEPS = 5\n",
+            &["TRAIN.NUM_STEPS=200", "MODEL.FUSION_TYPE=concat", "TRAIN.IMAGE_SIZE=[64, 64]"],
+        )
+        .unwrap();
+        assert_eq!(c.train.num_steps, 200);
+        assert_eq!(c.model.fusion_type, "concat");
+        assert_eq!(c.train.image_size, [64, 64]);
+        let e = parse("", &["TRAIN.NUM_STEPS"]).unwrap_err().to_string();
+        assert!(e.contains("--set"), "{e}");
+        let e = parse("", &["TRAIN.NOPE=1"]).unwrap_err().to_string();
+        assert!(e.contains("NOPE"), "{e}");
+    }
+}
