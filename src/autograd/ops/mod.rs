@@ -2,14 +2,26 @@
 //! computes its value eagerly and records its backward with `Var::from_op("name", ...)`.
 //! Every name recorded here must have a `gradcheck("name", ...)` test (see `registry` below).
 
+mod dropout;
 mod elementwise;
+mod norm;
+mod reduce;
+mod sample;
+mod shape;
 
 #[cfg(test)]
 mod registry {
     //! Fails when an op is recorded without a gradient check of the same name.
 
     /// The source of every op family, scanned for `from_op("name"` and `gradcheck("name"`.
-    const SOURCES: &[(&str, &str)] = &[("elementwise.rs", include_str!("elementwise.rs"))];
+    const SOURCES: &[(&str, &str)] = &[
+        ("elementwise.rs", include_str!("elementwise.rs")),
+        ("reduce.rs", include_str!("reduce.rs")),
+        ("shape.rs", include_str!("shape.rs")),
+        ("norm.rs", include_str!("norm.rs")),
+        ("sample.rs", include_str!("sample.rs")),
+        ("dropout.rs", include_str!("dropout.rs")),
+    ];
 
     /// Calls whose first argument is the name of an op being recorded.
     const RECORDERS: &[&str] = &["from_op(", "from_op_shared(", "unary("];
