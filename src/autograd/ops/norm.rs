@@ -1,1 +1,360 @@
+//! Normalization layers, exactly as PyTorch computes them.
+//!
+//! Each norm is one normalization `x_hat = (x - mean) / sqrt(var + eps)` (biased variance)
+//! over a group of elements, followed by an optional per-channel affine `x_hat * w + b`:
+//! - `batch_norm_train`: per channel over (N, H, W); also returns the batch mean and the
+//!   unbiased variance for the running-stat update `r = (1 - 0.1) r + 0.1 stat`.
+//! - `batch_norm_eval`: the running statistics instead of the batch's.
+//! - `instance_norm` (affine=False): per (sample, channel) over (H, W).
+//! - `group_norm`: per (sample, group) over (C / G, H, W), affine per channel.
+//! - `layer_norm`: over the last axis, affine per element of it.
+//!
+//! The backward of the normalization of one group of `M` elements with gradient `g` of
+//! `x_hat` is `dx = (g - mean(g) - x_hat * mean(g * x_hat)) / sqrt(var + eps)`.
 
+use std::rc::Rc;
+
+use ndarray::{Array1, Array3, ArrayBase, ArrayD, Axis, Data, Dimension, IxDyn};
+use rayon::prelude::*;
+
+use crate::autograd::{Float, Var};
+
+/// Mean and biased variance of one group, accumulated in f64 (two passes).
+fn moments<F: Float>(row: &[F]) -> (f64, f64) {
+    let n = row.len() as f64;
+    let mean = row.iter().map(|v| v.as_f64()).sum::<f64>() / n;
+    let var = row.iter().map(|v| (v.as_f64() - mean).powi(2)).sum::<f64>() / n;
+    (mean, var)
+}
+
+/// `x` (standard layout) viewed as `[outer, x.shape()[axis], inner]`.
+fn three_axes(shape: &[usize], axis: usize) -> (usize, usize, usize) {
+    let outer = shape[..axis].iter().product();
+    let inner = shape[axis + 1..].iter().product();
+    (outer, shape[axis], inner)
+}
+
+fn check_channel_param<F: Float>(op: &str, p: &Var<F>, channels: usize, x: &[usize]) {
+    assert_eq!(
+        p.shape(),
+        &[channels],
+        "{op}: parameter shape {:?} does not match input shape {x:?}",
+        p.shape()
+    );
+}
+
+impl<F: Float> Var<F> {
+    /// Normalizes each consecutive run of `cols` elements (a "row") to zero mean and unit
+    /// biased variance. Returns the result and each row's mean and biased variance.
+    fn normalize_rows(
+        &self,
+        op: &'static str,
+        cols: usize,
+        eps: f64,
+    ) -> (Var<F>, Vec<f64>, Vec<f64>) {
+        assert!(
+            cols > 0 && self.value().len() % cols == 0,
+            "{op}: cannot normalize shape {:?} in groups of {cols}",
+            self.shape()
+        );
+        let x = self.value().as_standard_layout();
+        let x = x.as_slice().expect("standard layout");
+        let stats: Vec<(f64, f64)> = x.par_chunks(cols).map(moments).collect();
+        let rstd: Vec<F> = stats
+            .iter()
+            .map(|&(_, v)| F::cast(1.0 / (v + eps).sqrt()))
+            .collect();
+        let mut xhat = vec![F::zero(); x.len()];
+        xhat.par_chunks_mut(cols)
+            .zip(x.par_chunks(cols))
+            .zip(stats.par_iter().zip(&rstd))
+            .for_each(|((out, row), (&(mean, _), &r))| {
+                let mean = F::cast(mean);
+                for (o, &v) in out.iter_mut().zip(row) {
+                    *o = (v - mean) * r;
+                }
+            });
+        let xhat = Rc::new(ArrayD::from_shape_vec(IxDyn(self.shape()), xhat).expect("same shape"));
+        let kept = Rc::clone(&xhat);
+        let y = Var::from_op_shared(op, xhat, &[self], move |g, _| {
+            let g = g.as_standard_layout();
+            let g = g.as_slice().expect("standard layout");
+            let xh = kept.as_slice().expect("standard layout");
+            let mut gx = vec![F::zero(); g.len()];
+            gx.par_chunks_mut(cols)
+                .zip(g.par_chunks(cols).zip(xh.par_chunks(cols)))
+                .zip(&rstd)
+                .for_each(|((out, (gr, xr)), &r)| {
+                    let n = cols as f64;
+                    let mean_g = gr.iter().map(|v| v.as_f64()).sum::<f64>() / n;
+                    let mean_gx = gr
+                        .iter()
+                        .zip(xr)
+                        .map(|(a, b)| a.as_f64() * b.as_f64())
+                        .sum::<f64>()
+                        / n;
+                    let (mean_g, mean_gx) = (F::cast(mean_g), F::cast(mean_gx));
+                    for ((o, &gi), &xi) in out.iter_mut().zip(gr).zip(xr) {
+                        *o = (gi - mean_g - xi * mean_gx) * r;
+                    }
+                });
+            vec![Some(
+                ArrayD::from_shape_vec(kept.raw_dim(), gx).expect("same shape"),
+            )]
+        });
+        let (mean, var) = stats.into_iter().unzip();
+        (y, mean, var)
+    }
+
+    /// `y = x * w[c] + b[c]` with `c` the index along `axis` (the affine part of the norms).
+    pub(crate) fn channel_affine(
+        &self,
+        axis: usize,
+        weight: Option<&Var<F>>,
+        bias: Option<&Var<F>>,
+    ) -> Var<F> {
+        if weight.is_none() && bias.is_none() {
+            return self.clone();
+        }
+        let shape = self.shape().to_vec();
+        let (o, c, i) = three_axes(&shape, axis);
+        for p in weight.iter().chain(bias.iter()) {
+            check_channel_param("channel_affine", p, c, &shape);
+        }
+        let as3 = |a: &ArrayD<F>| -> ArrayD<F> { a.as_standard_layout().into_owned() };
+        let x3 = as3(self.value())
+            .into_shape_with_order((o, c, i))
+            .expect("shape");
+        let per_channel = |p: Option<&Var<F>>| {
+            p.map(|p| p.value().to_shape((1, c, 1)).expect("[C]").into_owned())
+        };
+        let (w3, b3) = (per_channel(weight), per_channel(bias));
+        let mut y = x3.clone();
+        if let Some(w3) = &w3 {
+            y *= w3;
+        }
+        if let Some(b3) = &b3 {
+            y += b3;
+        }
+        let y = y.into_shape_with_order(IxDyn(&shape)).expect("shape");
+        let mut inputs = vec![self];
+        inputs.extend(weight);
+        inputs.extend(bias);
+        let has_bias = bias.is_some();
+        Var::from_op("channel_affine", y, &inputs, move |g, need| {
+            let g3 = as3(g).into_shape_with_order((o, c, i)).expect("shape");
+            let per_channel_sum =
+                |a: Array3<F>| -> ArrayD<F> { a.sum_axis(Axis(2)).sum_axis(Axis(0)).into_dyn() };
+            let mut grads = vec![need[0].then(|| match &w3 {
+                Some(w3) => (&g3 * w3)
+                    .into_shape_with_order(IxDyn(&shape))
+                    .expect("shape"),
+                None => g3
+                    .clone()
+                    .into_shape_with_order(IxDyn(&shape))
+                    .expect("shape"),
+            })];
+            if w3.is_some() {
+                grads.push(need[1].then(|| per_channel_sum(&g3 * &x3)));
+            }
+            if has_bias {
+                grads.push(need[grads.len()].then(|| per_channel_sum(g3.clone())));
+            }
+            grads
+        })
+    }
+
+    /// `F.batch_norm(x, None, None, weight, bias, training=True, eps=eps)` on `[N, C, ...]`:
+    /// normalizes with the batch statistics (biased variance). Also returns the batch mean and
+    /// the unbiased batch variance, which the caller blends into its running statistics.
+    pub fn batch_norm_train(
+        &self,
+        weight: Option<&Var<F>>,
+        bias: Option<&Var<F>>,
+        eps: f64,
+    ) -> (Var<F>, Array1<F>, Array1<F>) {
+        assert!(
+            self.ndim() >= 2,
+            "batch_norm: input shape {:?} has no channel axis",
+            self.shape()
+        );
+        let per_channel = self.value().len() / self.shape()[1].max(1);
+        assert!(
+            per_channel > 1,
+            "batch_norm: expected more than 1 value per channel when training, got input shape {:?}",
+            self.shape()
+        );
+        // Channels first, so that each channel's N * H * W values form one row.
+        let mut perm: Vec<usize> = (0..self.ndim()).collect();
+        perm.swap(0, 1);
+        let (xhat, mean, var) = self
+            .permute(&perm)
+            .normalize_rows("batch_norm", per_channel, eps);
+        let m = per_channel as f64;
+        let mean = mean.into_iter().map(F::cast).collect();
+        let unbiased = var
+            .into_iter()
+            .map(|v| F::cast(v * m / (m - 1.0)))
+            .collect();
+        let y = xhat.permute(&perm).channel_affine(1, weight, bias);
+        (y, mean, unbiased)
+    }
+
+    /// `F.batch_norm(x, running_mean, running_var, weight, bias, training=False, eps=eps)`:
+    /// `(x - running_mean[c]) / sqrt(running_var[c] + eps) * w[c] + b[c]`.
+    pub fn batch_norm_eval<S: Data<Elem = F>, D: Dimension>(
+        &self,
+        running_mean: &ArrayBase<S, D>,
+        running_var: &ArrayBase<S, D>,
+        weight: Option<&Var<F>>,
+        bias: Option<&Var<F>>,
+        eps: f64,
+    ) -> Var<F> {
+        let shape = self.shape().to_vec();
+        assert!(
+            shape.len() >= 2,
+            "batch_norm_eval: input shape {shape:?} has no channel axis"
+        );
+        let (_, c, i) = three_axes(&shape, 1);
+        assert!(
+            running_mean.len() == c && running_var.len() == c,
+            "batch_norm_eval: running stats of shapes {:?} and {:?} do not match input shape {shape:?}",
+            running_mean.shape(),
+            running_var.shape()
+        );
+        let mean: Vec<F> = running_mean.iter().copied().collect();
+        let rstd: Vec<F> = running_var
+            .iter()
+            .map(|&v| F::cast(1.0 / (v.as_f64() + eps).sqrt()))
+            .collect();
+        let mut y = self.value().as_standard_layout().into_owned();
+        for (k, v) in y.iter_mut().enumerate() {
+            let ch = (k / i) % c;
+            *v = (*v - mean[ch]) * rstd[ch];
+        }
+        let xhat = Var::from_op("batch_norm_eval", y, &[self], move |g, _| {
+            let mut gx = g.as_standard_layout().into_owned();
+            for (k, v) in gx.iter_mut().enumerate() {
+                *v *= rstd[(k / i) % c];
+            }
+            vec![Some(gx)]
+        });
+        xhat.channel_affine(1, weight, bias)
+    }
+
+    /// `F.instance_norm(x, eps=eps)` (affine=False, no running stats) on `[N, C, ...]`.
+    pub fn instance_norm(&self, eps: f64) -> Var<F> {
+        assert!(
+            self.ndim() >= 3,
+            "instance_norm: input shape {:?} has no spatial axes",
+            self.shape()
+        );
+        let spatial = self.shape()[2..].iter().product();
+        self.normalize_rows("instance_norm", spatial, eps).0
+    }
+
+    /// `F.group_norm(x, groups, weight, bias, eps)` on `[N, C, ...]`; `C % groups == 0`.
+    pub fn group_norm(
+        &self,
+        groups: usize,
+        weight: Option<&Var<F>>,
+        bias: Option<&Var<F>>,
+        eps: f64,
+    ) -> Var<F> {
+        let shape = self.shape();
+        assert!(
+            shape.len() >= 2 && groups > 0 && shape[1] % groups == 0,
+            "group_norm: {groups} groups do not divide the channels of shape {shape:?}"
+        );
+        let per_group = self.value().len() / (shape[0] * groups).max(1);
+        self.normalize_rows("group_norm", per_group, eps)
+            .0
+            .channel_affine(1, weight, bias)
+    }
+
+    /// `F.layer_norm(x, [D], weight, bias, eps)`: normalizes over the last axis (length D).
+    pub fn layer_norm(&self, weight: Option<&Var<F>>, bias: Option<&Var<F>>, eps: f64) -> Var<F> {
+        assert!(self.ndim() >= 1, "layer_norm: input is a scalar");
+        let last = self.ndim() - 1;
+        self.normalize_rows("layer_norm", self.shape()[last], eps)
+            .0
+            .channel_affine(last, weight, bias)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use ndarray::{arr1, ArrayD, IxDyn};
+
+    use crate::autograd::gradcheck::{gradcheck, random_input};
+    use crate::autograd::Var;
+
+    fn input() -> ArrayD<f64> {
+        random_input(&[2, 6, 5, 7], 31).mapv(|v| 2.0 * v + 0.3)
+    }
+
+    #[test]
+    fn batch_norm_gradients() {
+        let (w, b) = (random_input(&[6], 32), random_input(&[6], 33));
+        gradcheck("batch_norm", &[input(), w.clone(), b.clone()], |v| {
+            v[0].batch_norm_train(Some(&v[1]), Some(&v[2]), 1e-5).0
+        });
+        gradcheck("batch_norm", &[random_input(&[5, 3], 34)], |v| {
+            v[0].batch_norm_train(None, None, 1e-3).0
+        });
+        let (rm, rv) = (
+            random_input(&[6], 35),
+            random_input(&[6], 36).mapv(|v| v.abs() + 0.5),
+        );
+        gradcheck("batch_norm_eval", &[input(), w, b], |v| {
+            v[0].batch_norm_eval(&rm, &rv, Some(&v[1]), Some(&v[2]), 1e-5)
+        });
+    }
+
+    #[test]
+    fn batch_norm_statistics() {
+        let x = ArrayD::from_shape_vec(IxDyn(&[2, 2]), vec![1.0, 10.0, 3.0, 20.0]).unwrap();
+        let (y, mean, var) = Var::constant(x).batch_norm_train(None, None, 0.0);
+        assert_eq!(mean, arr1(&[2.0, 15.0]));
+        assert_eq!(var, arr1(&[2.0, 50.0]));
+        let expect = [-1.0f64, -1.0, 1.0, 1.0];
+        for (a, b) in y.value().iter().zip(expect) {
+            assert!((a - b).abs() < 1e-12, "{a} vs {b}");
+        }
+    }
+
+    #[test]
+    fn instance_group_layer_norm_gradients() {
+        gradcheck("instance_norm", &[input()], |v| v[0].instance_norm(1e-5));
+        let (w, b) = (random_input(&[6], 37), random_input(&[6], 38));
+        gradcheck("group_norm", &[input(), w, b], |v| {
+            v[0].group_norm(3, Some(&v[1]), Some(&v[2]), 1e-5)
+        });
+        let (w, b) = (random_input(&[7], 39), random_input(&[7], 40));
+        gradcheck("layer_norm", &[input(), w.clone(), b], |v| {
+            v[0].layer_norm(Some(&v[1]), Some(&v[2]), 1e-5)
+        });
+        gradcheck("layer_norm", &[input()], |v| {
+            v[0].layer_norm(None, None, 1e-5)
+        });
+    }
+
+    #[test]
+    fn affine_with_either_parameter() {
+        let (w, b) = (random_input(&[5], 41), random_input(&[5], 42));
+        gradcheck("channel_affine", &[input(), w], |v| {
+            v[0].channel_affine(2, Some(&v[1]), None)
+        });
+        gradcheck("channel_affine", &[input(), b], |v| {
+            v[0].channel_affine(2, None, Some(&v[1]))
+        });
+    }
+
+    #[test]
+    #[should_panic(
+        expected = "group_norm: 4 groups do not divide the channels of shape [2, 6, 5, 7]"
+    )]
+    fn group_norm_rejects_uneven_groups() {
+        Var::constant(input()).group_norm(4, None, None, 1e-5);
+    }
+}
