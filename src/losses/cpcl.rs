@@ -155,7 +155,10 @@ pub fn as_nchw_mask<F: Float>(mask: &ArrayD<F>) -> ArrayD<F> {
     match mask.ndim() {
         3 => mask.clone().insert_axis(Axis(1)),
         4 => mask.clone(),
-        _ => panic!("key-point mask must be [N, 1, H, W] or [N, H, W], got {:?}", mask.shape()),
+        _ => panic!(
+            "key-point mask must be [N, 1, H, W] or [N, H, W], got {:?}",
+            mask.shape()
+        ),
     }
 }
 
@@ -171,7 +174,10 @@ pub fn official_kernel(k: usize, sigma: f64) -> Vec<f64> {
     };
     let g: Vec<f64> = axis
         .iter()
-        .flat_map(|y| axis.iter().map(move |x| (-(x * x + y * y) / (2.0 * sigma * sigma)).exp()))
+        .flat_map(|y| {
+            axis.iter()
+                .map(move |x| (-(x * x + y * y) / (2.0 * sigma * sigma)).exp())
+        })
         .collect();
     let z: f64 = g.iter().sum();
     g.into_iter().map(|v| v / z).collect()
@@ -219,7 +225,12 @@ mod tests {
         let t = all_valid(random_input(&[1, 2, 4, 6], 1));
         let pred = random_input(&[1, 2, 4, 6], 2);
         let mask = one_point_mask(1, 4, 6, 2, 3);
-        let loss = Cpcl::default().loss(&[Var::constant(pred.clone())], &t, &mask, &SequenceLoss::default());
+        let loss = Cpcl::default().loss(
+            &[Var::constant(pred.clone())],
+            &t,
+            &mask,
+            &SequenceLoss::default(),
+        );
         let expect = (pred[[0, 0, 2, 3]] - t.flow[[0, 0, 2, 3]]).abs()
             + (pred[[0, 1, 2, 3]] - t.flow[[0, 1, 2, 3]]).abs();
         assert!((loss.value().sum() - expect).abs() < 1e-12);
@@ -228,7 +239,11 @@ mod tests {
     #[test]
     fn official_5x5_by_hand() {
         // mu = 5, sigma = 1: the kernel samples exp(-(x^2+y^2)/2) at x, y in {-3, -1.5, 0, 1.5, 3}.
-        let cpcl = Cpcl { kernel_size: 5, sigma: 1.0, mode: CpclMode::Official };
+        let cpcl = Cpcl {
+            kernel_size: 5,
+            sigma: 1.0,
+            mode: CpclMode::Official,
+        };
         let flow = ArrayD::zeros(IxDyn(&[1, 2, 5, 5]));
         let t = all_valid(flow);
         let mut pred = ArrayD::zeros(IxDyn(&[1, 2, 5, 5]));
@@ -240,13 +255,21 @@ mod tests {
         let z1: f64 = 1.0 + 2.0 * (-1.125f64).exp() + 2.0 * (-4.5f64).exp();
         let z = z1 * z1; // the 2-D kernel's sum
         let expect = (1.0 + 2.0 * (-1.125f64).exp() + 4.0 * (-9.0f64).exp()) / z;
-        assert!((loss.value().sum() - expect).abs() < 1e-12, "{} vs {expect}", loss.value().sum());
+        assert!(
+            (loss.value().sum() - expect).abs() < 1e-12,
+            "{} vs {expect}",
+            loss.value().sum()
+        );
     }
 
     #[test]
     fn paper_5x5_by_hand() {
         // mu = 5: the disc of radius 2 (13 pixels), weights c * exp(-d^2 / 2).
-        let cpcl = Cpcl { kernel_size: 5, sigma: 1.0, mode: CpclMode::Paper };
+        let cpcl = Cpcl {
+            kernel_size: 5,
+            sigma: 1.0,
+            mode: CpclMode::Paper,
+        };
         let t = all_valid(ArrayD::zeros(IxDyn(&[1, 2, 5, 5])));
         let mut pred = ArrayD::zeros(IxDyn(&[1, 2, 5, 5]));
         pred[[0, 0, 2, 2]] = 1.0;
@@ -266,10 +289,19 @@ mod tests {
         let pred = random_input(&[2, 2, 6, 7], 4);
         let mask = random_input(&[2, 1, 6, 7], 5).mapv(|x| if x > 0.6 { 255.0 } else { 0.0 });
         let run = |mode| {
-            let c = Cpcl { kernel_size: 1, sigma: 0.01, mode };
-            c.loss(&[Var::constant(pred.clone())], &t, &mask, &SequenceLoss::default())
-                .value()
-                .sum()
+            let c = Cpcl {
+                kernel_size: 1,
+                sigma: 0.01,
+                mode,
+            };
+            c.loss(
+                &[Var::constant(pred.clone())],
+                &t,
+                &mask,
+                &SequenceLoss::default(),
+            )
+            .value()
+            .sum()
         };
         assert!((run(CpclMode::Official) - run(CpclMode::Paper)).abs() < 1e-12);
     }
@@ -283,10 +315,19 @@ mod tests {
         mask[[0, 0, 1, 1]] = 1.0;
         mask[[0, 0, 0, 0]] = 1.0;
         let run = |mode| {
-            let c = Cpcl { kernel_size: 1, sigma: 0.01, mode };
-            c.loss(&[Var::constant(pred.clone())], &t, &mask, &SequenceLoss::default())
-                .value()
-                .sum()
+            let c = Cpcl {
+                kernel_size: 1,
+                sigma: 0.01,
+                mode,
+            };
+            c.loss(
+                &[Var::constant(pred.clone())],
+                &t,
+                &mask,
+                &SequenceLoss::default(),
+            )
+            .value()
+            .sum()
         };
         assert!((run(CpclMode::Official) - 1.0).abs() < 1e-12); // 2 / 2 key points
         assert!((run(CpclMode::Paper) - 2.0).abs() < 1e-12); // 2 / 1 valid key point
@@ -316,7 +357,10 @@ mod tests {
 
     #[test]
     fn rejects_even_kernels() {
-        let c = Cpcl { kernel_size: 4, ..Cpcl::default() };
+        let c = Cpcl {
+            kernel_size: 4,
+            ..Cpcl::default()
+        };
         assert!(c.validate().unwrap_err().contains("odd"));
     }
 
@@ -326,10 +370,16 @@ mod tests {
             let mut t = all_valid(random_input(&[2, 2, 5, 6], 8));
             t.valid[[1, 2, 3]] = 0.0;
             let mask = random_input(&[2, 1, 5, 6], 9).mapv(|x| if x > 0.5 { 1.0 } else { 0.0 });
-            let c = Cpcl { kernel_size: 3, sigma: 0.5, mode };
+            let c = Cpcl {
+                kernel_size: 3,
+                sigma: 0.5,
+                mode,
+            };
             let p1 = &t.flow + &random_away_from(&[2, 2, 5, 6], 10, 0.0, 0.05);
             let p2 = &t.flow + &random_away_from(&[2, 2, 5, 6], 11, 0.0, 0.05);
-            gradcheck("cpcl", &[p1, p2], |v| c.loss(v, &t, &mask, &SequenceLoss::default()));
+            gradcheck("cpcl", &[p1, p2], |v| {
+                c.loss(v, &t, &mask, &SequenceLoss::default())
+            });
         }
     }
 }

@@ -31,7 +31,12 @@ impl Default for MixLoss {
 
 impl MixLoss {
     /// The loss over all predictions; `mask` is frame 1's key-point mask.
-    pub fn loss<F: Float>(&self, preds: &[Var<F>], target: &FlowTarget<F>, mask: &ArrayD<F>) -> Var<F> {
+    pub fn loss<F: Float>(
+        &self,
+        preds: &[Var<F>],
+        target: &FlowTarget<F>,
+        mask: &ArrayD<F>,
+    ) -> Var<F> {
         let supervised = target.supervised(self.photometric.max_flow);
         let alpha = self.cpcl.weights(&super::cpcl::as_nchw_mask(mask));
         let gt = target.flow_var();
@@ -71,7 +76,10 @@ mod tests {
     fn lambda_zero_is_the_photometric_loss() {
         let (t, mask, preds) = setup();
         let preds: Vec<Var<f64>> = preds.into_iter().map(Var::constant).collect();
-        let mix = MixLoss { lambda: 0.0, ..MixLoss::default() };
+        let mix = MixLoss {
+            lambda: 0.0,
+            ..MixLoss::default()
+        };
         let a = mix.loss(&preds, &t, &mask).value().sum();
         let b = SequenceLoss::default().loss(&preds, &t).value().sum();
         assert!((a - b).abs() < 1e-12);
@@ -81,7 +89,10 @@ mod tests {
     fn is_photometric_plus_lambda_cpcl() {
         let (t, mask, preds) = setup();
         let preds: Vec<Var<f64>> = preds.into_iter().map(Var::constant).collect();
-        let mix = MixLoss { lambda: 2.5, ..MixLoss::default() };
+        let mix = MixLoss {
+            lambda: 2.5,
+            ..MixLoss::default()
+        };
         let a = mix.loss(&preds, &t, &mask).value().sum();
         let lp = SequenceLoss::default().loss(&preds, &t).value().sum();
         let lc = Cpcl::default()

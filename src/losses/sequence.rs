@@ -38,7 +38,12 @@ impl SequenceLoss {
         let terms: Vec<Var<F>> = preds
             .iter()
             .zip(weights)
-            .map(|(pred, w)| l1_error(pred, &gt).mul(&supervised).mean_all().mul_scalar(w))
+            .map(|(pred, w)| {
+                l1_error(pred, &gt)
+                    .mul(&supervised)
+                    .mean_all()
+                    .mul_scalar(w)
+            })
             .collect();
         sum_terms(terms)
     }

@@ -280,7 +280,9 @@ impl Config {
                 message,
             })?;
         }
-        let config: Config = value.try_into().map_err(|e: toml::de::Error| invalid(e.to_string()))?;
+        let config: Config = value
+            .try_into()
+            .map_err(|e: toml::de::Error| invalid(e.to_string()))?;
         config.validate().map_err(invalid)?;
         Ok(config)
     }
@@ -295,8 +297,16 @@ impl Config {
             }
         };
         let t = &self.train;
-        one_of("TRAIN.STAGE", &t.stage, &["chairs", "things", "sintel", "kitti"])?;
-        one_of("TRAIN.LOSS_TYPE", &t.loss_type, &["EPELoss", "CPCL", "MixLoss"])?;
+        one_of(
+            "TRAIN.STAGE",
+            &t.stage,
+            &["chairs", "things", "sintel", "kitti"],
+        )?;
+        one_of(
+            "TRAIN.LOSS_TYPE",
+            &t.loss_type,
+            &["EPELoss", "CPCL", "MixLoss"],
+        )?;
         one_of(
             "TRAIN.MASK_MODAL",
             &t.mask_modal,
@@ -315,7 +325,10 @@ impl Config {
             &["linear", "cos"],
         )?;
         if ![1, 3].contains(&t.mask_channel) {
-            return Err(format!("TRAIN.MASK_CHANNEL must be 1 or 3, got {}", t.mask_channel));
+            return Err(format!(
+                "TRAIN.MASK_CHANNEL must be 1 or 3, got {}",
+                t.mask_channel
+            ));
         }
         if t.loss_kernel_size % 2 == 0 {
             return Err(format!(
@@ -324,7 +337,9 @@ impl Config {
             ));
         }
         if t.num_steps == 0 || t.batch_size == 0 || self.model.iters == 0 {
-            return Err("TRAIN.NUM_STEPS, TRAIN.BATCH_SIZE and MODEL.ITERS must be positive".into());
+            return Err(
+                "TRAIN.NUM_STEPS, TRAIN.BATCH_SIZE and MODEL.ITERS must be positive".into(),
+            );
         }
         if t.image_size.iter().any(|&s| s == 0 || s % 8 != 0) {
             return Err(format!(
@@ -388,17 +403,25 @@ mod tests {
 
     #[test]
     fn unknown_keys_name_the_key_and_file() {
-        let e = parse("[TRAIN]\nNUM_STEP = 5\n", &[]).unwrap_err().to_string();
+        let e = parse("[TRAIN]\nNUM_STEP = 5\n", &[])
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("test.toml") && e.contains("NUM_STEP"), "{e}");
     }
 
     #[test]
     fn bad_values_are_rejected() {
-        let e = parse("[TRAIN]\nLOSS_TYPE = \"L2\"\n", &[]).unwrap_err().to_string();
+        let e = parse("[TRAIN]\nLOSS_TYPE = \"L2\"\n", &[])
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("TRAIN.LOSS_TYPE"), "{e}");
-        let e = parse("[TRAIN]\nNUM_STEPS = \"many\"\n", &[]).unwrap_err().to_string();
+        let e = parse("[TRAIN]\nNUM_STEPS = \"many\"\n", &[])
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("NUM_STEPS"), "{e}");
-        let e = parse("[TRAIN]\nIMAGE_SIZE = [100, 128]\n", &[]).unwrap_err().to_string();
+        let e = parse("[TRAIN]\nIMAGE_SIZE = [100, 128]\n", &[])
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("multiples of 8"), "{e}");
     }
 
@@ -406,7 +429,11 @@ mod tests {
     fn overrides_replace_values() {
         let c = parse(
             "[TRAIN]\nNUM_STEPS = 5\n",
-            &["TRAIN.NUM_STEPS=200", "MODEL.FUSION_TYPE=concat", "TRAIN.IMAGE_SIZE=[64, 64]"],
+            &[
+                "TRAIN.NUM_STEPS=200",
+                "MODEL.FUSION_TYPE=concat",
+                "TRAIN.IMAGE_SIZE=[64, 64]",
+            ],
         )
         .unwrap();
         assert_eq!(c.train.num_steps, 200);

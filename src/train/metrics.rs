@@ -46,13 +46,24 @@ pub struct EpeSummary {
 impl EpeStats {
     /// Adds the pixels of one pair where `select` is true: `pred`, `gt` are `[2, H, W]`.
     pub fn add(&mut self, pred: ArrayView3<f32>, gt: ArrayView3<f32>, select: ArrayView2<bool>) {
-        assert_eq!(pred.shape(), gt.shape(), "EPE: prediction and ground truth differ in shape");
-        assert_eq!(&pred.shape()[1..], select.shape(), "EPE: selection differs in shape");
+        assert_eq!(
+            pred.shape(),
+            gt.shape(),
+            "EPE: prediction and ground truth differ in shape"
+        );
+        assert_eq!(
+            &pred.shape()[1..],
+            select.shape(),
+            "EPE: selection differs in shape"
+        );
         for ((y, x), &on) in select.indexed_iter() {
             if !on {
                 continue;
             }
-            let (du, dv) = (pred[[0, y, x]] - gt[[0, y, x]], pred[[1, y, x]] - gt[[1, y, x]]);
+            let (du, dv) = (
+                pred[[0, y, x]] - gt[[0, y, x]],
+                pred[[1, y, x]] - gt[[1, y, x]],
+            );
             let epe = ((du * du + dv * dv) as f64).sqrt();
             let mag = ((gt[[0, y, x]].powi(2) + gt[[1, y, x]].powi(2)) as f64).sqrt();
             self.count += 1;
@@ -133,7 +144,9 @@ pub fn centroid_distance(
     }
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let random: Vec<usize> = sample(&mut rng, h * w, cells.len().min(h * w)).into_vec();
-    let flat = features.to_shape((c, h * w)).expect("features are [C, h, w]");
+    let flat = features
+        .to_shape((c, h * w))
+        .expect("features are [C, h, w]");
     let gather = |idx: &[usize]| -> Array2<f64> {
         Array2::from_shape_fn((idx.len(), c), |(i, k)| flat[[k, idx[i]]] as f64)
     };

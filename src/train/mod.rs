@@ -1,5 +1,5 @@
 //! Training, evaluation and metrics.
 
-pub mod metrics;
-pub mod config;
 pub mod atomic;
+pub mod config;
+pub mod metrics;

@@ -30,7 +30,10 @@ pub fn scatter_plot(path: &Path, series: &[Series]) -> image::ImageResult<()> {
 
 fn plot(path: &Path, series: &[Series], lines: bool) -> image::ImageResult<()> {
     let mut img = RgbImage::from_pixel(W, H, Rgb([255, 255, 255]));
-    let all = series.iter().flat_map(|s| s.points.iter()).filter(|p| p.0.is_finite() && p.1.is_finite());
+    let all = series
+        .iter()
+        .flat_map(|s| s.points.iter())
+        .filter(|p| p.0.is_finite() && p.1.is_finite());
     let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
     for &(x, y) in all {
         x0 = x0.min(x);
@@ -115,7 +118,12 @@ fn line(img: &mut RgbImage, a: (f64, f64), b: (f64, f64), c: [u8; 3]) {
     let n = (b.0 - a.0).abs().max((b.1 - a.1).abs()).ceil().max(1.0) as i64;
     for i in 0..=n {
         let t = i as f64 / n as f64;
-        put(img, (a.0 + t * (b.0 - a.0)).round() as i64, (a.1 + t * (b.1 - a.1)).round() as i64, c);
+        put(
+            img,
+            (a.0 + t * (b.0 - a.0)).round() as i64,
+            (a.1 + t * (b.1 - a.1)).round() as i64,
+            c,
+        );
     }
 }
 
@@ -146,7 +154,12 @@ fn text(img: &mut RgbImage, s: &str, x: i64, y: i64, c: [u8; 3]) {
             for col in 0..3 {
                 if bits & (4 >> col) != 0 {
                     for (dx, dy) in [(0, 0), (1, 0), (0, 1), (1, 1)] {
-                        put(img, x + k as i64 * 8 + col * 2 + dx, y + row as i64 * 2 + dy, c);
+                        put(
+                            img,
+                            x + k as i64 * 8 + col * 2 + dx,
+                            y + row as i64 * 2 + dy,
+                            c,
+                        );
                     }
                 }
             }
@@ -162,7 +175,14 @@ mod tests {
     fn draws_series_in_their_colours() {
         let path = std::env::temp_dir().join(format!("ff-plot-{}.png", std::process::id()));
         let pts = [(0.0, 1.0), (1.0, 0.5), (2.0, 0.25)];
-        line_plot(&path, &[Series { points: &pts, color: [200, 0, 0] }]).unwrap();
+        line_plot(
+            &path,
+            &[Series {
+                points: &pts,
+                color: [200, 0, 0],
+            }],
+        )
+        .unwrap();
         let img = image::open(&path).unwrap().to_rgb8();
         let red = img.pixels().filter(|p| p.0 == [200, 0, 0]).count();
         assert!(red > 100, "the line has {red} pixels");
