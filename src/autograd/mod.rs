@@ -10,6 +10,7 @@
 //! never the result of bad input.
 
 mod float;
+pub mod gemm;
 pub mod gradcheck;
 pub mod ops;
 mod tape;
