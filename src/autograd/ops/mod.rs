@@ -2,14 +2,22 @@
 //! computes its value eagerly and records its backward with `Var::from_op("name", ...)`.
 //! Every name recorded here must have a `gradcheck("name", ...)` test (see `registry` below).
 
+mod conv;
+mod conv_gemm;
 mod elementwise;
+mod im2col;
+
+pub use conv::Conv2dOpts;
 
 #[cfg(test)]
 mod registry {
     //! Fails when an op is recorded without a gradient check of the same name.
 
     /// The source of every op family, scanned for `from_op("name"` and `gradcheck("name"`.
-    const SOURCES: &[(&str, &str)] = &[("elementwise.rs", include_str!("elementwise.rs"))];
+    const SOURCES: &[(&str, &str)] = &[
+        ("elementwise.rs", include_str!("elementwise.rs")),
+        ("conv.rs", include_str!("conv.rs")),
+    ];
 
     /// Calls whose first argument is the name of an op being recorded.
     const RECORDERS: &[&str] = &["from_op(", "from_op_shared(", "unary("];

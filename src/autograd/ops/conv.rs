@@ -1,0 +1,239 @@
+//! `conv2d`, as `torch.nn.functional.conv2d`: cross-correlation of an NCHW input with
+//! `[Cout, Cin/groups, kh, kw]` weights, zero padding, stride, dilation and channel groups;
+//! `y[n, co, oy, ox] = b[co] + sum_{ci, ki, kj} w[co, ci, ki, kj] x[n, g Cin_g + ci,
+//! oy s_h - p_h + ki d_h, ox s_w - p_w + kj d_w]` with `g = co / Cout_g`.
+//! The work is im2col + GEMM (see `conv_gemm`); gradients are GEMMs too.
+
+use ndarray::{ArrayD, IxDyn};
+
+use super::conv_gemm;
+use super::im2col::ConvGeom;
+use crate::autograd::{Float, Var};
+
+/// Hyper-parameters of [`Var::conv2d`] (PyTorch's `stride`, `padding`, `dilation`, `groups`),
+/// each `(height, width)`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Conv2dOpts {
+    pub stride: (usize, usize),
+    pub padding: (usize, usize),
+    pub dilation: (usize, usize),
+    pub groups: usize,
+}
+
+impl Default for Conv2dOpts {
+    /// Stride 1, no padding, no dilation, one group.
+    fn default() -> Self {
+        Conv2dOpts {
+            stride: (1, 1),
+            padding: (0, 0),
+            dilation: (1, 1),
+            groups: 1,
+        }
+    }
+}
+
+impl Conv2dOpts {
+    /// Same as [`Conv2dOpts::default`].
+    pub fn new() -> Self {
+        Self::default()
+    }
+    /// The same stride along both axes.
+    pub fn stride(self, s: usize) -> Self {
+        self.stride2((s, s))
+    }
+    /// Stride `(sh, sw)`.
+    pub fn stride2(mut self, s: (usize, usize)) -> Self {
+        self.stride = s;
+        self
+    }
+    /// The same zero padding on both axes.
+    pub fn padding(self, p: usize) -> Self {
+        self.padding2((p, p))
+    }
+    /// Zero padding `(ph, pw)` (e.g. `(0, 2)` for a 1x5 kernel).
+    pub fn padding2(mut self, p: (usize, usize)) -> Self {
+        self.padding = p;
+        self
+    }
+    /// The same dilation on both axes.
+    pub fn dilation(self, d: usize) -> Self {
+        self.dilation2((d, d))
+    }
+    /// Dilation `(dh, dw)`.
+    pub fn dilation2(mut self, d: (usize, usize)) -> Self {
+        self.dilation = d;
+        self
+    }
+    /// Number of channel groups.
+    pub fn groups(mut self, g: usize) -> Self {
+        self.groups = g;
+        self
+    }
+}
+
+/// Checks the shapes of a conv (or of the conv a transposed conv is the adjoint of) and
+/// returns its geometry. `x`: `[n, cin, h, w]`, `w`: `[cout, cin/g, kh, kw]`.
+pub(crate) fn geometry(
+    op: &str,
+    x: &[usize],
+    w: &[usize],
+    stride: (usize, usize),
+    padding: (usize, usize),
+    dilation: (usize, usize),
+    groups: usize,
+) -> ConvGeom {
+    assert!(
+        x.len() == 4 && w.len() == 4,
+        "{op}: input {x:?} and weight {w:?} must both be 4-D"
+    );
+    assert!(
+        stride.0 > 0 && stride.1 > 0 && dilation.0 > 0 && dilation.1 > 0 && groups > 0,
+        "{op}: stride {stride:?}, dilation {dilation:?} and groups {groups} must be positive"
+    );
+    let (cout, kh, kw) = (w[0], w[2], w[3]);
+    assert!(
+        kh > 0 && kw > 0 && x[1] % groups == 0 && cout % groups == 0 && w[1] * groups == x[1],
+        "{op}: input {x:?} and weight {w:?} do not match with {groups} group(s)"
+    );
+    let ho = ConvGeom::out_len(x[2], kh, stride.0, padding.0, dilation.0);
+    let wo = ConvGeom::out_len(x[3], kw, stride.1, padding.1, dilation.1);
+    let (Some(ho), Some(wo)) = (ho, wo) else {
+        panic!("{op}: kernel {w:?} (dilation {dilation:?}) is larger than the padded input {x:?}");
+    };
+    ConvGeom {
+        n: x[0],
+        cin: x[1],
+        h: x[2],
+        w: x[3],
+        cout,
+        kh,
+        kw,
+        stride,
+        padding,
+        dilation,
+        groups,
+        ho,
+        wo,
+    }
+}
+
+/// Standard-layout contiguous elements of `a` (a copy only if `a` is not standard layout).
+pub(crate) fn contiguous<F: Float>(a: &ArrayD<F>) -> std::borrow::Cow<'_, [F]> {
+    match a.as_slice() {
+        Some(s) => std::borrow::Cow::Borrowed(s),
+        None => std::borrow::Cow::Owned(a.iter().copied().collect()),
+    }
+}
+
+pub(crate) fn array<F: Float>(shape: &[usize], data: Vec<F>) -> ArrayD<F> {
+    ArrayD::from_shape_vec(IxDyn(shape), data).expect("conv: result size matches its shape")
+}
+
+pub(crate) fn check_bias<F: Float>(op: &str, bias: Option<&Var<F>>, channels: usize) {
+    if let Some(b) = bias {
+        assert!(
+            b.shape() == [channels],
+            "{op}: bias {:?} does not match {channels} output channels",
+            b.shape()
+        );
+    }
+}
+
+impl<F: Float> Var<F> {
+    /// `F.conv2d(self, weight, bias, stride, padding, dilation, groups)` on an NCHW input.
+    pub fn conv2d(&self, weight: &Var<F>, bias: Option<&Var<F>>, opts: Conv2dOpts) -> Var<F> {
+        let o = opts;
+        let geom = geometry("conv2d", self.shape(), weight.shape(), o.stride, o.padding, o.dilation, o.groups);
+        check_bias("conv2d", bias, geom.cout);
+        let (x, w) = (self.value_rc(), weight.value_rc());
+        let b = bias.map(|b| contiguous(b.value()).into_owned());
+        let y = conv_gemm::forward(&geom, &contiguous(&x), &contiguous(&w), b.as_deref());
+        let y = array(&[geom.n, geom.cout, geom.ho, geom.wo], y);
+        let mut inputs = vec![self, weight];
+        inputs.extend(bias);
+        Var::from_op("conv2d", y, &inputs, move |g, need| {
+            let gy = contiguous(g);
+            let mut grads = vec![
+                need[0].then(|| array(x.shape(), conv_gemm::grad_input(&geom, &gy, &contiguous(&w)))),
+                need[1].then(|| array(w.shape(), conv_gemm::grad_weight(&geom, &contiguous(&x), &gy))),
+            ];
+            if need.len() == 3 {
+                grads.push(need[2].then(|| array(&[geom.cout], conv_gemm::grad_bias(&geom, &gy))));
+            }
+            grads
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::autograd::gradcheck::{gradcheck, random_input};
+
+    fn check(x: &[usize], w: &[usize], opts: Conv2dOpts, bias: bool, seed: u64) {
+        let mut inputs = vec![random_input(x, seed), random_input(w, seed + 1)];
+        if bias {
+            inputs.push(random_input(&[w[0]], seed + 2));
+        }
+        gradcheck("conv2d", &inputs, |v| v[0].conv2d(&v[1], v.get(2), opts));
+    }
+
+    #[test]
+    fn conv2d_gradients_plain_and_padded() {
+        check(&[2, 3, 5, 7], &[4, 3, 3, 3], Conv2dOpts::new(), true, 1);
+        check(&[2, 3, 5, 7], &[4, 3, 3, 2], Conv2dOpts::new().padding2((1, 2)), true, 2);
+        check(&[1, 2, 6, 5], &[3, 2, 1, 1], Conv2dOpts::new(), false, 3);
+    }
+
+    #[test]
+    fn conv2d_gradients_stride_dilation_groups() {
+        let o = Conv2dOpts::new().stride2((2, 1)).padding(1).dilation2((1, 2));
+        check(&[2, 3, 7, 8], &[2, 3, 3, 2], o, true, 4);
+        let o = Conv2dOpts::new().stride(2).padding(3);
+        check(&[1, 2, 9, 11], &[3, 2, 7, 7], o, true, 5);
+        let o = Conv2dOpts::new().padding(1).groups(2);
+        check(&[2, 4, 5, 6], &[6, 2, 3, 3], o, true, 6);
+        let o = Conv2dOpts::new().stride(2).dilation(2).groups(3);
+        check(&[1, 3, 9, 7], &[3, 1, 2, 3], o, false, 7);
+    }
+
+    #[test]
+    fn conv2d_gradients_separable_kernels() {
+        check(&[2, 3, 5, 7], &[2, 3, 1, 5], Conv2dOpts::new().padding2((0, 2)), true, 8);
+        check(&[2, 3, 5, 7], &[2, 3, 5, 1], Conv2dOpts::new().padding2((2, 0)), true, 9);
+    }
+
+    /// A large enough image that several row blocks (tiles) and color rounds are used.
+    #[test]
+    fn conv2d_tiled_matches_direct_sum() {
+        let (x, w) = (random_input(&[2, 3, 40, 37], 10), random_input(&[5, 3, 3, 5], 11));
+        let b = random_input(&[5], 12);
+        let o = Conv2dOpts::new().padding2((2, 1)).dilation2((2, 1));
+        let y = Var::constant(x.clone()).conv2d(&Var::constant(w.clone()), Some(&Var::constant(b.clone())), o);
+        let (ho, wo) = (y.shape()[2], y.shape()[3]);
+        assert_eq!((ho, wo), (40, 35));
+        for (n, co, oy, ox) in [(0, 0, 0, 0), (1, 4, 39, 34), (1, 2, 17, 9), (0, 3, 21, 0)] {
+            let mut s = b[[co]];
+            for ci in 0..3 {
+                for ki in 0..3 {
+                    for kj in 0..5 {
+                        let iy = (oy + 2 * ki) as isize - 2;
+                        let ix = (ox + kj) as isize - 1;
+                        if (0..40).contains(&iy) && (0..37).contains(&ix) {
+                            s += w[[co, ci, ki, kj]] * x[[n, ci, iy as usize, ix as usize]];
+                        }
+                    }
+                }
+            }
+            assert!((y.value()[[n, co, oy, ox]] - s).abs() < 1e-12, "at {n},{co},{oy},{ox}");
+        }
+    }
+
+    #[test]
+    #[should_panic(expected = "conv2d: input [1, 3, 5, 5] and weight [2, 4, 3, 3] do not match")]
+    fn channel_mismatch_names_both_shapes() {
+        let x = Var::constant(ArrayD::<f32>::zeros(IxDyn(&[1, 3, 5, 5])));
+        let w = Var::constant(ArrayD::<f32>::zeros(IxDyn(&[2, 4, 3, 3])));
+        x.conv2d(&w, None, Conv2dOpts::new());
+    }
+}

@@ -1,0 +1,203 @@
+//! The three GEMM formulations of a 2-D convolution, shared by `conv2d` and
+//! `conv_transpose2d`. With `X` the `[K, P]` im2col matrix of one block of output rows of one
+//! image and group, `W` the group's `[Cout_g, K]` weights and `Y` its `[Cout_g, P]` output:
+//!
+//! - forward: `Y = W X`, computed as `Y^T = X^T W^T` so that pixels are the GEMM's M dimension
+//!   (measured faster: M is the long side, and `Y^T` is column-major = NCHW in place);
+//! - input gradient: `dX = W^T dY`, then `col2im(dX)` adds it onto the input gradient;
+//! - weight gradient: `dW += dY X^T`, summed over blocks.
+//!
+//! Work is split into blocks of output rows (tiles) of each image and group and spread over
+//! rayon; each block's GEMM then runs on one thread and its im2col buffer stays in cache.
+//! The input gradient's blocks overlap in the input rows they write (the kernel's halo), so
+//! they run in a few rounds ("colors") of blocks far enough apart to write disjoint rows.
+
+use rayon::prelude::*;
+
+use super::im2col::ConvGeom;
+use crate::autograd::gemm::{gemm_strided, Par, Strided};
+use crate::autograd::Float;
+
+/// Pixels per block: its im2col buffer (`K x TILE_PIXELS`) then fits in L2 for typical K.
+const TILE_PIXELS: usize = 1024;
+
+/// A raw pointer that may cross threads; each use says why its writes are disjoint.
+#[derive(Clone, Copy)]
+struct SendPtr<F>(*mut F);
+unsafe impl<F> Send for SendPtr<F> {}
+unsafe impl<F> Sync for SendPtr<F> {}
+
+impl<F> SendPtr<F> {
+    /// The pointer (a method, so closures capture the whole `Send` wrapper).
+    fn get(&self) -> *mut F {
+        self.0
+    }
+}
+
+/// One block of work: output rows `r0..r1` of image `n`, channel group `g`.
+#[derive(Clone, Copy, Debug)]
+struct Tile {
+    n: usize,
+    g: usize,
+    r0: usize,
+    r1: usize,
+    /// Index of the block within its image and group.
+    index: usize,
+}
+
+/// Output rows per block: about [`TILE_PIXELS`] pixels, but small enough that every thread
+/// gets several blocks.
+fn rows_per_tile(geom: &ConvGeom) -> usize {
+    let by_size = (TILE_PIXELS / geom.wo.max(1)).max(1);
+    let threads = rayon::current_num_threads();
+    let images = geom.n * geom.groups;
+    let by_balance = (geom.ho * images).div_ceil(4 * threads).max(1);
+    by_size.min(by_balance).min(geom.ho.max(1))
+}
+
+fn tiles(geom: &ConvGeom) -> Vec<Tile> {
+    let rows = rows_per_tile(geom);
+    let mut out = Vec::new();
+    for n in 0..geom.n {
+        for g in 0..geom.groups {
+            for (index, r0) in (0..geom.ho).step_by(rows).enumerate() {
+                let r1 = (r0 + rows).min(geom.ho);
+                out.push(Tile { n, g, r0, r1, index });
+            }
+        }
+    }
+    out
+}
+
+impl Tile {
+    fn pixels(&self, geom: &ConvGeom) -> usize {
+        (self.r1 - self.r0) * geom.wo
+    }
+
+    /// Offset of this block's first output pixel of channel 0 of its group.
+    fn out_offset(&self, geom: &ConvGeom) -> usize {
+        ((self.n * geom.cout + self.g * geom.cout_g()) * geom.ho + self.r0) * geom.wo
+    }
+
+    /// Offset of the first input plane of this block's image and group.
+    fn in_offset(&self, geom: &ConvGeom) -> usize {
+        (self.n * geom.cin + self.g * geom.cin_g()) * geom.h * geom.w
+    }
+
+    /// The block's `[K, P]` input matrix: the input itself for a pointwise conv (rows are
+    /// planes, `h * w` apart), else im2col into `buf`. Returns (pointer, row stride).
+    fn columns<F: Float>(&self, geom: &ConvGeom, x: &[F], buf: &mut Vec<F>) -> (*const F, isize) {
+        let planes = &x[self.in_offset(geom)..][..geom.cin_g() * geom.h * geom.w];
+        if geom.pointwise() {
+            return (planes[self.r0 * geom.w..].as_ptr(), (geom.h * geom.w) as isize);
+        }
+        let p = self.pixels(geom);
+        buf.resize(geom.k() * p, F::zero());
+        geom.im2col(planes, self.r0, self.r1, buf);
+        (buf.as_ptr(), p as isize)
+    }
+}
+
+/// `y = conv2d(x, w) + b` for NCHW `x` and `[cout, cin/g, kh, kw]` `w`; returns NCHW `y`.
+pub(crate) fn forward<F: Float>(geom: &ConvGeom, x: &[F], w: &[F], bias: Option<&[F]>) -> Vec<F> {
+    let (cout_g, k, plane) = (geom.cout_g(), geom.k(), geom.ho * geom.wo);
+    let mut y = vec![F::zero(); geom.n * geom.cout * plane];
+    let yp = SendPtr(y.as_mut_ptr());
+    tiles(geom).par_iter().for_each_init(Vec::new, |buf, t| {
+        let (cols, col_rs) = t.columns(geom, x, buf);
+        let p = t.pixels(geom);
+        // SAFETY: the block owns output pixels r0..r1 of its image's channels of group g;
+        // no other block writes them. All offsets stay inside `y` (n * cout * ho * wo).
+        let dst = unsafe { yp.get().add(t.out_offset(geom)) };
+        let beta = match bias {
+            Some(b) => {
+                for co in 0..cout_g {
+                    let v = b[t.g * cout_g + co];
+                    let row = unsafe { std::slice::from_raw_parts_mut(dst.add(co * plane), p) };
+                    row.fill(v);
+                }
+                F::one()
+            }
+            None => F::zero(),
+        };
+        let lhs = Strided { ptr: cols, rs: 1, cs: col_rs };
+        let rhs = Strided { ptr: w[t.g * cout_g * k..].as_ptr(), rs: 1, cs: k as isize };
+        // SAFETY: dst is the block's p x cout_g pixels (row stride 1, column stride one plane).
+        unsafe { gemm_strided(p, cout_g, k, dst, 1, plane as isize, beta, lhs, rhs, Par::Seq) };
+    });
+    y
+}
+
+/// `dL/dx` of `conv2d` given `dL/dy` (`gy`, NCHW): `col2im(W^T dY)` per block.
+pub(crate) fn grad_input<F: Float>(geom: &ConvGeom, gy: &[F], w: &[F]) -> Vec<F> {
+    let (cout_g, k, plane) = (geom.cout_g(), geom.k(), geom.ho * geom.wo);
+    let (h, wd) = (geom.h, geom.w);
+    let mut dx = vec![F::zero(); geom.n * geom.cin * h * wd];
+    let dxp = SendPtr(dx.as_mut_ptr());
+    let all = tiles(geom);
+    // Blocks `colors` apart in the same image and group write disjoint input rows.
+    let rows = all.first().map_or(1, |t| t.r1 - t.r0);
+    let halo = (geom.dilation.0 * (geom.kh - 1) + 1).saturating_sub(geom.stride.0);
+    let colors = 1 + halo.div_ceil(rows * geom.stride.0);
+    for color in 0..colors {
+        let round: Vec<Tile> = all.iter().copied().filter(|t| t.index % colors == color).collect();
+        round.par_iter().for_each_init(Vec::new, |buf: &mut Vec<F>, t| {
+            let p = t.pixels(geom);
+            let lhs = Strided { ptr: gy[t.out_offset(geom)..].as_ptr(), rs: 1, cs: plane as isize };
+            let rhs = Strided { ptr: w[t.g * cout_g * k..].as_ptr(), rs: k as isize, cs: 1 };
+            // SAFETY (both branches): this round's blocks of one image and group write input
+            // rows at least `halo` apart (see `colors`), other images and groups other planes.
+            let planes = unsafe { dxp.get().add(t.in_offset(geom)) };
+            if geom.pointwise() {
+                let dst = unsafe { planes.add(t.r0 * wd) };
+                unsafe { gemm_strided(p, k, cout_g, dst, 1, (h * wd) as isize, F::zero(), lhs, rhs, Par::Seq) };
+                return;
+            }
+            buf.resize(k * p, F::zero());
+            unsafe { gemm_strided(p, k, cout_g, buf.as_mut_ptr(), 1, p as isize, F::zero(), lhs, rhs, Par::Seq) };
+            geom.col2im(buf, t.r0, t.r1, |ci, iy| unsafe {
+                std::slice::from_raw_parts_mut(planes.add((ci * h + iy) * wd), wd)
+            });
+        });
+    }
+    dx
+}
+
+/// `dL/dw` of `conv2d` given the input `x` and `dL/dy`: `sum over blocks of dY X^T`.
+pub(crate) fn grad_weight<F: Float>(geom: &ConvGeom, x: &[F], gy: &[F]) -> Vec<F> {
+    let (cout_g, k, plane) = (geom.cout_g(), geom.k(), geom.ho * geom.wo);
+    let len = geom.cout * k;
+    tiles(geom)
+        .par_iter()
+        .fold(
+            || (vec![F::zero(); len], Vec::new()),
+            |(mut dw, mut buf), t| {
+                let (cols, col_rs) = t.columns(geom, x, &mut buf);
+                let p = t.pixels(geom);
+                let lhs = Strided { ptr: cols, rs: col_rs, cs: 1 };
+                let rhs = Strided { ptr: gy[t.out_offset(geom)..].as_ptr(), rs: 1, cs: plane as isize };
+                let dst = dw[t.g * cout_g * k..].as_mut_ptr();
+                // SAFETY: dst is this fold's own k x cout_g block of weights (`[co, k]` order).
+                unsafe { gemm_strided(k, cout_g, p, dst, 1, k as isize, F::one(), lhs, rhs, Par::Seq) };
+                (dw, buf)
+            },
+        )
+        .map(|(dw, _)| dw)
+        .reduce(
+            || vec![F::zero(); len],
+            |mut a, b| {
+                a.iter_mut().zip(&b).for_each(|(x, y)| *x += *y);
+                a
+            },
+        )
+}
+
+/// `dL/db`: the output gradient summed over images and pixels, per channel.
+pub(crate) fn grad_bias<F: Float>(geom: &ConvGeom, gy: &[F]) -> Vec<F> {
+    let plane = geom.ho * geom.wo;
+    let mut db = vec![F::zero(); geom.cout];
+    for (i, chunk) in gy.chunks_exact(plane).enumerate() {
+        db[i % geom.cout] += chunk.iter().copied().sum::<F>();
+    }
+    db
+}
