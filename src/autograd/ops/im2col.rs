@@ -153,15 +153,6 @@ impl ConvGeom {
             }
         }
     }
-
-    /// Input rows touched by output rows `r0..r1`, as a half-open range.
-    pub fn input_rows(&self, r0: usize, r1: usize) -> (usize, usize) {
-        let lo = (r0 * self.stride.0).saturating_sub(self.padding.0);
-        let hi = ((r1 - 1) * self.stride.0 + self.dilation.0 * (self.kh - 1) + 1)
-            .saturating_sub(self.padding.0)
-            .min(self.h);
-        (lo, hi.max(lo))
-    }
 }
 
 #[cfg(test)]
@@ -247,19 +238,6 @@ mod tests {
             });
             let rhs: f64 = x.iter().zip(&dx).map(|(a, b)| a * b).sum();
             assert!((lhs - rhs).abs() < 1e-9, "{k:?} {s:?} {p:?} {d:?}: {lhs} vs {rhs}");
-        }
-    }
-
-    #[test]
-    fn input_rows_cover_what_im2col_reads() {
-        let g = geom(9, 11, (3, 2), (2, 3), (2, 1), (2, 1));
-        for r0 in 0..g.ho {
-            let (lo, hi) = g.input_rows(r0, r0 + 1);
-            for ki in 0..g.kh {
-                if let Some(iy) = g.in_row(r0, ki) {
-                    assert!((lo..hi).contains(&iy), "row {r0}: {iy} outside {lo}..{hi}");
-                }
-            }
         }
     }
 }

@@ -4,10 +4,12 @@
 
 mod conv;
 mod conv_gemm;
+mod conv_transpose;
 mod elementwise;
 mod im2col;
 
 pub use conv::Conv2dOpts;
+pub use conv_transpose::ConvTranspose2dOpts;
 
 #[cfg(test)]
 mod registry {
@@ -17,6 +19,7 @@ mod registry {
     const SOURCES: &[(&str, &str)] = &[
         ("elementwise.rs", include_str!("elementwise.rs")),
         ("conv.rs", include_str!("conv.rs")),
+        ("conv_transpose.rs", include_str!("conv_transpose.rs")),
     ];
 
     /// Calls whose first argument is the name of an op being recorded.
