@@ -7,6 +7,8 @@ mod conv_gemm;
 mod conv_transpose;
 mod elementwise;
 mod im2col;
+mod linalg;
+mod pool;
 
 pub use conv::Conv2dOpts;
 pub use conv_transpose::ConvTranspose2dOpts;
@@ -20,6 +22,8 @@ mod registry {
         ("elementwise.rs", include_str!("elementwise.rs")),
         ("conv.rs", include_str!("conv.rs")),
         ("conv_transpose.rs", include_str!("conv_transpose.rs")),
+        ("linalg.rs", include_str!("linalg.rs")),
+        ("pool.rs", include_str!("pool.rs")),
     ];
 
     /// Calls whose first argument is the name of an op being recorded.
