@@ -14,48 +14,50 @@
 
 use rayon::prelude::*;
 
+use super::conv_implicit as implicit;
 use super::im2col::ConvGeom;
 use crate::autograd::gemm::{gemm_strided, Par, Strided};
 use crate::autograd::Float;
 
 /// Pixels per block: its im2col buffer (`K x TILE_PIXELS`) then fits in L2 for typical K.
 const TILE_PIXELS: usize = 1024;
+fn tile_pixels() -> usize { std::env::var("FF_TILE").ok().and_then(|s| s.parse().ok()).unwrap_or(TILE_PIXELS) }
 
 /// A raw pointer that may cross threads; each use says why its writes are disjoint.
 #[derive(Clone, Copy)]
-struct SendPtr<F>(*mut F);
+pub(super) struct SendPtr<F>(pub *mut F);
 unsafe impl<F> Send for SendPtr<F> {}
 unsafe impl<F> Sync for SendPtr<F> {}
 
 impl<F> SendPtr<F> {
     /// The pointer (a method, so closures capture the whole `Send` wrapper).
-    fn get(&self) -> *mut F {
+    pub fn get(&self) -> *mut F {
         self.0
     }
 }
 
 /// One block of work: output rows `r0..r1` of image `n`, channel group `g`.
 #[derive(Clone, Copy, Debug)]
-struct Tile {
-    n: usize,
-    g: usize,
-    r0: usize,
-    r1: usize,
+pub(super) struct Tile {
+    pub n: usize,
+    pub g: usize,
+    pub r0: usize,
+    pub r1: usize,
     /// Index of the block within its image and group.
-    index: usize,
+    pub index: usize,
 }
 
 /// Output rows per block: about [`TILE_PIXELS`] pixels, but small enough that every thread
 /// gets several blocks.
 fn rows_per_tile(geom: &ConvGeom) -> usize {
-    let by_size = (TILE_PIXELS / geom.wo.max(1)).max(1);
+    let by_size = (tile_pixels() / geom.wo.max(1)).max(1);
     let threads = rayon::current_num_threads();
     let images = geom.n * geom.groups;
     let by_balance = (geom.ho * images).div_ceil(4 * threads).max(1);
     by_size.min(by_balance).min(geom.ho.max(1))
 }
 
-fn tiles(geom: &ConvGeom) -> Vec<Tile> {
+pub(super) fn tiles(geom: &ConvGeom) -> Vec<Tile> {
     let rows = rows_per_tile(geom);
     let mut out = Vec::new();
     for n in 0..geom.n {
@@ -99,7 +101,37 @@ impl Tile {
 }
 
 /// `y = conv2d(x, w) + b` for NCHW `x` and `[cout, cin/g, kh, kw]` `w`; returns NCHW `y`.
+/// Stride-1 convs take the implicit-GEMM path (no im2col), others im2col.
 pub(crate) fn forward<F: Float>(geom: &ConvGeom, x: &[F], w: &[F], bias: Option<&[F]>) -> Vec<F> {
+    if implicit::applies(geom) {
+        implicit::forward(geom, x, w, bias)
+    } else {
+        forward_im2col(geom, x, w, bias)
+    }
+}
+
+/// `dL/dx` of `conv2d` given `dL/dy` (`gy`, NCHW). For stride 1 it is a stride-1 conv of `gy`
+/// with flipped weights; otherwise `col2im(W^T dY)`.
+pub(crate) fn grad_input<F: Float>(geom: &ConvGeom, gy: &[F], w: &[F]) -> Vec<F> {
+    if implicit::applies(geom) {
+        if let Some((adj, wf)) = implicit::flipped(geom, w) {
+            return forward(&adj, gy, &wf, None);
+        }
+    }
+    grad_input_col2im(geom, gy, w)
+}
+
+/// `dL/dw` of `conv2d` given the input `x` and `dL/dy`.
+pub(crate) fn grad_weight<F: Float>(geom: &ConvGeom, x: &[F], gy: &[F]) -> Vec<F> {
+    if implicit::applies(geom) {
+        implicit::grad_weight(geom, x, gy)
+    } else {
+        grad_weight_im2col(geom, x, gy)
+    }
+}
+
+/// [`forward`] through im2col, for any geometry.
+pub(crate) fn forward_im2col<F: Float>(geom: &ConvGeom, x: &[F], w: &[F], bias: Option<&[F]>) -> Vec<F> {
     let (cout_g, k, plane) = (geom.cout_g(), geom.k(), geom.ho * geom.wo);
     let mut y = vec![F::zero(); geom.n * geom.cout * plane];
     let yp = SendPtr(y.as_mut_ptr());
@@ -128,8 +160,8 @@ pub(crate) fn forward<F: Float>(geom: &ConvGeom, x: &[F], w: &[F], bias: Option<
     y
 }
 
-/// `dL/dx` of `conv2d` given `dL/dy` (`gy`, NCHW): `col2im(W^T dY)` per block.
-pub(crate) fn grad_input<F: Float>(geom: &ConvGeom, gy: &[F], w: &[F]) -> Vec<F> {
+/// [`grad_input`] as `col2im(W^T dY)` per block, for any geometry.
+pub(crate) fn grad_input_col2im<F: Float>(geom: &ConvGeom, gy: &[F], w: &[F]) -> Vec<F> {
     let (cout_g, k, plane) = (geom.cout_g(), geom.k(), geom.ho * geom.wo);
     let (h, wd) = (geom.h, geom.w);
     let mut dx = vec![F::zero(); geom.n * geom.cin * h * wd];
@@ -163,8 +195,8 @@ pub(crate) fn grad_input<F: Float>(geom: &ConvGeom, gy: &[F], w: &[F]) -> Vec<F>
     dx
 }
 
-/// `dL/dw` of `conv2d` given the input `x` and `dL/dy`: `sum over blocks of dY X^T`.
-pub(crate) fn grad_weight<F: Float>(geom: &ConvGeom, x: &[F], gy: &[F]) -> Vec<F> {
+/// [`grad_weight`] as the sum over blocks of `dY X^T`, for any geometry.
+pub(crate) fn grad_weight_im2col<F: Float>(geom: &ConvGeom, x: &[F], gy: &[F]) -> Vec<F> {
     let (cout_g, k, plane) = (geom.cout_g(), geom.k(), geom.ho * geom.wo);
     let len = geom.cout * k;
     tiles(geom)

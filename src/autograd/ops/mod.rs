@@ -4,6 +4,7 @@
 
 mod conv;
 mod conv_gemm;
+mod conv_implicit;
 mod conv_transpose;
 mod elementwise;
 mod im2col;

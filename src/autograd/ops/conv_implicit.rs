@@ -1,0 +1,249 @@
+//! Stride-1 convolutions as GEMMs without im2col ("implicit GEMM").
+//!
+//! The input of one image and group is copied once into a zero-padded channels-last buffer
+//! `xp[(y, x), ci]` of `hp x wp` pixels (`hp = h + 2 ph`, `wp = w + 2 pw`). Output pixels are
+//! indexed on the padded width, `p' = oy * wp + ox`; then, for a fixed kernel row `ki`, the
+//! `[pixels, (kj, ci)]` matrix that im2col would build is `xp` itself read at rows
+//! `p' + ki dh wp` with row stride `cin_g` (when `dw = 1`, the `kw` taps of a row are adjacent
+//! pixels, so `(kj, ci)` is one contiguous index). The conv is `kh` such GEMMs accumulated
+//! (`kh kw` of them when `dw > 1`), and the output pixels with `ox >= wo` (which read past
+//! the row) are dropped when the block is copied out. This moves `1 / (kh kw)` of the data
+//! im2col moves. The input gradient of a stride-1 conv is the stride-1 conv of the output
+//! gradient with flipped, transposed weights ([`flipped`]), so it runs here too.
+
+use rayon::prelude::*;
+
+use super::conv_gemm::{tiles, SendPtr, Tile};
+use super::im2col::ConvGeom;
+use crate::autograd::gemm::{gemm_strided, Par, Strided};
+use crate::autograd::Float;
+
+/// Whether the implicit formulation applies: stride 1, not the cheaper 1x1 case, and the
+/// full output size (a transposed conv's adjoint may keep fewer rows; see `conv_transpose`).
+pub(crate) fn applies(geom: &ConvGeom) -> bool {
+    let (k, p, d) = ((geom.kh, geom.kw), geom.padding, geom.dilation);
+    geom.stride == (1, 1)
+        && !geom.pointwise()
+        && ConvGeom::out_len(geom.h, k.0, 1, p.0, d.0) == Some(geom.ho)
+        && ConvGeom::out_len(geom.w, k.1, 1, p.1, d.1) == Some(geom.wo)
+}
+
+/// Padded width and height.
+fn padded(geom: &ConvGeom) -> (usize, usize) {
+    (geom.h + 2 * geom.padding.0, geom.w + 2 * geom.padding.1)
+}
+
+/// Zero-padded channels-last copies of every image and group: `[n, groups, hp, wp, cin_g]`.
+fn padded_nhwc<F: Float>(geom: &ConvGeom, x: &[F]) -> Vec<F> {
+    let (hp, wp) = padded(geom);
+    let (c, h, w) = (geom.cin_g(), geom.h, geom.w);
+    let (ph, pw) = geom.padding;
+    let mut xp = vec![F::zero(); geom.n * geom.groups * hp * wp * c];
+    xp.par_chunks_mut(wp * c).enumerate().for_each(|(row, dst)| {
+        let (image, y) = (row / hp, row % hp);
+        if y < ph || y >= ph + h {
+            return;
+        }
+        let planes = &x[image * c * h * w..][..c * h * w];
+        for ci in 0..c {
+            let src = &planes[(ci * h + y - ph) * w..][..w];
+            for (ix, &v) in src.iter().enumerate() {
+                dst[(ix + pw) * c + ci] = v;
+            }
+        }
+    });
+    xp
+}
+
+/// Weights reordered to `[groups, kh, kw, cin_g, cout_g]`, so that for a kernel row the
+/// `(kj, ci)` rows of the GEMM's right operand are contiguous.
+fn reorder<F: Float>(geom: &ConvGeom, w: &[F]) -> Vec<F> {
+    let (kh, kw, ci_n, co_n) = (geom.kh, geom.kw, geom.cin_g(), geom.cout_g());
+    let mut r = vec![F::zero(); w.len()];
+    for (i, &v) in w.iter().enumerate() {
+        let (kj, ki, ci, co) = (i % kw, i / kw % kh, i / (kw * kh) % ci_n, i / (kw * kh * ci_n));
+        let (g, co) = (co / co_n, co % co_n);
+        r[(((g * kh + ki) * kw + kj) * ci_n + ci) * co_n + co] = v;
+    }
+    r
+}
+
+/// The GEMMs of one block: `(lhs offset in xp, rhs offset in reordered weights, K)`, one
+/// per kernel row, or per kernel tap when `dw > 1`.
+fn taps(geom: &ConvGeom, t: &Tile) -> Vec<(usize, usize, usize)> {
+    let (hp, wp) = padded(geom);
+    let (c, co_n, kw) = (geom.cin_g(), geom.cout_g(), geom.kw);
+    let image = (t.n * geom.groups + t.g) * hp * wp * c;
+    let wbase = t.g * geom.kh * kw * c * co_n;
+    let mut out = Vec::new();
+    for ki in 0..geom.kh {
+        let row = image + (t.r0 + ki * geom.dilation.0) * wp * c;
+        let wrow = wbase + ki * kw * c * co_n;
+        if geom.dilation.1 == 1 {
+            out.push((row, wrow, kw * c));
+        } else {
+            for kj in 0..kw {
+                out.push((row + kj * geom.dilation.1 * c, wrow + kj * c * co_n, c));
+            }
+        }
+    }
+    out
+}
+
+/// GEMM rows of a block: every padded-width pixel but the last row's overhang.
+fn block_rows(geom: &ConvGeom, t: &Tile) -> usize {
+    (t.r1 - t.r0 - 1) * padded(geom).1 + geom.wo
+}
+
+/// `conv2d` forward for a stride-1 geometry (see the module doc).
+pub(crate) fn forward<F: Float>(geom: &ConvGeom, x: &[F], w: &[F], bias: Option<&[F]>) -> Vec<F> {
+    let (co_n, plane, wp, c) = (geom.cout_g(), geom.ho * geom.wo, padded(geom).1, geom.cin_g());
+    let (xp, wr) = (padded_nhwc(geom, x), reorder(geom, w));
+    let mut y = vec![F::zero(); geom.n * geom.cout * plane];
+    let yp = SendPtr(y.as_mut_ptr());
+    tiles(geom).par_iter().for_each_init(Vec::new, |tmp: &mut Vec<F>, t| {
+        let m = block_rows(geom, t);
+        tmp.resize(co_n * m, F::zero());
+        for (i, (xo, wo, k)) in taps(geom, t).into_iter().enumerate() {
+            let lhs = Strided { ptr: xp[xo..].as_ptr(), rs: c as isize, cs: 1 };
+            let rhs = Strided { ptr: wr[wo..].as_ptr(), rs: co_n as isize, cs: 1 };
+            let beta = if i == 0 { F::zero() } else { F::one() };
+            // SAFETY: tmp is m x co_n column-major; lhs reads at most up to the last padded
+            // pixel of this image (see `block_rows`), rhs stays inside this group's weights.
+            unsafe { gemm_strided(m, co_n, k, tmp.as_mut_ptr(), 1, m as isize, beta, lhs, rhs, Par::Seq) };
+        }
+        for co in 0..co_n {
+            let b = bias.map_or(F::zero(), |b| b[t.g * co_n + co]);
+            let base = ((t.n * geom.cout + t.g * co_n + co) * geom.ho + t.r0) * geom.wo;
+            // SAFETY: this block alone writes output rows r0..r1 of its channels.
+            let dst = unsafe { std::slice::from_raw_parts_mut(yp.get().add(base), (t.r1 - t.r0) * geom.wo) };
+            for (oy, d) in dst.chunks_exact_mut(geom.wo).enumerate() {
+                let src = &tmp[co * m + oy * wp..][..geom.wo];
+                d.iter_mut().zip(src).for_each(|(d, &s)| *d = s + b);
+            }
+        }
+    });
+    y
+}
+
+/// The conv whose forward is the input gradient of `geom` (stride 1): it maps the output
+/// `[n, cout, ho, wo]` back to `[n, cin, h, w]` with padding `d (k - 1) - p` and weights
+/// `w'[ci, co, ki, kj] = w[co, ci, kh - 1 - ki, kw - 1 - kj]` per group. `None` when that
+/// padding would be negative (padding larger than the dilated kernel).
+pub(crate) fn flipped<F: Float>(geom: &ConvGeom, w: &[F]) -> Option<(ConvGeom, Vec<F>)> {
+    let (dh, dw) = geom.dilation;
+    let ph = (dh * (geom.kh - 1)).checked_sub(geom.padding.0)?;
+    let pw = (dw * (geom.kw - 1)).checked_sub(geom.padding.1)?;
+    let adj = ConvGeom {
+        n: geom.n,
+        cin: geom.cout,
+        h: geom.ho,
+        w: geom.wo,
+        cout: geom.cin,
+        padding: (ph, pw),
+        ho: geom.h,
+        wo: geom.w,
+        ..*geom
+    };
+    let (kh, kw, ci_n, co_n) = (geom.kh, geom.kw, geom.cin_g(), geom.cout_g());
+    let mut wf = vec![F::zero(); w.len()];
+    for (i, &v) in w.iter().enumerate() {
+        let (kj, ki, ci, co) = (i % kw, i / kw % kh, i / (kw * kh) % ci_n, i / (kw * kh * ci_n));
+        let (g, co) = (co / co_n, co % co_n);
+        wf[(((g * ci_n + ci) * co_n + co) * kh + kh - 1 - ki) * kw + kw - 1 - kj] = v;
+    }
+    Some((adj, wf))
+}
+
+/// `dL/dw` for a stride-1 geometry: per block and kernel row, `dW_ki += xp^T dY'`, where `dY'`
+/// is the block's output gradient on the padded width (zeros where `ox >= wo`).
+pub(crate) fn grad_weight<F: Float>(geom: &ConvGeom, x: &[F], gy: &[F]) -> Vec<F> {
+    let (co_n, wp, c) = (geom.cout_g(), padded(geom).1, geom.cin_g());
+    let xp = padded_nhwc(geom, x);
+    let len = geom.cout * geom.k();
+    let wr = tiles(geom)
+        .par_iter()
+        .fold(
+            || (vec![F::zero(); len], Vec::new()),
+            |(mut acc, mut tmp): (Vec<F>, Vec<F>), t| {
+                let m = block_rows(geom, t);
+                tmp.clear();
+                tmp.resize(co_n * m, F::zero());
+                for co in 0..co_n {
+                    let base = ((t.n * geom.cout + t.g * co_n + co) * geom.ho + t.r0) * geom.wo;
+                    let src = &gy[base..][..(t.r1 - t.r0) * geom.wo];
+                    for (oy, s) in src.chunks_exact(geom.wo).enumerate() {
+                        tmp[co * m + oy * wp..][..geom.wo].copy_from_slice(s);
+                    }
+                }
+                for (xo, wo, k) in taps(geom, t) {
+                    let lhs = Strided { ptr: xp[xo..].as_ptr(), rs: 1, cs: c as isize };
+                    let rhs = Strided { ptr: tmp.as_ptr(), rs: 1, cs: m as isize };
+                    // SAFETY: dst is this fold's own k x co_n block of reordered weights.
+                    let dst = acc[wo..].as_mut_ptr();
+                    unsafe { gemm_strided(k, co_n, m, dst, co_n as isize, 1, F::one(), lhs, rhs, Par::Seq) };
+                }
+                (acc, tmp)
+            },
+        )
+        .map(|(acc, _)| acc)
+        .reduce(
+            || vec![F::zero(); len],
+            |mut a, b| {
+                a.iter_mut().zip(&b).for_each(|(x, y)| *x += *y);
+                a
+            },
+        );
+    // Back from [groups, kh, kw, cin_g, cout_g] to PyTorch's [cout, cin_g, kh, kw].
+    let (kh, kw) = (geom.kh, geom.kw);
+    let mut dw = vec![F::zero(); len];
+    for (i, d) in dw.iter_mut().enumerate() {
+        let (kj, ki, ci, co) = (i % kw, i / kw % kh, i / (kw * kh) % c, i / (kw * kh * c));
+        let (g, co) = (co / co_n, co % co_n);
+        *d = wr[(((g * kh + ki) * kw + kj) * c + ci) * co_n + co];
+    }
+    dw
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::autograd::gradcheck::random_input;
+    use crate::autograd::ops::conv_gemm;
+
+    fn geom(x: [usize; 4], w: [usize; 4], p: (usize, usize), d: (usize, usize), groups: usize) -> ConvGeom {
+        let ho = ConvGeom::out_len(x[2], w[2], 1, p.0, d.0).unwrap();
+        let wo = ConvGeom::out_len(x[3], w[3], 1, p.1, d.1).unwrap();
+        ConvGeom { n: x[0], cin: x[1], h: x[2], w: x[3], cout: w[0], kh: w[2], kw: w[3], stride: (1, 1), padding: p, dilation: d, groups, ho, wo }
+    }
+
+    fn close(a: &[f64], b: &[f64]) {
+        assert_eq!(a.len(), b.len());
+        for (i, (p, q)) in a.iter().zip(b).enumerate() {
+            assert!((p - q).abs() < 1e-12, "element {i}: {p} vs {q}");
+        }
+    }
+
+    /// The implicit GEMMs agree with the im2col GEMMs on forward, input and weight gradients.
+    #[test]
+    fn implicit_matches_im2col() {
+        let cases = [
+            ([2, 3, 9, 11], [4, 3, 3, 3], (1, 1), (1, 1), 1),
+            ([1, 4, 8, 30], [6, 2, 1, 5], (0, 2), (1, 1), 2),
+            ([2, 3, 33, 7], [2, 3, 5, 1], (2, 0), (1, 1), 1),
+            ([1, 2, 12, 13], [3, 2, 3, 3], (2, 4), (2, 3), 1),
+            ([1, 3, 6, 5], [3, 1, 2, 3], (0, 0), (2, 1), 3),
+        ];
+        for (s, (xs, ws, p, d, g)) in cases.into_iter().enumerate() {
+            let geom = geom(xs, ws, p, d, g);
+            let x = random_input(&xs, 3 * s as u64).into_raw_vec_and_offset().0;
+            let w = random_input(&ws, 3 * s as u64 + 1).into_raw_vec_and_offset().0;
+            let b = random_input(&[ws[0]], 3 * s as u64 + 2).into_raw_vec_and_offset().0;
+            let y = forward(&geom, &x, &w, Some(&b));
+            close(&y, &conv_gemm::forward_im2col(&geom, &x, &w, Some(&b)));
+            let (adj, wf) = flipped(&geom, &w).unwrap();
+            close(&forward(&adj, &y, &wf, None), &conv_gemm::grad_input_col2im(&geom, &y, &w));
+            close(&grad_weight(&geom, &x, &y), &conv_gemm::grad_weight_im2col(&geom, &x, &y));
+        }
+    }
+}
