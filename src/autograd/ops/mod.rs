@@ -8,6 +8,16 @@ mod norm;
 mod reduce;
 mod sample;
 mod shape;
+mod conv;
+mod conv_gemm;
+mod conv_implicit;
+mod conv_transpose;
+mod im2col;
+mod linalg;
+mod pool;
+
+pub use conv::Conv2dOpts;
+pub use conv_transpose::ConvTranspose2dOpts;
 
 #[cfg(test)]
 mod registry {
@@ -21,6 +31,10 @@ mod registry {
         ("norm.rs", include_str!("norm.rs")),
         ("sample.rs", include_str!("sample.rs")),
         ("dropout.rs", include_str!("dropout.rs")),
+        ("conv.rs", include_str!("conv.rs")),
+        ("conv_transpose.rs", include_str!("conv_transpose.rs")),
+        ("linalg.rs", include_str!("linalg.rs")),
+        ("pool.rs", include_str!("pool.rs")),
     ];
 
     /// Calls whose first argument is the name of an op being recorded.
