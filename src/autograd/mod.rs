@@ -17,3 +17,7 @@ pub mod tensor;
 
 pub use float::Float;
 pub use tape::{BackwardFn, Gradients, Tape, Var};
+pub mod init;
+pub mod optim;
+pub mod params;
+pub mod pth;

@@ -1,0 +1,470 @@
+//! A restricted unpickler: enough of Python's pickle machine (protocols 2 to 4) to rebuild a
+//! PyTorch state_dict, and nothing that runs code.
+//!
+//! A pickle is a program for a stack machine; `GLOBAL` imports any Python object and `REDUCE`
+//! calls it, which is how a malicious checkpoint runs `os.system`. Here `GLOBAL` resolves only
+//! the names in [`Global`] (`collections.OrderedDict`, `torch._utils._rebuild_tensor_v2`,
+//! `torch._utils._rebuild_parameter`, the typed storages, `torch.device`); any other global is
+//! an error naming it. `REDUCE` "calls" these by building plain values, never by executing.
+//! Storages arrive through `BINPERSID` as `('storage', <type>, key, location, numel)`, the
+//! `persistent_id` of `torch.save`; their bytes live in the archive's `data/<key>` entries.
+
+use std::cell::RefCell;
+use std::collections::HashMap;
+use std::rc::Rc;
+
+/// Element type of a storage, from its `torch.<Type>Storage` global.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StorageDtype {
+    F32,
+    F64,
+    F16,
+    BF16,
+    I64,
+    I32,
+    U8,
+    Bool,
+}
+
+impl StorageDtype {
+    /// Bytes per element.
+    pub fn size(self) -> usize {
+        match self {
+            StorageDtype::F64 | StorageDtype::I64 => 8,
+            StorageDtype::F32 | StorageDtype::I32 => 4,
+            StorageDtype::F16 | StorageDtype::BF16 => 2,
+            StorageDtype::U8 | StorageDtype::Bool => 1,
+        }
+    }
+}
+
+/// The only Python objects a checkpoint may import.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Global {
+    OrderedDict,
+    RebuildTensorV2,
+    RebuildParameter,
+    Storage(StorageDtype),
+    Device,
+}
+
+impl Global {
+    fn resolve(module: &str, name: &str) -> Option<Global> {
+        use StorageDtype::*;
+        Some(match (module, name) {
+            ("collections", "OrderedDict") => Global::OrderedDict,
+            ("torch._utils", "_rebuild_tensor_v2") => Global::RebuildTensorV2,
+            ("torch._utils", "_rebuild_parameter") => Global::RebuildParameter,
+            ("torch", "device") => Global::Device,
+            ("torch", "FloatStorage") => Global::Storage(F32),
+            ("torch", "DoubleStorage") => Global::Storage(F64),
+            ("torch", "HalfStorage") => Global::Storage(F16),
+            ("torch", "BFloat16Storage") => Global::Storage(BF16),
+            ("torch", "LongStorage") => Global::Storage(I64),
+            ("torch", "IntStorage") => Global::Storage(I32),
+            ("torch", "ByteStorage") => Global::Storage(U8),
+            ("torch", "BoolStorage") => Global::Storage(Bool),
+            _ => return None,
+        })
+    }
+}
+
+/// A storage reference: which archive entry holds its bytes and how many elements it has.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StorageRef {
+    pub dtype: StorageDtype,
+    pub key: String,
+    pub numel: usize,
+}
+
+/// A tensor as `_rebuild_tensor_v2` describes it: a strided view of a storage.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TensorRef {
+    pub storage: StorageRef,
+    pub offset: usize,
+    pub shape: Vec<usize>,
+    pub stride: Vec<usize>,
+}
+
+/// A value on the pickle machine's stack.
+#[derive(Debug, Clone)]
+pub enum Value {
+    None,
+    Bool(bool),
+    Int(i64),
+    Float(f64),
+    Str(String),
+    Bytes(Vec<u8>),
+    Tuple(Rc<Vec<Value>>),
+    List(Rc<RefCell<Vec<Value>>>),
+    Dict(Rc<RefCell<Vec<(Value, Value)>>>),
+    Global(Global),
+    Storage(StorageRef),
+    Tensor(Rc<TensorRef>),
+    /// The stack marker of `MARK`.
+    Mark,
+}
+
+/// Why a pickle was refused.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum PickleError {
+    /// A global outside the allowed list, as `module.name`.
+    Forbidden(String),
+    /// Anything else, with the byte offset of the opcode.
+    Malformed { at: usize, message: String },
+}
+
+struct Machine<'a> {
+    data: &'a [u8],
+    pos: usize,
+    /// Byte offset of the opcode being run (for messages).
+    op_at: usize,
+    stack: Vec<Value>,
+    memo: HashMap<u32, Value>,
+}
+
+/// Runs a pickle and returns the object it builds.
+pub fn unpickle(data: &[u8]) -> Result<Value, PickleError> {
+    let mut m = Machine {
+        data,
+        pos: 0,
+        op_at: 0,
+        stack: Vec::new(),
+        memo: HashMap::new(),
+    };
+    loop {
+        m.op_at = m.pos;
+        let op = m.take(1)?[0];
+        if op == b'.' {
+            return m.pop();
+        }
+        m.step(op)?;
+    }
+}
+
+impl Machine<'_> {
+    fn err<T>(&self, message: impl Into<String>) -> Result<T, PickleError> {
+        Err(PickleError::Malformed {
+            at: self.op_at,
+            message: message.into(),
+        })
+    }
+
+    fn take(&mut self, n: usize) -> Result<&[u8], PickleError> {
+        match self.pos.checked_add(n).filter(|&e| e <= self.data.len()) {
+            Some(end) => {
+                let s = &self.data[self.pos..end];
+                self.pos = end;
+                Ok(s)
+            }
+            None => self.err(format!("truncated: needs {n} more bytes")),
+        }
+    }
+
+    fn le<const N: usize>(&mut self) -> Result<[u8; N], PickleError> {
+        Ok(self.take(N)?.try_into().expect("N bytes"))
+    }
+
+    fn line(&mut self) -> Result<String, PickleError> {
+        let rest = &self.data[self.pos..];
+        let Some(n) = rest.iter().position(|&b| b == b'\n') else {
+            return self.err("truncated: unterminated line");
+        };
+        let s = String::from_utf8_lossy(&rest[..n]).into_owned();
+        self.pos += n + 1;
+        Ok(s)
+    }
+
+    fn text(&mut self, n: usize) -> Result<Value, PickleError> {
+        let bytes = self.take(n)?.to_vec();
+        match String::from_utf8(bytes) {
+            Ok(s) => Ok(Value::Str(s)),
+            Err(_) => self.err("string is not UTF-8"),
+        }
+    }
+
+    fn pop(&mut self) -> Result<Value, PickleError> {
+        match self.stack.pop() {
+            Some(Value::Mark) | None => self.err("stack underflow"),
+            Some(v) => Ok(v),
+        }
+    }
+
+    fn pop_mark(&mut self) -> Result<Vec<Value>, PickleError> {
+        let Some(i) = self.stack.iter().rposition(|v| matches!(v, Value::Mark)) else {
+            return self.err("no MARK on the stack");
+        };
+        let items = self.stack.split_off(i + 1);
+        self.stack.pop();
+        Ok(items)
+    }
+
+    fn top(&mut self) -> Result<&mut Value, PickleError> {
+        if self.stack.is_empty() {
+            return self.err("stack underflow");
+        }
+        Ok(self.stack.last_mut().expect("non-empty"))
+    }
+
+    fn push_global(&mut self, module: &str, name: &str) -> Result<(), PickleError> {
+        match Global::resolve(module, name) {
+            Some(g) => {
+                self.stack.push(Value::Global(g));
+                Ok(())
+            }
+            None => Err(PickleError::Forbidden(format!("{module}.{name}"))),
+        }
+    }
+
+    fn memo_put(&mut self, key: u32) -> Result<(), PickleError> {
+        let v = self.top()?.clone();
+        self.memo.insert(key, v);
+        Ok(())
+    }
+
+    fn memo_get(&mut self, key: u32) -> Result<(), PickleError> {
+        match self.memo.get(&key) {
+            Some(v) => {
+                let v = v.clone();
+                self.stack.push(v);
+                Ok(())
+            }
+            None => self.err(format!("memo key {key} is not set")),
+        }
+    }
+
+    fn step(&mut self, op: u8) -> Result<(), PickleError> {
+        let v = match op {
+            0x80 => {
+                let proto = self.take(1)?[0];
+                if proto > 4 {
+                    return self.err(format!("pickle protocol {proto} is not supported"));
+                }
+                return Ok(());
+            }
+            0x95 => {
+                self.take(8)?; // FRAME: a length prefix, ignored.
+                return Ok(());
+            }
+            b'(' => Value::Mark,
+            b')' => Value::Tuple(Rc::new(Vec::new())),
+            b']' => Value::List(Rc::default()),
+            b'}' => Value::Dict(Rc::default()),
+            b'N' => Value::None,
+            0x88 => Value::Bool(true),
+            0x89 => Value::Bool(false),
+            b'K' => Value::Int(self.take(1)?[0] as i64),
+            b'M' => Value::Int(u16::from_le_bytes(self.le()?) as i64),
+            b'J' => Value::Int(i32::from_le_bytes(self.le()?) as i64),
+            0x8a => {
+                let n = self.take(1)?[0] as usize;
+                let bytes = self.take(n)?;
+                if n > 8 {
+                    return self.err("LONG1 integer wider than 64 bits");
+                }
+                let fill = if bytes.last().is_some_and(|b| b & 0x80 != 0) {
+                    0xff
+                } else {
+                    0
+                };
+                let mut b8 = [fill; 8];
+                b8[..n].copy_from_slice(bytes);
+                Value::Int(i64::from_le_bytes(b8))
+            }
+            b'G' => Value::Float(f64::from_be_bytes(self.le()?)),
+            b'X' => {
+                let n = u32::from_le_bytes(self.le()?) as usize;
+                self.text(n)?
+            }
+            0x8c => {
+                let n = self.take(1)?[0] as usize;
+                self.text(n)?
+            }
+            b'T' => {
+                let n = u32::from_le_bytes(self.le()?) as usize;
+                self.text(n)?
+            }
+            b'U' => {
+                let n = self.take(1)?[0] as usize;
+                self.text(n)?
+            }
+            b'B' => {
+                let n = u32::from_le_bytes(self.le()?) as usize;
+                Value::Bytes(self.take(n)?.to_vec())
+            }
+            b'C' => {
+                let n = self.take(1)?[0] as usize;
+                Value::Bytes(self.take(n)?.to_vec())
+            }
+            b't' => Value::Tuple(Rc::new(self.pop_mark()?)),
+            0x85..=0x87 => {
+                let n = (op - 0x84) as usize;
+                if self.stack.len() < n
+                    || self.stack[self.stack.len() - n..]
+                        .iter()
+                        .any(|v| matches!(v, Value::Mark))
+                {
+                    return self.err("stack underflow");
+                }
+                let items = self.stack.split_off(self.stack.len() - n);
+                Value::Tuple(Rc::new(items))
+            }
+            b'l' => Value::List(Rc::new(RefCell::new(self.pop_mark()?))),
+            b'd' => {
+                let items = self.pop_mark()?;
+                Value::Dict(Rc::new(RefCell::new(pairs(items))))
+            }
+            b'a' | b'e' => {
+                let items = if op == b'a' {
+                    vec![self.pop()?]
+                } else {
+                    self.pop_mark()?
+                };
+                match self.top()? {
+                    Value::List(l) => l.borrow_mut().extend(items),
+                    _ => return self.err("APPEND to a non-list"),
+                }
+                return Ok(());
+            }
+            b's' | b'u' => {
+                let items = if op == b's' {
+                    let v = self.pop()?;
+                    let k = self.pop()?;
+                    vec![k, v]
+                } else {
+                    self.pop_mark()?
+                };
+                if items.len() % 2 != 0 {
+                    return self.err("SETITEMS with an odd number of items");
+                }
+                match self.top()? {
+                    Value::Dict(d) => d.borrow_mut().extend(pairs(items)),
+                    _ => return self.err("SETITEM on a non-dict"),
+                }
+                return Ok(());
+            }
+            b'c' => {
+                let module = self.line()?;
+                let name = self.line()?;
+                return self.push_global(&module, &name);
+            }
+            0x93 => {
+                let (name, module) = (self.pop()?, self.pop()?);
+                let (Value::Str(module), Value::Str(name)) = (module, name) else {
+                    return self.err("STACK_GLOBAL needs two strings");
+                };
+                return self.push_global(&module, &name);
+            }
+            b'q' | b'r' | 0x94 => {
+                let key = match op {
+                    b'q' => self.take(1)?[0] as u32,
+                    b'r' => u32::from_le_bytes(self.le()?),
+                    _ => self.memo.len() as u32,
+                };
+                return self.memo_put(key);
+            }
+            b'h' | b'j' => {
+                let key = match op {
+                    b'h' => self.take(1)?[0] as u32,
+                    _ => u32::from_le_bytes(self.le()?),
+                };
+                return self.memo_get(key);
+            }
+            b'0' => {
+                self.pop()?;
+                return Ok(());
+            }
+            b'1' => {
+                self.pop_mark()?;
+                return Ok(());
+            }
+            b'2' => self.top()?.clone(),
+            b'Q' => {
+                let pid = self.pop()?;
+                self.persistent_load(pid)?
+            }
+            b'R' => {
+                let args = self.pop()?;
+                let f = self.pop()?;
+                self.reduce(f, args)?
+            }
+            b'b' => {
+                // BUILD sets an object's state; only an OrderedDict's `_metadata` comes here.
+                self.pop()?;
+                return match self.top()? {
+                    Value::Dict(_) => Ok(()),
+                    _ => self.err("BUILD on an object other than a dict"),
+                };
+            }
+            _ => return self.err(format!("opcode 0x{op:02x} is not allowed")),
+        };
+        self.stack.push(v);
+        Ok(())
+    }
+
+    fn persistent_load(&self, pid: Value) -> Result<Value, PickleError> {
+        let Value::Tuple(t) = pid else {
+            return self.err("persistent id is not a tuple");
+        };
+        match t.as_slice() {
+            [Value::Str(kind), Value::Global(Global::Storage(dtype)), Value::Str(key), _, Value::Int(numel)]
+                if kind == "storage" && *numel >= 0 =>
+            {
+                Ok(Value::Storage(StorageRef {
+                    dtype: *dtype,
+                    key: key.clone(),
+                    numel: *numel as usize,
+                }))
+            }
+            _ => self.err("persistent id is not ('storage', <Type>Storage, key, location, numel)"),
+        }
+    }
+
+    fn reduce(&self, f: Value, args: Value) -> Result<Value, PickleError> {
+        let Value::Tuple(args) = args else {
+            return self.err("REDUCE arguments are not a tuple");
+        };
+        let Value::Global(g) = f else {
+            return self.err("REDUCE of something that is not an allowed global");
+        };
+        match (g, args.as_slice()) {
+            (Global::OrderedDict, []) => Ok(Value::Dict(Rc::default())),
+            (Global::Device, [Value::Str(s), ..]) => Ok(Value::Str(s.clone())),
+            (Global::RebuildParameter, [t @ Value::Tensor(_), ..]) => Ok(t.clone()),
+            (Global::RebuildTensorV2, [Value::Storage(s), Value::Int(off), size, stride, ..]) => {
+                let (Some(shape), Some(stride)) = (ints(size), ints(stride)) else {
+                    return self.err("tensor size or stride is not a tuple of non-negative ints");
+                };
+                if shape.len() != stride.len() || *off < 0 {
+                    return self.err("tensor size, stride and offset disagree");
+                }
+                Ok(Value::Tensor(Rc::new(TensorRef {
+                    storage: s.clone(),
+                    offset: *off as usize,
+                    shape,
+                    stride,
+                })))
+            }
+            (g, _) => self.err(format!("unexpected arguments to {g:?}")),
+        }
+    }
+}
+
+fn pairs(items: Vec<Value>) -> Vec<(Value, Value)> {
+    let mut it = items.into_iter();
+    let mut out = Vec::new();
+    while let (Some(k), Some(v)) = (it.next(), it.next()) {
+        out.push((k, v));
+    }
+    out
+}
+
+fn ints(v: &Value) -> Option<Vec<usize>> {
+    let Value::Tuple(t) = v else { return None };
+    t.iter()
+        .map(|x| match x {
+            Value::Int(i) if *i >= 0 => Some(*i as usize),
+            _ => None,
+        })
+        .collect()
+}
