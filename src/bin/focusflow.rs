@@ -20,6 +20,8 @@ enum Command {
     Demo(cli::demo::DemoArgs),
     /// Speed benchmarks (JSON lines).
     Bench(cli::bench::BenchArgs),
+    /// Convert a PyTorch .pth checkpoint to safetensors.
+    Convert(cli::convert::ConvertArgs),
 }
 
 fn main() {
@@ -27,6 +29,7 @@ fn main() {
     let result = match &cli.command {
         Command::Demo(a) => cli::demo::run(a),
         Command::Bench(a) => cli::bench::run(a),
+        Command::Convert(a) => cli::convert::run(a),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");

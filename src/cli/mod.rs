@@ -2,4 +2,5 @@
 //! `run` function returning `anyhow::Result` (the binary prints the error chain and exits 1).
 
 pub mod bench;
+pub mod convert;
 pub mod demo;

@@ -267,3 +267,6 @@ fn strided_offsets(shape: &[usize], stride: &[usize], base: usize, out: &mut Vec
         }
     }
 }
+
+#[cfg(test)]
+mod tests;
