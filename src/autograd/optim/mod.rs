@@ -65,3 +65,6 @@ pub fn clip_grad_norm<F: Float>(grads: &mut Grads<F>, max_norm: f64) -> f64 {
     }
     total
 }
+
+#[cfg(test)]
+mod tests;
