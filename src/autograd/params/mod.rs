@@ -30,7 +30,7 @@ use std::path::PathBuf;
 pub struct LoadReport {
     /// Names in the store that the source does not have (left at their current value).
     pub missing: Vec<String>,
-    /// Names in the source that the store does not have (ignored).
+    /// Names in the source, as the source spells them, that the store does not have (ignored).
     pub unexpected: Vec<String>,
     /// Names present on both sides with different shapes (left at their current value).
     pub shape_mismatch: Vec<ShapeMismatch>,
@@ -122,3 +122,6 @@ pub enum ParamError {
     #[error(transparent)]
     Pth(#[from] crate::autograd::pth::PthError),
 }
+
+#[cfg(test)]
+mod tests;
