@@ -1,8 +1,8 @@
 //! A small tape-based reverse-mode automatic differentiation over `ndarray`.
 //!
-//! - [`Var`]: a value plus its place on a [`Tape`]; every op is a method on `Var` whose
+//! - [`Var`], a value plus its place on a [`Tape`]; every op is a method on `Var` whose
 //!   backward is written right beside its forward (see `ops/`).
-//! - [`gradcheck`]: the finite-difference checker that every op's test calls.
+//! - [`gradcheck`], the finite-difference checker that every op's test calls.
 //!
 //! Shapes are checked by every op; a mismatch panics with the op's name and both shapes.
 //! Shapes inside a network are fixed by the network's code, and user input (image sizes,

@@ -1,10 +1,10 @@
 //! Optimizers and learning-rate schedules with PyTorch's semantics, step for step.
 //!
-//! - [`AdamW`]: `torch.optim.AdamW` (decoupled weight decay, bias correction, eps after the
+//! - [`AdamW`], `torch.optim.AdamW` (decoupled weight decay, bias correction, eps after the
 //!   square root).
-//! - [`Sgd`]: `torch.optim.SGD` (momentum buffer, dampening, Nesterov, L2 weight decay).
-//! - [`OneCycleLr`]: `torch.optim.lr_scheduler.OneCycleLR`, as RAFT trains with it.
-//! - [`clip_grad_norm`]: `torch.nn.utils.clip_grad_norm_`.
+//! - [`Sgd`], `torch.optim.SGD` (momentum buffer, dampening, Nesterov, L2 weight decay).
+//! - [`OneCycleLr`], `torch.optim.lr_scheduler.OneCycleLR`, as RAFT trains with it.
+//! - [`clip_grad_norm()`], `torch.nn.utils.clip_grad_norm_`.
 //!
 //! Gradients arrive by parameter name (from [`Ctx::gradients`](crate::autograd::params::Ctx));
 //! frozen parameters and names without a gradient are skipped, as PyTorch skips

@@ -1,11 +1,11 @@
 //! Named parameters, buffers and their files: the Rust side of a PyTorch `state_dict`.
 //!
-//! - [`ParamStore`]: every tensor of a network under its dotted PyTorch name
+//! - [`ParamStore`], every tensor of a network under its dotted PyTorch name
 //!   (`fnet.layer1.0.conv1.weight`): trainable parameters (which can be frozen), float buffers
 //!   (BatchNorm `running_mean` / `running_var`) and integer buffers (`num_batches_tracked`).
-//! - [`VarBuilder`]: the prefix builder network code registers its tensors with, so names
+//! - [`VarBuilder`], the prefix builder network code registers its tensors with, so names
 //!   follow the module tree by construction (`vb.pp("fnet").pp("conv1").param("weight", ..)`).
-//! - [`Ctx`]: what a forward pass sees: one tape leaf per parameter, buffer reads and writes,
+//! - [`Ctx`], what a forward pass sees: one tape leaf per parameter, buffer reads and writes,
 //!   and the gradients of the parameters it used, by name.
 //! - safetensors load / save with a [`LoadReport`] (missing, unexpected, mismatched tensors).
 //!
@@ -107,7 +107,7 @@ pub enum ParamError {
     #[error("{source_name}: state_dict does not match the model (strict): {report}")]
     Mismatch {
         source_name: String,
-        report: LoadReport,
+        report: Box<LoadReport>,
     },
     #[error("{path}: {message}")]
     BadState { path: PathBuf, message: String },

@@ -354,7 +354,7 @@ impl<F: Float> ParamStore<F> {
         if strict && !report.is_clean() {
             return Err(ParamError::Mismatch {
                 source_name: source.to_string(),
-                report,
+                report: Box::new(report),
             });
         }
         for (name, t) in accepted {

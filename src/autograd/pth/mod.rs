@@ -209,7 +209,7 @@ fn gather(t: &TensorRef, bytes: &[u8]) -> Result<StoredTensor, String> {
             .try_fold(t.offset, |a, (&d, &st)| {
                 (d - 1).checked_mul(st).and_then(|x| x.checked_add(a))
             });
-        if !last.is_some_and(|l| l < s.numel) {
+        if last.is_none_or(|l| l >= s.numel) {
             return Err(format!(
                 "offset {} with shape {:?} and strides {:?} reads past its storage of {} elements",
                 t.offset, t.shape, t.stride, s.numel
