@@ -1,0 +1,304 @@
+//! 8-bit images: binary PPM/PGM (P6/P5, parsed here) and PNG/JPEG (through the `image` crate),
+//! always returned as `[H, W, 3]` u8 RGB. Grayscale is promoted (R = G = B); an alpha channel
+//! is dropped, as `cv2.imread(path, cv2.IMREAD_COLOR)` does. 16-bit images are rejected: they
+//! are not frames (KITTI's 16-bit PNGs are flow, read by [`super::read_kitti_flow`]).
+//!
+//! The format is chosen from the file's first bytes, not its extension.
+
+use super::{check_payload, format_err, read_bytes, write_bytes, FormatError, Result};
+use ::image::codecs::jpeg::JpegDecoder;
+use ::image::codecs::png::{PngDecoder, PngEncoder};
+use ::image::{ColorType, ExtendedColorType, ImageDecoder, ImageEncoder, Limits};
+use ndarray::{Array3, ArrayView2, ArrayView3, Axis};
+use std::io::Cursor;
+use std::path::Path;
+
+/// The 8-byte PNG signature.
+const PNG_SIGNATURE: [u8; 8] = [137, 80, 78, 71, 13, 10, 26, 10];
+/// The last 12 bytes of every PNG: an empty IEND chunk with its CRC.
+const PNG_IEND: [u8; 12] = [0, 0, 0, 0, b'I', b'E', b'N', b'D', 0xAE, 0x42, 0x60, 0x82];
+
+/// Upper bound on decoded bytes per file byte for PNG and JPEG. Deflate expands at most
+/// ~1032:1 and a JPEG block costs at least 2 bits for 64 pixels (<= 512:1 with 4:2:0), so a
+/// header announcing more than this is lying about the payload: it is rejected before the
+/// decoder allocates the image.
+const MAX_EXPANSION: u64 = 2048;
+/// Absolute cap on a decoded image, 1 GiB.
+const MAX_DECODED: u64 = 1 << 30;
+
+/// Samples of a decoded PNG or JPEG, as stored (no colour conversion yet).
+pub(crate) enum Samples {
+    /// 8 bits per channel.
+    U8(Vec<u8>),
+    /// 16 bits per channel.
+    U16(Vec<u16>),
+}
+
+/// A decoded PNG or JPEG: size, channel count (1 = gray, 2 = gray+alpha, 3 = RGB, 4 = RGBA)
+/// and samples, row-major interleaved.
+pub(crate) struct Decoded {
+    pub width: usize,
+    pub height: usize,
+    pub channels: usize,
+    pub samples: Samples,
+}
+
+/// Decodes a PNG or JPEG with the decoded size checked against the file size first, and
+/// trailing bytes after IEND / EOI rejected.
+pub(crate) fn decode_compressed(bytes: &[u8]) -> std::result::Result<Decoded, FormatError> {
+    let mut limits = Limits::default();
+    let budget = (bytes.len() as u64)
+        .saturating_mul(MAX_EXPANSION)
+        .saturating_add(1 << 16)
+        .min(MAX_DECODED);
+    limits.max_alloc = Some(budget);
+    if bytes.starts_with(&PNG_SIGNATURE) {
+        if !bytes.ends_with(&PNG_IEND) {
+            return Err("PNG does not end with an IEND chunk (truncated or trailing bytes)".into());
+        }
+        let decoder = PngDecoder::with_limits(Cursor::new(bytes), limits)
+            .map_err(|e| format!("invalid PNG: {e}"))?;
+        read_decoder(decoder, budget, "PNG")
+    } else if bytes.starts_with(&[0xFF, 0xD8, 0xFF]) {
+        if !bytes.ends_with(&[0xFF, 0xD9]) {
+            return Err(
+                "JPEG does not end with an EOI marker (truncated or trailing bytes)".into(),
+            );
+        }
+        let mut decoder =
+            JpegDecoder::new(Cursor::new(bytes)).map_err(|e| format!("invalid JPEG: {e}"))?;
+        decoder
+            .set_limits(limits)
+            .map_err(|e| format!("invalid JPEG: {e}"))?;
+        read_decoder(decoder, budget, "JPEG")
+    } else {
+        Err("not a PNG or JPEG file (unknown signature)".into())
+    }
+}
+
+/// Checks the announced size against `budget`, then decodes.
+fn read_decoder(
+    decoder: impl ImageDecoder,
+    budget: u64,
+    kind: &str,
+) -> std::result::Result<Decoded, FormatError> {
+    let (w, h) = decoder.dimensions();
+    let color = decoder.color_type();
+    let total = decoder.total_bytes();
+    if w == 0 || h == 0 {
+        return Err(format!("empty {kind} image: {w}x{h}"));
+    }
+    if total > budget {
+        return Err(format!(
+            "{kind} header says {w}x{h} ({total} bytes decoded), implausible for the file size"
+        ));
+    }
+    let (channels, wide) = match color {
+        ColorType::L8 => (1, false),
+        ColorType::La8 => (2, false),
+        ColorType::Rgb8 => (3, false),
+        ColorType::Rgba8 => (4, false),
+        ColorType::L16 => (1, true),
+        ColorType::La16 => (2, true),
+        ColorType::Rgb16 => (3, true),
+        ColorType::Rgba16 => (4, true),
+        other => return Err(format!("unsupported {kind} colour type {other:?}")),
+    };
+    let mut buf = vec![0u8; total as usize];
+    decoder
+        .read_image(&mut buf)
+        .map_err(|e| format!("invalid {kind}: {e}"))?;
+    let samples = if wide {
+        // The `image` crate hands 16-bit samples over in native byte order.
+        Samples::U16(
+            buf.chunks_exact(2)
+                .map(|c| u16::from_ne_bytes([c[0], c[1]]))
+                .collect(),
+        )
+    } else {
+        Samples::U8(buf)
+    };
+    Ok(Decoded {
+        width: w as usize,
+        height: h as usize,
+        channels,
+        samples,
+    })
+}
+
+/// Skips whitespace and `#` comments (to end of line) in a Netpbm header, then reads one
+/// unsigned decimal token. Returns the value and the bytes after it.
+fn pnm_number<'a>(
+    mut rest: &'a [u8],
+    what: &str,
+) -> std::result::Result<(u64, &'a [u8]), FormatError> {
+    loop {
+        match rest.first() {
+            Some(b) if b.is_ascii_whitespace() => rest = &rest[1..],
+            Some(b'#') => {
+                let end = rest.iter().position(|&b| b == b'\n').unwrap_or(rest.len());
+                rest = &rest[end..];
+            }
+            _ => break,
+        }
+    }
+    let digits = rest.iter().take_while(|b| b.is_ascii_digit()).count();
+    if digits == 0 {
+        return Err(format!("PPM header: missing {what}"));
+    }
+    if digits > 9 {
+        return Err(format!("PPM header: implausible {what} ({digits} digits)"));
+    }
+    let value = std::str::from_utf8(&rest[..digits])
+        .ok()
+        .and_then(|t| t.parse().ok())
+        .ok_or_else(|| format!("PPM header: bad {what}"))?;
+    Ok((value, &rest[digits..]))
+}
+
+/// Decodes binary PPM (P6, RGB) or PGM (P5, gray, promoted) with maxval <= 255 into `[H, W, 3]`.
+/// Samples are rescaled to 0..=255 when maxval < 255 (rounded to nearest).
+pub fn decode_pnm(bytes: &[u8]) -> std::result::Result<Array3<u8>, FormatError> {
+    let channels = match bytes.get(..2) {
+        Some(b"P6") => 3,
+        Some(b"P5") => 1,
+        _ => return Err("wrong tag (expected binary PPM \"P6\" or PGM \"P5\")".into()),
+    };
+    let rest = &bytes[2..];
+    if !rest
+        .first()
+        .is_some_and(|b| b.is_ascii_whitespace() || *b == b'#')
+    {
+        return Err("PPM header: no whitespace after the tag".into());
+    }
+    let (width, rest) = pnm_number(rest, "width")?;
+    let (height, rest) = pnm_number(rest, "height")?;
+    let (maxval, rest) = pnm_number(rest, "maxval")?;
+    if maxval > 255 {
+        return Err(format!(
+            "16-bit PPM (maxval {maxval}); only 8-bit images are supported"
+        ));
+    }
+    if maxval == 0 {
+        return Err("PPM header: maxval 0".into());
+    }
+    // Exactly one whitespace byte separates the header from the samples.
+    let data = match rest.split_first() {
+        Some((b, data)) if b.is_ascii_whitespace() => data,
+        _ => return Err("PPM header: no single whitespace before the samples".into()),
+    };
+    check_payload(width, height, channels, data.len())?;
+    if let Some(bad) = data.iter().find(|&&v| u64::from(v) > maxval) {
+        return Err(format!("sample {bad} exceeds maxval {maxval}"));
+    }
+    let scale = |v: u8| ((u64::from(v) * 255 + maxval / 2) / maxval) as u8;
+    let samples: Vec<u8> = if maxval == 255 {
+        data.to_vec()
+    } else {
+        data.iter().map(|&v| scale(v)).collect()
+    };
+    let (h, w) = (height as usize, width as usize);
+    to_rgb(h, w, channels as usize, samples)
+}
+
+/// `[H, W, channels]` u8 samples -> `[H, W, 3]` RGB (gray promoted, alpha dropped).
+fn to_rgb(
+    h: usize,
+    w: usize,
+    channels: usize,
+    samples: Vec<u8>,
+) -> std::result::Result<Array3<u8>, FormatError> {
+    let image = Array3::from_shape_vec((h, w, channels), samples).map_err(|e| e.to_string())?;
+    let rgb = match channels {
+        3 => image,
+        4 => image.slice(ndarray::s![.., .., 0..3]).to_owned(),
+        1 | 2 => {
+            let gray = image.index_axis(Axis(2), 0);
+            ndarray::stack(Axis(2), &[gray, gray, gray]).map_err(|e| e.to_string())?
+        }
+        c => return Err(format!("unsupported channel count {c}")),
+    };
+    Ok(rgb)
+}
+
+/// Decodes any supported 8-bit image (PPM/PGM, PNG, JPEG) into `[H, W, 3]` RGB.
+pub fn decode_rgb(bytes: &[u8]) -> std::result::Result<Array3<u8>, FormatError> {
+    if bytes.starts_with(b"P5") || bytes.starts_with(b"P6") {
+        return decode_pnm(bytes);
+    }
+    let d = decode_compressed(bytes)?;
+    match d.samples {
+        Samples::U8(s) => to_rgb(d.height, d.width, d.channels, s),
+        Samples::U16(_) => Err(format!(
+            "16-bit image ({} channels); only 8-bit images are supported \
+             (KITTI flow PNGs are read as flow, not as images)",
+            d.channels
+        )),
+    }
+}
+
+/// Reads an 8-bit image (PPM P6/PGM P5, PNG or JPEG) as `[H, W, 3]` RGB.
+pub fn read_rgb(path: &Path) -> Result<Array3<u8>> {
+    let bytes = read_bytes(path)?;
+    decode_rgb(&bytes).map_err(|p| format_err(path, p))
+}
+
+/// Encodes 8-bit samples as PNG (`color` = L8 or Rgb8).
+pub(crate) fn encode_png(
+    w: usize,
+    h: usize,
+    samples: &[u8],
+    color: ExtendedColorType,
+) -> std::result::Result<Vec<u8>, FormatError> {
+    if w == 0 || h == 0 || w > u32::MAX as usize || h > u32::MAX as usize {
+        return Err(format!("image size {w}x{h} not storable"));
+    }
+    let mut out = Vec::new();
+    PngEncoder::new(&mut out)
+        .write_image(samples, w as u32, h as u32, color)
+        .map_err(|e| format!("PNG encoding failed: {e}"))?;
+    Ok(out)
+}
+
+/// Writes `[H, W, 3]` u8 as an RGB PNG.
+pub fn write_png_rgb(path: &Path, image: &ArrayView3<u8>) -> Result<()> {
+    let (h, w, c) = image.dim();
+    if c != 3 {
+        return Err(format_err(
+            path,
+            format!("RGB image must be [H, W, 3], got [{h}, {w}, {c}]"),
+        ));
+    }
+    let samples: Vec<u8> = image.iter().copied().collect();
+    let bytes =
+        encode_png(w, h, &samples, ExtendedColorType::Rgb8).map_err(|p| format_err(path, p))?;
+    write_bytes(path, &bytes)
+}
+
+/// Writes `[H, W]` u8 as a grayscale PNG (e.g. a key-point mask).
+pub fn write_png_gray(path: &Path, image: &ArrayView2<u8>) -> Result<()> {
+    let (h, w) = image.dim();
+    let samples: Vec<u8> = image.iter().copied().collect();
+    let bytes =
+        encode_png(w, h, &samples, ExtendedColorType::L8).map_err(|p| format_err(path, p))?;
+    write_bytes(path, &bytes)
+}
+
+/// Encodes `[H, W, 3]` u8 as binary PPM (P6, maxval 255), the FlyingChairs frame format.
+pub fn encode_ppm(image: &ArrayView3<u8>) -> std::result::Result<Vec<u8>, FormatError> {
+    let (h, w, c) = image.dim();
+    if c != 3 || h == 0 || w == 0 {
+        return Err(format!(
+            "PPM image must be non-empty [H, W, 3], got [{h}, {w}, {c}]"
+        ));
+    }
+    let mut out = format!("P6\n{w} {h}\n255\n").into_bytes();
+    out.extend(image.iter().copied());
+    Ok(out)
+}
+
+/// Writes `[H, W, 3]` u8 as a binary PPM (P6) file.
+pub fn write_ppm(path: &Path, image: &ArrayView3<u8>) -> Result<()> {
+    let bytes = encode_ppm(image).map_err(|p| format_err(path, p))?;
+    write_bytes(path, &bytes)
+}

@@ -1,0 +1,142 @@
+//! Real file formats, parsed strictly: Middlebury `.flo`, PFM (FlyingThings3D), KITTI 16-bit
+//! PNG flow, and 8-bit images (PPM P5/P6 by hand; PNG and JPEG through the `image` crate).
+//!
+//! Every format has a byte-level `decode_*` / `encode_*` pair (pure, no file system; the fuzz
+//! tests drive these) and a `read_*` / `write_*` pair that adds the path to every error.
+//! Parsers reject a wrong tag, a truncated file, trailing bytes, and header dimensions that do
+//! not match the file size, and they check dimensions against the file size *before*
+//! allocating anything from them. Layouts are `[H, W, C]` row-major, top row first.
+
+pub mod flo;
+pub mod image;
+pub mod kitti_png;
+pub mod pfm;
+
+use ndarray::{Array2, Array3};
+use std::path::{Path, PathBuf};
+
+pub use self::flo::{dense_valid, read_flo, write_flo, UNKNOWN_FLOW_THRESH};
+pub use self::image::{read_rgb, write_png_gray, write_png_rgb, write_ppm};
+pub use self::kitti_png::{read_kitti_flow, write_kitti_flow};
+pub use self::pfm::{read_pfm, read_pfm_flow, write_pfm};
+
+/// Why reading or writing a file failed. Both variants name the file.
+#[derive(Debug, thiserror::Error)]
+pub enum IoError {
+    /// The operating system refused (missing file, permissions, disk full).
+    #[error("{}: {source}", path.display())]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// The bytes are not a valid file of the expected format, or the data to write is not
+    /// representable in it.
+    #[error("{}: {problem}", path.display())]
+    Format {
+        /// The file.
+        path: PathBuf,
+        /// What was wrong, e.g. "truncated: header says 640x480 (2457612 bytes), file has 1000".
+        problem: String,
+    },
+}
+
+/// The format-level error, before a path is attached: a human-readable description.
+pub type FormatError = String;
+
+/// Result of the file-level functions in this module.
+pub type Result<T> = std::result::Result<T, IoError>;
+
+/// Attaches `path` to a format problem.
+pub(crate) fn format_err(path: &Path, problem: FormatError) -> IoError {
+    IoError::Format {
+        path: path.to_path_buf(),
+        problem,
+    }
+}
+
+/// Reads a whole file; the OS error names the path.
+pub(crate) fn read_bytes(path: &Path) -> Result<Vec<u8>> {
+    std::fs::read(path).map_err(|source| IoError::Io {
+        path: path.to_path_buf(),
+        source,
+    })
+}
+
+/// Writes a whole file; the OS error names the path.
+pub(crate) fn write_bytes(path: &Path, bytes: &[u8]) -> Result<()> {
+    std::fs::write(path, bytes).map_err(|source| IoError::Io {
+        path: path.to_path_buf(),
+        source,
+    })
+}
+
+/// Checks `0 < width, height` and that `width * height * bytes_per_pixel` (in u64, no overflow)
+/// equals `available` bytes. Returns the pixel count on success.
+pub(crate) fn check_payload(
+    width: u64,
+    height: u64,
+    bytes_per_pixel: u64,
+    available: usize,
+) -> std::result::Result<usize, FormatError> {
+    if width == 0 || height == 0 {
+        return Err(format!("empty image: {width}x{height} (W x H)"));
+    }
+    let needed = width
+        .checked_mul(height)
+        .and_then(|n| n.checked_mul(bytes_per_pixel))
+        .ok_or_else(|| format!("dimensions {width}x{height} overflow"))?;
+    let available = available as u64;
+    if needed > available {
+        return Err(format!(
+            "truncated: header says {width}x{height} ({needed} data bytes), file has {available}"
+        ));
+    }
+    if needed < available {
+        return Err(format!(
+            "{} trailing bytes after {width}x{height} data ({needed} data bytes)",
+            available - needed
+        ));
+    }
+    Ok((width * height) as usize)
+}
+
+/// A flow field read from any supported flow file, with its validity mask.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FlowFile {
+    /// `[H, W, 2]`, (u, v) = (+x, +y), mapping frame 1 to frame 2.
+    pub flow: Array3<f32>,
+    /// `[H, W]`: KITTI's B channel, or RAFT's dense rule `|u| < 1000 && |v| < 1000`
+    /// for `.flo` and `.pfm` (see [`dense_valid`]).
+    pub valid: Array2<bool>,
+}
+
+/// Reads a flow file chosen by extension: `.flo` (Middlebury), `.pfm` (FlyingThings3D, first two
+/// channels) or `.png` (KITTI 16-bit).
+pub fn read_flow(path: &Path) -> Result<FlowFile> {
+    let ext = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(str::to_ascii_lowercase);
+    match ext.as_deref() {
+        Some("flo") => {
+            let flow = read_flo(path)?;
+            let valid = dense_valid(&flow.view());
+            Ok(FlowFile { flow, valid })
+        }
+        Some("pfm") => {
+            let flow = read_pfm_flow(path)?;
+            let valid = dense_valid(&flow.view());
+            Ok(FlowFile { flow, valid })
+        }
+        Some("png") => {
+            let (flow, valid) = read_kitti_flow(path)?;
+            Ok(FlowFile { flow, valid })
+        }
+        _ => Err(format_err(
+            path,
+            "unknown flow file extension (expected .flo, .pfm or .png)".to_string(),
+        )),
+    }
+}
