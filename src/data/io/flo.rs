@@ -92,3 +92,94 @@ pub fn write_flo(path: &Path, flow: &ArrayView3<f32>) -> Result<()> {
     let bytes = encode_flo(flow).map_err(|p| format_err(path, p))?;
     write_bytes(path, &bytes)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::super::test_util::temp_path;
+    use super::*;
+    use ndarray::array;
+
+    fn header(w: i32, h: i32) -> Vec<u8> {
+        let mut b = b"PIEH".to_vec();
+        b.extend_from_slice(&w.to_le_bytes());
+        b.extend_from_slice(&h.to_le_bytes());
+        b
+    }
+
+    #[test]
+    fn tag_is_the_ascii_bytes_pieh() {
+        assert_eq!(FLO_TAG.to_le_bytes(), *b"PIEH");
+    }
+
+    #[test]
+    fn decodes_interleaved_row_major_u_v() {
+        // W = 2, H = 1: u(0,0) v(0,0) u(1,0) v(1,0).
+        let mut b = header(2, 1);
+        for v in [1.0f32, 2.0, 3.0, 4.0] {
+            b.extend_from_slice(&v.to_le_bytes());
+        }
+        assert_eq!(decode_flo(&b).unwrap(), array![[[1.0f32, 2.0], [3.0, 4.0]]]);
+    }
+
+    #[test]
+    fn round_trip_is_bit_exact_and_keeps_unknown_flow() {
+        let flow = Array3::from_shape_fn((3, 5, 2), |(y, x, c)| {
+            if (y, x) == (1, 2) {
+                1e10
+            } else {
+                (y as f32 - 1.3) * 7.1 + x as f32 * 0.37 - c as f32 * 11.5
+            }
+        });
+        let path = temp_path("round_trip.flo");
+        write_flo(&path, &flow.view()).unwrap();
+        assert_eq!(std::fs::metadata(&path).unwrap().len(), 12 + 8 * 15);
+        let back = read_flo(&path).unwrap();
+        assert_eq!(back, flow);
+        let valid = dense_valid(&back.view());
+        assert!(!valid[[1, 2]] && valid[[0, 0]]);
+        assert!(back[[1, 2, 0]] > UNKNOWN_FLOW_THRESH);
+        // A transposed (non-standard layout) view is written in logical order.
+        let t = flow.clone().permuted_axes([1, 0, 2]);
+        assert_eq!(decode_flo(&encode_flo(&t.view()).unwrap()).unwrap(), t);
+    }
+
+    #[test]
+    fn rejects_wrong_tag_truncation_trailing_bytes_and_bad_dims() {
+        let good = encode_flo(&Array3::<f32>::zeros((2, 3, 2)).view()).unwrap();
+        let mut wrong_tag = good.clone();
+        wrong_tag[0] = b'X';
+        assert!(decode_flo(&wrong_tag).unwrap_err().contains("wrong tag"));
+        assert!(decode_flo(&good[..good.len() - 1])
+            .unwrap_err()
+            .contains("truncated"));
+        assert!(decode_flo(&good[..7]).unwrap_err().contains("truncated"));
+        let mut trailing = good.clone();
+        trailing.push(0);
+        assert!(decode_flo(&trailing).unwrap_err().contains("trailing"));
+        // Header claims 99999 x 99999 (80 GB) on a 12-byte file: rejected, nothing allocated.
+        assert!(decode_flo(&header(99_999, 99_999))
+            .unwrap_err()
+            .contains("truncated"));
+        for (w, h) in [(0, 3), (-1, 3), (3, 100_000)] {
+            assert!(decode_flo(&header(w, h))
+                .unwrap_err()
+                .contains("implausible"));
+        }
+    }
+
+    #[test]
+    fn file_errors_name_the_file_and_writer_checks_shape() {
+        let path = temp_path("bad_tag.flo");
+        std::fs::write(&path, b"PIEX\x01\0\0\0\x01\0\0\0\0\0\0\0\0\0\0\0").unwrap();
+        let err = read_flo(&path).unwrap_err().to_string();
+        assert!(
+            err.contains("bad_tag.flo") && err.contains("wrong tag"),
+            "{err}"
+        );
+        let three = Array3::<f32>::zeros((2, 2, 3));
+        assert!(write_flo(&path, &three.view())
+            .unwrap_err()
+            .to_string()
+            .contains("[H, W, 2]"));
+    }
+}

@@ -302,3 +302,135 @@ pub fn write_ppm(path: &Path, image: &ArrayView3<u8>) -> Result<()> {
     let bytes = encode_ppm(image).map_err(|p| format_err(path, p))?;
     write_bytes(path, &bytes)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::super::test_util::{crc32, temp_path};
+    use super::*;
+    use ::image::codecs::jpeg::JpegEncoder;
+    use ndarray::{array, Array2};
+
+    fn gradient(h: usize, w: usize) -> Array3<u8> {
+        Array3::from_shape_fn((h, w, 3), |(y, x, c)| (y * 40 + x * 7 + c * 90) as u8)
+    }
+
+    #[test]
+    fn ppm_round_trip_and_p5_promotion() {
+        let image = gradient(3, 5);
+        let path = temp_path("round_trip.ppm");
+        write_ppm(&path, &image.view()).unwrap();
+        assert_eq!(read_rgb(&path).unwrap(), image);
+        let pgm = b"P5 # a comment\n2 1\n255\n\x07\xF0";
+        assert_eq!(
+            decode_rgb(pgm).unwrap(),
+            array![[[7u8, 7, 7], [240, 240, 240]]]
+        );
+    }
+
+    #[test]
+    fn ppm_maxval_below_255_is_rescaled_and_above_255_rejected() {
+        let ppm = b"P6\n1 1\n15\n\x00\x0F\x08";
+        // 8 * 255 / 15 = 136.
+        assert_eq!(decode_pnm(ppm).unwrap(), array![[[0u8, 255, 136]]]);
+        assert!(decode_pnm(b"P6\n1 1\n15\n\x00\x10\x08")
+            .unwrap_err()
+            .contains("exceeds"));
+        let err = decode_pnm(b"P6\n1 1\n65535\n\0\0\0\0\0\0").unwrap_err();
+        assert!(err.contains("16-bit"), "{err}");
+    }
+
+    #[test]
+    fn ppm_rejects_wrong_tag_truncation_trailing_bytes_and_lying_dims() {
+        let good = encode_ppm(&gradient(2, 2).view()).unwrap();
+        assert!(decode_rgb(b"P3\n1 1\n255\n0 0 0")
+            .unwrap_err()
+            .contains("signature"));
+        assert!(decode_pnm(b"P3\n1 1\n255\n0 0 0")
+            .unwrap_err()
+            .contains("wrong tag"));
+        assert!(decode_pnm(&good[..good.len() - 1])
+            .unwrap_err()
+            .contains("truncated"));
+        let mut trailing = good.clone();
+        trailing.push(b'\n');
+        assert!(decode_pnm(&trailing).unwrap_err().contains("trailing"));
+        let err = decode_pnm(b"P6\n999999999 999999999\n255\n\0\0\0").unwrap_err();
+        assert!(err.contains("truncated"), "{err}");
+        assert!(decode_pnm(b"P6\n2 2\n255")
+            .unwrap_err()
+            .contains("whitespace"));
+        assert!(decode_pnm(b"P6\n2\n").unwrap_err().contains("height"));
+    }
+
+    #[test]
+    fn png_round_trips_and_gray_png_is_promoted() {
+        let image = gradient(4, 6);
+        let path = temp_path("round_trip_rgb.png");
+        write_png_rgb(&path, &image.view()).unwrap();
+        assert_eq!(read_rgb(&path).unwrap(), image);
+        let gray = Array2::from_shape_fn((3, 2), |(y, x)| (y * 2 + x) as u8 * 50);
+        let path = temp_path("round_trip_gray.png");
+        write_png_gray(&path, &gray.view()).unwrap();
+        let rgb = read_rgb(&path).unwrap();
+        for c in 0..3 {
+            assert_eq!(rgb.index_axis(Axis(2), c), gray);
+        }
+    }
+
+    #[test]
+    fn png_rejects_16_bit_trailing_bytes_truncation_and_lying_dims() {
+        let samples: Vec<u8> = [1000u16, 2000, 3000]
+            .iter()
+            .flat_map(|s| s.to_ne_bytes())
+            .collect();
+        let png16 = encode_png(1, 1, &samples, ExtendedColorType::Rgb16).unwrap();
+        let path = temp_path("sixteen.png");
+        std::fs::write(&path, &png16).unwrap();
+        let err = read_rgb(&path).unwrap_err().to_string();
+        assert!(
+            err.contains("sixteen.png") && err.contains("16-bit image"),
+            "{err}"
+        );
+
+        let good = encode_png(2, 2, &[9; 12], ExtendedColorType::Rgb8).unwrap();
+        let mut trailing = good.clone();
+        trailing.push(0);
+        assert!(decode_rgb(&trailing).unwrap_err().contains("IEND"));
+        assert!(decode_rgb(&good[..good.len() - 13])
+            .unwrap_err()
+            .contains("IEND"));
+
+        // IHDR (bytes 8..33) rewritten to 60000 x 60000 with a correct CRC: a 10 GB image
+        // announced by a ~70-byte file is refused before anything is allocated.
+        let mut lying = good.clone();
+        lying[16..20].copy_from_slice(&60_000u32.to_be_bytes());
+        lying[20..24].copy_from_slice(&60_000u32.to_be_bytes());
+        let crc = crc32(&lying[12..29]);
+        lying[29..33].copy_from_slice(&crc.to_be_bytes());
+        let err = decode_rgb(&lying).unwrap_err();
+        assert!(
+            err.contains("implausible") || err.contains("limit"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn jpeg_decodes_and_rejects_trailing_bytes() {
+        let image = Array3::from_elem((16, 24, 3), 0u8) + array![200u8, 100, 50];
+        let samples: Vec<u8> = image.iter().copied().collect();
+        let mut jpeg = Vec::new();
+        JpegEncoder::new_with_quality(&mut jpeg, 95)
+            .write_image(&samples, 24, 16, ExtendedColorType::Rgb8)
+            .unwrap();
+        let back = decode_rgb(&jpeg).unwrap();
+        assert_eq!(back.dim(), (16, 24, 3));
+        let worst = back
+            .iter()
+            .zip(image.iter())
+            .map(|(&a, &b)| a.abs_diff(b))
+            .max();
+        assert!(worst.unwrap() <= 3, "flat colour off by {worst:?}");
+        jpeg.push(0);
+        assert!(decode_rgb(&jpeg).unwrap_err().contains("EOI"));
+    }
+}

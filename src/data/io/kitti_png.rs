@@ -109,3 +109,64 @@ pub fn write_kitti_flow(
     let bytes = encode_kitti_flow(flow, valid).map_err(|p| format_err(path, p))?;
     write_bytes(path, &bytes)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::super::test_util::temp_path;
+    use super::*;
+    use ndarray::array;
+
+    #[test]
+    fn round_trip_is_exact_on_the_1_64_grid_and_invalid_pixels_store_zero() {
+        let flow = Array3::from_shape_fn((3, 4, 2), |(y, x, c)| {
+            ((y * 4 + x) as f32 * 37.0 - 200.0 + c as f32 * 13.0) / 64.0
+        });
+        let mut valid = Array2::from_elem((3, 4), true);
+        valid[[2, 1]] = false;
+        let path = temp_path("round_trip_kitti.png");
+        write_kitti_flow(&path, &flow.view(), &valid.view()).unwrap();
+        let (back, back_valid) = read_kitti_flow(&path).unwrap();
+        assert_eq!(back_valid, valid);
+        for ((y, x, c), &f) in flow.indexed_iter() {
+            let expected = if valid[[y, x]] { f } else { -512.0 };
+            assert_eq!(back[[y, x, c]], expected, "at ({y}, {x}, {c})");
+        }
+    }
+
+    #[test]
+    fn writer_truncates_and_clamps_as_the_devkit() {
+        // 64 * 0.01 + 32768 = 32768.64 -> 32768 (0 px); -0.01 -> 32767.36 -> 32767 (-1/64 px);
+        // 1000 px clamps to 65535 (511.984375 px); -1000 px clamps to 0 (-512 px).
+        let flow = array![[[0.01f32, -0.01], [1000.0, -1000.0]]];
+        let valid = array![[true, true]];
+        let bytes = encode_kitti_flow(&flow.view(), &valid.view()).unwrap();
+        let (back, _) = decode_kitti_flow(&bytes).unwrap();
+        assert_eq!(back, array![[[0.0f32, -1.0 / 64.0], [32767.0 / 64.0, -512.0]]]);
+    }
+
+    #[test]
+    fn rejects_8_bit_pngs_bad_shapes_and_non_finite_flow() {
+        let rgb = Array3::<u8>::zeros((2, 2, 3));
+        let path = temp_path("eight_bit.png");
+        super::super::write_png_rgb(&path, &rgb.view()).unwrap();
+        let err = read_kitti_flow(&path).unwrap_err().to_string();
+        assert!(
+            err.contains("eight_bit.png") && err.contains("16-bit RGB"),
+            "{err}"
+        );
+
+        let flow = Array3::<f32>::zeros((2, 2, 2));
+        let valid = Array2::from_elem((2, 3), true);
+        assert!(encode_kitti_flow(&flow.view(), &valid.view())
+            .unwrap_err()
+            .contains("match"));
+        let mut nan = flow.clone();
+        nan[[1, 0, 1]] = f32::NAN;
+        let valid = Array2::from_elem((2, 2), true);
+        assert!(encode_kitti_flow(&nan.view(), &valid.view())
+            .unwrap_err()
+            .contains("(0, 1)"));
+        let good = encode_kitti_flow(&flow.view(), &valid.view()).unwrap();
+        assert!(decode_kitti_flow(&good[..good.len() - 20]).is_err());
+    }
+}

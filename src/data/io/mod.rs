@@ -140,3 +140,90 @@ pub fn read_flow(path: &Path) -> Result<FlowFile> {
         )),
     }
 }
+
+#[cfg(test)]
+pub(crate) mod test_util {
+    use std::path::PathBuf;
+
+    /// A fresh path in the system temp folder, unique per process and name.
+    pub fn temp_path(name: &str) -> PathBuf {
+        let dir = std::env::temp_dir().join(format!("focusflow-io-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("temp dir");
+        dir.join(name)
+    }
+
+    /// CRC-32 (ISO 3309, as PNG chunks use), bit by bit.
+    pub fn crc32(bytes: &[u8]) -> u32 {
+        let mut crc = !0u32;
+        for &b in bytes {
+            crc ^= u32::from(b);
+            for _ in 0..8 {
+                crc = if crc & 1 == 1 {
+                    (crc >> 1) ^ 0xEDB8_8320
+                } else {
+                    crc >> 1
+                };
+            }
+        }
+        !crc
+    }
+}
+
+#[cfg(test)]
+mod fuzz;
+
+#[cfg(test)]
+mod tests {
+    use super::test_util::temp_path;
+    use super::*;
+    use ndarray::array;
+
+    #[test]
+    fn read_flow_dispatches_on_extension_and_derives_dense_validity() {
+        let flow = array![[[1.0f32, -2.0], [1e10, 0.5]]];
+        let path = temp_path("dispatch.flo");
+        write_flo(&path, &flow.view()).unwrap();
+        let file = read_flow(&path).unwrap();
+        assert_eq!(file.flow, flow);
+        assert_eq!(file.valid, array![[true, false]]);
+
+        let path = temp_path("dispatch.pfm");
+        let pfm = array![[[1.0f32, 2.0, 0.0], [3.0, 4.0, 0.0]]];
+        write_pfm(&path, &pfm.view()).unwrap();
+        assert_eq!(
+            read_flow(&path).unwrap().flow,
+            array![[[1.0f32, 2.0], [3.0, 4.0]]]
+        );
+
+        let err = read_flow(&temp_path("flow.txt")).unwrap_err().to_string();
+        assert!(
+            err.contains("flow.txt") && err.contains("extension"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn missing_file_error_names_the_path() {
+        let err = read_flo(Path::new("/nonexistent/dir/x.flo")).unwrap_err();
+        assert!(matches!(err, IoError::Io { .. }));
+        assert!(
+            err.to_string().starts_with("/nonexistent/dir/x.flo: "),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn check_payload_reports_truncation_trailing_bytes_and_overflow() {
+        assert_eq!(check_payload(3, 2, 4, 24), Ok(6));
+        assert!(check_payload(3, 2, 4, 23)
+            .unwrap_err()
+            .contains("truncated"));
+        assert!(check_payload(3, 2, 4, 25)
+            .unwrap_err()
+            .contains("1 trailing"));
+        assert!(check_payload(0, 2, 4, 0).unwrap_err().contains("empty"));
+        assert!(check_payload(u64::MAX, 3, 4, 0)
+            .unwrap_err()
+            .contains("overflow"));
+    }
+}

@@ -130,3 +130,79 @@ pub fn write_pfm(path: &Path, image: &ArrayView3<f32>) -> Result<()> {
     let bytes = encode_pfm(image).map_err(|p| format_err(path, p))?;
     write_bytes(path, &bytes)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::super::test_util::temp_path;
+    use super::*;
+    use ndarray::array;
+
+    #[test]
+    fn big_endian_rows_are_stored_bottom_to_top() {
+        // Positive scale = big-endian. Stored first: the bottom row (y = 1).
+        let mut b = b"PF\n1 2\n1.0\n".to_vec();
+        for v in [10.0f32, 11.0, 12.0, 20.0, 21.0, 22.0] {
+            b.extend_from_slice(&v.to_be_bytes());
+        }
+        let image = decode_pfm(&b).unwrap();
+        assert_eq!(image, array![[[20.0f32, 21.0, 22.0]], [[10.0, 11.0, 12.0]]]);
+    }
+
+    #[test]
+    fn little_endian_single_channel_with_multi_space_header() {
+        let mut b = b"Pf\n2  1\n-0.5\n".to_vec();
+        for v in [1.5f32, -2.5] {
+            b.extend_from_slice(&v.to_le_bytes());
+        }
+        assert_eq!(decode_pfm(&b).unwrap(), array![[[1.5f32], [-2.5]]]);
+    }
+
+    #[test]
+    fn round_trips_and_flow_keeps_u_v() {
+        let image = Array3::from_shape_fn((4, 3, 3), |(y, x, c)| (y * 9 + x * 3 + c) as f32 - 0.25);
+        let path = temp_path("round_trip.pfm");
+        write_pfm(&path, &image.view()).unwrap();
+        assert_eq!(read_pfm(&path).unwrap(), image);
+        let flow = read_pfm_flow(&path).unwrap();
+        assert_eq!(flow, image.slice(s![.., .., 0..2]));
+        let gray = Array3::from_shape_fn((2, 5, 1), |(y, x, _)| (y * 5 + x) as f32);
+        assert_eq!(
+            decode_pfm(&encode_pfm(&gray.view()).unwrap()).unwrap(),
+            gray
+        );
+        write_pfm(&path, &gray.view()).unwrap();
+        let err = read_pfm_flow(&path).unwrap_err().to_string();
+        assert!(
+            err.contains("round_trip.pfm") && err.contains("3 channels"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn rejects_malformed_headers_truncation_and_trailing_bytes() {
+        let good = encode_pfm(&Array3::<f32>::zeros((2, 2, 3)).view()).unwrap();
+        assert!(decode_pfm(&good[..good.len() - 4])
+            .unwrap_err()
+            .contains("truncated"));
+        let mut trailing = good.clone();
+        trailing.extend_from_slice(b"\n");
+        assert!(decode_pfm(&trailing).unwrap_err().contains("trailing"));
+        let cases: [(&[u8], &str); 7] = [
+            (b"P7\n2 2\n-1\n", "wrong tag"),
+            (b"PF\n2 x\n-1\n", "height"),
+            (b"PF\n0 2\n-1\n", "implausible"),
+            (b"PF\n2 2\n0\n", "non-zero"),
+            (b"PF\n2 2\nnan\n", "finite"),
+            (b"PF\n2 2\n-1", "no whitespace"),
+            (b"PF\n1048576 1048576\n-1\n", "truncated"),
+        ];
+        for (bytes, expected) in cases {
+            let err = decode_pfm(bytes).unwrap_err();
+            assert!(
+                err.contains(expected),
+                "{:?}: {err}",
+                String::from_utf8_lossy(bytes)
+            );
+        }
+    }
+}
