@@ -141,7 +141,10 @@ mod tests {
         let valid = array![[true, true]];
         let bytes = encode_kitti_flow(&flow.view(), &valid.view()).unwrap();
         let (back, _) = decode_kitti_flow(&bytes).unwrap();
-        assert_eq!(back, array![[[0.0f32, -1.0 / 64.0], [32767.0 / 64.0, -512.0]]]);
+        assert_eq!(
+            back,
+            array![[[0.0f32, -1.0 / 64.0], [32767.0 / 64.0, -512.0]]]
+        );
     }
 
     #[test]
