@@ -20,6 +20,8 @@ enum Command {
     Demo(cli::demo::DemoArgs),
     /// Speed benchmarks (JSON lines).
     Bench(cli::bench::BenchArgs),
+    /// Colour a flow file (.flo, .pfm, KITTI .png) with the Middlebury wheel, as a PNG.
+    Viz(cli::viz::VizArgs),
 }
 
 fn main() {
@@ -27,6 +29,7 @@ fn main() {
     let result = match &cli.command {
         Command::Demo(a) => cli::demo::run(a),
         Command::Bench(a) => cli::bench::run(a),
+        Command::Viz(a) => cli::viz::run(a),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");

@@ -24,12 +24,12 @@ pub use self::pfm::{read_pfm, read_pfm_flow, write_pfm};
 #[derive(Debug, thiserror::Error)]
 pub enum IoError {
     /// The operating system refused (missing file, permissions, disk full).
-    #[error("{}: {source}", path.display())]
+    #[error("{}: {error}", path.display())]
     Io {
         /// The file.
         path: PathBuf,
-        /// The OS error.
-        source: std::io::Error,
+        /// The OS error (shown in the message, so not repeated as a `source`).
+        error: std::io::Error,
     },
     /// The bytes are not a valid file of the expected format, or the data to write is not
     /// representable in it.
@@ -58,17 +58,17 @@ pub(crate) fn format_err(path: &Path, problem: FormatError) -> IoError {
 
 /// Reads a whole file; the OS error names the path.
 pub(crate) fn read_bytes(path: &Path) -> Result<Vec<u8>> {
-    std::fs::read(path).map_err(|source| IoError::Io {
+    std::fs::read(path).map_err(|error| IoError::Io {
         path: path.to_path_buf(),
-        source,
+        error,
     })
 }
 
 /// Writes a whole file; the OS error names the path.
 pub(crate) fn write_bytes(path: &Path, bytes: &[u8]) -> Result<()> {
-    std::fs::write(path, bytes).map_err(|source| IoError::Io {
+    std::fs::write(path, bytes).map_err(|error| IoError::Io {
         path: path.to_path_buf(),
-        source,
+        error,
     })
 }
 
