@@ -99,7 +99,7 @@ pub fn flow_to_color(
         flow.shape()
     );
     let known = Array2::from_shape_fn((h, w), |(y, x)| {
-        is_known(flow[[y, x, 0]], flow[[y, x, 1]]) && valid.is_none_or(|m| m[[y, x]])
+        is_known(flow[[y, x, 0]], flow[[y, x, 1]]) && valid.map(|m| m[[y, x]]) != Some(false)
     });
     if let Some(m) = valid {
         assert_eq!(

@@ -27,13 +27,15 @@ pub struct Match {
     pub ground_truth: Option<[f32; 2]>,
 }
 
-/// Builds matches for `points` (x, y) from a predicted flow and an optional ground-truth flow
-/// with validity, both `[H, W, 2]`, sampled at `(int(x), int(y))` (the pixel the key-point
-/// mask marks). Points outside the flow are skipped.
+/// Builds matches for `points` (x, y) from a predicted flow and an optional ground-truth flow,
+/// both `[H, W, 2]`, sampled at `(int(x), int(y))` (the pixel the key-point mask marks).
+/// Points outside the predicted flow are skipped; ground truth is left out where `valid`
+/// (e.g. KITTI's) is false or the point is outside it.
 pub fn matches_from_flow(
     points: &[[f32; 2]],
     predicted: &ArrayView3<f32>,
-    ground_truth: Option<(&ArrayView3<f32>, Option<&ArrayView2<bool>>)>,
+    ground_truth: Option<&ArrayView3<f32>>,
+    valid: Option<&ArrayView2<bool>>,
 ) -> Vec<Match> {
     let (h, w, _) = predicted.dim();
     points
@@ -42,9 +44,10 @@ pub fn matches_from_flow(
         .map(|&p| {
             let (x, y) = (p[0] as usize, p[1] as usize);
             let moved = |f: &ArrayView3<f32>| [p[0] + f[[y, x, 0]], p[1] + f[[y, x, 1]]];
-            let ground_truth = ground_truth.and_then(|(gt, valid)| {
+            let ground_truth = ground_truth.and_then(|gt| {
                 let inside = y < gt.dim().0 && x < gt.dim().1;
-                let ok = inside && valid.is_none_or(|v| v.get((y, x)).copied().unwrap_or(false));
+                let ok =
+                    inside && valid.map(|v| v.get((y, x)).copied().unwrap_or(false)) != Some(false);
                 ok.then(|| moved(gt))
             });
             Match {
@@ -107,11 +110,7 @@ mod tests {
         let mut valid = Array2::from_elem((4, 5), true);
         valid[[0, 0]] = false;
         let points = [[3.7, 2.2], [0.5, 0.5], [5.0, 1.0], [-0.1, 1.0]];
-        let m = matches_from_flow(
-            &points,
-            &pred.view(),
-            Some((&gt.view(), Some(&valid.view()))),
-        );
+        let m = matches_from_flow(&points, &pred.view(), Some(&gt.view()), Some(&valid.view()));
         assert_eq!(m.len(), 2, "points outside the frame are skipped");
         assert_eq!(m[0].predicted, [3.7 + 1.5, 2.2 - 1.0]);
         assert_eq!(m[0].ground_truth, Some([3.7 + 3.0, 2.2 - 2.0]));
