@@ -22,6 +22,8 @@ enum Command {
     Bench(cli::bench::BenchArgs),
     /// Convert a PyTorch .pth checkpoint to safetensors.
     Convert(cli::convert::ConvertArgs),
+    /// Colour a flow file (.flo, .pfm, KITTI .png) with the Middlebury wheel, as a PNG.
+    Viz(cli::viz::VizArgs),
 }
 
 fn main() {
@@ -30,6 +32,7 @@ fn main() {
         Command::Demo(a) => cli::demo::run(a),
         Command::Bench(a) => cli::bench::run(a),
         Command::Convert(a) => cli::convert::run(a),
+        Command::Viz(a) => cli::viz::run(a),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");

@@ -4,3 +4,4 @@
 pub mod bench;
 pub mod convert;
 pub mod demo;
+pub mod viz;
