@@ -1,0 +1,277 @@
+//! A synthetic FlyingChairs: procedurally textured irregular objects flying over a textured
+//! background, each moved by its own random affine transform, with exact per-pixel ground truth.
+//! Written in the real dataset's layout so [`crate::data::datasets::chairs`] reads it unchanged.
+//!
+//! Model (as in Dosovitskiy et al. 2015, with procedural instead of photographed content): the
+//! background and every object carry a texture in their own coordinates; frame 1 places them
+//! with poses `P1`, frame 2 with `M ∘ P1`, where `M(p) = c + t + s·R(θ)·(p - c)` is the layer's
+//! affine motion about its centre `c`. Objects are drawn in z-order (later ones in front). Frame
+//! 1's flow at pixel `p` is `M(p) - p` of the front-most layer covering `p`: the exact motion of
+//! what is visible in frame 1, defined also where it becomes occluded in frame 2, like the real
+//! dataset's flow. Pixel `(x, y)` samples the scene at the point `(x, y)`.
+
+use super::io::{self, IoError};
+use super::keypoints::KeyPoint;
+use super::synthetic_texture::Texture;
+use ndarray::{Array2, Array3};
+use rand::seq::SliceRandom;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+use std::f32::consts::PI;
+use std::path::{Path, PathBuf};
+
+/// A 2-D affine map `p -> A p + t`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Affine {
+    pub a: [[f32; 2]; 2],
+    pub t: [f32; 2],
+}
+
+impl Affine {
+    /// `p -> c + shift + scale · R(angle) · (p - c)`.
+    pub fn about(c: [f32; 2], shift: [f32; 2], angle: f32, scale: f32) -> Self {
+        let (s, co) = angle.sin_cos();
+        let a = [[scale * co, -scale * s], [scale * s, scale * co]];
+        let t = [
+            c[0] + shift[0] - a[0][0] * c[0] - a[0][1] * c[1],
+            c[1] + shift[1] - a[1][0] * c[0] - a[1][1] * c[1],
+        ];
+        Self { a, t }
+    }
+
+    pub fn apply(&self, p: [f32; 2]) -> [f32; 2] {
+        [
+            self.a[0][0] * p[0] + self.a[0][1] * p[1] + self.t[0],
+            self.a[1][0] * p[0] + self.a[1][1] * p[1] + self.t[1],
+        ]
+    }
+
+    /// The inverse map (the matrices used here are similarity transforms, never singular).
+    pub fn inverse(&self) -> Self {
+        let [[a, b], [c, d]] = self.a;
+        let det = a * d - b * c;
+        let ai = [[d / det, -b / det], [-c / det, a / det]];
+        let t = [-(ai[0][0] * self.t[0] + ai[0][1] * self.t[1]), -(ai[1][0] * self.t[0] + ai[1][1] * self.t[1])];
+        Self { a: ai, t }
+    }
+}
+
+/// An irregular star-convex object: radius `R(1 + Σ a_k cos(kφ + φ_k))` around its centre.
+#[derive(Clone, Debug, PartialEq)]
+struct Object {
+    centre: [f32; 2],
+    radius: f32,
+    harmonics: Vec<(f32, f32, f32)>,
+    texture: Texture,
+    tex_offset: [f32; 2],
+    motion: Affine,
+    inverse_motion: Affine,
+}
+
+impl Object {
+    /// Does the object at its frame-1 pose cover point `p` (frame-1 coordinates)?
+    fn covers(&self, p: [f32; 2]) -> bool {
+        let (dx, dy) = (p[0] - self.centre[0], p[1] - self.centre[1]);
+        let phi = dy.atan2(dx);
+        let r = self.radius * (1.0 + self.harmonics.iter().map(|&(k, a, ph)| a * (k * phi + ph).cos()).sum::<f32>());
+        dx * dx + dy * dy <= r * r
+    }
+
+    fn colour(&self, p: [f32; 2]) -> [f32; 3] {
+        self.texture.colour(p[0] - self.centre[0] + self.tex_offset[0], p[1] - self.centre[1] + self.tex_offset[1])
+    }
+}
+
+/// One synthetic scene: a moving background and objects in z-order (last in front).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Scene {
+    height: usize,
+    width: usize,
+    background: Texture,
+    bg_motion: Affine,
+    bg_inverse: Affine,
+    objects: Vec<Object>,
+}
+
+/// A uniformly random direction with a length drawn from `[lo, hi)`.
+fn random_shift(rng: &mut impl Rng, lo: f32, hi: f32) -> [f32; 2] {
+    let len = rng.gen_range(lo..hi);
+    let dir = rng.gen_range(-PI..PI);
+    [len * dir.cos(), len * dir.sin()]
+}
+
+impl Scene {
+    /// A random scene of `height x width`: 3 to 6 objects with radii 12-30 % of the short side,
+    /// object translations of 2 px to 15 % of the width, rotations up to ±15°, scales 0.85-1.15;
+    /// the background moves by up to 6 % of the width, ±3°, 0.95-1.05.
+    pub fn random(height: usize, width: usize, rng: &mut impl Rng) -> Self {
+        let (h, w) = (height as f32, width as f32);
+        let short = h.min(w);
+        let scale = (short / 8.0).max(2.0);
+        let background = Texture::random(rng, scale);
+        let bg_motion = Affine::about(
+            [w / 2.0, h / 2.0],
+            random_shift(rng, 0.5, (0.06 * w).max(1.0)),
+            rng.gen_range(-3.0..3.0f32).to_radians(),
+            rng.gen_range(0.95..1.05),
+        );
+        let n = rng.gen_range(3..=6);
+        let objects = (0..n)
+            .map(|_| {
+                let centre = [rng.gen_range(0.0..w), rng.gen_range(0.0..h)];
+                let radius = short * rng.gen_range(0.12..0.30);
+                let harmonics: Vec<(f32, f32, f32)> = (2..=5)
+                    .map(|k| (k as f32, rng.gen_range(0.0..0.12), rng.gen_range(-PI..PI)))
+                    .collect();
+                let texture = Texture::random(rng, (radius / 3.0).max(2.0));
+                let tex_offset = [rng.gen_range(-500.0..500.0), rng.gen_range(-500.0..500.0)];
+                let motion = Affine::about(
+                    centre,
+                    random_shift(rng, 2.0, (0.15 * w).max(3.0)),
+                    rng.gen_range(-15.0..15.0f32).to_radians(),
+                    rng.gen_range(0.85..1.15),
+                );
+                Object { centre, radius, harmonics, texture, tex_offset, inverse_motion: motion.inverse(), motion }
+            })
+            .collect();
+        Self { height, width, background, bg_motion, bg_inverse: bg_motion.inverse(), objects }
+    }
+
+    /// Renders frame 1, frame 2 and frame 1's flow.
+    pub fn render(&self) -> (Array3<u8>, Array3<u8>, Array3<f32>) {
+        let (h, w) = (self.height, self.width);
+        let mut img1 = Array3::<u8>::zeros((h, w, 3));
+        let mut img2 = Array3::<u8>::zeros((h, w, 3));
+        let mut flow = Array3::<f32>::zeros((h, w, 2));
+        let byte = |c: [f32; 3]| c.map(|v| v.round().clamp(0.0, 255.0) as u8);
+        for y in 0..h {
+            for x in 0..w {
+                let p = [x as f32, y as f32];
+                // Frame 1: front-most object covering p, else background.
+                let (c1, moved) = match self.objects.iter().rev().find(|o| o.covers(p)) {
+                    Some(o) => (o.colour(p), o.motion.apply(p)),
+                    None => (self.background.colour(p[0], p[1]), self.bg_motion.apply(p)),
+                };
+                // Frame 2: pull each layer back to its frame-1 pose.
+                let c2 = self
+                    .objects
+                    .iter()
+                    .rev()
+                    .map(|o| (o, o.inverse_motion.apply(p)))
+                    .find(|(o, q)| o.covers(*q))
+                    .map(|(o, q)| o.colour(q))
+                    .unwrap_or_else(|| {
+                        let q = self.bg_inverse.apply(p);
+                        self.background.colour(q[0], q[1])
+                    });
+                let (b1, b2) = (byte(c1), byte(c2));
+                for c in 0..3 {
+                    img1[[y, x, c]] = b1[c];
+                    img2[[y, x, c]] = b2[c];
+                }
+                flow[[y, x, 0]] = moved[0] - p[0];
+                flow[[y, x, 1]] = moved[1] - p[1];
+            }
+        }
+        (img1, img2, flow)
+    }
+}
+
+/// What to generate.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SynthConfig {
+    pub pairs: usize,
+    pub height: usize,
+    pub width: usize,
+    pub seed: u64,
+    /// Fraction of pairs marked 2 (= val) in the split file, chosen at random.
+    pub val_fraction: f64,
+}
+
+/// The RNG of pair `index`: pairs are independent, so generation parallelises deterministically.
+fn pair_rng(seed: u64, index: usize) -> ChaCha8Rng {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    rng.set_stream(index as u64 + 1);
+    rng
+}
+
+/// Pair `index` of the synthetic dataset with `seed`: `(img1, img2, flow)`.
+pub fn synth_pair(height: usize, width: usize, seed: u64, index: usize) -> (Array3<u8>, Array3<u8>, Array3<f32>) {
+    Scene::random(height, width, &mut pair_rng(seed, index)).render()
+}
+
+/// `DIR/FlyingChairs_release`, the dataset root the chairs loader takes.
+pub fn chairs_root(out: &Path) -> PathBuf {
+    out.join("FlyingChairs_release")
+}
+
+/// The split: pair `i` is val (2) for `round(pairs * val_fraction)` seeded-random pairs, else 1.
+pub fn split_flags(cfg: &SynthConfig) -> Vec<u8> {
+    let n_val = ((cfg.pairs as f64 * cfg.val_fraction.clamp(0.0, 1.0)).round() as usize).min(cfg.pairs);
+    let mut idx: Vec<usize> = (0..cfg.pairs).collect();
+    idx.shuffle(&mut pair_rng(cfg.seed, usize::MAX - 1));
+    let mut flags = vec![1u8; cfg.pairs];
+    for &i in &idx[..n_val] {
+        flags[i] = 2;
+    }
+    flags
+}
+
+/// Writes the dataset: `DIR/FlyingChairs_release/data/NNNNN_img1.ppm`, `NNNNN_img2.ppm`,
+/// `NNNNN_flow.flo` (numbered from 00001 as the real set), and
+/// `DIR/FlyingChairs_release/FlyingChairs_train_val.txt` where FocusFlow's loader reads it.
+pub fn write_chairs(out: &Path, cfg: &SynthConfig) -> Result<PathBuf, IoError> {
+    let root = chairs_root(out);
+    let data = root.join("data");
+    std::fs::create_dir_all(&data).map_err(|source| IoError::Io { path: data.clone(), source })?;
+    (0..cfg.pairs).into_par_iter().try_for_each(|i| {
+        let (img1, img2, flow) = synth_pair(cfg.height, cfg.width, cfg.seed, i);
+        let stem = data.join(format!("{:05}", i + 1));
+        io::write_ppm(&PathBuf::from(format!("{}_img1.ppm", stem.display())), &img1.view())?;
+        io::write_ppm(&PathBuf::from(format!("{}_img2.ppm", stem.display())), &img2.view())?;
+        io::write_flo(&PathBuf::from(format!("{}_flow.flo", stem.display())), &flow.view())
+    })?;
+    let split: String = split_flags(cfg).iter().map(|f| format!("{f}\n")).collect();
+    let split_path = root.join(super::datasets::chairs::SPLIT_FILE);
+    std::fs::write(&split_path, split).map_err(|source| IoError::Io { path: split_path, source })?;
+    Ok(root)
+}
+
+/// A key-point mask as FocusFlow's `maskGenerate.py` draws it: 255 at `(int(x), int(y))`.
+pub fn points_to_mask(height: usize, width: usize, points: &[KeyPoint]) -> Array2<u8> {
+    let mut mask = Array2::<u8>::zeros((height, width));
+    for kp in points {
+        let (x, y) = (kp.x.trunc(), kp.y.trunc());
+        if x >= 0.0 && y >= 0.0 && (x as usize) < width && (y as usize) < height {
+            mask[[y as usize, x as usize]] = 255;
+        }
+    }
+    mask
+}
+
+/// The hook for key-point masks: runs `detector` on every frame of the chairs tree at `out`
+/// and writes `DIR/mask/FlyingChairs_release/<kind>/NNNNN_img{1,2}.png`, the official layout.
+/// `detector` receives the RGB frame as decoded from the `.ppm`. Returns the number of masks.
+pub fn write_chairs_masks<D>(out: &Path, kind: &str, detector: D) -> Result<usize, IoError>
+where
+    D: Fn(&Array3<u8>) -> Vec<KeyPoint> + Sync,
+{
+    let data = chairs_root(out).join("data");
+    let dir = out.join("mask").join("FlyingChairs_release").join(kind);
+    std::fs::create_dir_all(&dir).map_err(|source| IoError::Io { path: dir.clone(), source })?;
+    let rd = std::fs::read_dir(&data).map_err(|source| IoError::Io { path: data.clone(), source })?;
+    let frames: Vec<PathBuf> = rd
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|e| e == "ppm"))
+        .collect();
+    frames.par_iter().try_for_each(|p| {
+        let img = io::read_rgb(p)?;
+        let (h, w, _) = img.dim();
+        let mask = points_to_mask(h, w, &detector(&img));
+        let name = p.with_extension("png");
+        let name = name.file_name().map(PathBuf::from).unwrap_or_default();
+        io::write_png_gray(&dir.join(name), &mask.view())
+    })?;
+    Ok(frames.len())
+}
