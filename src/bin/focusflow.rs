@@ -20,6 +20,8 @@ enum Command {
     Demo(cli::demo::DemoArgs),
     /// Speed benchmarks (JSON lines).
     Bench(cli::bench::BenchArgs),
+    /// Write a synthetic dataset in a real dataset's layout.
+    Synth(cli::synth::SynthArgs),
 }
 
 fn main() {
@@ -27,6 +29,7 @@ fn main() {
     let result = match &cli.command {
         Command::Demo(a) => cli::demo::run(a),
         Command::Bench(a) => cli::bench::run(a),
+        Command::Synth(a) => cli::synth::run(a),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");

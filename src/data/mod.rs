@@ -2,3 +2,8 @@
 
 pub mod io;
 pub mod keypoints;
+pub mod augment;
+pub mod datasets;
+pub mod loader;
+pub mod synthetic;
+pub mod synthetic_texture;

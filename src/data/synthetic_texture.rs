@@ -137,11 +137,9 @@ impl Texture {
             b: random_colour(rng, !dark_first),
         };
         let overlay_scale = scale * if rng.gen::<bool>() { rng.gen_range(0.25..0.6) } else { rng.gen_range(1.5..2.5) };
-        let overlay = Layer {
-            pattern: Pattern::random(rng, overlay_scale, true),
-            a: [0.0; 3],
-            b: random_colour(rng, rng.gen::<bool>()),
-        };
+        let pattern = Pattern::random(rng, overlay_scale, true);
+        let dark = rng.gen::<bool>();
+        let overlay = Layer { pattern, a: [0.0; 3], b: random_colour(rng, dark) };
         Self { base, overlay }
     }
 
