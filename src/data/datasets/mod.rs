@@ -141,3 +141,6 @@ pub(crate) fn require_dir(path: &std::path::Path, what: &str) -> Result<(), Data
         Err(DatasetError::MissingFolder { what: what.to_string(), path: path.to_path_buf() })
     }
 }
+
+#[cfg(test)]
+mod tests;
