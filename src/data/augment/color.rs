@@ -64,12 +64,14 @@ impl ColorJitter {
         let c = rng.gen_range(1.0 - self.contrast..=1.0 + self.contrast) as f32;
         let s = rng.gen_range(1.0 - self.saturation..=1.0 + self.saturation) as f32;
         let h = rng.gen_range(-self.hue..=self.hue);
+        // torchvision skips a transform whose strength is 0 (its parameter becomes None).
         for step in order {
             match step {
-                0 => adjust_brightness(images, b),
-                1 => adjust_contrast(images, c),
-                2 => adjust_saturation(images, s),
-                _ => adjust_hue(images, h),
+                0 if self.brightness > 0.0 => adjust_brightness(images, b),
+                1 if self.contrast > 0.0 => adjust_contrast(images, c),
+                2 if self.saturation > 0.0 => adjust_saturation(images, s),
+                3 if self.hue > 0.0 => adjust_hue(images, h),
+                _ => {}
             }
         }
     }
@@ -182,15 +184,37 @@ mod tests {
     use rand_chacha::ChaCha8Rng;
 
     #[test]
-    fn hsv_round_trip_is_close() {
-        // PIL's 8-bit HSV loses a little precision; the round trip stays within a few levels.
-        for (r, g, b) in [(200u8, 30u8, 90u8), (10, 250, 40), (5, 6, 200), (128, 128, 128)] {
-            let back = hsv_to_rgb(rgb_to_hsv([r, g, b]));
-            for (x, y) in back.iter().zip([r, g, b]) {
-                assert!((*x as i32 - y as i32).abs() <= 3, "{:?} -> {back:?}", (r, g, b));
-            }
+    fn hsv_matches_pil() {
+        // Pillow:
+        //   a = np.array([[[200,30,90],[10,250,40],[5,6,200],[128,128,128],[255,0,0]]], np.uint8)
+        //   h = np.array(Image.fromarray(a).convert('HSV'))
+        //   np.array(Image.fromarray(h, 'HSV').convert('RGB'))
+        let rgb = [[200, 30, 90], [10, 250, 40], [5, 6, 200], [128, 128, 128], [255, 0, 0]];
+        let hsv = [[240, 216, 200], [90, 244, 250], [169, 248, 200], [0, 0, 128], [0, 255, 255]];
+        let back = [[200, 31, 90], [11, 250, 39], [5, 10, 200], [128, 128, 128], [255, 0, 0]];
+        for k in 0..5 {
+            assert_eq!(rgb_to_hsv(rgb[k]), hsv[k], "rgb_to_hsv({:?})", rgb[k]);
+            assert_eq!(hsv_to_rgb(hsv[k]), back[k], "hsv_to_rgb({:?})", hsv[k]);
         }
-        assert_eq!(rgb_to_hsv([255, 0, 0]), [0, 255, 255]);
+    }
+
+    #[test]
+    fn single_adjustments_match_torchvision() {
+        // Expected values: scripts/color_jitter_fixture.py (torchvision.transforms.functional on PIL).
+        let img = Array3::from_shape_fn((4, 5, 3), |(y, x, c)| ((37 * y + 11 * x + 70 * c) % 256) as u8);
+        type Adjust = fn(&mut [&mut Array3<u8>]);
+        let cases: [(&str, Adjust, Vec<u8>); 5] = [
+            ("brightness 1.3", |i| adjust_brightness(i, 1.3), vec![0, 91, 182, 14, 105, 196, 28, 119, 210, 42, 133, 224, 57, 148, 239, 48, 139, 230, 62, 153, 244, 76, 167, 255, 91, 182, 255, 105, 196, 255, 96, 187, 255, 110, 201, 255, 124, 215, 255, 139, 230, 255, 153, 244, 2, 144, 235, 255, 158, 249, 7, 172, 255, 22, 187, 255, 36, 201, 255, 50]),
+            ("contrast 0.7", |i| adjust_contrast(i, 0.7), vec![38, 87, 136, 45, 94, 143, 53, 102, 151, 61, 110, 159, 68, 117, 166, 64, 113, 162, 71, 120, 169, 79, 128, 177, 87, 136, 185, 94, 143, 192, 89, 138, 187, 97, 146, 195, 105, 154, 203, 113, 162, 211, 120, 169, 39, 115, 164, 213, 123, 172, 42, 131, 180, 50, 138, 187, 57, 146, 195, 65]),
+            ("saturation 1.4", |i| adjust_saturation(i, 1.4), vec![0, 75, 173, 0, 86, 184, 0, 97, 195, 10, 108, 206, 21, 119, 217, 14, 112, 210, 25, 123, 221, 36, 134, 232, 47, 145, 243, 58, 156, 254, 51, 149, 247, 62, 160, 255, 73, 171, 255, 84, 182, 255, 106, 204, 0, 88, 186, 255, 110, 208, 0, 121, 219, 0, 132, 230, 0, 143, 241, 0]),
+            ("hue 0.1", |i| adjust_hue(i, 0.1), vec![10, 0, 140, 21, 11, 151, 32, 22, 162, 43, 33, 173, 54, 44, 184, 47, 37, 177, 58, 49, 188, 69, 59, 199, 80, 70, 210, 91, 81, 221, 85, 75, 214, 95, 86, 225, 106, 96, 236, 117, 108, 247, 11, 188, 2, 121, 111, 251, 15, 192, 6, 26, 203, 18, 37, 214, 29, 48, 225, 40]),
+            ("hue -0.13", |i| adjust_hue(i, -0.13), vec![0, 140, 99, 11, 151, 110, 22, 162, 121, 33, 173, 132, 44, 184, 143, 37, 177, 136, 49, 188, 147, 59, 199, 158, 70, 210, 169, 81, 221, 180, 75, 214, 173, 86, 225, 184, 96, 236, 195, 108, 247, 206, 188, 111, 2, 111, 251, 210, 192, 115, 6, 203, 127, 18, 214, 138, 29, 225, 149, 40]),
+        ];
+        for (name, adjust, want) in cases {
+            let mut out = img.clone();
+            adjust(&mut [&mut out]);
+            assert_eq!(out.iter().copied().collect::<Vec<u8>>(), want, "{name}");
+        }
     }
 
     #[test]

@@ -234,14 +234,21 @@ impl FlowAugmentor {
         let (my, mx) = self.crop_margin;
         if my == 0 && mx == 0 {
             // RAFT: np.random.randint(0, size - crop), i.e. U[0, slack); 0 when there is no slack.
-            let pick = |n: usize, rng: &mut dyn rand::RngCore| if n > 0 { rng.gen_range(0..n) } else { 0 };
-            let y0 = pick(slack_y, rng);
-            (y0, pick(slack_x, rng))
+            (below(slack_y, rng), below(slack_x, rng))
         } else {
             let y0 = rng.gen_range(0..slack_y as i64 + my).clamp(0, slack_y as i64);
             let x0 = rng.gen_range(-mx..slack_x as i64 + mx).clamp(0, slack_x as i64);
             (y0 as usize, x0 as usize)
         }
+    }
+}
+
+/// `np.random.randint(0, n)` for `n > 0`, else 0.
+fn below(n: usize, rng: &mut impl Rng) -> usize {
+    if n > 0 {
+        rng.gen_range(0..n)
+    } else {
+        0
     }
 }
 
@@ -262,3 +269,6 @@ pub fn dense_valid(flow: &Array3<f32>) -> Array2<bool> {
     let (h, w, _) = flow.dim();
     Array2::from_shape_fn((h, w), |(y, x)| flow[[y, x, 0]].abs() < 1000.0 && flow[[y, x, 1]].abs() < 1000.0)
 }
+
+#[cfg(test)]
+mod tests;
