@@ -24,6 +24,8 @@ enum Command {
     Convert(cli::convert::ConvertArgs),
     /// Colour a flow file (.flo, .pfm, KITTI .png) with the Middlebury wheel, as a PNG.
     Viz(cli::viz::VizArgs),
+    /// Write a synthetic dataset in a real dataset's layout.
+    Synth(cli::synth::SynthArgs),
 }
 
 fn main() {
@@ -33,6 +35,7 @@ fn main() {
         Command::Bench(a) => cli::bench::run(a),
         Command::Convert(a) => cli::convert::run(a),
         Command::Viz(a) => cli::viz::run(a),
+        Command::Synth(a) => cli::synth::run(a),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");

@@ -5,3 +5,4 @@ pub mod bench;
 pub mod convert;
 pub mod demo;
 pub mod viz;
+pub mod synth;
