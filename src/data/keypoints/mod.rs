@@ -15,3 +15,10 @@ pub struct KeyPoint {
 
 /// An 8-bit grayscale image, row-major, `[height, width]`.
 pub type GrayImage = ndarray::Array2<u8>;
+
+pub mod fast;
+pub mod gftt;
+pub mod gray;
+pub mod mask;
+pub mod orb;
+pub mod resize;
