@@ -20,6 +20,8 @@ enum Command {
     Demo(cli::demo::DemoArgs),
     /// Speed benchmarks (JSON lines).
     Bench(cli::bench::BenchArgs),
+    /// Detect key points as OpenCV 4.7 (ORB, SIFT, GFTT) and write FocusFlow's input masks.
+    Keypoints(cli::keypoints::KeypointsArgs),
 }
 
 fn main() {
@@ -27,6 +29,7 @@ fn main() {
     let result = match &cli.command {
         Command::Demo(a) => cli::demo::run(a),
         Command::Bench(a) => cli::bench::run(a),
+        Command::Keypoints(a) => cli::keypoints::run(a),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");

@@ -22,3 +22,4 @@ pub mod gray;
 pub mod mask;
 pub mod orb;
 pub mod resize;
+pub mod tree;
