@@ -23,3 +23,5 @@ pub mod mask;
 pub mod orb;
 pub mod resize;
 pub mod tree;
+pub mod bench;
+pub mod patterns;
