@@ -26,6 +26,8 @@ enum Command {
     Viz(cli::viz::VizArgs),
     /// Write a synthetic dataset in a real dataset's layout.
     Synth(cli::synth::SynthArgs),
+    /// Detect key points as OpenCV 4.7 (ORB, SIFT, GFTT) and write FocusFlow's input masks.
+    Keypoints(cli::keypoints::KeypointsArgs),
 }
 
 fn main() {
@@ -36,6 +38,7 @@ fn main() {
         Command::Convert(a) => cli::convert::run(a),
         Command::Viz(a) => cli::viz::run(a),
         Command::Synth(a) => cli::synth::run(a),
+        Command::Keypoints(a) => cli::keypoints::run(a),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");

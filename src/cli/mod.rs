@@ -6,3 +6,4 @@ pub mod convert;
 pub mod demo;
 pub mod viz;
 pub mod synth;
+pub mod keypoints;
