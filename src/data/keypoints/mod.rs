@@ -15,3 +15,4 @@ pub struct KeyPoint {
 
 /// An 8-bit grayscale image, row-major, `[height, width]`.
 pub type GrayImage = ndarray::Array2<u8>;
+pub mod sift;
