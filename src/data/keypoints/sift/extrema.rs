@@ -41,7 +41,8 @@ pub struct ExtremaParams {
 }
 
 /// Is `val` a DoG extremum over its 26 neighbours? OpenCV's test is non-strict: a positive
-/// value must be `>=` every neighbour, a negative one `<=` every neighbour.
+/// value must be `>=` every neighbour, a negative one `<=` every neighbour. The same-layer
+/// neighbours are tested first, which rejects most pixels after a comparison or two.
 #[inline]
 fn is_extremum(
     val: f32,
@@ -52,30 +53,22 @@ fn is_extremum(
     c: usize,
 ) -> bool {
     let w = cur.width;
-    let neighbours = |img: &ImageF32, skip_centre: bool| {
-        let d = &img.data;
-        let mut out = [0.0f32; 9];
-        let mut n = 0;
-        for rr in r - 1..=r + 1 {
-            for cc in c - 1..=c + 1 {
-                if skip_centre && rr == r && cc == c {
-                    continue;
-                }
-                out[n] = d[rr * w + cc];
-                n += 1;
-            }
-        }
-        (out, n)
-    };
-    let check = |img: &ImageF32, skip: bool| {
-        let (vals, n) = neighbours(img, skip);
-        if val > 0.0 {
-            vals[..n].iter().all(|&v| val >= v)
-        } else {
-            vals[..n].iter().all(|&v| val <= v)
-        }
-    };
-    check(cur, true) && check(next, false) && check(prev, false)
+    let centre = r * w + c;
+    let ring = [
+        centre - 1,
+        centre + 1,
+        centre - w - 1,
+        centre - w,
+        centre - w + 1,
+        centre + w - 1,
+        centre + w,
+        centre + w + 1,
+    ];
+    let beats = |v: f32| if val > 0.0 { val >= v } else { val <= v };
+    ring.iter().all(|&i| beats(cur.data[i]))
+        && [next, prev]
+            .iter()
+            .all(|img| beats(img.data[centre]) && ring.iter().all(|&i| beats(img.data[i])))
 }
 
 /// Every refined extremum of one DoG layer `i` (in `1..=nOctaveLayers`) of octave `o`, in
@@ -90,15 +83,32 @@ pub fn layer_extrema(dog: &[ImageF32], o: usize, i: usize, p: &ExtremaParams) ->
     if w <= 2 * IMG_BORDER || h <= 2 * IMG_BORDER {
         return found;
     }
-    for r in IMG_BORDER..h - IMG_BORDER {
-        let row = cur.row(r);
-        for c in IMG_BORDER..w - IMG_BORDER {
-            let val = row[c];
-            if val.abs() > threshold && is_extremum(val, prev, cur, next, r, c) {
-                if let Some(e) = adjust_local_extremum(dog, o, i, r, c, p) {
-                    found.push(e);
+    let border = IMG_BORDER;
+    for r in border..h - border {
+        let (row, up, down) = (cur.row(r), cur.row(r - 1), cur.row(r + 1));
+        // A branch-free pre-filter over blocks of pixels: above the threshold and an extremum
+        // of its 4 same-layer neighbours. Only survivors get the full 26-neighbour test.
+        let mut c0 = border;
+        while c0 < w - border {
+            let c1 = (c0 + 16).min(w - border);
+            let mut mask = 0u32;
+            for c in c0..c1 {
+                let v = row[c];
+                let (l, rr, u, d) = (row[c - 1], row[c + 1], up[c], down[c]);
+                let max = (v > threshold) & (v >= l) & (v >= rr) & (v >= u) & (v >= d);
+                let min = (v < -threshold) & (v <= l) & (v <= rr) & (v <= u) & (v <= d);
+                mask |= u32::from(max | min) << (c - c0);
+            }
+            while mask != 0 {
+                let c = c0 + mask.trailing_zeros() as usize;
+                mask &= mask - 1;
+                if is_extremum(row[c], prev, cur, next, r, c) {
+                    if let Some(e) = adjust_local_extremum(dog, o, i, r, c, p) {
+                        found.push(e);
+                    }
                 }
             }
+            c0 = c1;
         }
     }
     found

@@ -100,46 +100,70 @@ pub fn gaussian_blur(src: &ImageF32, sigma: f64) -> ImageF32 {
     let (rx, ry) = (kx.len() / 2, ky.len() / 2);
 
     // Horizontal pass: an extended row with reflected borders, then the folded kernel.
-    let mut tmp = ImageF32::zeros(w, h);
+    let mut tmp = Vec::with_capacity(w * h);
     let mut ext = vec![0.0f32; w + 2 * rx];
     for y in 0..h {
         let row = src.row(y);
-        for (i, e) in ext.iter_mut().enumerate() {
-            *e = row[reflect101(i as isize - rx as isize, w)];
+        ext[rx..rx + w].copy_from_slice(row);
+        for i in (0..rx).chain(rx + w..w + 2 * rx) {
+            ext[i] = row[reflect101(i as isize - rx as isize, w)];
         }
-        let out = &mut tmp.data[y * w..(y + 1) * w];
-        let c = kx[rx];
-        for (o, &e) in out.iter_mut().zip(&ext[rx..rx + w]) {
-            *o = e * c;
-        }
-        for k in 1..=rx {
-            let c = kx[rx + k];
-            let left = &ext[rx - k..rx - k + w];
-            let right = &ext[rx + k..rx + k + w];
-            for ((o, &a), &b) in out.iter_mut().zip(left).zip(right) {
-                *o += (a + b) * c;
-            }
-        }
+        let pairs: Vec<(&[f32], &[f32])> = (1..=rx)
+            .map(|k| (&ext[rx - k..rx - k + w], &ext[rx + k..rx + k + w]))
+            .collect();
+        fold_taps(&mut tmp, &ext[rx..rx + w], &pairs, &kx[rx..]);
     }
+    let tmp = ImageF32 {
+        width: w,
+        height: h,
+        data: tmp,
+    };
 
     // Vertical pass: reflected row indices, folded kernel.
-    let mut dst = ImageF32::zeros(w, h);
+    let mut dst = Vec::with_capacity(w * h);
     for y in 0..h {
-        let out = &mut dst.data[y * w..(y + 1) * w];
-        let c = ky[ry];
-        for (o, &v) in out.iter_mut().zip(tmp.row(y)) {
-            *o = v * c;
-        }
-        for k in 1..=ry {
-            let c = ky[ry + k];
-            let up = tmp.row(reflect101(y as isize - k as isize, h));
-            let down = tmp.row(reflect101(y as isize + k as isize, h));
-            for ((o, &a), &b) in out.iter_mut().zip(up).zip(down) {
-                *o += (a + b) * c;
+        let pairs: Vec<(&[f32], &[f32])> = (1..=ry)
+            .map(|k| {
+                let up = reflect101(y as isize - k as isize, h);
+                let down = reflect101(y as isize + k as isize, h);
+                (tmp.row(up), tmp.row(down))
+            })
+            .collect();
+        fold_taps(&mut dst, tmp.row(y), &pairs, &ky[ry..]);
+    }
+    ImageF32 {
+        width: w,
+        height: h,
+        data: dst,
+    }
+}
+
+/// Appends one output row of a symmetric filter to `out`:
+/// `half[0]·centre + Σ_k half[k]·(lo_k + hi_k)`, accumulated in float in that order. Works on
+/// blocks of 16 pixels so the sums stay in registers (most of SIFT's time is spent here).
+fn fold_taps(out: &mut Vec<f32>, centre: &[f32], pairs: &[(&[f32], &[f32])], half: &[f32]) {
+    const LANES: usize = 16;
+    let n = centre.len();
+    let mut x = 0;
+    while x + LANES <= n {
+        let block = |s: &[f32]| -> [f32; LANES] { s[x..x + LANES].try_into().expect("16 lanes") };
+        let mut acc = block(centre).map(|v| v * half[0]);
+        for (&(lo, hi), &c) in pairs.iter().zip(&half[1..]) {
+            let (lo, hi) = (block(lo), block(hi));
+            for l in 0..LANES {
+                acc[l] += (lo[l] + hi[l]) * c;
             }
         }
+        out.extend_from_slice(&acc);
+        x += LANES;
     }
-    dst
+    for i in x..n {
+        let mut acc = centre[i] * half[0];
+        for (&(lo, hi), &c) in pairs.iter().zip(&half[1..]) {
+            acc += (lo[i] + hi[i]) * c;
+        }
+        out.push(acc);
+    }
 }
 
 /// `resize(gray, 2W x 2H, INTER_LINEAR)` of the 8-bit image converted to float: every output
@@ -239,10 +263,12 @@ pub fn gaussian_pyramid(
 ) -> Vec<Vec<ImageF32>> {
     let sig = octave_sigmas(sigma, n_octave_layers);
     let mut pyr: Vec<Vec<ImageF32>> = Vec::with_capacity(n_octaves);
+    let mut base = Some(base);
     for o in 0..n_octaves {
-        let first = match pyr.last() {
-            None => base.clone(),
-            Some(prev) => downsample_nearest(&prev[n_octave_layers]),
+        let first = match (pyr.last(), base.take()) {
+            (_, Some(b)) => b,
+            (Some(prev), None) => downsample_nearest(&prev[n_octave_layers]),
+            (None, None) => unreachable!("octave 0 takes the base image"),
         };
         let mut octave = vec![first];
         for s in &sig[1..] {
