@@ -25,3 +25,4 @@ pub mod resize;
 pub mod tree;
 pub mod bench;
 pub mod patterns;
+pub mod sift;
