@@ -20,6 +20,10 @@ enum Command {
     Demo(cli::demo::DemoArgs),
     /// Speed benchmarks (JSON lines).
     Bench(cli::bench::BenchArgs),
+    /// Architecture summary and parameter count of a model.
+    Info(cli::info::InfoArgs),
+    /// Optical flow of one image pair with RAFT / RAFT-small / FocusRAFT.
+    Infer(cli::infer::InferArgs),
 }
 
 fn main() {
@@ -27,6 +31,8 @@ fn main() {
     let result = match &cli.command {
         Command::Demo(a) => cli::demo::run(a),
         Command::Bench(a) => cli::bench::run(a),
+        Command::Info(a) => cli::info::run(a),
+        Command::Infer(a) => cli::infer::run(a),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");

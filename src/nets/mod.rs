@@ -1,1 +1,6 @@
 //! The host networks (RAFT, PWC-Net, FlowFormer-lite) and their FocusFlow variants.
+
+pub mod cce;
+pub mod encoders;
+pub mod layers;
+pub mod raft;

@@ -1,0 +1,127 @@
+//! `focusflow infer`: the final upsampled flow of RAFT / RAFT-small / FocusRAFT on one pair.
+//!
+//! Weights: safetensors or PyTorch `.pth`, with official (princeton-vl / FocusFlow) or
+//! torchvision names, detected automatically. Images whose sides are not multiples of 8 are
+//! padded by edge replication, centred (RAFT's `InputPadder`, "sintel" mode), and the flow is
+//! cropped back. The mask (`--mask1`, FocusRAFT only) is the key-point mask of frame 1 with
+//! the input pattern already applied, read as its first channel (0..255).
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+use clap::Args;
+use ndarray::{s, Array3, ArrayD, Axis, IxDyn};
+
+use crate::autograd::params::ParamStore;
+use crate::autograd::Tape;
+use crate::data::io::flo::write_flo;
+use crate::data::io::image::{read_rgb, write_png_rgb};
+use crate::nets::cce::FusionType;
+use crate::nets::raft::weights::load_weights;
+use crate::nets::raft::{Raft, RaftConfig, RaftInput};
+use crate::viz::flow_color::flow_to_rgb;
+
+/// Arguments of `focusflow infer`.
+#[derive(Args, Debug)]
+pub struct InferArgs {
+    /// raft, raft-small or focusraft.
+    #[arg(long)]
+    pub model: String,
+    /// FocusRAFT fusion type: 1x1conv, 1x1conv-unidirection, concat, SA, CA.
+    #[arg(long, default_value = "1x1conv")]
+    pub fusion: String,
+    /// FocusRAFT with a CCE feature net only.
+    #[arg(long)]
+    pub fnet_only: bool,
+    /// Weights: .safetensors or .pth (official or torchvision names).
+    #[arg(long)]
+    pub weights: PathBuf,
+    #[arg(long)]
+    pub img1: PathBuf,
+    #[arg(long)]
+    pub img2: PathBuf,
+    /// Key-point mask of frame 1 (FocusRAFT).
+    #[arg(long)]
+    pub mask1: Option<PathBuf>,
+    #[arg(long, default_value_t = 12)]
+    pub iters: usize,
+    /// Use the memory-light on-the-fly correlation.
+    #[arg(long)]
+    pub alternate_corr: bool,
+    /// Output .flo file.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Optional colour-coded PNG of the flow.
+    #[arg(long)]
+    pub viz: Option<PathBuf>,
+}
+
+/// `[H, W, C]` u8 -> `[1, C, H + ph, W + pw]` f32, edge-replicated by `(top, bottom, left, right)`.
+fn to_nchw(img: &Array3<u8>, channels: usize, pad: (usize, usize, usize, usize)) -> ArrayD<f32> {
+    let (h, w, _) = img.dim();
+    let (t, b, l, r) = pad;
+    ArrayD::from_shape_fn(IxDyn(&[1, channels, h + t + b, w + l + r]), |ix| {
+        let y = (ix[2] as isize - t as isize).clamp(0, h as isize - 1) as usize;
+        let x = (ix[3] as isize - l as isize).clamp(0, w as isize - 1) as usize;
+        img[[y, x, ix[1]]] as f32
+    })
+}
+
+/// Runs the model and writes the flow.
+pub fn run(args: &InferArgs) -> anyhow::Result<()> {
+    let fusion: FusionType = args.fusion.parse().map_err(anyhow::Error::msg)?;
+    let mut cfg = RaftConfig::by_name(&args.model, fusion, !args.fnet_only).map_err(anyhow::Error::msg)?;
+    cfg.alternate_corr = args.alternate_corr;
+    let store = ParamStore::<f32>::new(0);
+    let raft = Raft::new(&store.root(), cfg.clone());
+    let report = load_weights(&store, &cfg, &args.weights)
+        .with_context(|| format!("loading {} weights from {}", args.model, args.weights.display()))?;
+    eprintln!("{}: {report}", args.weights.display());
+
+    let im1 = read_rgb(&args.img1)?;
+    let im2 = read_rgb(&args.img2)?;
+    if im1.dim() != im2.dim() {
+        anyhow::bail!(
+            "{} is {:?} but {} is {:?} (H, W, C): the pair must have one size",
+            args.img1.display(),
+            im1.dim(),
+            args.img2.display(),
+            im2.dim()
+        );
+    }
+    let (h, w, _) = im1.dim();
+    let (ph, pw) = ((8 - h % 8) % 8, (8 - w % 8) % 8);
+    let pad = (ph / 2, ph - ph / 2, pw / 2, pw - pw / 2);
+    let mask1 = match &args.mask1 {
+        Some(p) => {
+            let m = read_rgb(p)?;
+            if m.dim().0 != h || m.dim().1 != w {
+                anyhow::bail!("{}: mask is {}x{}, images are {w}x{h}", p.display(), m.dim().1, m.dim().0);
+            }
+            Some(to_nchw(&m, 1, pad))
+        }
+        None => None,
+    };
+    let input = RaftInput {
+        image1: to_nchw(&im1, 3, pad),
+        image2: to_nchw(&im2, 3, pad),
+        mask1,
+        iters: args.iters,
+        flow_init: None,
+    };
+    let tape = Tape::no_grad();
+    let ctx = store.ctx(&tape, false);
+    let out = raft.forward(&ctx, &input)?;
+    let flow = out.predictions.last().expect("iters >= 1").value();
+    // [1, 2, H', W'] -> crop -> [H, W, 2]
+    let flow = flow
+        .index_axis(Axis(0), 0)
+        .slice(s![.., pad.0..pad.0 + h, pad.2..pad.2 + w])
+        .permuted_axes([1, 2, 0])
+        .to_owned();
+    write_flo(&args.out, &flow.view())?;
+    if let Some(v) = &args.viz {
+        write_png_rgb(v, &flow_to_rgb(&flow.view()).view())?;
+    }
+    Ok(())
+}

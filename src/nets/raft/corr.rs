@@ -1,0 +1,255 @@
+//! RAFT's correlation block (`core/corr.py`): the all-pairs volume
+//! `corr(p, q) = <f1(p), f2(q)> / sqrt(C)`, a pyramid of `levels` 2x2 average poolings over
+//! `q`, and the lookup of a `(2r+1)^2` window around `coords / 2^l` at every level by bilinear
+//! sampling (`F.grid_sample(align_corners=True)`, zeros outside).
+//!
+//! [`OnTheFlyCorr`] is RAFT's `alternate_corr`: since pooling and bilinear sampling are linear,
+//! `lookup(pool_l(corr))(p, x) = <f1(p), bilinear(pool_l(f2), x)> / sqrt(C)`, so the lookup is
+//! computed from the pooled feature maps without ever storing the `(HW)^2` volume.
+//!
+//! Reference quirks reproduced: the window offset `delta[a][c] = (dy_a, dx_c)` is *added to
+//! (x, y)* (`torch.meshgrid(dy, dx)` stacked as `(x, y)`), so channel `a * (2r+1) + c` samples
+//! at `(x + a - r, y + c - r)`; positions go through the pixel -> [-1, 1] -> pixel round trip of
+//! `bilinear_sampler` + `grid_sample`. A pyramid level of width or height 1 makes that
+//! normalisation divide by zero, so PyTorch samples NaN/inf positions and returns 0: we return 0
+//! too. A level of size 0 (feature maps smaller than `2^(levels-1)`, where PyTorch's
+//! `avg_pool2d` raises) is likewise all zeros.
+
+use ndarray::{ArrayD, IxDyn};
+use rayon::prelude::*;
+
+use crate::autograd::{Float, Var};
+
+/// Four bilinear taps (flat index in the plane, weight); out-of-bounds taps have weight 0.
+fn taps<F: Float>(px: F, py: F, hl: usize, wl: usize) -> [(usize, F); 4] {
+    let one = F::one();
+    let half_w = (F::cast(wl as f64) - one) / F::cast(2.0);
+    let half_h = (F::cast(hl as f64) - one) / F::cast(2.0);
+    // bilinear_sampler: 2 * x / (W - 1) - 1; grid_sample (CPU): (g + 1) * ((W - 1) / 2)
+    let gx = F::cast(2.0) * px / (F::cast(wl as f64) - one) - one;
+    let gy = F::cast(2.0) * py / (F::cast(hl as f64) - one) - one;
+    let ix = (gx + one) * half_w;
+    let iy = (gy + one) * half_h;
+    let (x0, y0) = (ix.floor(), iy.floor());
+    let (wx, ny) = (ix - x0, iy - y0);
+    let (ex, sy) = (one - wx, one - ny);
+    let inside = |x: F, y: F| {
+        x >= F::zero() && y >= F::zero() && x < F::cast(wl as f64) && y < F::cast(hl as f64)
+    };
+    let tap = |x: F, y: F, w: F| {
+        if inside(x, y) {
+            (y.to_usize().unwrap_or(0) * wl + x.to_usize().unwrap_or(0), w)
+        } else {
+            (0, F::zero())
+        }
+    };
+    [
+        tap(x0, y0, sy * ex),
+        tap(x0 + one, y0, sy * wx),
+        tap(x0, y0 + one, ny * ex),
+        tap(x0 + one, y0 + one, ny * wx),
+    ]
+}
+
+/// Geometry of one lookup: query grid `[b, h, w]`, level `[hl, wl]`, radius, level scale.
+#[derive(Clone, Copy, Debug)]
+pub(super) struct Lookup {
+    pub(super) b: usize,
+    pub(super) h: usize,
+    pub(super) w: usize,
+    pub(super) hl: usize,
+    pub(super) wl: usize,
+    pub(super) r: usize,
+    pub(super) level: usize,
+}
+
+impl Lookup {
+    fn side(&self) -> usize {
+        2 * self.r + 1
+    }
+    pub(super) fn k(&self) -> usize {
+        self.side() * self.side()
+    }
+    /// The taps of window element `kk` for query `n = (bi * h + y) * w + x`.
+    pub(super) fn taps_of<F: Float>(&self, coords: &[F], n: usize, kk: usize) -> [(usize, F); 4] {
+        let hw = self.h * self.w;
+        let (bi, p) = (n / hw, n % hw);
+        let scale = F::cast(0.5f64.powi(self.level as i32));
+        let cx = coords[(bi * 2) * hw + p] * scale;
+        let cy = coords[(bi * 2 + 1) * hw + p] * scale;
+        let r = self.r as f64;
+        let (a, c) = ((kk / self.side()) as f64, (kk % self.side()) as f64);
+        if self.hl == 0 || self.wl == 0 {
+            return [(0, F::zero()); 4];
+        }
+        taps(cx + F::cast(a - r), cy + F::cast(c - r), self.hl, self.wl)
+    }
+    /// Scatters rows `[n][kk]` into the `[b, k, h, w]` layout.
+    pub(super) fn to_nchw<F: Float>(&self, rows: &[F]) -> ArrayD<F> {
+        let (hw, k) = (self.h * self.w, self.k());
+        let mut out = vec![F::zero(); self.b * k * hw];
+        out.par_chunks_mut(hw).enumerate().for_each(|(bk, plane)| {
+            let (bi, kk) = (bk / k, bk % k);
+            for (p, o) in plane.iter_mut().enumerate() {
+                *o = rows[(bi * hw + p) * k + kk];
+            }
+        });
+        ArrayD::from_shape_vec(IxDyn(&[self.b, k, self.h, self.w]), out).expect("lookup shape")
+    }
+}
+
+pub(super) fn coords_vec<F: Float>(coords: &ArrayD<F>, op: &str) -> (Vec<F>, usize, usize, usize) {
+    let s = coords.shape();
+    assert!(s.len() == 4 && s[1] == 2, "{op}: coords must be [B, 2, H, W], got {s:?}");
+    (coords.iter().copied().collect(), s[0], s[2], s[3])
+}
+
+/// Looks up level `level` (`[B*H*W, hl, wl]`, already pooled `level` times) of the all-pairs
+/// pyramid around `coords` (`[B, 2, H, W]`, pixels, not differentiated: RAFT detaches it).
+/// Returns `[B, (2r+1)^2, H, W]`; the gradient flows to the volume.
+pub fn lookup_level<F: Float>(corr: &Var<F>, coords: &ArrayD<F>, level: usize, r: usize) -> Var<F> {
+    let (cv, b, h, w) = coords_vec(coords, "corr_lookup");
+    let s = corr.shape();
+    assert!(
+        s.len() == 3 && s[0] == b * h * w,
+        "corr_lookup: volume {s:?} does not match coords {:?}",
+        coords.shape()
+    );
+    let g = Lookup { b, h, w, hl: s[1], wl: s[2], r, level };
+    let plane = g.hl * g.wl;
+    let vol = corr.value_rc();
+    let vs = vol.as_slice().expect("corr_lookup: volume must be standard layout");
+    let k = g.k();
+    let mut rows = vec![F::zero(); b * h * w * k];
+    rows.par_chunks_mut(k).enumerate().for_each(|(n, row)| {
+        let pl = &vs[n * plane..(n + 1) * plane];
+        for (kk, o) in row.iter_mut().enumerate() {
+            *o = g.taps_of(&cv, n, kk).iter().fold(F::zero(), |acc, &(i, wt)| {
+                if wt == F::zero() { acc } else { acc + pl[i] * wt }
+            });
+        }
+    });
+    let out = g.to_nchw(&rows);
+    Var::from_op("corr_lookup", out, &[corr], move |gout, _| {
+        let gs = gout.as_standard_layout();
+        let gs = gs.as_slice().expect("standard layout");
+        let hw = g.h * g.w;
+        let mut grad = vec![F::zero(); g.b * hw * plane];
+        grad.par_chunks_mut(plane).enumerate().for_each(|(n, gp)| {
+            let (bi, p) = (n / hw, n % hw);
+            for kk in 0..k {
+                let go = gs[(bi * k + kk) * hw + p];
+                for (i, wt) in g.taps_of(&cv, n, kk) {
+                    if wt != F::zero() {
+                        gp[i] += go * wt;
+                    }
+                }
+            }
+        });
+        vec![Some(ArrayD::from_shape_vec(IxDyn(&[g.b * hw, g.hl, g.wl]), grad).expect("shape"))]
+    })
+}
+
+/// The all-pairs correlation pyramid (`CorrBlock`).
+pub struct CorrPyramid<F: Float> {
+    levels: Vec<Var<F>>,
+    radius: usize,
+}
+
+impl<F: Float> CorrPyramid<F> {
+    /// Builds `corr = fmap1^T fmap2 / sqrt(C)` (one batched GEMM) and `levels - 1` poolings.
+    pub fn new(fmap1: &Var<F>, fmap2: &Var<F>, levels: usize, radius: usize) -> Self {
+        let s = fmap1.shape().to_vec();
+        assert_eq!(s, fmap2.shape(), "CorrPyramid: fmap shapes differ");
+        let (b, c, h, w) = (s[0], s[1], s[2], s[3]);
+        let f1 = fmap1.reshape(&[b, c, h * w]).transpose(1, 2);
+        let f2 = fmap2.reshape(&[b, c, h * w]);
+        let corr = f1.matmul(&f2).mul_scalar(1.0 / (c as f64).sqrt());
+        let mut cur = corr.reshape(&[b * h * w, 1, h, w]);
+        let mut out = Vec::with_capacity(levels);
+        for l in 0..levels {
+            if l > 0 {
+                let (hl, wl) = (cur.shape()[2], cur.shape()[3]);
+                cur = if hl >= 2 && wl >= 2 {
+                    cur.avg_pool2d((2, 2), (2, 2))
+                } else {
+                    Var::constant(ArrayD::zeros(IxDyn(&[b * h * w, 1, hl / 2, wl / 2])))
+                };
+            }
+            let sh = cur.shape().to_vec();
+            out.push(cur.reshape(&[sh[0], sh[2], sh[3]]));
+        }
+        CorrPyramid { levels: out, radius }
+    }
+
+    /// Level `l` as `[B*H*W, 1, hl, wl]` (as PyTorch's `corr_pyramid[l]`).
+    pub fn level(&self, l: usize) -> Var<F> {
+        let s = self.levels[l].shape().to_vec();
+        self.levels[l].reshape(&[s[0], 1, s[1], s[2]])
+    }
+
+    /// `corr_fn(coords)`: `[B, levels * (2r+1)^2, H, W]`.
+    pub fn lookup(&self, coords: &ArrayD<F>) -> Var<F> {
+        let parts: Vec<Var<F>> = (0..self.levels.len())
+            .map(|l| lookup_level(&self.levels[l], coords, l, self.radius))
+            .collect();
+        Var::concat(&parts.iter().collect::<Vec<_>>(), 1)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::autograd::gradcheck::{gradcheck, random_input};
+
+    fn coords(b: usize, h: usize, w: usize, seed: u64) -> ArrayD<f64> {
+        // away from integer positions so the bilinear weights are smooth in the volume
+        let noise = random_input(&[b, 2, h, w], seed);
+        ArrayD::from_shape_fn(IxDyn(&[b, 2, h, w]), |ix| {
+            let base = if ix[1] == 0 { ix[3] } else { ix[2] } as f64;
+            base + 1.7 * noise[&ix] + 0.31
+        })
+    }
+
+    #[test]
+    fn corr_lookup_gradient() {
+        let (b, h, w) = (2, 3, 4);
+        let c = coords(b, h, w, 3);
+        let vol = random_input(&[b * h * w, 5, 6], 4);
+        gradcheck("corr_lookup", &[vol], |v| lookup_level(&v[0], &c, 1, 2));
+    }
+
+    #[test]
+    fn lookup_matches_direct_bilinear_and_zero_outside() {
+        // volume = x + 10 y is reproduced exactly by bilinear sampling inside the plane
+        let (h, w) = (2, 3);
+        let vol = ArrayD::from_shape_fn(IxDyn(&[h * w, 4, 5]), |ix| (ix[2] + 10 * ix[1]) as f64);
+        let c = coords(1, h, w, 9).mapv(|v| v.clamp(0.6, 1.4));
+        let out = lookup_level(&Var::constant(vol), &c, 0, 1);
+        let o = out.value();
+        for y in 0..h {
+            for x in 0..w {
+                let (cx, cy) = (c[[0, 0, y, x]], c[[0, 1, y, x]]);
+                for a in 0..3 {
+                    for cc in 0..3 {
+                        let (px, py) = (cx + a as f64 - 1.0, cy + cc as f64 - 1.0);
+                        let v = o[[0, a * 3 + cc, y, x]];
+                        if px >= 0.0 && py >= 0.0 && px <= 3.0 && py <= 3.0 {
+                            assert!((v - (px + 10.0 * py)).abs() < 1e-9, "{v} at ({px}, {py})");
+                        } else if px < -1.0 || py < -1.0 {
+                            assert_eq!(v, 0.0);
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn width_one_level_is_zero() {
+        let vol = ArrayD::from_elem(IxDyn(&[2, 3, 1]), 1.0);
+        let c = ArrayD::zeros(IxDyn(&[1, 2, 1, 2]));
+        let out = lookup_level(&Var::constant(vol), &c, 0, 1);
+        assert!(out.value().iter().all(|&v| v == 0.0));
+    }
+}

@@ -1,0 +1,296 @@
+//! RAFT (Teed & Deng 2020) and FocusRAFT, numerically as the reference code
+//! (princeton-vl/RAFT `core/raft.py`, FocusFlow's `ff-raft/FF_RAFT_Core/raft.py`).
+//!
+//! `forward`: images 0..255 -> `2 x / 255 - 1`; feature net on both frames; all-pairs
+//! correlation pyramid (or the on-the-fly variant); context net on frame 1 split into
+//! `tanh(net)` and `relu(inp)`; `iters` refinements of `coords1` (detached at the start of
+//! every iteration, as the reference), each prediction upsampled (convex, or bilinear for
+//! raft-small). FocusRAFT replaces both encoders by Condition Control Encoders fed with the
+//! query mask (frame 1) and an all-255 reference mask (frame 2), both normalised to [-1, 1].
+
+mod config;
+pub mod corr;
+mod corr_fly;
+pub mod torchvision_names;
+pub mod weights;
+pub mod update;
+pub mod upsample;
+
+pub use config::{CceConfig, RaftConfig};
+pub use corr::CorrPyramid;
+pub use corr_fly::OnTheFlyCorr;
+
+use ndarray::{ArrayD, Axis, IxDyn};
+
+use crate::autograd::params::{Ctx, VarBuilder};
+use crate::autograd::{Float, Var};
+use crate::nets::cce::Cce;
+use crate::nets::encoders::{FeatureEncoder, StagedEncoder};
+use crate::nets::layers::NormKind;
+use update::UpdateBlock;
+
+/// Invalid input to [`Raft::forward`].
+#[derive(Debug, thiserror::Error, PartialEq, Eq)]
+pub enum RaftError {
+    #[error("{what} must be [B, {channels}, H, W], got {shape:?}")]
+    BadShape { what: &'static str, channels: String, shape: Vec<usize> },
+    #[error("image1 {a:?} and image2 {b:?} differ in shape")]
+    PairMismatch { a: Vec<usize>, b: Vec<usize> },
+    #[error("image height and width must be positive multiples of 8, got {h}x{w}")]
+    NotDivisibleBy8 { h: usize, w: usize },
+    #[error("{0}")]
+    Mask(String),
+    #[error("iters must be at least 1")]
+    NoIterations,
+}
+
+/// The inputs of one forward pass (arrays: inputs are never differentiated).
+pub struct RaftInput<F: Float> {
+    /// `[B, 3, H, W]`, values 0..255.
+    pub image1: ArrayD<F>,
+    pub image2: ArrayD<F>,
+    /// FocusRAFT's key-point mask of frame 1, `[B, 1 or MASK_CHANNEL, H, W]`, 0..255, with the
+    /// input pattern (point, neighbor-E, ...) already applied.
+    pub mask1: Option<ArrayD<F>>,
+    pub iters: usize,
+    /// Warm start `[B, 2, H/8, W/8]` (added to `coords1`).
+    pub flow_init: Option<ArrayD<F>>,
+}
+
+/// Everything a forward pass produces: every prediction plus the intermediates the parity
+/// tests check.
+pub struct RaftOutput<F: Float> {
+    /// Upsampled flow after every iteration, `[B, 2, H, W]` (the sequence loss's input).
+    pub predictions: Vec<Var<F>>,
+    /// `coords1 - coords0` after every iteration, `[B, 2, H/8, W/8]`.
+    pub lowres: Vec<Var<F>>,
+    pub fmap1: Var<F>,
+    pub fmap2: Var<F>,
+    /// The context net's output before the split.
+    pub context: Var<F>,
+    /// Correlation features of the first lookup.
+    pub corr_first: Var<F>,
+    /// The hidden state after the first iteration.
+    pub net_first: Var<F>,
+}
+
+/// An encoder, plain or conditioned.
+#[derive(Clone, Debug)]
+enum Encoder {
+    Plain(FeatureEncoder),
+    Cce(Cce<FeatureEncoder>),
+}
+
+impl Encoder {
+    fn new<F: Float>(vb: &VarBuilder<F>, cfg: &crate::nets::encoders::EncoderConfig, cce: Option<&CceConfig>) -> Self {
+        let ffe = FeatureEncoder::new(vb, cfg, "");
+        match cce {
+            None => Encoder::Plain(ffe),
+            Some(c) => {
+                let mut mcfg = cfg.clone();
+                mcfg.in_channels = c.mask_channels;
+                let cfe = FeatureEncoder::new(vb, &mcfg, "mask_");
+                Encoder::Cce(Cce::new(vb, ffe, cfe, c.fusion))
+            }
+        }
+    }
+
+    fn forward<F: Float>(&self, ctx: &Ctx<F>, x: &Var<F>, mask: Option<&Var<F>>) -> Var<F> {
+        match (self, mask) {
+            (Encoder::Plain(e), _) => e.forward(ctx, x),
+            (Encoder::Cce(c), Some(m)) => c.forward(ctx, x, m),
+            (Encoder::Cce(_), None) => panic!("Raft: a CCE encoder needs a mask (validated)"),
+        }
+    }
+}
+
+/// RAFT / RAFT-small / FocusRAFT.
+#[derive(Clone, Debug)]
+pub struct Raft {
+    cfg: RaftConfig,
+    fnet: Encoder,
+    cnet: Encoder,
+    update_block: UpdateBlock,
+}
+
+/// `coords_grid`: `[B, 2, h, w]` with channel 0 = x, channel 1 = y.
+fn coords_grid<F: Float>(b: usize, h: usize, w: usize) -> ArrayD<F> {
+    ArrayD::from_shape_fn(IxDyn(&[b, 2, h, w]), |ix| {
+        F::cast(if ix[1] == 0 { ix[3] } else { ix[2] } as f64)
+    })
+}
+
+/// `2 * (x / 255) - 1`, in that order (as the reference, for bit-equal inputs).
+fn normalize<F: Float>(x: &ArrayD<F>) -> ArrayD<F> {
+    let (c255, two, one) = (F::cast(255.0), F::cast(2.0), F::one());
+    x.mapv(|v| two * (v / c255) - one)
+}
+
+impl Raft {
+    /// Registers every tensor under `vb` with the official names.
+    pub fn new<F: Float>(vb: &VarBuilder<F>, cfg: RaftConfig) -> Self {
+        let cce = cfg.cce.as_ref();
+        let fnet = Encoder::new(&vb.pp("fnet"), &cfg.feature, cce);
+        let cnet_cce = cce.filter(|c| c.fuse_cnet);
+        let cnet = Encoder::new(&vb.pp("cnet"), &cfg.context, cnet_cce);
+        let update_block = UpdateBlock::new(&vb.pp("update_block"), &cfg.update);
+        Raft { cfg, fnet, cnet, update_block }
+    }
+
+    pub fn config(&self) -> &RaftConfig {
+        &self.cfg
+    }
+
+    /// Checks shapes; returns the masks `(query, reference)` normalised, if the net has a CCE.
+    fn validate<F: Float>(&self, input: &RaftInput<F>) -> Result<Option<(ArrayD<F>, ArrayD<F>)>, RaftError> {
+        let (a, b) = (input.image1.shape(), input.image2.shape());
+        if a.len() != 4 || a[1] != 3 {
+            return Err(RaftError::BadShape { what: "image1", channels: "3".into(), shape: a.to_vec() });
+        }
+        if a != b {
+            return Err(RaftError::PairMismatch { a: a.to_vec(), b: b.to_vec() });
+        }
+        let (n, h, w) = (a[0], a[2], a[3]);
+        if h == 0 || w == 0 || h % 8 != 0 || w % 8 != 0 || n == 0 {
+            return Err(RaftError::NotDivisibleBy8 { h, w });
+        }
+        if input.iters == 0 {
+            return Err(RaftError::NoIterations);
+        }
+        if let Some(fi) = &input.flow_init {
+            if fi.shape() != [n, 2, h / 8, w / 8] {
+                return Err(RaftError::BadShape {
+                    what: "flow_init",
+                    channels: format!("2 (B={n}, H/8={}, W/8={})", h / 8, w / 8),
+                    shape: fi.shape().to_vec(),
+                });
+            }
+        }
+        let Some(cce) = &self.cfg.cce else {
+            return match input.mask1 {
+                Some(_) => Err(RaftError::Mask("this model takes no mask (it has no CCE)".into())),
+                None => Ok(None),
+            };
+        };
+        let Some(m) = &input.mask1 else {
+            return Err(RaftError::Mask("FocusRAFT needs the key-point mask of frame 1".into()));
+        };
+        let s = m.shape();
+        let c = cce.mask_channels;
+        if s.len() != 4 || s[0] != n || s[2] != h || s[3] != w || (s[1] != 1 && s[1] != c) {
+            return Err(RaftError::Mask(format!(
+                "mask1 must be [{n}, 1 or {c}, {h}, {w}], got {s:?}"
+            )));
+        }
+        let q = if s[1] == c { m.clone() } else {
+            let views: Vec<_> = (0..c).map(|_| m.view()).collect();
+            ndarray::concatenate(Axis(1), &views).expect("repeat mask channels")
+        };
+        let reference = ArrayD::from_elem(IxDyn(&[n, c, h, w]), F::cast(255.0));
+        Ok(Some((normalize(&q), normalize(&reference))))
+    }
+
+    /// Runs RAFT. Errors on invalid input shapes; never panics on them.
+    pub fn forward<F: Float>(&self, ctx: &Ctx<F>, input: &RaftInput<F>) -> Result<RaftOutput<F>, RaftError> {
+        let masks = self.validate(input)?;
+        let s = input.image1.shape();
+        let (n, h8, w8) = (s[0], s[2] / 8, s[3] / 8);
+        let im1 = Var::constant(normalize(&input.image1));
+        let im2 = Var::constant(normalize(&input.image2));
+        let (m1, m2) = match masks {
+            Some((a, b)) => (Some(Var::constant(a)), Some(Var::constant(b))),
+            None => (None, None),
+        };
+        let (fmap1, fmap2) = self.features(ctx, &im1, &im2, m1.as_ref(), m2.as_ref());
+        let corr_fn = CorrFn::new(&fmap1, &fmap2, &self.cfg);
+        let context = self.cnet.forward(ctx, &im1, if self.cfg.fuses_cnet() { m1.as_ref() } else { None });
+        let (hdim, cdim) = (self.cfg.update.hidden, self.cfg.update.context_dim);
+        let parts = context.split(1, &[hdim, cdim]);
+        let mut net = parts[0].tanh();
+        let inp = parts[1].relu();
+
+        let coords0 = coords_grid::<F>(n, h8, w8);
+        let mut coords1 = match &input.flow_init {
+            Some(f) => &coords0 + f,
+            None => coords0.clone(),
+        };
+        let c0 = Var::constant(coords0.clone());
+        let (mut predictions, mut lowres) = (Vec::new(), Vec::new());
+        let (mut corr_first, mut net_first) = (None, None);
+        for _ in 0..input.iters {
+            let corr = corr_fn.lookup(&coords1);
+            let flow = Var::constant(&coords1 - &coords0);
+            let (next, up_mask, delta) = self.update_block.forward(ctx, &net, &inp, &corr, &flow);
+            net = next;
+            let c1 = Var::constant(coords1).add(&delta);
+            let flow_lr = c1.sub(&c0);
+            let up = match &up_mask {
+                Some(m) => upsample::convex_upsample(&flow_lr, m),
+                None => upsample::upflow8(&flow_lr),
+            };
+            corr_first.get_or_insert(corr);
+            net_first.get_or_insert_with(|| net.clone());
+            coords1 = c1.value().clone();
+            predictions.push(up);
+            lowres.push(flow_lr);
+        }
+        Ok(RaftOutput {
+            predictions,
+            lowres,
+            fmap1,
+            fmap2,
+            context,
+            corr_first: corr_first.expect("iters >= 1"),
+            net_first: net_first.expect("iters >= 1"),
+        })
+    }
+
+    /// The feature net on both frames: one batched call (`fnet([image1, image2])`) unless
+    /// BatchNorm in training mode makes the batch composition matter (the official FocusRAFT
+    /// then encodes the frames separately).
+    fn features<F: Float>(
+        &self,
+        ctx: &Ctx<F>,
+        im1: &Var<F>,
+        im2: &Var<F>,
+        m1: Option<&Var<F>>,
+        m2: Option<&Var<F>>,
+    ) -> (Var<F>, Var<F>) {
+        let separate = self.cfg.cce.is_some() && ctx.is_training() && self.cfg.feature.norm == NormKind::Batch;
+        if separate {
+            return (self.fnet.forward(ctx, im1, m1), self.fnet.forward(ctx, im2, m2));
+        }
+        let n = im1.shape()[0];
+        let x = Var::concat(&[im1, im2], 0);
+        let m = match (m1, m2) {
+            (Some(a), Some(b)) => Some(Var::concat(&[a, b], 0)),
+            _ => None,
+        };
+        let f = self.fnet.forward(ctx, &x, m.as_ref());
+        let parts = f.split(0, &[n, n]);
+        (parts[0].clone(), parts[1].clone())
+    }
+}
+
+/// The correlation block in use.
+enum CorrFn<F: Float> {
+    AllPairs(CorrPyramid<F>),
+    OnTheFly(OnTheFlyCorr<F>),
+}
+
+impl<F: Float> CorrFn<F> {
+    fn new(f1: &Var<F>, f2: &Var<F>, cfg: &RaftConfig) -> Self {
+        if cfg.alternate_corr {
+            CorrFn::OnTheFly(OnTheFlyCorr::new(f1, f2, cfg.corr_levels, cfg.corr_radius))
+        } else {
+            CorrFn::AllPairs(CorrPyramid::new(f1, f2, cfg.corr_levels, cfg.corr_radius))
+        }
+    }
+
+    fn lookup(&self, coords: &ArrayD<F>) -> Var<F> {
+        match self {
+            CorrFn::AllPairs(c) => c.lookup(coords),
+            CorrFn::OnTheFly(c) => c.lookup(coords),
+        }
+    }
+}

@@ -1,0 +1,58 @@
+//! Loading and saving RAFT-family weights: official or torchvision names (detected), from
+//! safetensors or PyTorch `.pth` files.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use super::torchvision_names::{is_torchvision, official_state_dict_names, store_name};
+use super::RaftConfig;
+use crate::autograd::params::{
+    read_safetensors, write_safetensors, LoadReport, ParamError, ParamStore, StoredTensor,
+};
+use crate::autograd::Float;
+
+/// Loads a state_dict (official or torchvision names) into `store`. Strict: every tensor of the
+/// model must be present with the right shape and no unknown tensor may remain, else the
+/// error names them and the store is left unchanged.
+pub fn load_state_dict<F: Float>(
+    store: &ParamStore<F>,
+    cfg: &RaftConfig,
+    tensors: BTreeMap<String, StoredTensor>,
+    source: &str,
+) -> Result<LoadReport, ParamError> {
+    let tv = is_torchvision(tensors.keys().map(String::as_str));
+    store.load_tensors(tensors, true, source, |n| Some(store_name(cfg, n, tv)))
+}
+
+/// Reads `path` (`.pth` / `.pt` as a PyTorch checkpoint, anything else as safetensors) and
+/// loads it with [`load_state_dict`].
+pub fn load_weights<F: Float>(
+    store: &ParamStore<F>,
+    cfg: &RaftConfig,
+    path: &Path,
+) -> Result<LoadReport, ParamError> {
+    let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("");
+    let tensors = if ext == "pth" || ext == "pt" {
+        crate::autograd::pth::read_pth_tensors(path)?
+    } else {
+        read_safetensors(path)?.tensors
+    };
+    load_state_dict(store, cfg, tensors, &path.display().to_string())
+}
+
+/// The store's tensors under every official state_dict name (shortcut norms twice), ready
+/// for `model.load_state_dict(..., strict=True)` in the official code.
+pub fn official_state_dict<F: Float>(store: &ParamStore<F>, cfg: &RaftConfig) -> BTreeMap<String, StoredTensor> {
+    let mut out = BTreeMap::new();
+    for (name, t) in store.state_dict() {
+        for alias in official_state_dict_names(cfg, &name) {
+            out.insert(alias, t.clone());
+        }
+    }
+    out
+}
+
+/// Writes [`official_state_dict`] as safetensors.
+pub fn save_official<F: Float>(store: &ParamStore<F>, cfg: &RaftConfig, path: &Path) -> Result<(), ParamError> {
+    write_safetensors(path, &official_state_dict(store, cfg), &BTreeMap::new())
+}

@@ -1,0 +1,272 @@
+//! Parity of focusflow's RAFT, RAFT-small and FocusRAFT with PyTorch (torchvision's RAFT and
+//! the official FocusFlow code), on fixtures made by `scripts/fixtures/make_raft_fixtures.py`.
+//!
+//! Full-size models' weights are not stored: the script fills them with a counter-based
+//! generator (`gen_tensor`) that [`gen_tensor`] below reproduces bit for bit; the fixture's
+//! `generated` metadata lists the names (official or torchvision) and shapes.
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+
+use focusflow::autograd::params::{read_safetensors, ParamStore, SafetensorsFile, StoredTensor};
+use focusflow::autograd::Tape;
+use focusflow::nets::cce::FusionType;
+use focusflow::nets::encoders::EncoderConfig;
+use focusflow::nets::layers::{BlockKind, NormKind};
+use focusflow::nets::raft::update::{GruKind, UpdateConfig};
+use focusflow::nets::raft::weights::load_state_dict;
+use focusflow::nets::raft::{CceConfig, Raft, RaftConfig, RaftInput, RaftOutput};
+use ndarray::{ArrayD, IxDyn};
+
+fn fixture(name: &str) -> SafetensorsFile {
+    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures").join(name);
+    read_safetensors(&p).unwrap_or_else(|e| panic!("{name}: {e}"))
+}
+
+fn float(f: &SafetensorsFile, key: &str) -> ArrayD<f32> {
+    match f.tensors.get(key).unwrap_or_else(|| panic!("fixture has no {key}")) {
+        StoredTensor::I64(a) => a.mapv(|v| v as f32),
+        t => t.to_float::<f32>().expect("float"),
+    }
+}
+
+fn meta<T: serde::de::DeserializeOwned>(f: &SafetensorsFile, key: &str) -> T {
+    serde_json::from_str(&f.metadata[key]).unwrap_or_else(|e| panic!("metadata {key}: {e}"))
+}
+
+fn fnv1a64(s: &str) -> u64 {
+    s.bytes().fold(0xCBF2_9CE4_8422_2325, |h, b| (h ^ b as u64).wrapping_mul(0x100_0000_01B3))
+}
+
+fn splitmix64(z: u64) -> u64 {
+    let z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    let z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    let z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// The fixture script's `gen_tensor`: float64 formulas rounded once to float32.
+fn gen_tensor(name: &str, shape: &[usize]) -> ArrayD<f32> {
+    let seed = fnv1a64(name);
+    let leaf = name.rsplit('.').next().unwrap_or("");
+    let fan_in: usize = shape.iter().skip(1).product();
+    let mut i = 0u64;
+    ArrayD::from_shape_simple_fn(IxDyn(shape), || {
+        let t = (splitmix64(seed.wrapping_add(i)) >> 40) as f64;
+        i += 1;
+        let r = (t - 8388608.0) / 8388608.0;
+        let v = match leaf {
+            "running_var" => 0.5 + (r + 1.0) * 0.5,
+            "running_mean" => r * 0.25,
+            "weight" if shape.len() == 1 => 1.0 + r * 0.25,
+            _ if shape.len() == 1 => r * 0.1,
+            _ => r * (3.0 / fan_in as f64).sqrt(),
+        };
+        v as f32
+    })
+}
+
+/// Generated weights (plus zero `num_batches_tracked` for the store's BatchNorms).
+fn generated(f: &SafetensorsFile, store: &ParamStore<f32>) -> BTreeMap<String, StoredTensor> {
+    let list: Vec<(String, Vec<usize>)> = meta(f, "generated");
+    let mut m: BTreeMap<String, StoredTensor> =
+        list.iter().map(|(n, s)| (n.clone(), StoredTensor::F32(gen_tensor(n, s)))).collect();
+    for n in store.names().into_iter().filter(|n| n.ends_with("num_batches_tracked")) {
+        m.insert(n, StoredTensor::I64(ArrayD::zeros(IxDyn(&[]))));
+    }
+    m
+}
+
+fn build(cfg: RaftConfig, weights: impl FnOnce(&ParamStore<f32>) -> BTreeMap<String, StoredTensor>) -> (ParamStore<f32>, Raft) {
+    let store = ParamStore::<f32>::new(1);
+    let raft = Raft::new(&store.root(), cfg.clone());
+    let w = weights(&store);
+    let report = load_state_dict(&store, &cfg, w, "fixture").unwrap_or_else(|e| panic!("{e}"));
+    assert!(report.is_clean(), "{report}");
+    (store, raft)
+}
+
+fn run(store: &ParamStore<f32>, raft: &Raft, f: &SafetensorsFile, mask: bool, iters: usize, flow_init: Option<ArrayD<f32>>) -> RaftOutput<f32> {
+    let tape = Tape::no_grad();
+    let ctx = store.ctx(&tape, false);
+    let input = RaftInput {
+        image1: float(f, "image1"),
+        image2: float(f, "image2"),
+        mask1: mask.then(|| float(f, "mask1")),
+        iters,
+        flow_init,
+    };
+    raft.forward(&ctx, &input).expect("valid input")
+}
+
+/// Max |a - b| <= tol_max and mean |a - b| <= tol_mean, with tolerances scaled by the
+/// reference's magnitude for intermediate features (`scaled`).
+fn close(what: &str, got: &ArrayD<f32>, want: &ArrayD<f32>, tol_max: f64, tol_mean: f64, scaled: bool) {
+    assert_eq!(got.shape(), want.shape(), "{what}: shape");
+    let scale = if scaled { want.iter().fold(1.0f64, |m, &v| m.max(v.abs() as f64)) } else { 1.0 };
+    let (mut max, mut sum) = (0.0f64, 0.0f64);
+    for (&a, &b) in got.iter().zip(want) {
+        let d = (a as f64 - b as f64).abs();
+        max = max.max(d);
+        sum += d;
+    }
+    let mean = sum / want.len() as f64;
+    eprintln!("{what}: max {max:.3e} mean {mean:.3e} (scale {scale:.1})");
+    assert!(max <= tol_max * scale && mean <= tol_mean * scale, "{what}: max {max:e}, mean {mean:e}");
+}
+
+fn check_outputs(f: &SafetensorsFile, out: &RaftOutput<f32>, tag: &str) {
+    let has = |k: &str| f.tensors.contains_key(k);
+    let inter = [
+        ("out.fmap1", &out.fmap1),
+        ("out.fmap2", &out.fmap2),
+        ("out.context", &out.context),
+        ("out.corr_it1", &out.corr_first),
+        ("out.net_it1", &out.net_first),
+    ];
+    for (k, v) in inter {
+        if has(k) {
+            close(&format!("{tag} {k}"), v.value(), &float(f, k), 1e-5, 1e-6, true);
+        }
+    }
+    let lowres = float(f, "out.flow_lowres");
+    assert_eq!(lowres.shape()[0], out.lowres.len());
+    for (i, fl) in out.lowres.iter().enumerate() {
+        let want = lowres.index_axis(ndarray::Axis(0), i).to_owned();
+        close(&format!("{tag} lowres flow {}", i + 1), fl.value(), &want, 1e-3, 1e-4, false);
+    }
+    if has("out.flow_up_first") {
+        close(&format!("{tag} flow 1"), out.predictions[0].value(), &float(f, "out.flow_up_first"), 1e-3, 1e-4, false);
+    }
+    let last = out.predictions.last().expect("predictions");
+    close(&format!("{tag} final flow"), last.value(), &float(f, "out.flow_up_last"), 1e-3, 1e-4, false);
+}
+
+#[test]
+fn torchvision_narrow_raft_stored_weights() {
+    let f = fixture("raft_tv_narrow.safetensors");
+    let cfg = RaftConfig {
+        feature: EncoderConfig { in_channels: 3, layers: [16, 16, 24, 32, 48], block: BlockKind::Residual, norm: NormKind::Instance },
+        context: EncoderConfig { in_channels: 3, layers: [16, 16, 24, 32, 48], block: BlockKind::Residual, norm: NormKind::Batch },
+        corr_levels: 4,
+        corr_radius: 4,
+        update: UpdateConfig {
+            corr_planes: 324,
+            motion_corr_layers: vec![32, 24],
+            motion_flow_layers: [16, 8],
+            motion_out: 32,
+            context_dim: 24,
+            hidden: 24,
+            gru: GruKind::Separable,
+            flow_head_hidden: 32,
+            mask_hidden: Some(32),
+        },
+        cce: None,
+        alternate_corr: false,
+    };
+    let weights = f
+        .tensors
+        .iter()
+        .filter_map(|(k, v)| k.strip_prefix("weights.").map(|n| (n.to_string(), v.clone())))
+        .collect();
+    let (store, raft) = build(cfg.clone(), |_| weights);
+    assert_eq!(store.num_params(), meta::<usize>(&f, "num_params"));
+    let out = run(&store, &raft, &f, false, 12, None);
+    check_outputs(&f, &out, "tv-narrow");
+    // the memory-light correlation gives the same flow
+    let (store2, raft2) = {
+        let mut c = cfg;
+        c.alternate_corr = true;
+        let w = f.tensors.iter().filter_map(|(k, v)| k.strip_prefix("weights.").map(|n| (n.to_string(), v.clone()))).collect();
+        build(c, |_| w)
+    };
+    let out2 = run(&store2, &raft2, &f, false, 12, None);
+    check_outputs(&f, &out2, "tv-narrow on-the-fly");
+}
+
+#[test]
+fn torchvision_raft_small() {
+    let f = fixture("raft_tv_small.safetensors");
+    let (store, raft) = build(RaftConfig::raft_small(), |s| generated(&f, s));
+    assert_eq!(store.num_params(), 990_162);
+    let out = run(&store, &raft, &f, false, 12, None);
+    check_outputs(&f, &out, "tv-small");
+}
+
+#[test]
+fn official_raft_and_warm_start() {
+    let f = fixture("raft_official.safetensors");
+    let (store, raft) = build(RaftConfig::raft(), |s| generated(&f, s));
+    assert_eq!(store.num_params(), 5_257_536);
+    let out = run(&store, &raft, &f, false, 12, None);
+    check_outputs(&f, &out, "raft");
+    // a sample of the level-0 correlation volume is checked through the lookup at iteration 1
+    // (coords0 + integer offsets reads the volume itself); the warm start:
+    let warm = run(&store, &raft, &f, false, 3, Some(float(&f, "flow_init")));
+    let lowres = float(&f, "warm.flow_lowres");
+    for (i, fl) in warm.lowres.iter().enumerate() {
+        let want = lowres.index_axis(ndarray::Axis(0), i).to_owned();
+        close(&format!("warm lowres {}", i + 1), fl.value(), &want, 1e-3, 1e-4, false);
+    }
+    close("warm final", warm.predictions[2].value(), &float(&f, "warm.flow_up_last"), 1e-3, 1e-4, false);
+}
+
+fn focusraft(fusion: &str) {
+    let f = fixture(&format!("focusraft_{fusion}.safetensors"));
+    let ty: FusionType = fusion.parse().expect("fusion type");
+    let cfg = RaftConfig::focusraft(CceConfig { fusion: ty, ..CceConfig::default() });
+    let (store, raft) = build(cfg, |s| generated(&f, s));
+    assert_eq!(store.num_params(), meta::<usize>(&f, "num_params"));
+    let out = run(&store, &raft, &f, true, 12, None);
+    check_outputs(&f, &out, &format!("focusraft {fusion}"));
+}
+
+#[test]
+fn focusraft_1x1conv() {
+    focusraft("1x1conv");
+}
+
+#[test]
+fn focusraft_other_fusions() {
+    for fusion in ["1x1conv-unidirection", "concat", "SA", "CA"] {
+        focusraft(fusion);
+    }
+}
+
+#[test]
+fn parameter_counts_of_the_issue() {
+    let count = |cfg: RaftConfig| {
+        let store = ParamStore::<f32>::new(0);
+        Raft::new(&store.root(), cfg);
+        store.num_params()
+    };
+    let fr = |fusion, fuse_cnet| RaftConfig::focusraft(CceConfig { fusion, fuse_cnet, mask_channels: 3 });
+    assert_eq!(count(RaftConfig::raft()), 5_257_536);
+    assert_eq!(count(RaftConfig::raft_small()), 990_162);
+    assert_eq!(count(fr(FusionType::Conv1x1, true)), 7_662_272);
+    assert_eq!(count(fr(FusionType::Conv1x1Unidirection, true)), 7_593_984);
+    assert_eq!(count(fr(FusionType::Concat, true)), 7_928_512);
+    assert_eq!(count(fr(FusionType::Sa, true)), 14_582_916);
+    assert_eq!(count(fr(FusionType::Ca, true)), 14_621_752);
+    assert_eq!(count(fr(FusionType::Conv1x1, false)), 6_458_464);
+}
+
+#[test]
+fn invalid_inputs_are_errors() {
+    let store = ParamStore::<f32>::new(0);
+    let raft = Raft::new(&store.root(), RaftConfig::focusraft(CceConfig::default()));
+    let tape = Tape::no_grad();
+    let ctx = store.ctx(&tape, false);
+    let img = |h, w| ArrayD::<f32>::zeros(IxDyn(&[1, 3, h, w]));
+    let mk = |a: ArrayD<f32>, b: ArrayD<f32>, m: Option<ArrayD<f32>>| RaftInput { image1: a, image2: b, mask1: m, iters: 2, flow_init: None };
+    let mask = |h, w| Some(ArrayD::<f32>::zeros(IxDyn(&[1, 1, h, w])));
+    for (input, expect) in [
+        (mk(img(60, 64), img(60, 64), mask(60, 64)), "multiples of 8"),
+        (mk(img(64, 64), img(64, 72), mask(64, 64)), "differ"),
+        (mk(img(64, 64), img(64, 64), None), "needs the key-point mask"),
+        (mk(img(64, 64), img(64, 64), mask(64, 56)), "mask1 must be"),
+    ] {
+        let e = raft.forward(&ctx, &input).err().expect("must fail").to_string();
+        assert!(e.contains(expect), "{e}");
+    }
+}
