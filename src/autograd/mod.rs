@@ -10,6 +10,7 @@
 //! never the result of bad input.
 
 mod float;
+pub mod gemm;
 pub mod gradcheck;
 pub mod ops;
 mod tape;
@@ -17,3 +18,7 @@ pub mod tensor;
 
 pub use float::Float;
 pub use tape::{BackwardFn, Gradients, Tape, Var};
+pub mod init;
+pub mod optim;
+pub mod params;
+pub mod pth;
