@@ -5,8 +5,13 @@
 mod conv;
 mod conv_gemm;
 mod conv_transpose;
+mod dropout;
 mod elementwise;
 mod im2col;
+mod norm;
+mod reduce;
+mod sample;
+mod shape;
 
 pub use conv::Conv2dOpts;
 pub use conv_transpose::ConvTranspose2dOpts;
@@ -20,6 +25,11 @@ mod registry {
         ("elementwise.rs", include_str!("elementwise.rs")),
         ("conv.rs", include_str!("conv.rs")),
         ("conv_transpose.rs", include_str!("conv_transpose.rs")),
+        ("reduce.rs", include_str!("reduce.rs")),
+        ("shape.rs", include_str!("shape.rs")),
+        ("norm.rs", include_str!("norm.rs")),
+        ("sample.rs", include_str!("sample.rs")),
+        ("dropout.rs", include_str!("dropout.rs")),
     ];
 
     /// Calls whose first argument is the name of an op being recorded.
