@@ -6,6 +6,7 @@ use crate::autograd::init::Init;
 use crate::autograd::ops::Conv2dOpts;
 use crate::autograd::params::{Ctx, VarBuilder};
 use crate::autograd::{Float, Var};
+use crate::nets::fallback;
 
 /// How a fresh convolution's weight is initialised (only matters when training from scratch).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -150,7 +151,7 @@ impl Norm {
                 let w = ctx.param(weight);
                 let b = ctx.param(bias);
                 if ctx.is_training() {
-                    let (y, mean, var) = x.batch_norm_train(Some(&w), Some(&b), NORM_EPS);
+                    let (y, mean, var) = fallback::batch_norm_train(x, &w, &b, NORM_EPS);
                     let m = F::cast(BN_MOMENTUM);
                     let one_m = F::cast(1.0 - BN_MOMENTUM);
                     let rm = ctx.buffer(running_mean);
@@ -164,10 +165,10 @@ impl Norm {
                 } else {
                     let rm = ctx.buffer(running_mean);
                     let rv = ctx.buffer(running_var);
-                    x.batch_norm_eval(&rm, &rv, Some(&w), Some(&b), NORM_EPS)
+                    fallback::batch_norm_eval(x, &rm, &rv, &w, &b, NORM_EPS)
                 }
             }
-            Norm::Instance => x.instance_norm(NORM_EPS),
+            Norm::Instance => fallback::instance_norm(x, NORM_EPS),
             Norm::Group {
                 groups,
                 weight,
@@ -175,7 +176,7 @@ impl Norm {
             } => {
                 let w = ctx.param(weight);
                 let b = ctx.param(bias);
-                x.group_norm(*groups, Some(&w), Some(&b), NORM_EPS)
+                fallback::group_norm(x, *groups, &w, &b, NORM_EPS)
             }
             Norm::None => x.clone(),
         }

@@ -19,6 +19,7 @@ use ndarray::{ArrayD, IxDyn};
 use rayon::prelude::*;
 
 use crate::autograd::{Float, Var};
+use crate::nets::fallback;
 
 /// Four bilinear taps (flat index in the plane, weight); out-of-bounds taps have weight 0.
 fn taps<F: Float>(px: F, py: F, hl: usize, wl: usize) -> [(usize, F); 4] {
@@ -162,16 +163,15 @@ impl<F: Float> CorrPyramid<F> {
         let s = fmap1.shape().to_vec();
         assert_eq!(s, fmap2.shape(), "CorrPyramid: fmap shapes differ");
         let (b, c, h, w) = (s[0], s[1], s[2], s[3]);
-        let f1 = fmap1.reshape(&[b, c, h * w]).transpose(1, 2);
         let f2 = fmap2.reshape(&[b, c, h * w]);
-        let corr = f1.matmul(&f2).mul_scalar(1.0 / (c as f64).sqrt());
+        let corr = fallback::gram(&fmap1.reshape(&[b, c, h * w]), &f2).mul_scalar(1.0 / (c as f64).sqrt());
         let mut cur = corr.reshape(&[b * h * w, 1, h, w]);
         let mut out = Vec::with_capacity(levels);
         for l in 0..levels {
             if l > 0 {
                 let (hl, wl) = (cur.shape()[2], cur.shape()[3]);
                 cur = if hl >= 2 && wl >= 2 {
-                    cur.avg_pool2d((2, 2), (2, 2))
+                    fallback::avg_pool2x2(&cur)
                 } else {
                     Var::constant(ArrayD::zeros(IxDyn(&[b * h * w, 1, hl / 2, wl / 2])))
                 };

@@ -131,7 +131,7 @@ impl<F: Float> OnTheFlyCorr<F> {
             let last = pooled.last().expect("level 0").clone();
             let s = last.shape().to_vec();
             pooled.push(if s[2] >= 2 && s[3] >= 2 {
-                last.avg_pool2d((2, 2), (2, 2))
+                crate::nets::fallback::avg_pool2x2(&last)
             } else {
                 Var::constant(ArrayD::zeros(IxDyn(&[s[0], s[1], s[2] / 2, s[3] / 2])))
             });
