@@ -28,6 +28,10 @@ enum Command {
     Synth(cli::synth::SynthArgs),
     /// Detect key points as OpenCV 4.7 (ORB, SIFT, GFTT) and write FocusFlow's input masks.
     Keypoints(cli::keypoints::KeypointsArgs),
+    /// Architecture summary and parameter count of a model.
+    Info(cli::info::InfoArgs),
+    /// Optical flow of one image pair with RAFT / RAFT-small / FocusRAFT.
+    Infer(cli::infer::InferArgs),
 }
 
 fn main() {
@@ -39,6 +43,8 @@ fn main() {
         Command::Viz(a) => cli::viz::run(a),
         Command::Synth(a) => cli::synth::run(a),
         Command::Keypoints(a) => cli::keypoints::run(a),
+        Command::Info(a) => cli::info::run(a),
+        Command::Infer(a) => cli::infer::run(a),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");

@@ -7,3 +7,5 @@ pub mod demo;
 pub mod viz;
 pub mod synth;
 pub mod keypoints;
+pub mod infer;
+pub mod info;

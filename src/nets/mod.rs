@@ -1,1 +1,7 @@
 //! The host networks (RAFT, PWC-Net, FlowFormer-lite) and their FocusFlow variants.
+
+pub mod cce;
+pub mod encoders;
+pub mod layers;
+pub mod raft;
+pub mod fallback;

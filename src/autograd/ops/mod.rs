@@ -2,8 +2,12 @@
 //! computes its value eagerly and records its backward with `Var::from_op("name", ...)`.
 //! Every name recorded here must have a `gradcheck("name", ...)` test (see `registry` below).
 
+mod conv;
+mod conv_gemm;
+mod conv_transpose;
 mod dropout;
 mod elementwise;
+mod im2col;
 mod norm;
 mod reduce;
 mod sample;
@@ -26,6 +30,8 @@ mod registry {
     /// The source of every op family, scanned for `from_op("name"` and `gradcheck("name"`.
     const SOURCES: &[(&str, &str)] = &[
         ("elementwise.rs", include_str!("elementwise.rs")),
+        ("conv.rs", include_str!("conv.rs")),
+        ("conv_transpose.rs", include_str!("conv_transpose.rs")),
         ("reduce.rs", include_str!("reduce.rs")),
         ("shape.rs", include_str!("shape.rs")),
         ("norm.rs", include_str!("norm.rs")),
