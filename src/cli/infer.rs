@@ -19,7 +19,7 @@ use crate::data::io::image::{read_rgb, write_png_rgb};
 use crate::nets::cce::FusionType;
 use crate::nets::raft::weights::load_weights;
 use crate::nets::raft::{Raft, RaftConfig, RaftInput};
-use crate::viz::flow_color::flow_to_rgb;
+use crate::viz::flow_color::flow_to_color;
 
 /// Arguments of `focusflow infer`.
 #[derive(Args, Debug)]
@@ -121,7 +121,7 @@ pub fn run(args: &InferArgs) -> anyhow::Result<()> {
         .to_owned();
     write_flo(&args.out, &flow.view())?;
     if let Some(v) = &args.viz {
-        write_png_rgb(v, &flow_to_rgb(&flow.view()).view())?;
+        write_png_rgb(v, &flow_to_color(&flow.view(), None, None).view())?;
     }
     Ok(())
 }

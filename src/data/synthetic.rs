@@ -224,7 +224,7 @@ pub fn split_flags(cfg: &SynthConfig) -> Vec<u8> {
 pub fn write_chairs(out: &Path, cfg: &SynthConfig) -> Result<PathBuf, IoError> {
     let root = chairs_root(out);
     let data = root.join("data");
-    std::fs::create_dir_all(&data).map_err(|source| IoError::Io { path: data.clone(), source })?;
+    std::fs::create_dir_all(&data).map_err(|error| IoError::Io { path: data.clone(), error })?;
     (0..cfg.pairs).into_par_iter().try_for_each(|i| {
         let (img1, img2, flow) = synth_pair(cfg.height, cfg.width, cfg.seed, i);
         let stem = data.join(format!("{:05}", i + 1));
@@ -234,7 +234,7 @@ pub fn write_chairs(out: &Path, cfg: &SynthConfig) -> Result<PathBuf, IoError> {
     })?;
     let split: String = split_flags(cfg).iter().map(|f| format!("{f}\n")).collect();
     let split_path = root.join(super::datasets::chairs::SPLIT_FILE);
-    std::fs::write(&split_path, split).map_err(|source| IoError::Io { path: split_path, source })?;
+    std::fs::write(&split_path, split).map_err(|error| IoError::Io { path: split_path, error })?;
     Ok(root)
 }
 
@@ -259,8 +259,8 @@ where
 {
     let data = chairs_root(out).join("data");
     let dir = out.join("mask").join("FlyingChairs_release").join(kind);
-    std::fs::create_dir_all(&dir).map_err(|source| IoError::Io { path: dir.clone(), source })?;
-    let rd = std::fs::read_dir(&data).map_err(|source| IoError::Io { path: data.clone(), source })?;
+    std::fs::create_dir_all(&dir).map_err(|error| IoError::Io { path: dir.clone(), error })?;
+    let rd = std::fs::read_dir(&data).map_err(|error| IoError::Io { path: data.clone(), error })?;
     let frames: Vec<PathBuf> = rd
         .filter_map(|e| e.ok().map(|e| e.path()))
         .filter(|p| p.extension().is_some_and(|e| e == "ppm"))

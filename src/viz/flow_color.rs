@@ -70,11 +70,14 @@ pub fn normalized_uv_to_color(u: f32, v: f32, wheel: &[[f64; 3]; NCOLS]) -> [u8;
             col * 0.75
         };
         *out = (255.0 * col).floor().clamp(0.0, 255.0) as u8;
+    }
     rgb
+}
 
 /// Whether a flow vector is known: finite, `|u|, |v| <= 1e9`.
 fn is_known(u: f32, v: f32) -> bool {
     u.abs() <= UNKNOWN_FLOW_THRESH && v.abs() <= UNKNOWN_FLOW_THRESH
+}
 
 /// Colours a `[H, W, 2]` flow field as `[H, W, 3]` RGB. `valid` (optional, `[H, W]`) blacks out
 /// pixels such as KITTI's missing ground truth; `max_flow` fixes the normalization radius
@@ -106,6 +109,7 @@ pub fn flow_to_color(
             m.shape(),
             flow.shape()
         );
+    }
     let norm = max_flow.unwrap_or_else(|| {
         let rad_max = known
             .indexed_iter()
@@ -113,6 +117,7 @@ pub fn flow_to_color(
             .map(|((y, x), _)| (flow[[y, x, 0]].powi(2) + flow[[y, x, 1]].powi(2)).sqrt())
             .fold(0.0f32, f32::max);
         rad_max + EPSILON
+    });
     let wheel = colorwheel();
     let mut image = Array3::<u8>::zeros((h, w, 3));
     for ((y, x), &k) in known.indexed_iter() {
@@ -122,52 +127,9 @@ pub fn flow_to_color(
             for (i, &value) in rgb.iter().enumerate() {
                 image[[y, x, i]] = value;
             }
+        }
+    }
     image
-//! The Middlebury flow colour coding (Baker et al. 2011, as RAFT's `flow_viz.py`): hue = flow
-//! direction on a 55-colour wheel (RY 15, YG 6, GC 4, CB 11, BM 13, MR 6), saturation = magnitude
-//! normalised by the largest magnitude in the field.
-
-use ndarray::{Array3, ArrayView3};
-
-/// The colour wheel: 55 RGB entries.
-fn wheel() -> Vec<[f64; 3]> {
-    let segs: [(usize, [f64; 3], [f64; 3]); 6] = [
-        (15, [255.0, 0.0, 0.0], [0.0, 255.0, 0.0]),   // red -> yellow: G rises
-        (6, [255.0, 255.0, 0.0], [-255.0, 0.0, 0.0]), // yellow -> green: R falls
-        (4, [0.0, 255.0, 0.0], [0.0, 0.0, 255.0]),    // green -> cyan: B rises
-        (11, [0.0, 255.0, 255.0], [0.0, -255.0, 0.0]), // cyan -> blue: G falls
-        (13, [0.0, 0.0, 255.0], [255.0, 0.0, 0.0]),   // blue -> magenta: R rises
-        (6, [255.0, 0.0, 255.0], [0.0, 0.0, -255.0]), // magenta -> red: B falls
-    let mut out = Vec::with_capacity(55);
-    for (n, start, delta) in segs {
-            let t = (255.0 * i as f64 / n as f64).floor() / 255.0; // the reference's integer steps
-            out.push([start[0] + delta[0] * t, start[1] + delta[1] * t, start[2] + delta[2] * t]);
-    out
-
-/// Colours flow `[H, W, 2]` (u, v) as RGB `[H, W, 3]`.
-pub fn flow_to_rgb(flow: &ArrayView3<f32>) -> Array3<u8> {
-    let (h, w, _) = flow.dim();
-    let wheel = wheel();
-    let ncols = wheel.len() as f64;
-    let max_rad = flow
-        .outer_iter()
-        .flat_map(|row| row.outer_iter().map(|p| (p[0] as f64).hypot(p[1] as f64)).collect::<Vec<_>>())
-        .fold(0.0f64, f64::max)
-        .max(1e-5);
-    let mut out = Array3::<u8>::zeros((h, w, 3));
-    for y in 0..h {
-        for x in 0..w {
-            let (u, v) = (flow[[y, x, 0]] as f64 / max_rad, flow[[y, x, 1]] as f64 / max_rad);
-            let rad = u.hypot(v);
-            let a = (-v).atan2(-u) / std::f64::consts::PI;
-            let fk = (a + 1.0) / 2.0 * (ncols - 1.0);
-            let k0 = fk.floor() as usize % wheel.len();
-            let k1 = (k0 + 1) % wheel.len();
-            let f = fk - fk.floor();
-            for c in 0..3 {
-                let col = ((1.0 - f) * wheel[k0][c] + f * wheel[k1][c]) / 255.0;
-                let col = if rad <= 1.0 { 1.0 - rad * (1.0 - col) } else { col * 0.75 };
-                out[[y, x, c]] = (255.0 * col).round().clamp(0.0, 255.0) as u8;
 }
 
 #[cfg(test)]
@@ -190,6 +152,7 @@ mod tests {
             .map(|(&p, &q)| p.abs_diff(q))
             .max()
             .unwrap()
+    }
 
     #[test]
     fn wheel_has_55_colours_with_the_middlebury_anchors() {
@@ -203,7 +166,9 @@ mod tests {
         assert_eq!(wheel[36], [0.0, 0.0, 255.0]); // blue
         assert_eq!(wheel[49], [255.0, 0.0, 255.0]); // magenta
         assert_eq!(wheel[54], [255.0, 0.0, 43.0]); // 255 - floor(255 * 5 / 6)
+    }
 
+    #[test]
     fn matches_flow_vis_on_the_fixture_within_one_level() {
         // scripts/fixtures/make_flowviz_fixture.py: flow_vis.flow_to_color(flow).
         let flow = read_flo(&fixture("flow_viz_input.flo")).unwrap();
@@ -212,12 +177,18 @@ mod tests {
         assert!(max_channel_diff(&got, &expected) <= 1);
         // Zero flow is white; +x (flow to the right) is on the wheel's blue-magenta side.
         assert_eq!(got.slice(ndarray::s![0, 0, ..]), array![255u8, 255, 255]);
+    }
 
+    #[test]
     fn fixed_max_flow_matches_flow_vis_including_out_of_range_pixels() {
         // flow_vis.flow_uv_to_colors(u / 4, v / 4): 400 of 768 pixels lie beyond 4 px.
+        let flow = read_flo(&fixture("flow_viz_input.flo")).unwrap();
         let expected = read_rgb(&fixture("flow_viz_max4_expected.ppm")).unwrap();
         let got = flow_to_color(&flow.view(), None, Some(4.0));
+        assert!(max_channel_diff(&got, &expected) <= 1);
+    }
 
+    #[test]
     fn unknown_and_invalid_flow_is_black_and_ignored_by_the_normalization() {
         let flow = array![[[2.0f32, 0.0], [1e10, 0.0], [f32::NAN, 0.0], [0.0, 50.0]]];
         let valid = array![[true, true, true, false]];
@@ -232,14 +203,5 @@ mod tests {
         // The only known pixel defines the radius: r = 2 / (2 + 1e-5) just below 1, fully
         // saturated wheel colour at angle atan2(-0, -2) = -pi -> wheel[0] = red.
         assert_eq!(got.slice(ndarray::s![0, 0, ..]), array![255u8, 0, 0]);
-
-    fn zero_flow_is_white_and_directions_differ() {
-        let mut f = Array3::<f32>::zeros((1, 3, 2));
-        f[[0, 1, 0]] = 1.0; // right
-        f[[0, 2, 1]] = 1.0; // down
-        let c = flow_to_rgb(&f.view());
-        assert_eq!([c[[0, 0, 0]], c[[0, 0, 1]], c[[0, 0, 2]]], [255, 255, 255]);
-        assert_ne!([c[[0, 1, 0]], c[[0, 1, 1]], c[[0, 1, 2]]], [c[[0, 2, 0]], c[[0, 2, 1]], c[[0, 2, 2]]]);
-        assert_eq!(wheel().len(), 55);
     }
 }

@@ -12,11 +12,7 @@ mod norm;
 mod reduce;
 mod sample;
 mod shape;
-mod conv;
-mod conv_gemm;
 mod conv_implicit;
-mod conv_transpose;
-mod im2col;
 mod linalg;
 mod pool;
 
@@ -37,8 +33,6 @@ mod registry {
         ("norm.rs", include_str!("norm.rs")),
         ("sample.rs", include_str!("sample.rs")),
         ("dropout.rs", include_str!("dropout.rs")),
-        ("conv.rs", include_str!("conv.rs")),
-        ("conv_transpose.rs", include_str!("conv_transpose.rs")),
         ("linalg.rs", include_str!("linalg.rs")),
         ("pool.rs", include_str!("pool.rs")),
     ];
