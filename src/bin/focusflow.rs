@@ -18,6 +18,10 @@ struct Cli {
 enum Command {
     /// Synthetic FlyingChairs -> pre-train RAFT -> fine-tune RAFT and FocusRAFT -> compare.
     Demo(cli::demo::DemoArgs),
+    /// Train a model from a config (progress bar, metrics.jsonl, atomic checkpoints, --resume).
+    Train(cli::train::TrainArgs),
+    /// Evaluate weights on a validation split: Overall, key-point EPE per detector, L_c.
+    Eval(cli::eval::EvalArgs),
     /// Speed benchmarks (JSON lines).
     Bench(cli::bench::BenchArgs),
     /// Convert a PyTorch .pth checkpoint to safetensors.
@@ -38,6 +42,8 @@ fn main() {
     let cli = Cli::parse();
     let result = match &cli.command {
         Command::Demo(a) => cli::demo::run(a),
+        Command::Train(a) => cli::train::run(a),
+        Command::Eval(a) => cli::eval::run(a),
         Command::Bench(a) => cli::bench::run(a),
         Command::Convert(a) => cli::convert::run(a),
         Command::Viz(a) => cli::viz::run(a),

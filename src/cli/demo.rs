@@ -1,6 +1,9 @@
-//! `focusflow demo`: the paper's core experiment end to end on synthetic FlyingChairs.
+//! `focusflow demo`: the paper's core experiment end to end on synthetic FlyingChairs (see
+//! [`crate::train::demo`]).
 
 use clap::Args;
+
+use crate::train::demo::{run_demo, DemoPlan};
 
 /// Arguments of `focusflow demo`.
 #[derive(Args, Debug)]
@@ -14,8 +17,12 @@ pub struct DemoArgs {
 }
 
 /// Runs the demo.
-pub fn run(_args: &DemoArgs) -> anyhow::Result<()> {
-    println!("The demo (synthetic FlyingChairs -> RAFT vs FocusRAFT) is not built yet.");
-    println!("Available now: `focusflow --help` lists the subcommands.");
+pub fn run(args: &DemoArgs) -> anyhow::Result<()> {
+    let plan = if args.quick {
+        DemoPlan::quick()
+    } else {
+        DemoPlan::full()
+    };
+    run_demo(&args.out, &plan)?;
     Ok(())
 }

@@ -100,7 +100,8 @@ impl<'a, S: PairSource> Loader<'a, S> {
     pub fn order(&self, epoch: u64) -> Vec<usize> {
         let mut idx: Vec<usize> = (0..self.source.len()).collect();
         if self.config.shuffle {
-            let mut rng = ChaCha8Rng::seed_from_u64(mix64(mix64(self.config.seed) ^ epoch) ^ u64::MAX);
+            let mut rng =
+                ChaCha8Rng::seed_from_u64(mix64(mix64(self.config.seed) ^ epoch) ^ u64::MAX);
             idx.shuffle(&mut rng);
         }
         idx
@@ -123,7 +124,10 @@ impl<'a, S: PairSource> Loader<'a, S> {
         let indices: Vec<usize> = order.iter().skip(b * bs).take(bs).copied().collect();
         let samples: Vec<Sample> = indices
             .par_iter()
-            .map(|&i| self.source.sample(i, &mut sample_rng(self.config.seed, epoch, i as u64)))
+            .map(|&i| {
+                self.source
+                    .sample(i, &mut sample_rng(self.config.seed, epoch, i as u64))
+            })
             .collect::<Result<_, _>>()?;
         collate(&samples, indices)
     }
@@ -168,13 +172,32 @@ pub fn collate(samples: &[Sample], indices: Vec<usize>) -> Result<Batch, Dataset
     };
     for (k, s) in samples.iter().enumerate() {
         let hwc_to_chw = |a: ndarray::ArrayView3<f32>| a.permuted_axes([2, 0, 1]).to_owned();
-        batch.img1.index_axis_mut(Axis(0), k).assign(&hwc_to_chw(s.img1.mapv(f32::from).view()));
-        batch.img2.index_axis_mut(Axis(0), k).assign(&hwc_to_chw(s.img2.mapv(f32::from).view()));
-        batch.flow.index_axis_mut(Axis(0), k).assign(&hwc_to_chw(s.flow.view()));
-        batch.valid.index_axis_mut(Axis(0), k).index_axis_mut(Axis(0), 0).assign(&s.valid.mapv(|v| v as u8 as f32));
-        if let (Some(m1), Some(m2), Some(b1), Some(b2)) = (&s.mask1, &s.mask2, &mut batch.mask1, &mut batch.mask2) {
-            b1.index_axis_mut(Axis(0), k).index_axis_mut(Axis(0), 0).assign(&m1.mapv(f32::from));
-            b2.index_axis_mut(Axis(0), k).index_axis_mut(Axis(0), 0).assign(&m2.mapv(f32::from));
+        batch
+            .img1
+            .index_axis_mut(Axis(0), k)
+            .assign(&hwc_to_chw(s.img1.mapv(f32::from).view()));
+        batch
+            .img2
+            .index_axis_mut(Axis(0), k)
+            .assign(&hwc_to_chw(s.img2.mapv(f32::from).view()));
+        batch
+            .flow
+            .index_axis_mut(Axis(0), k)
+            .assign(&hwc_to_chw(s.flow.view()));
+        batch
+            .valid
+            .index_axis_mut(Axis(0), k)
+            .index_axis_mut(Axis(0), 0)
+            .assign(&s.valid.mapv(|v| v as u8 as f32));
+        if let (Some(m1), Some(m2), Some(b1), Some(b2)) =
+            (&s.mask1, &s.mask2, &mut batch.mask1, &mut batch.mask2)
+        {
+            b1.index_axis_mut(Axis(0), k)
+                .index_axis_mut(Axis(0), 0)
+                .assign(&m1.mapv(f32::from));
+            b2.index_axis_mut(Axis(0), k)
+                .index_axis_mut(Axis(0), 0)
+                .assign(&m2.mapv(f32::from));
         }
     }
     Ok(batch)

@@ -52,7 +52,10 @@ impl Affine {
         let [[a, b], [c, d]] = self.a;
         let det = a * d - b * c;
         let ai = [[d / det, -b / det], [-c / det, a / det]];
-        let t = [-(ai[0][0] * self.t[0] + ai[0][1] * self.t[1]), -(ai[1][0] * self.t[0] + ai[1][1] * self.t[1])];
+        let t = [
+            -(ai[0][0] * self.t[0] + ai[0][1] * self.t[1]),
+            -(ai[1][0] * self.t[0] + ai[1][1] * self.t[1]),
+        ];
         Self { a: ai, t }
     }
 }
@@ -74,12 +77,21 @@ impl Object {
     fn covers(&self, p: [f32; 2]) -> bool {
         let (dx, dy) = (p[0] - self.centre[0], p[1] - self.centre[1]);
         let phi = dy.atan2(dx);
-        let r = self.radius * (1.0 + self.harmonics.iter().map(|&(k, a, ph)| a * (k * phi + ph).cos()).sum::<f32>());
+        let r = self.radius
+            * (1.0
+                + self
+                    .harmonics
+                    .iter()
+                    .map(|&(k, a, ph)| a * (k * phi + ph).cos())
+                    .sum::<f32>());
         dx * dx + dy * dy <= r * r
     }
 
     fn colour(&self, p: [f32; 2]) -> [f32; 3] {
-        self.texture.colour(p[0] - self.centre[0] + self.tex_offset[0], p[1] - self.centre[1] + self.tex_offset[1])
+        self.texture.colour(
+            p[0] - self.centre[0] + self.tex_offset[0],
+            p[1] - self.centre[1] + self.tex_offset[1],
+        )
     }
 }
 
@@ -132,10 +144,25 @@ impl Scene {
                     rng.gen_range(-15.0..15.0f32).to_radians(),
                     rng.gen_range(0.85..1.15),
                 );
-                Object { centre, radius, harmonics, texture, tex_offset, inverse_motion: motion.inverse(), motion }
+                Object {
+                    centre,
+                    radius,
+                    harmonics,
+                    texture,
+                    tex_offset,
+                    inverse_motion: motion.inverse(),
+                    motion,
+                }
             })
             .collect();
-        Self { height, width, background, bg_motion, bg_inverse: bg_motion.inverse(), objects }
+        Self {
+            height,
+            width,
+            background,
+            bg_motion,
+            bg_inverse: bg_motion.inverse(),
+            objects,
+        }
     }
 
     /// Renders frame 1, frame 2 and frame 1's flow.
@@ -197,7 +224,12 @@ fn pair_rng(seed: u64, index: usize) -> ChaCha8Rng {
 }
 
 /// Pair `index` of the synthetic dataset with `seed`: `(img1, img2, flow)`.
-pub fn synth_pair(height: usize, width: usize, seed: u64, index: usize) -> (Array3<u8>, Array3<u8>, Array3<f32>) {
+pub fn synth_pair(
+    height: usize,
+    width: usize,
+    seed: u64,
+    index: usize,
+) -> (Array3<u8>, Array3<u8>, Array3<f32>) {
     Scene::random(height, width, &mut pair_rng(seed, index)).render()
 }
 
@@ -208,7 +240,8 @@ pub fn chairs_root(out: &Path) -> PathBuf {
 
 /// The split: pair `i` is val (2) for `round(pairs * val_fraction)` seeded-random pairs, else 1.
 pub fn split_flags(cfg: &SynthConfig) -> Vec<u8> {
-    let n_val = ((cfg.pairs as f64 * cfg.val_fraction.clamp(0.0, 1.0)).round() as usize).min(cfg.pairs);
+    let n_val =
+        ((cfg.pairs as f64 * cfg.val_fraction.clamp(0.0, 1.0)).round() as usize).min(cfg.pairs);
     let mut idx: Vec<usize> = (0..cfg.pairs).collect();
     idx.shuffle(&mut pair_rng(cfg.seed, usize::MAX - 1));
     let mut flags = vec![1u8; cfg.pairs];
@@ -224,17 +257,32 @@ pub fn split_flags(cfg: &SynthConfig) -> Vec<u8> {
 pub fn write_chairs(out: &Path, cfg: &SynthConfig) -> Result<PathBuf, IoError> {
     let root = chairs_root(out);
     let data = root.join("data");
-    std::fs::create_dir_all(&data).map_err(|error| IoError::Io { path: data.clone(), error })?;
+    std::fs::create_dir_all(&data).map_err(|error| IoError::Io {
+        path: data.clone(),
+        error,
+    })?;
     (0..cfg.pairs).into_par_iter().try_for_each(|i| {
         let (img1, img2, flow) = synth_pair(cfg.height, cfg.width, cfg.seed, i);
         let stem = data.join(format!("{:05}", i + 1));
-        io::write_ppm(&PathBuf::from(format!("{}_img1.ppm", stem.display())), &img1.view())?;
-        io::write_ppm(&PathBuf::from(format!("{}_img2.ppm", stem.display())), &img2.view())?;
-        io::write_flo(&PathBuf::from(format!("{}_flow.flo", stem.display())), &flow.view())
+        io::write_ppm(
+            &PathBuf::from(format!("{}_img1.ppm", stem.display())),
+            &img1.view(),
+        )?;
+        io::write_ppm(
+            &PathBuf::from(format!("{}_img2.ppm", stem.display())),
+            &img2.view(),
+        )?;
+        io::write_flo(
+            &PathBuf::from(format!("{}_flow.flo", stem.display())),
+            &flow.view(),
+        )
     })?;
     let split: String = split_flags(cfg).iter().map(|f| format!("{f}\n")).collect();
     let split_path = root.join(super::datasets::chairs::SPLIT_FILE);
-    std::fs::write(&split_path, split).map_err(|error| IoError::Io { path: split_path, error })?;
+    std::fs::write(&split_path, split).map_err(|error| IoError::Io {
+        path: split_path,
+        error,
+    })?;
     Ok(root)
 }
 
@@ -259,8 +307,14 @@ where
 {
     let data = chairs_root(out).join("data");
     let dir = out.join("mask").join("FlyingChairs_release").join(kind);
-    std::fs::create_dir_all(&dir).map_err(|error| IoError::Io { path: dir.clone(), error })?;
-    let rd = std::fs::read_dir(&data).map_err(|error| IoError::Io { path: data.clone(), error })?;
+    std::fs::create_dir_all(&dir).map_err(|error| IoError::Io {
+        path: dir.clone(),
+        error,
+    })?;
+    let rd = std::fs::read_dir(&data).map_err(|error| IoError::Io {
+        path: data.clone(),
+        error,
+    })?;
     let frames: Vec<PathBuf> = rd
         .filter_map(|e| e.ok().map(|e| e.path()))
         .filter(|p| p.extension().is_some_and(|e| e == "ppm"))

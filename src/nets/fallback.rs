@@ -27,14 +27,22 @@ pub fn unfold3x3<F: Float>(x: &Var<F>) -> Var<F> {
     let (n, c, h, w) = (s[0], s[1], s[2], s[3]);
     let p = x.pad(&[(0, 0), (0, 0), (1, 1), (1, 1)], 0.0);
     let taps: Vec<Var<F>> = (0..9)
-        .map(|t| p.narrow(2, t / 3, h).narrow(3, t % 3, w).reshape(&[n, c, 1, h, w]))
+        .map(|t| {
+            p.narrow(2, t / 3, h)
+                .narrow(3, t % 3, w)
+                .reshape(&[n, c, 1, h, w])
+        })
         .collect();
     Var::concat(&taps.iter().collect::<Vec<_>>(), 2)
 }
 
 /// Source indices and weights of a 1-D `align_corners=True` linear resize `n -> m`.
 fn linear_taps(n: usize, m: usize) -> (Vec<usize>, Vec<usize>, Vec<f64>) {
-    let scale = if m > 1 { (n as f64 - 1.0) / (m as f64 - 1.0) } else { 0.0 };
+    let scale = if m > 1 {
+        (n as f64 - 1.0) / (m as f64 - 1.0)
+    } else {
+        0.0
+    };
     let mut i0 = Vec::with_capacity(m);
     let mut i1 = Vec::with_capacity(m);
     let mut lam = Vec::with_capacity(m);
@@ -73,9 +81,14 @@ pub fn gram<F: Float>(f1: &Var<F>, f2: &Var<F>) -> Var<F> {
     let (b, c, p, q) = (s1[0], s1[1], s1[2], s2[2]);
     let parts: Vec<Var<F>> = (0..b)
         .map(|i| {
-            let w = f1.narrow(0, i, 1).reshape(&[c, p]).transpose(0, 1).reshape(&[p, c, 1, 1]);
+            let w = f1
+                .narrow(0, i, 1)
+                .reshape(&[c, p])
+                .transpose(0, 1)
+                .reshape(&[p, c, 1, 1]);
             let img = f2.narrow(0, i, 1).reshape(&[1, c, 1, q]);
-            img.conv2d(&w, None, Conv2dOpts::default()).reshape(&[1, p, q])
+            img.conv2d(&w, None, Conv2dOpts::default())
+                .reshape(&[1, p, q])
         })
         .collect();
     Var::concat(&parts.iter().collect::<Vec<_>>(), 0)
@@ -120,9 +133,16 @@ pub fn batch_norm_eval<F: Float>(
     let e = F::cast(eps);
     let inv = rv.mapv(|v| F::one() / (v + e)).mapv(|v| v.sqrt());
     let shape = [1, c, 1, 1];
-    let rm = Var::constant(rm.clone().into_shape_with_order(IxDyn(&shape)).expect("shape"));
+    let rm = Var::constant(
+        rm.clone()
+            .into_shape_with_order(IxDyn(&shape))
+            .expect("shape"),
+    );
     let inv = Var::constant(inv.into_shape_with_order(IxDyn(&shape)).expect("shape"));
-    x.sub(&rm).mul(&inv).mul(&per_channel(w)).add(&per_channel(b))
+    x.sub(&rm)
+        .mul(&inv)
+        .mul(&per_channel(w))
+        .add(&per_channel(b))
 }
 
 /// `F.batch_norm(training=True)`: normalises with the batch statistics and returns them
@@ -152,7 +172,11 @@ mod tests {
 
     fn close(a: &ArrayD<f64>, b: &ArrayD<f64>) {
         assert_eq!(a.shape(), b.shape());
-        let e = a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max);
+        let e = a
+            .iter()
+            .zip(b)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0, f64::max);
         assert!(e < 1e-12, "max diff {e}");
     }
 
@@ -167,8 +191,15 @@ mod tests {
         close(p.value(), &want);
         let u = unfold3x3(&Var::constant(x.clone()));
         let want = ArrayD::from_shape_fn(IxDyn(&[2, 3, 9, 5, 7]), |i| {
-            let (y, xx) = (i[3] as isize + i[2] as isize / 3 - 1, i[4] as isize + i[2] as isize % 3 - 1);
-            if y < 0 || xx < 0 || y >= 5 || xx >= 7 { 0.0 } else { x[[i[0], i[1], y as usize, xx as usize]] }
+            let (y, xx) = (
+                i[3] as isize + i[2] as isize / 3 - 1,
+                i[4] as isize + i[2] as isize % 3 - 1,
+            );
+            if y < 0 || xx < 0 || y >= 5 || xx >= 7 {
+                0.0
+            } else {
+                x[[i[0], i[1], y as usize, xx as usize]]
+            }
         });
         close(u.value(), &want);
     }
@@ -184,12 +215,17 @@ mod tests {
             let (y1, x1) = ((y0 + 1).min(2), (x0 + 1).min(3));
             let (ly, lx) = (sy - y0 as f64, sx - x0 as f64);
             let v = |y, xx| x[[0, i[1], y, xx]];
-            (1.0 - ly) * ((1.0 - lx) * v(y0, x0) + lx * v(y0, x1)) + ly * ((1.0 - lx) * v(y1, x0) + lx * v(y1, x1))
+            (1.0 - ly) * ((1.0 - lx) * v(y0, x0) + lx * v(y0, x1))
+                + ly * ((1.0 - lx) * v(y1, x0) + lx * v(y1, x1))
         });
         close(r.value(), &want);
         let (a, b) = (random_input(&[2, 3, 4], 3), random_input(&[2, 3, 5], 4));
         let g = gram(&Var::constant(a.clone()), &Var::constant(b.clone()));
-        let want = ArrayD::from_shape_fn(IxDyn(&[2, 4, 5]), |i| (0..3).map(|c| a[[i[0], c, i[1]]] * b[[i[0], c, i[2]]]).sum());
+        let want = ArrayD::from_shape_fn(IxDyn(&[2, 4, 5]), |i| {
+            (0..3)
+                .map(|c| a[[i[0], c, i[1]]] * b[[i[0], c, i[2]]])
+                .sum()
+        });
         close(g.value(), &want);
     }
 

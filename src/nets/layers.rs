@@ -217,7 +217,15 @@ impl ResidualBlock {
         let init = ConvInit::KaimingFanOut;
         let downsample = (stride != 1).then(|| {
             let opts = Conv2dOpts::new().stride(stride);
-            let conv = Conv2d::new(&vb.pp("downsample").pp(0), cin, planes, (1, 1), opts, true, init);
+            let conv = Conv2d::new(
+                &vb.pp("downsample").pp(0),
+                cin,
+                planes,
+                (1, 1),
+                opts,
+                true,
+                init,
+            );
             (conv, Norm::new(&vb.pp("norm3"), kind, planes))
         });
         ResidualBlock {
@@ -262,7 +270,15 @@ impl BottleneckBlock {
         let kind = block_norm(norm, planes);
         let downsample = (stride != 1).then(|| {
             let opts = Conv2dOpts::new().stride(stride);
-            let conv = Conv2d::new(&vb.pp("downsample").pp(0), cin, planes, (1, 1), opts, true, init);
+            let conv = Conv2d::new(
+                &vb.pp("downsample").pp(0),
+                cin,
+                planes,
+                (1, 1),
+                opts,
+                true,
+                init,
+            );
             (conv, Norm::new(&vb.pp("norm4"), kind, planes))
         });
         BottleneckBlock {
@@ -321,7 +337,9 @@ impl Block {
         stride: usize,
     ) -> Self {
         match kind {
-            BlockKind::Residual => Block::Residual(ResidualBlock::new(vb, cin, planes, norm, stride)),
+            BlockKind::Residual => {
+                Block::Residual(ResidualBlock::new(vb, cin, planes, norm, stride))
+            }
             BlockKind::Bottleneck => {
                 Block::Bottleneck(BottleneckBlock::new(vb, cin, planes, norm, stride))
             }

@@ -2,6 +2,6 @@
 
 pub mod cce;
 pub mod encoders;
+pub mod fallback;
 pub mod layers;
 pub mod raft;
-pub mod fallback;

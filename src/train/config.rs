@@ -324,6 +324,10 @@ impl Config {
             &self.scheduler.anneal_strategy,
             &["linear", "cos"],
         )?;
+        let pct = self.scheduler.pct_start;
+        if !(pct > 0.0 && pct < 1.0) {
+            return Err(format!("SCHEDULER.PCT_START must be in (0, 1), got {pct}"));
+        }
         if ![1, 3].contains(&t.mask_channel) {
             return Err(format!(
                 "TRAIN.MASK_CHANNEL must be 1 or 3, got {}",

@@ -1,6 +1,6 @@
 //! Pictures: flow colour wheel, key-point matches, loss curves, PCA scatter.
 
-pub mod plot;
 pub mod draw;
 pub mod flow_color;
 pub mod matches;
+pub mod plot;

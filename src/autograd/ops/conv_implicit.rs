@@ -39,19 +39,21 @@ fn padded_nhwc<F: Float>(geom: &ConvGeom, x: &[F]) -> Vec<F> {
     let (c, h, w) = (geom.cin_g(), geom.h, geom.w);
     let (ph, pw) = geom.padding;
     let mut xp = vec![F::zero(); geom.n * geom.groups * hp * wp * c];
-    xp.par_chunks_mut(wp * c).enumerate().for_each(|(row, dst)| {
-        let (image, y) = (row / hp, row % hp);
-        if y < ph || y >= ph + h {
-            return;
-        }
-        let planes = &x[image * c * h * w..][..c * h * w];
-        for ci in 0..c {
-            let src = &planes[(ci * h + y - ph) * w..][..w];
-            for (ix, &v) in src.iter().enumerate() {
-                dst[(ix + pw) * c + ci] = v;
+    xp.par_chunks_mut(wp * c)
+        .enumerate()
+        .for_each(|(row, dst)| {
+            let (image, y) = (row / hp, row % hp);
+            if y < ph || y >= ph + h {
+                return;
             }
-        }
-    });
+            let planes = &x[image * c * h * w..][..c * h * w];
+            for ci in 0..c {
+                let src = &planes[(ci * h + y - ph) * w..][..w];
+                for (ix, &v) in src.iter().enumerate() {
+                    dst[(ix + pw) * c + ci] = v;
+                }
+            }
+        });
     xp
 }
 
@@ -61,7 +63,12 @@ fn reorder<F: Float>(geom: &ConvGeom, w: &[F]) -> Vec<F> {
     let (kh, kw, ci_n, co_n) = (geom.kh, geom.kw, geom.cin_g(), geom.cout_g());
     let mut r = vec![F::zero(); w.len()];
     for (i, &v) in w.iter().enumerate() {
-        let (kj, ki, ci, co) = (i % kw, i / kw % kh, i / (kw * kh) % ci_n, i / (kw * kh * ci_n));
+        let (kj, ki, ci, co) = (
+            i % kw,
+            i / kw % kh,
+            i / (kw * kh) % ci_n,
+            i / (kw * kh * ci_n),
+        );
         let (g, co) = (co / co_n, co % co_n);
         r[(((g * kh + ki) * kw + kj) * ci_n + ci) * co_n + co] = v;
     }
@@ -97,32 +104,62 @@ fn block_rows(geom: &ConvGeom, t: &Tile) -> usize {
 
 /// `conv2d` forward for a stride-1 geometry (see the module doc).
 pub(crate) fn forward<F: Float>(geom: &ConvGeom, x: &[F], w: &[F], bias: Option<&[F]>) -> Vec<F> {
-    let (co_n, plane, wp, c) = (geom.cout_g(), geom.ho * geom.wo, padded(geom).1, geom.cin_g());
+    let (co_n, plane, wp, c) = (
+        geom.cout_g(),
+        geom.ho * geom.wo,
+        padded(geom).1,
+        geom.cin_g(),
+    );
     let (xp, wr) = (padded_nhwc(geom, x), reorder(geom, w));
     let mut y = vec![F::zero(); geom.n * geom.cout * plane];
     let yp = SendPtr(y.as_mut_ptr());
-    tiles(geom).par_iter().for_each_init(Vec::new, |tmp: &mut Vec<F>, t| {
-        let m = block_rows(geom, t);
-        tmp.resize(co_n * m, F::zero());
-        for (i, (xo, wo, k)) in taps(geom, t).into_iter().enumerate() {
-            let lhs = Strided { ptr: xp[xo..].as_ptr(), rs: c as isize, cs: 1 };
-            let rhs = Strided { ptr: wr[wo..].as_ptr(), rs: co_n as isize, cs: 1 };
-            let beta = if i == 0 { F::zero() } else { F::one() };
-            // SAFETY: tmp is m x co_n column-major; lhs reads at most up to the last padded
-            // pixel of this image (see `block_rows`), rhs stays inside this group's weights.
-            unsafe { gemm_strided(m, co_n, k, tmp.as_mut_ptr(), 1, m as isize, beta, lhs, rhs, Par::Seq) };
-        }
-        for co in 0..co_n {
-            let b = bias.map_or(F::zero(), |b| b[t.g * co_n + co]);
-            let base = ((t.n * geom.cout + t.g * co_n + co) * geom.ho + t.r0) * geom.wo;
-            // SAFETY: this block alone writes output rows r0..r1 of its channels.
-            let dst = unsafe { std::slice::from_raw_parts_mut(yp.get().add(base), (t.r1 - t.r0) * geom.wo) };
-            for (oy, d) in dst.chunks_exact_mut(geom.wo).enumerate() {
-                let src = &tmp[co * m + oy * wp..][..geom.wo];
-                d.iter_mut().zip(src).for_each(|(d, &s)| *d = s + b);
+    tiles(geom)
+        .par_iter()
+        .for_each_init(Vec::new, |tmp: &mut Vec<F>, t| {
+            let m = block_rows(geom, t);
+            tmp.resize(co_n * m, F::zero());
+            for (i, (xo, wo, k)) in taps(geom, t).into_iter().enumerate() {
+                let lhs = Strided {
+                    ptr: xp[xo..].as_ptr(),
+                    rs: c as isize,
+                    cs: 1,
+                };
+                let rhs = Strided {
+                    ptr: wr[wo..].as_ptr(),
+                    rs: co_n as isize,
+                    cs: 1,
+                };
+                let beta = if i == 0 { F::zero() } else { F::one() };
+                // SAFETY: tmp is m x co_n column-major; lhs reads at most up to the last padded
+                // pixel of this image (see `block_rows`), rhs stays inside this group's weights.
+                unsafe {
+                    gemm_strided(
+                        m,
+                        co_n,
+                        k,
+                        tmp.as_mut_ptr(),
+                        1,
+                        m as isize,
+                        beta,
+                        lhs,
+                        rhs,
+                        Par::Seq,
+                    )
+                };
             }
-        }
-    });
+            for co in 0..co_n {
+                let b = bias.map_or(F::zero(), |b| b[t.g * co_n + co]);
+                let base = ((t.n * geom.cout + t.g * co_n + co) * geom.ho + t.r0) * geom.wo;
+                // SAFETY: this block alone writes output rows r0..r1 of its channels.
+                let dst = unsafe {
+                    std::slice::from_raw_parts_mut(yp.get().add(base), (t.r1 - t.r0) * geom.wo)
+                };
+                for (oy, d) in dst.chunks_exact_mut(geom.wo).enumerate() {
+                    let src = &tmp[co * m + oy * wp..][..geom.wo];
+                    d.iter_mut().zip(src).for_each(|(d, &s)| *d = s + b);
+                }
+            }
+        });
     y
 }
 
@@ -148,7 +185,12 @@ pub(crate) fn flipped<F: Float>(geom: &ConvGeom, w: &[F]) -> Option<(ConvGeom, V
     let (kh, kw, ci_n, co_n) = (geom.kh, geom.kw, geom.cin_g(), geom.cout_g());
     let mut wf = vec![F::zero(); w.len()];
     for (i, &v) in w.iter().enumerate() {
-        let (kj, ki, ci, co) = (i % kw, i / kw % kh, i / (kw * kh) % ci_n, i / (kw * kh * ci_n));
+        let (kj, ki, ci, co) = (
+            i % kw,
+            i / kw % kh,
+            i / (kw * kh) % ci_n,
+            i / (kw * kh * ci_n),
+        );
         let (g, co) = (co / co_n, co % co_n);
         wf[(((g * ci_n + ci) * co_n + co) * kh + kh - 1 - ki) * kw + kw - 1 - kj] = v;
     }
@@ -177,11 +219,32 @@ pub(crate) fn grad_weight<F: Float>(geom: &ConvGeom, x: &[F], gy: &[F]) -> Vec<F
                     }
                 }
                 for (xo, wo, k) in taps(geom, t) {
-                    let lhs = Strided { ptr: xp[xo..].as_ptr(), rs: 1, cs: c as isize };
-                    let rhs = Strided { ptr: tmp.as_ptr(), rs: 1, cs: m as isize };
+                    let lhs = Strided {
+                        ptr: xp[xo..].as_ptr(),
+                        rs: 1,
+                        cs: c as isize,
+                    };
+                    let rhs = Strided {
+                        ptr: tmp.as_ptr(),
+                        rs: 1,
+                        cs: m as isize,
+                    };
                     // SAFETY: dst is this fold's own k x co_n block of reordered weights.
                     let dst = acc[wo..].as_mut_ptr();
-                    unsafe { gemm_strided(k, co_n, m, dst, co_n as isize, 1, F::one(), lhs, rhs, Par::Seq) };
+                    unsafe {
+                        gemm_strided(
+                            k,
+                            co_n,
+                            m,
+                            dst,
+                            co_n as isize,
+                            1,
+                            F::one(),
+                            lhs,
+                            rhs,
+                            Par::Seq,
+                        )
+                    };
                 }
                 (acc, tmp)
             },
@@ -211,10 +274,30 @@ mod tests {
     use crate::autograd::gradcheck::random_input;
     use crate::autograd::ops::conv_gemm;
 
-    fn geom(x: [usize; 4], w: [usize; 4], p: (usize, usize), d: (usize, usize), groups: usize) -> ConvGeom {
+    fn geom(
+        x: [usize; 4],
+        w: [usize; 4],
+        p: (usize, usize),
+        d: (usize, usize),
+        groups: usize,
+    ) -> ConvGeom {
         let ho = ConvGeom::out_len(x[2], w[2], 1, p.0, d.0).unwrap();
         let wo = ConvGeom::out_len(x[3], w[3], 1, p.1, d.1).unwrap();
-        ConvGeom { n: x[0], cin: x[1], h: x[2], w: x[3], cout: w[0], kh: w[2], kw: w[3], stride: (1, 1), padding: p, dilation: d, groups, ho, wo }
+        ConvGeom {
+            n: x[0],
+            cin: x[1],
+            h: x[2],
+            w: x[3],
+            cout: w[0],
+            kh: w[2],
+            kw: w[3],
+            stride: (1, 1),
+            padding: p,
+            dilation: d,
+            groups,
+            ho,
+            wo,
+        }
     }
 
     fn close(a: &[f64], b: &[f64]) {
@@ -237,13 +320,23 @@ mod tests {
         for (s, (xs, ws, p, d, g)) in cases.into_iter().enumerate() {
             let geom = geom(xs, ws, p, d, g);
             let x = random_input(&xs, 3 * s as u64).into_raw_vec_and_offset().0;
-            let w = random_input(&ws, 3 * s as u64 + 1).into_raw_vec_and_offset().0;
-            let b = random_input(&[ws[0]], 3 * s as u64 + 2).into_raw_vec_and_offset().0;
+            let w = random_input(&ws, 3 * s as u64 + 1)
+                .into_raw_vec_and_offset()
+                .0;
+            let b = random_input(&[ws[0]], 3 * s as u64 + 2)
+                .into_raw_vec_and_offset()
+                .0;
             let y = forward(&geom, &x, &w, Some(&b));
             close(&y, &conv_gemm::forward_im2col(&geom, &x, &w, Some(&b)));
             let (adj, wf) = flipped(&geom, &w).unwrap();
-            close(&forward(&adj, &y, &wf, None), &conv_gemm::grad_input_col2im(&geom, &y, &w));
-            close(&grad_weight(&geom, &x, &y), &conv_gemm::grad_weight_im2col(&geom, &x, &y));
+            close(
+                &forward(&adj, &y, &wf, None),
+                &conv_gemm::grad_input_col2im(&geom, &y, &w),
+            );
+            close(
+                &grad_weight(&geom, &x, &y),
+                &conv_gemm::grad_weight_im2col(&geom, &x, &y),
+            );
         }
     }
 }

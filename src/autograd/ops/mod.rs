@@ -4,17 +4,17 @@
 
 mod conv;
 mod conv_gemm;
+mod conv_implicit;
 mod conv_transpose;
 mod dropout;
 mod elementwise;
 mod im2col;
+mod linalg;
 mod norm;
+mod pool;
 mod reduce;
 mod sample;
 mod shape;
-mod conv_implicit;
-mod linalg;
-mod pool;
 
 pub use conv::Conv2dOpts;
 pub use conv_transpose::ConvTranspose2dOpts;

@@ -73,7 +73,9 @@ mod tests {
         let a = bench_image();
         assert_eq!(a, bench_image());
         assert_eq!(a.dim(), (384, 512));
-        let n = detect_gftt(&a.view(), &GfttParams::default()).unwrap().len();
+        let n = detect_gftt(&a.view(), &GfttParams::default())
+            .unwrap()
+            .len();
         assert!(n >= 400, "{n} GFTT corners");
         assert!(detect_orb(&a.view(), &OrbParams::default()).len() >= 490);
     }

@@ -288,6 +288,9 @@ mod tests {
             gradient_size: 5,
             ..GfttParams::default()
         };
-        assert_eq!(detect_gftt(&img.view(), &p), Err(GfttError::GradientSize(5)));
+        assert_eq!(
+            detect_gftt(&img.view(), &p),
+            Err(GfttError::GradientSize(5))
+        );
     }
 }

@@ -11,9 +11,7 @@ pub fn convex_upsample<F: Float>(flow: &Var<F>, mask: &Var<F>) -> Var<F> {
     let s = flow.shape().to_vec();
     let (n, h, w) = (s[0], s[2], s[3]);
     let mask = mask.reshape(&[n, 1, 9, 8, 8, h, w]).softmax(2);
-    let up = flow
-        .mul_scalar(8.0)
-        ;
+    let up = flow.mul_scalar(8.0);
     let up = fallback::unfold3x3(&up).reshape(&[n, 2, 9, 1, 1, h, w]);
     mask.mul(&up)
         .sum_axes(&[2], false)

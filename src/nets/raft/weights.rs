@@ -42,7 +42,10 @@ pub fn load_weights<F: Float>(
 
 /// The store's tensors under every official state_dict name (shortcut norms twice), ready
 /// for `model.load_state_dict(..., strict=True)` in the official code.
-pub fn official_state_dict<F: Float>(store: &ParamStore<F>, cfg: &RaftConfig) -> BTreeMap<String, StoredTensor> {
+pub fn official_state_dict<F: Float>(
+    store: &ParamStore<F>,
+    cfg: &RaftConfig,
+) -> BTreeMap<String, StoredTensor> {
     let mut out = BTreeMap::new();
     for (name, t) in store.state_dict() {
         for alias in official_state_dict_names(cfg, &name) {
@@ -53,6 +56,10 @@ pub fn official_state_dict<F: Float>(store: &ParamStore<F>, cfg: &RaftConfig) ->
 }
 
 /// Writes [`official_state_dict`] as safetensors.
-pub fn save_official<F: Float>(store: &ParamStore<F>, cfg: &RaftConfig, path: &Path) -> Result<(), ParamError> {
+pub fn save_official<F: Float>(
+    store: &ParamStore<F>,
+    cfg: &RaftConfig,
+    path: &Path,
+) -> Result<(), ParamError> {
     write_safetensors(path, &official_state_dict(store, cfg), &BTreeMap::new())
 }

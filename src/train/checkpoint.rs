@@ -1,0 +1,118 @@
+//! Checkpoints that survive a kill at any moment.
+//!
+//! A checkpoint is a folder `RUN/ckpt-<step>/` holding `weights.safetensors` (the model, under
+//! its official names), `optimizer.safetensors` (AdamW's moments and step counts) and
+//! `state.json` (the step). It is written in full and synced, then `RUN/latest` is replaced
+//! atomically to name it, then older checkpoint folders are removed. A kill before the swap
+//! leaves the previous checkpoint named by `latest`; a kill after it leaves the new one.
+//! Everything else a resumed run needs (which batch, which augmentation and noise draws, the
+//! learning rate) is derived from the step number, so it needs no saving.
+
+use std::fs;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use serde::{Deserialize, Serialize};
+
+use super::atomic::write_atomic;
+use crate::autograd::optim::Optimizer;
+use crate::autograd::params::ParamStore;
+
+/// What `state.json` records.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct TrainState {
+    /// Optimizer steps completed.
+    pub step: usize,
+    /// Model name, checked on resume.
+    pub model: String,
+}
+
+const LATEST: &str = "latest";
+
+/// Writes a checkpoint of `store` and `optimizer` at `state.step` under `run`.
+pub fn save(
+    run: &Path,
+    store: &ParamStore<f32>,
+    optimizer: &dyn Optimizer<f32>,
+    state: &TrainState,
+) -> Result<PathBuf> {
+    let name = format!("ckpt-{:08}", state.step);
+    let dir = run.join(&name);
+    if dir.exists() {
+        fs::remove_dir_all(&dir).with_context(|| format!("removing stale {}", dir.display()))?;
+    }
+    fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    let weights = dir.join("weights.safetensors");
+    store
+        .save_safetensors(&weights)
+        .with_context(|| format!("writing {}", weights.display()))?;
+    let optim = dir.join("optimizer.safetensors");
+    optimizer
+        .save_state(&optim)
+        .with_context(|| format!("writing {}", optim.display()))?;
+    for f in [&weights, &optim] {
+        fs::File::open(f)
+            .and_then(|f| f.sync_all())
+            .with_context(|| format!("syncing {}", f.display()))?;
+    }
+    write_atomic(
+        &dir.join("state.json"),
+        serde_json::to_string_pretty(state)?.as_bytes(),
+    )?;
+    write_atomic(&run.join(LATEST), name.as_bytes())
+        .context("updating the latest-checkpoint pointer")?;
+    for entry in fs::read_dir(run)?.flatten() {
+        let n = entry.file_name().to_string_lossy().to_string();
+        if n.starts_with("ckpt-") && n != name {
+            let _ = fs::remove_dir_all(entry.path());
+        }
+    }
+    Ok(dir)
+}
+
+/// The folder of the last complete checkpoint of `run`, if any.
+pub fn latest(run: &Path) -> Result<Option<PathBuf>> {
+    let pointer = run.join(LATEST);
+    if !pointer.exists() {
+        return Ok(None);
+    }
+    let name =
+        fs::read_to_string(&pointer).with_context(|| format!("reading {}", pointer.display()))?;
+    let dir = run.join(name.trim());
+    anyhow::ensure!(
+        dir.join("state.json").is_file(),
+        "{}: names {}, which has no state.json (a damaged run folder)",
+        pointer.display(),
+        dir.display()
+    );
+    Ok(Some(dir))
+}
+
+/// Restores weights and optimizer from checkpoint folder `dir`; returns its state.
+pub fn restore(
+    dir: &Path,
+    store: &ParamStore<f32>,
+    optimizer: &mut dyn Optimizer<f32>,
+    model: &str,
+) -> Result<TrainState> {
+    let state_path = dir.join("state.json");
+    let text = fs::read_to_string(&state_path)
+        .with_context(|| format!("reading {}", state_path.display()))?;
+    let state: TrainState = serde_json::from_str(&text)
+        .with_context(|| format!("{}: not a focusflow checkpoint state", state_path.display()))?;
+    anyhow::ensure!(
+        state.model == model,
+        "{}: a checkpoint of `{}`, but the config builds `{model}`",
+        dir.display(),
+        state.model
+    );
+    let weights = dir.join("weights.safetensors");
+    store
+        .load_safetensors(&weights, true)
+        .with_context(|| format!("loading {}", weights.display()))?;
+    let optim = dir.join("optimizer.safetensors");
+    optimizer
+        .load_state(&optim, store)
+        .with_context(|| format!("loading {}", optim.display()))?;
+    Ok(state)
+}

@@ -1,0 +1,194 @@
+//! Evaluation as the paper reports it: Overall EPE, key-point EPE per detector and `L_c` on a
+//! validation split (the official `evaluate.validate_chairs`: one pair at a time, the last
+//! prediction, per-pixel means over the whole split).
+
+use std::collections::BTreeMap;
+
+use anyhow::Result;
+use ndarray::{s, Array3, Array4, Axis};
+use serde::Serialize;
+
+use super::data::ValidationSet;
+use super::metrics::{centroid_distance, keypoint_selection, EpeStats, EpeSummary};
+use super::model::FlowModel;
+use crate::autograd::Tape;
+use crate::data::datasets::Sample;
+
+/// The figures of one validation run.
+#[derive(Clone, Debug, Serialize)]
+pub struct EvalReport {
+    /// Dataset name.
+    pub dataset: String,
+    /// Model name.
+    pub model: String,
+    /// EPE over all valid pixels.
+    pub overall: EpeSummary,
+    /// EPE at each detector's key points.
+    pub keypoints: BTreeMap<String, EpeSummary>,
+    /// Mean `L_c` over the pairs (first detector's key points vs as many random points).
+    pub lc: Option<f64>,
+    /// PCA-2D of the first pair's key-point and random-point features (for a scatter plot).
+    pub pca: Option<(Vec<[f64; 2]>, Vec<[f64; 2]>)>,
+}
+
+impl EvalReport {
+    /// `overall 1.234  orb 0.987  L_c 0.42`.
+    pub fn one_line(&self) -> String {
+        let mut s = format!("overall EPE {:.3}", self.overall.epe);
+        for (k, v) in &self.keypoints {
+            s += &format!("  {k} EPE {:.3}", v.epe);
+        }
+        if let Some(lc) = self.lc {
+            s += &format!("  L_c {lc:.3}");
+        }
+        s
+    }
+}
+
+/// A pair's prediction (`[2, H, W]`) and frame-1 features (`[C, H/8, W/8]`).
+pub struct PairOutput {
+    /// Final flow prediction.
+    pub flow: Array3<f32>,
+    /// Encoder features of frame 1.
+    pub features: Array3<f32>,
+}
+
+/// Runs `model` on one sample (no gradient), padding to a multiple of 8 by edge replication
+/// and cropping back, as RAFT's `InputPadder`.
+pub fn predict_sample(model: &FlowModel, sample: &Sample, iters: usize) -> Result<PairOutput> {
+    let (h, w, _) = sample.img1.dim();
+    let (ph, pw) = (h.div_ceil(8) * 8, w.div_ceil(8) * 8);
+    let (top, left) = ((ph - h) / 2, (pw - w) / 2);
+    let to_nchw = |img: &Array3<u8>| {
+        let c = img.dim().2;
+        Array4::from_shape_fn((1, c, ph, pw), |(_, k, y, x)| {
+            let yy = (y as isize - top as isize).clamp(0, h as isize - 1) as usize;
+            let xx = (x as isize - left as isize).clamp(0, w as isize - 1) as usize;
+            img[[yy, xx, k]] as f32
+        })
+    };
+    let img1 = to_nchw(&sample.img1);
+    let img2 = to_nchw(&sample.img2);
+    // masks are padded with zeros: padding holds no key points
+    let mask1 = sample.mask1.as_ref().map(|m| {
+        let mut out = Array4::zeros((1, 1, ph, pw));
+        out.slice_mut(s![0, 0, top..top + h, left..left + w])
+            .assign(&m.mapv(f32::from));
+        out
+    });
+    let tape = Tape::no_grad();
+    let ctx = model.store.ctx(&tape, false);
+    let pred = model.predict(&ctx, &img1, &img2, mask1.as_ref(), iters)?;
+    let flow = pred.flows.last().expect("at least one prediction").value();
+    let flow = flow
+        .slice(s![0, .., top..top + h, left..left + w])
+        .to_owned();
+    let features = pred
+        .features
+        .value()
+        .index_axis(Axis(0), 0)
+        .to_owned()
+        .into_dimensionality()?;
+    Ok(PairOutput { flow, features })
+}
+
+/// Evaluates `model` on every pair of `set`. A FocusFlow model is run once per detector (its
+/// input mask changes the prediction; Overall EPE comes from the first detector's run); a plain
+/// model is run once per pair.
+pub fn evaluate(
+    model: &FlowModel,
+    set: &ValidationSet,
+    iters: usize,
+    progress: bool,
+) -> Result<EvalReport> {
+    let mut overall = EpeStats::default();
+    let mut keypoints: BTreeMap<String, EpeStats> = BTreeMap::new();
+    let (mut lc_sum, mut lc_n) = (0.0, 0usize);
+    let mut pca = None;
+    let pairs = set.by_detector.first().map_or(0, |(_, d)| d.len());
+    let bar = if progress {
+        indicatif::ProgressBar::new(pairs as u64)
+    } else {
+        indicatif::ProgressBar::hidden()
+    };
+    for i in 0..pairs {
+        let mut shared: Option<PairOutput> = None;
+        for (k, (detector, data)) in set.by_detector.iter().enumerate() {
+            let sample = data.load(i)?;
+            let out = match (&shared, model.uses_mask()) {
+                (Some(o), false) => PairOutput {
+                    flow: o.flow.clone(),
+                    features: o.features.clone(),
+                },
+                _ => predict_sample(model, &sample, iters)?,
+            };
+            let gt = sample.flow.view().permuted_axes([2, 0, 1]);
+            if k == 0 {
+                overall.add(out.flow.view(), gt, sample.valid.view());
+            }
+            if let Some(mask) = &sample.mask1 {
+                let m = mask.mapv(f32::from);
+                let sel = keypoint_selection(sample.valid.view(), m.view());
+                keypoints
+                    .entry(detector.clone())
+                    .or_default()
+                    .add(out.flow.view(), gt, sel.view());
+                if k == 0 {
+                    if let Some(c) = centroid_distance(out.features.view(), m.view(), i as u64) {
+                        lc_sum += c.distance;
+                        lc_n += 1;
+                        pca.get_or_insert((c.keypoints_2d, c.random_2d));
+                    }
+                }
+            }
+            shared.get_or_insert(out);
+        }
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    let overall = overall
+        .summary()
+        .ok_or_else(|| anyhow::anyhow!("{}: no valid pixel to evaluate", set.name))?;
+    Ok(EvalReport {
+        dataset: set.name.clone(),
+        model: model.name.clone(),
+        overall,
+        keypoints: keypoints
+            .into_iter()
+            .filter_map(|(k, v)| v.summary().map(|s| (k, s)))
+            .collect(),
+        lc: (lc_n > 0).then(|| lc_sum / lc_n as f64),
+        pca,
+    })
+}
+
+/// A markdown table of reports: one row per model, Overall then each detector, then `L_c`.
+pub fn markdown_table(reports: &[EvalReport]) -> String {
+    let detectors: Vec<String> = reports
+        .iter()
+        .flat_map(|r| r.keypoints.keys().cloned())
+        .collect::<std::collections::BTreeSet<_>>()
+        .into_iter()
+        .collect();
+    let mut s = String::from("| model | Overall EPE |");
+    for d in &detectors {
+        s += &format!(" {} EPE |", d.to_uppercase());
+    }
+    s += " L_c |\n|---|---|";
+    s += &"---|".repeat(detectors.len() + 1);
+    s.push('\n');
+    for r in reports {
+        s += &format!("| {} | {:.3} |", r.model, r.overall.epe);
+        for d in &detectors {
+            match r.keypoints.get(d) {
+                Some(v) => s += &format!(" {:.3} |", v.epe),
+                None => s += " - |",
+            }
+        }
+        match r.lc {
+            Some(lc) => s += &format!(" {lc:.3} |\n"),
+            None => s += " - |\n",
+        }
+    }
+    s
+}

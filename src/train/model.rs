@@ -1,0 +1,203 @@
+//! The network a run trains or evaluates, with its parameters: one type for every model name
+//! of the command line, so training and evaluation code is written once.
+
+use std::path::Path;
+
+use anyhow::{bail, Context, Result};
+use ndarray::{Array4, ArrayD};
+
+use super::config::Config;
+use crate::autograd::params::{Ctx, ParamStore};
+use crate::autograd::Var;
+use crate::data::keypoints::patterns::{init_mask, MaskModal, PatternParams};
+use crate::nets::cce::FusionType;
+use crate::nets::raft::weights::load_weights;
+use crate::nets::raft::{Raft, RaftConfig, RaftInput};
+
+/// A network and its parameters.
+pub struct FlowModel {
+    /// Command-line name (`raft`, `focusraft`, ...).
+    pub name: String,
+    /// Parameters and buffers, under the official PyTorch names.
+    pub store: ParamStore<f32>,
+    net: Net,
+    pattern: PatternParams,
+}
+
+enum Net {
+    Raft(Raft),
+}
+
+/// What a forward pass gives the training loop and the evaluation.
+pub struct Prediction {
+    /// Every full-resolution prediction `[N, 2, H, W]`, earliest first.
+    pub flows: Vec<Var<f32>>,
+    /// Frame 1's encoder features at 1/8 resolution (for `L_c`).
+    pub features: Var<f32>,
+}
+
+impl FlowModel {
+    /// Builds the model of `config.MODEL` with freshly initialized parameters.
+    pub fn from_config(config: &Config) -> Result<Self> {
+        let m = &config.model;
+        let fusion = parse_fusion(&m.fusion_type)?;
+        let name = match (m.small, m.name.as_str()) {
+            (true, "raft") => "raft-small",
+            (true, "focusraft") => "focusraft-small",
+            (_, n) => n,
+        };
+        let store = ParamStore::new(config.global.seed);
+        let net = match name {
+            "raft" | "raft-small" | "focusraft" | "focusraft-small" => {
+                let mut cfg = if name == "focusraft-small" {
+                    // the official SMALL switch on FocusRAFT: the CCE around RAFT-small's encoders
+                    let cce = RaftConfig::by_name("focusraft", fusion, m.fuse_cnet).map_err(anyhow::Error::msg)?.cce;
+                    RaftConfig { cce, ..RaftConfig::raft_small() }
+                } else {
+                    RaftConfig::by_name(name, fusion, m.fuse_cnet).map_err(anyhow::Error::msg)?
+                };
+                if let Some(cce) = cfg.cce.as_mut() {
+                    cce.mask_channels = config.train.mask_channel;
+                }
+                Net::Raft(Raft::new(&store.root(), cfg))
+            }
+            other => bail!("MODEL.NAME: unknown or not yet trainable model `{other}` (raft, raft-small, focusraft)"),
+        };
+        let pattern = PatternParams {
+            modal: parse_modal(&config.train.mask_modal)?,
+            mask_channel: config.train.mask_channel,
+            mask_dilate: config.train.mask_dilate,
+            kernel_size: config.train.kernel_size,
+            kernel_sigma: config.train.kernel_sigma,
+        };
+        Ok(FlowModel {
+            name: name.to_string(),
+            store,
+            net,
+            pattern,
+        })
+    }
+
+    /// Whether the network takes a key-point mask (a FocusFlow variant).
+    pub fn uses_mask(&self) -> bool {
+        match &self.net {
+            Net::Raft(r) => r.config().cce.is_some(),
+        }
+    }
+
+    /// Loads weights in the paper's fine-tuning modes. `strict` demands every tensor (loading a
+    /// model's own checkpoint); otherwise the tensors present are loaded (RAFT weights into a
+    /// FocusRAFT's FFE, context FFE and updater), the CFE and fusion keep their
+    /// initialization, and the names loaded are returned.
+    pub fn load(&self, path: &Path, strict: bool) -> Result<Vec<String>> {
+        match &self.net {
+            Net::Raft(r) => {
+                if strict {
+                    load_weights(&self.store, r.config(), path).with_context(|| {
+                        format!("loading {} into {}", path.display(), self.name)
+                    })?;
+                    return Ok(self.store.names());
+                }
+                let report = self
+                    .store
+                    .load_safetensors(path, false)
+                    .with_context(|| format!("loading {} into {}", path.display(), self.name))?;
+                if !report.shape_mismatch.is_empty() {
+                    bail!(
+                        "{}: shapes differ from {}: {:?}",
+                        path.display(),
+                        self.name,
+                        report.shape_mismatch
+                    );
+                }
+                let missing: std::collections::BTreeSet<_> =
+                    report.missing.iter().cloned().collect();
+                Ok(self
+                    .store
+                    .names()
+                    .into_iter()
+                    .filter(|n| !missing.contains(n))
+                    .collect())
+            }
+        }
+    }
+
+    /// Copies every loaded FFE tensor `X.<rest>` to the CFE's `X.mask_<rest>` (the official
+    /// `LOAD_MODULE_TO_BRANCH`: the condition branch starts as a copy of the frame encoder).
+    pub fn copy_ffe_to_cfe(&self, loaded: &[String]) -> usize {
+        let mut copied = 0;
+        for name in loaded {
+            let Some((enc, rest)) = name.split_once('.') else {
+                continue;
+            };
+            if enc != "fnet" && enc != "cnet" {
+                continue;
+            }
+            let target = format!("{enc}.mask_{rest}");
+            if let (true, Some(v)) = (self.store.contains(&target), self.store.get(name)) {
+                if self.store.set(&target, v).is_ok() {
+                    copied += 1;
+                }
+            }
+        }
+        copied
+    }
+
+    /// The forward pass: images `[N, 3, H, W]` in 0..255, frame 1's key-point mask
+    /// `[N, 1, H, W]` (0/255; required by FocusFlow variants, ignored otherwise).
+    pub fn predict(
+        &self,
+        ctx: &Ctx<f32>,
+        img1: &Array4<f32>,
+        img2: &Array4<f32>,
+        mask1: Option<&Array4<f32>>,
+        iters: usize,
+    ) -> Result<Prediction> {
+        let mask = if self.uses_mask() {
+            let m = mask1.context("this model needs key-point masks (TRAIN.MASK_TYPE)")?;
+            let (pattern, _reference) = init_mask(img1, img2, m, &self.pattern)?;
+            Some(pattern.into_dyn())
+        } else {
+            None
+        };
+        match &self.net {
+            Net::Raft(r) => {
+                let input = RaftInput {
+                    image1: img1.clone().into_dyn(),
+                    image2: img2.clone().into_dyn(),
+                    mask1: mask,
+                    iters,
+                    flow_init: None,
+                };
+                let out = r.forward(ctx, &input)?;
+                Ok(Prediction {
+                    flows: out.predictions,
+                    features: out.fmap1,
+                })
+            }
+        }
+    }
+}
+
+/// Parses `MODEL.FUSION_TYPE`.
+pub fn parse_fusion(s: &str) -> Result<FusionType> {
+    s.parse::<FusionType>()
+        .map_err(|e| anyhow::anyhow!("MODEL.FUSION_TYPE: {e}"))
+}
+
+/// Parses `TRAIN.MASK_MODAL` (the official spellings).
+pub fn parse_modal(s: &str) -> Result<MaskModal> {
+    Ok(match s {
+        "point" => MaskModal::Point,
+        "neighborE" => MaskModal::NeighborE,
+        "neighborG" => MaskModal::NeighborG,
+        "context" => MaskModal::Context,
+        "frame" => MaskModal::Frame,
+        other => bail!("TRAIN.MASK_MODAL: unknown pattern `{other}`"),
+    })
+}
+
+/// `[N, C, H, W]` view of a dynamic array known to be 4-D.
+pub fn as4(a: ArrayD<f32>) -> Array4<f32> {
+    a.into_dimensionality().expect("a 4-D array")
+}

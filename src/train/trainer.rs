@@ -1,0 +1,373 @@
+//! `focusflow train`: RAFT/FocusFlow's training loop (`ff-raft/train.py`) on the CPU.
+//!
+//! Each step: a batch (seeded by step, so a resumed run draws the same batches), optional image
+//! noise (`ADD_NOISE`), the forward pass, the loss of `TRAIN.LOSS_TYPE`, backward, a
+//! non-finite check, `clip_grad_norm_(CLIP)`, AdamW, OneCycleLR. Metrics go to
+//! `RUN/metrics.jsonl` (one JSON object per step), checkpoints to `RUN/ckpt-*` (see
+//! [`checkpoint`](super::checkpoint)).
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context, Result};
+use indicatif::{ProgressBar, ProgressStyle};
+use ndarray::{Array4, ArrayD, Axis};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+
+use super::checkpoint::{self, TrainState};
+use super::config::Config;
+use super::data::{training_set, validation_set};
+use super::eval::{evaluate, EvalReport};
+use super::model::FlowModel;
+use crate::autograd::optim::{clip_grad_norm, AdamW, AdamWConfig, Anneal, OneCycleLr, Optimizer};
+use crate::autograd::{Tape, Var};
+use crate::data::loader::{Batch, Loader, LoaderConfig};
+use crate::losses::{Cpcl, CpclMode, FlowTarget, MixLoss, SequenceLoss};
+
+/// One line of `metrics.jsonl`.
+#[derive(Clone, Debug, Serialize)]
+pub struct StepRecord {
+    /// Step number (1-based: the number of updates done after it).
+    pub step: usize,
+    /// Training loss.
+    pub loss: f64,
+    /// End-point error of the last prediction on the batch.
+    pub epe: f64,
+    /// Learning rate used for this step.
+    pub lr: f64,
+    /// Gradient norm before clipping.
+    pub grad_norm: f64,
+    /// Whether the step was skipped (non-finite loss or gradient).
+    pub skipped: bool,
+}
+
+/// How a run ended.
+pub struct TrainSummary {
+    /// The run folder.
+    pub run: PathBuf,
+    /// Every step's record (of this invocation).
+    pub records: Vec<StepRecord>,
+    /// The final validation, if a validation set was configured.
+    pub validation: Option<EvalReport>,
+}
+
+/// Options of one invocation.
+pub struct TrainOptions<'a> {
+    /// Run folder (created).
+    pub run: &'a Path,
+    /// Continue from the run's last checkpoint.
+    pub resume: bool,
+    /// Show a progress bar.
+    pub progress: bool,
+    /// Stop after this many steps of this invocation (tests of resuming use it).
+    pub max_steps_now: Option<usize>,
+}
+
+/// Trains the model of `config` and returns its records.
+pub fn train(config: &Config, opts: &TrainOptions) -> Result<TrainSummary> {
+    let t = &config.train;
+    std::fs::create_dir_all(opts.run)
+        .with_context(|| format!("creating run folder {}", opts.run.display()))?;
+    std::fs::write(opts.run.join("config.toml"), toml::to_string(config)?)?;
+    let model = FlowModel::from_config(config)?;
+    let data = training_set(config, model.uses_mask() || t.loss_type != "EPELoss")?;
+    let loader = Loader::new(
+        &data,
+        LoaderConfig {
+            batch_size: t.batch_size,
+            seed: config.global.seed,
+            shuffle: true,
+            drop_last: true,
+        },
+    );
+    anyhow::ensure!(
+        loader.num_batches() > 0,
+        "the training set has {} pairs, fewer than TRAIN.BATCH_SIZE = {}",
+        data.len(),
+        t.batch_size
+    );
+    let mut optimizer = AdamW::<f32>::new(AdamWConfig {
+        lr: config.optimizer.lr,
+        weight_decay: config.optimizer.weight_decay,
+        eps: config.optimizer.epsilon,
+        ..AdamWConfig::default()
+    });
+    let mut first_step = 0;
+    if opts.resume {
+        let dir = checkpoint::latest(opts.run)?
+            .with_context(|| format!("--resume: {} has no checkpoint yet", opts.run.display()))?;
+        first_step = checkpoint::restore(&dir, &model.store, &mut optimizer, &model.name)?.step;
+    } else {
+        init_weights(config, &model)?;
+    }
+    let mut schedule = one_cycle(config)?;
+    schedule.step = first_step;
+
+    let last = opts
+        .max_steps_now
+        .map_or(t.num_steps, |n| (first_step + n).min(t.num_steps));
+    let bar = progress_bar(opts.progress, first_step, t.num_steps);
+    let mut metrics = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(opts.run.join("metrics.jsonl"))?;
+    let mut records = Vec::new();
+    for step in first_step..last {
+        let epoch = (step / loader.num_batches()) as u64;
+        let batch = loader.batch(epoch, step % loader.num_batches())?;
+        let lr = schedule.lr();
+        let record = train_step(config, &model, &mut optimizer, lr, batch, step)?;
+        schedule.step().map_err(|e| anyhow::anyhow!("{e}"))?;
+        writeln!(metrics, "{}", serde_json::to_string(&record)?)?;
+        bar.set_message(format!(
+            "loss {:.3}  epe {:.3}  lr {:.2e}",
+            record.loss, record.epe, record.lr
+        ));
+        bar.inc(1);
+        records.push(record);
+        let done = step + 1;
+        if (t.checkpoint_freq > 0 && done % t.checkpoint_freq == 0) || done == t.num_steps {
+            let state = TrainState {
+                step: done,
+                model: model.name.clone(),
+            };
+            checkpoint::save(opts.run, &model.store, &optimizer, &state)?;
+        }
+        if t.val_freq > 0 && done % t.val_freq == 0 && done != t.num_steps {
+            if let Some(report) = validate(config, &model)? {
+                bar.println(format!("step {done}: {}", report.one_line()));
+            }
+        }
+    }
+    bar.finish_and_clear();
+    let validation = if last == t.num_steps {
+        validate(config, &model)?
+    } else {
+        None
+    };
+    if let Some(v) = &validation {
+        std::fs::write(
+            opts.run.join("validation.json"),
+            serde_json::to_string_pretty(v)?,
+        )?;
+    }
+    Ok(TrainSummary {
+        run: opts.run.to_path_buf(),
+        records,
+        validation,
+    })
+}
+
+/// `LOAD_MODULE` in the paper's modes: fine-tune (load what matches), branch init
+/// (`LOAD_MODULE_TO_BRANCH`: also copy FFE into CFE), prompt-tune (`FREEZE_MODULE`: train only
+/// what was not loaded).
+fn init_weights(config: &Config, model: &FlowModel) -> Result<()> {
+    let m = &config.model;
+    if m.load_module.is_empty() {
+        return Ok(());
+    }
+    let path = resolve(config, &m.load_module);
+    let loaded = model.load(&path, false)?;
+    anyhow::ensure!(
+        !loaded.is_empty(),
+        "{}: no tensor matches {}",
+        path.display(),
+        model.name
+    );
+    if m.load_module_to_branch {
+        model.copy_ffe_to_cfe(&loaded);
+    }
+    if m.freeze_module {
+        for name in &loaded {
+            model.store.freeze(name);
+        }
+    }
+    Ok(())
+}
+
+/// Paths in a config are relative to the config's data root's parent folder unless absolute.
+fn resolve(config: &Config, p: &str) -> PathBuf {
+    let p = PathBuf::from(p);
+    if p.is_absolute() || p.exists() {
+        p
+    } else {
+        config
+            .train
+            .data_root
+            .parent()
+            .unwrap_or(Path::new("."))
+            .join(p)
+    }
+}
+
+fn one_cycle(config: &Config) -> Result<OneCycleLr> {
+    let mut s = OneCycleLr::raft(config.scheduler.lr, config.train.num_steps);
+    s.pct_start = config.scheduler.pct_start;
+    s.anneal = if config.scheduler.anneal_strategy == "cos" {
+        Anneal::Cos
+    } else {
+        Anneal::Linear
+    };
+    Ok(s)
+}
+
+fn progress_bar(show: bool, done: usize, total: usize) -> ProgressBar {
+    if !show {
+        return ProgressBar::hidden();
+    }
+    let bar = ProgressBar::new(total as u64);
+    bar.set_style(
+        ProgressStyle::with_template("{bar:30} {pos}/{len} steps  {per_sec}  eta {eta}  {msg}")
+            .expect("valid template"),
+    );
+    bar.set_position(done as u64);
+    bar
+}
+
+/// The loss of `TRAIN.LOSS_TYPE` over all predictions.
+pub fn training_loss(
+    config: &Config,
+    preds: &[Var<f32>],
+    target: &FlowTarget<f32>,
+    mask1: Option<&Array4<f32>>,
+) -> Result<Var<f32>> {
+    let t = &config.train;
+    let sequence = SequenceLoss {
+        gamma: t.loss_gamma,
+        max_flow: t.max_flow,
+    };
+    let cpcl = Cpcl {
+        kernel_size: t.loss_kernel_size,
+        sigma: t.loss_sigma,
+        mode: if t.cpcl_mode == "paper" {
+            CpclMode::Paper
+        } else {
+            CpclMode::Official
+        },
+    };
+    let mask = || {
+        mask1
+            .map(|m| m.clone().into_dyn())
+            .context("TRAIN.LOSS_TYPE needs key-point masks (TRAIN.MASK_TYPE)")
+    };
+    Ok(match t.loss_type.as_str() {
+        "EPELoss" => sequence.loss(preds, target),
+        "CPCL" => cpcl.loss(preds, target, &mask()?, &sequence),
+        "MixLoss" => MixLoss {
+            photometric: sequence,
+            cpcl,
+            lambda: t.loss_lamda,
+        }
+        .loss(preds, target, &mask()?),
+        other => bail!("TRAIN.LOSS_TYPE: unknown loss `{other}`"),
+    })
+}
+
+fn train_step(
+    config: &Config,
+    model: &FlowModel,
+    optimizer: &mut AdamW<f32>,
+    lr: f64,
+    batch: Batch,
+    step: usize,
+) -> Result<StepRecord> {
+    let (img1, img2) = if config.train.add_noise {
+        add_noise(batch.img1, batch.img2, config.global.seed, step)
+    } else {
+        (batch.img1, batch.img2)
+    };
+    let target = FlowTarget::new(
+        batch.flow.into_dyn(),
+        batch.valid.index_axis(Axis(1), 0).to_owned().into_dyn(),
+    )
+    .map_err(anyhow::Error::msg)?;
+    let tape = Tape::new();
+    let ctx = model.store.ctx(&tape, true);
+    let pred = model.predict(&ctx, &img1, &img2, batch.mask1.as_ref(), config.model.iters)?;
+    let loss = training_loss(config, &pred.flows, &target, batch.mask1.as_ref())?;
+    let loss_value = loss.value().sum() as f64;
+    let epe = batch_epe(
+        pred.flows.last().expect("at least one prediction").value(),
+        &target,
+    );
+    drop(pred);
+    let skip = |why: String| -> Result<StepRecord> {
+        if config.train.on_nonfinite == "stop" {
+            bail!(
+                "step {}: {why}; stopping (TRAIN.ON_NONFINITE = stop), the last checkpoint is kept",
+                step + 1
+            );
+        }
+        eprintln!("step {}: {why}; step skipped", step + 1);
+        Ok(StepRecord {
+            step: step + 1,
+            loss: loss_value,
+            epe,
+            lr,
+            grad_norm: f64::NAN,
+            skipped: true,
+        })
+    };
+    if !loss_value.is_finite() {
+        return skip(format!("the loss is {loss_value}"));
+    }
+    let mut grads = ctx.into_gradients(loss.backward());
+    if let Some((name, _)) = grads.iter().find(|(_, g)| g.iter().any(|v| !v.is_finite())) {
+        return skip(format!("the gradient of {name} is not finite"));
+    }
+    let grad_norm = clip_grad_norm(&mut grads, config.train.clip);
+    optimizer.set_lr(lr);
+    optimizer.step(&model.store, &grads);
+    Ok(StepRecord {
+        step: step + 1,
+        loss: loss_value,
+        epe,
+        lr,
+        grad_norm,
+        skipped: false,
+    })
+}
+
+/// RAFT's `ADD_NOISE`: Gaussian noise of a std drawn from U(0, 5), clamped to 0..255; seeded
+/// by the step so a resumed run adds the same noise.
+fn add_noise(
+    img1: Array4<f32>,
+    img2: Array4<f32>,
+    seed: u64,
+    step: usize,
+) -> (Array4<f32>, Array4<f32>) {
+    use rand::Rng;
+    use rand_distr::{Distribution, StandardNormal};
+    let mut rng =
+        ChaCha8Rng::seed_from_u64(seed ^ 0x6e6f_6973_65 ^ (step as u64).wrapping_mul(0x9e37_79b9));
+    let std: f32 = rng.gen_range(0.0..5.0);
+    let mut noisy = |img: Array4<f32>| {
+        img.mapv(|v| {
+            let z: f32 = StandardNormal.sample(&mut rng);
+            (v + std * z).clamp(0.0, 255.0)
+        })
+    };
+    let a = noisy(img1);
+    let b = noisy(img2);
+    (a, b)
+}
+
+/// Mean EPE of a prediction over the supervised pixels (RAFT's training metric).
+fn batch_epe(pred: &ArrayD<f32>, target: &FlowTarget<f32>) -> f64 {
+    let epe = crate::losses::sequence::epe_map(pred, &target.flow);
+    let mask = target.supervised(400.0).index_axis(Axis(1), 0).to_owned();
+    let n = mask.sum();
+    if n == 0.0 {
+        return f64::NAN;
+    }
+    ((&epe * &mask).sum() / n) as f64
+}
+
+fn validate(config: &Config, model: &FlowModel) -> Result<Option<EvalReport>> {
+    match validation_set(config)? {
+        Some(set) => Ok(Some(evaluate(model, &set, config.model.iters, false)?)),
+        None => Ok(None),
+    }
+}
