@@ -367,13 +367,13 @@ fn write_report(
     md += &markdown_table(&[raft.clone(), focus.clone()]);
     if let (Some(a), Some(b)) = (orb(raft), orb(focus)) {
         let gain = 100.0 * (a - b) / a;
-        md += &format!("\nRelative ORB EPE improvement of FocusRAFT over RAFT: {gain:.1}%.\n\n");
+        md += &format!("\nRelative ORB EPE improvement of FocusRAFT over RAFT: {gain:+.1}% (positive = better).\n\n");
         let overall = 100.0 * (focus.overall.epe - raft.overall.epe) / raft.overall.epe;
         md += &if gain > 0.0 && overall < 10.0 {
             format!("The paper's claim held in this run: key-point EPE improved and Overall EPE changed by {overall:+.1}%.\n")
         } else {
             format!(
-                "The paper's claim did not hold in this run (ORB EPE {gain:+.1}% better, Overall EPE {overall:+.1}%): \
+                "The paper's claim did not hold in this run (ORB EPE improvement {gain:+.1}%, Overall EPE change {overall:+.1}%): \
                  at this tiny scale the fine-tuning is short and noisy; the paper trains 120k+ steps.\n"
             )
         };
