@@ -11,7 +11,10 @@ use focusflow::autograd::ops::{Conv2dOpts, ConvTranspose2dOpts};
 use focusflow::autograd::tensor::convert;
 use focusflow::autograd::{Float, Var};
 
-const FIXTURE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/ops_conv.safetensors");
+const FIXTURE: &str = concat!(
+    env!("CARGO_MANIFEST_DIR"),
+    "/tests/fixtures/ops_conv.safetensors"
+);
 
 fn load() -> BTreeMap<String, ArrayD<f64>> {
     let bytes = std::fs::read(FIXTURE).expect("fixture file");
@@ -25,7 +28,10 @@ fn load() -> BTreeMap<String, ArrayD<f64>> {
                 .chunks_exact(8)
                 .map(|b| f64::from_le_bytes(b.try_into().unwrap()))
                 .collect();
-            (name, ArrayD::from_shape_vec(IxDyn(view.shape()), data).unwrap())
+            (
+                name,
+                ArrayD::from_shape_vec(IxDyn(view.shape()), data).unwrap(),
+            )
         })
         .collect()
 }
@@ -58,7 +64,10 @@ fn check(
         assert_eq!(got.shape(), want.shape(), "{case}: shape");
         for (i, (g, e)) in got.iter().zip(want.iter()).enumerate() {
             let err = (g - e).abs() / scale.max(1e-8);
-            assert!(err <= tol, "{case}: element {i}: {g} vs torch {e} (error {err:e} > {tol:e})");
+            assert!(
+                err <= tol,
+                "{case}: element {i}: {g} vs torch {e} (error {err:e} > {tol:e})"
+            );
         }
     }
 }
@@ -73,7 +82,11 @@ macro_rules! both {
 fn conv2d_matches_pytorch() {
     let t = load();
     let o = |s: (usize, usize), p: (usize, usize), d: (usize, usize), g: usize| {
-        Conv2dOpts::new().stride2(s).padding2(p).dilation2(d).groups(g)
+        Conv2dOpts::new()
+            .stride2(s)
+            .padding2(p)
+            .dilation2(d)
+            .groups(g)
     };
     let cases = [
         ("conv_3x3_pad1", o((1, 1), (1, 1), (1, 1), 1)),
@@ -113,6 +126,8 @@ fn unfold_and_avg_pool2d_match_pytorch() {
     let t = load();
     both!(&t, "unfold_3x3_p1", |x, _w, _b| x.unfold((3, 3), (1, 1)));
     both!(&t, "unfold_2x3_p02", |x, _w, _b| x.unfold((2, 3), (0, 2)));
-    both!(&t, "avg_pool_2x2_s2", |x, _w, _b| x.avg_pool2d((2, 2), (2, 2)));
-    both!(&t, "avg_pool_3x2_s12", |x, _w, _b| x.avg_pool2d((3, 2), (1, 2)));
+    both!(&t, "avg_pool_2x2_s2", |x, _w, _b| x
+        .avg_pool2d((2, 2), (2, 2)));
+    both!(&t, "avg_pool_3x2_s12", |x, _w, _b| x
+        .avg_pool2d((3, 2), (1, 2)));
 }

@@ -165,7 +165,9 @@ mod tests {
     }
 
     fn rand2(r: usize, c: usize, seed: u64) -> Array2<f64> {
-        random_input(&[r, c], seed).into_dimensionality::<Ix2>().unwrap()
+        random_input(&[r, c], seed)
+            .into_dimensionality::<Ix2>()
+            .unwrap()
     }
 
     fn assert_close(x: &Array2<f64>, y: &Array2<f64>) {
@@ -187,7 +189,13 @@ mod tests {
         assert_close(&matmul(at.t(), bt.t()), &want);
         // Column-major destination, and accumulation.
         let mut c = Array2::<f64>::ones((23, 37));
-        matmul_into(c.view_mut().reversed_axes(), a.view(), b.view(), 1.0, Par::Seq);
+        matmul_into(
+            c.view_mut().reversed_axes(),
+            a.view(),
+            b.view(),
+            1.0,
+            Par::Seq,
+        );
         assert_close(&c.t().to_owned(), &want.mapv(|x| x + 1.0));
         // Non-unit strides on every operand.
         let big = rand2(74, 38, 3);

@@ -7,7 +7,7 @@
 use std::time::Instant;
 
 use clap::{Args, Subcommand};
-use ndarray::{Array2, Array3, ArrayD, Axis, IxDyn};
+use ndarray::{Array2, ArrayD, IxDyn};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde_json::json;
@@ -96,7 +96,11 @@ fn conv_case(
     let f = || {
         let tape = Tape::<f32>::new();
         let (xi, wi, bi) = if backward {
-            (tape.leaf(xv.clone()), tape.leaf(wv.clone()), tape.leaf(bv.clone()))
+            (
+                tape.leaf(xv.clone()),
+                tape.leaf(wv.clone()),
+                tape.leaf(bv.clone()),
+            )
         } else {
             let c = |a: &ArrayD<f32>| Var::constant(a.clone());
             (c(&xv), c(&wv), c(&bv))
@@ -124,28 +128,42 @@ fn bench_ops(runs: usize) {
     let sgemm = case("sgemm_1024", flops, None, runs, || {
         matmul_into(c.view_mut(), a.view(), b.view(), 0.0, Par::Auto)
     });
-    case("sgemm_1024_matrixmultiply_1thread", flops, None, runs, || {
-        c = a.dot(&b)
-    });
+    case(
+        "sgemm_1024_matrixmultiply_1thread",
+        flops,
+        None,
+        runs,
+        || c = a.dot(&b),
+    );
 
     let opts = Conv2dOpts::new().padding(1);
     let (x, w) = ([1, 64, 96, 128], [64, 64, 3, 3]);
     conv_case("conv3x3_64_64_96x128_fwd", x, w, opts, false, sgemm, runs);
-    conv_case("conv3x3_64_64_96x128_fwd_bwd", x, w, opts, true, sgemm, runs);
+    conv_case(
+        "conv3x3_64_64_96x128_fwd_bwd",
+        x,
+        w,
+        opts,
+        true,
+        sgemm,
+        runs,
+    );
     let opts = Conv2dOpts::new().stride(2).padding(3);
     let (x, w) = ([2, 3, 368, 496], [64, 3, 7, 7]);
     conv_case("conv7x7s2_3_64_368x496_fwd", x, w, opts, false, sgemm, runs);
 
-    // RAFT's all-pairs correlation at 1/8 of 368x496: fmap1^T fmap2 per image.
+    // RAFT's all-pairs correlation at 1/8 of 368x496: fmap1^T fmap2 per image, as the op.
     let (hw, d) = (46 * 62, 256);
-    let f1: Array3<f32> = rand(&[2, d, hw], 3).into_dimensionality().expect("3-D");
-    let f2: Array3<f32> = rand(&[2, d, hw], 4).into_dimensionality().expect("3-D");
-    let mut corr = Array3::<f32>::zeros((2, hw, hw));
+    let f1 = Var::constant(rand(&[2, hw, d], 3));
+    let f2 = Var::constant(rand(&[2, d, hw], 4));
     let flops = 2.0 * (2 * hw * hw * d) as f64;
-    case("corr_matmul_2x2852x256x2852", flops, Some(sgemm), runs, || {
-        for i in 0..2 {
-            let (a, b) = (f1.index_axis(Axis(0), i), f2.index_axis(Axis(0), i));
-            matmul_into(corr.index_axis_mut(Axis(0), i), a.t(), b, 0.0, Par::Auto);
-        }
-    });
+    case(
+        "corr_matmul_2x2852x256x2852",
+        flops,
+        Some(sgemm),
+        runs,
+        || {
+            std::hint::black_box(f1.matmul(&f2));
+        },
+    );
 }

@@ -92,7 +92,11 @@ pub(crate) fn geometry(
     );
     let (cout, kh, kw) = (w[0], w[2], w[3]);
     assert!(
-        kh > 0 && kw > 0 && x[1] % groups == 0 && cout % groups == 0 && w[1] * groups == x[1],
+        kh > 0
+            && kw > 0
+            && x[1].is_multiple_of(groups)
+            && cout.is_multiple_of(groups)
+            && w[1] * groups == x[1],
         "{op}: input {x:?} and weight {w:?} do not match with {groups} group(s)"
     );
     let ho = ConvGeom::out_len(x[2], kh, stride.0, padding.0, dilation.0);
@@ -143,7 +147,15 @@ impl<F: Float> Var<F> {
     /// `F.conv2d(self, weight, bias, stride, padding, dilation, groups)` on an NCHW input.
     pub fn conv2d(&self, weight: &Var<F>, bias: Option<&Var<F>>, opts: Conv2dOpts) -> Var<F> {
         let o = opts;
-        let geom = geometry("conv2d", self.shape(), weight.shape(), o.stride, o.padding, o.dilation, o.groups);
+        let geom = geometry(
+            "conv2d",
+            self.shape(),
+            weight.shape(),
+            o.stride,
+            o.padding,
+            o.dilation,
+            o.groups,
+        );
         check_bias("conv2d", bias, geom.cout);
         let (x, w) = (self.value_rc(), weight.value_rc());
         let b = bias.map(|b| contiguous(b.value()).into_owned());
@@ -154,8 +166,18 @@ impl<F: Float> Var<F> {
         Var::from_op("conv2d", y, &inputs, move |g, need| {
             let gy = contiguous(g);
             let mut grads = vec![
-                need[0].then(|| array(x.shape(), conv_gemm::grad_input(&geom, &gy, &contiguous(&w)))),
-                need[1].then(|| array(w.shape(), conv_gemm::grad_weight(&geom, &contiguous(&x), &gy))),
+                need[0].then(|| {
+                    array(
+                        x.shape(),
+                        conv_gemm::grad_input(&geom, &gy, &contiguous(&w)),
+                    )
+                }),
+                need[1].then(|| {
+                    array(
+                        w.shape(),
+                        conv_gemm::grad_weight(&geom, &contiguous(&x), &gy),
+                    )
+                }),
             ];
             if need.len() == 3 {
                 grads.push(need[2].then(|| array(&[geom.cout], conv_gemm::grad_bias(&geom, &gy))));
@@ -181,13 +203,22 @@ mod tests {
     #[test]
     fn conv2d_gradients_plain_and_padded() {
         check(&[2, 3, 5, 7], &[4, 3, 3, 3], Conv2dOpts::new(), true, 1);
-        check(&[2, 3, 5, 7], &[4, 3, 3, 2], Conv2dOpts::new().padding2((1, 2)), true, 2);
+        check(
+            &[2, 3, 5, 7],
+            &[4, 3, 3, 2],
+            Conv2dOpts::new().padding2((1, 2)),
+            true,
+            2,
+        );
         check(&[1, 2, 6, 5], &[3, 2, 1, 1], Conv2dOpts::new(), false, 3);
     }
 
     #[test]
     fn conv2d_gradients_stride_dilation_groups() {
-        let o = Conv2dOpts::new().stride2((2, 1)).padding(1).dilation2((1, 2));
+        let o = Conv2dOpts::new()
+            .stride2((2, 1))
+            .padding(1)
+            .dilation2((1, 2));
         check(&[2, 3, 7, 8], &[2, 3, 3, 2], o, true, 4);
         let o = Conv2dOpts::new().stride(2).padding(3);
         check(&[1, 2, 9, 11], &[3, 2, 7, 7], o, true, 5);
@@ -199,17 +230,36 @@ mod tests {
 
     #[test]
     fn conv2d_gradients_separable_kernels() {
-        check(&[2, 3, 5, 7], &[2, 3, 1, 5], Conv2dOpts::new().padding2((0, 2)), true, 8);
-        check(&[2, 3, 5, 7], &[2, 3, 5, 1], Conv2dOpts::new().padding2((2, 0)), true, 9);
+        check(
+            &[2, 3, 5, 7],
+            &[2, 3, 1, 5],
+            Conv2dOpts::new().padding2((0, 2)),
+            true,
+            8,
+        );
+        check(
+            &[2, 3, 5, 7],
+            &[2, 3, 5, 1],
+            Conv2dOpts::new().padding2((2, 0)),
+            true,
+            9,
+        );
     }
 
     /// A large enough image that several row blocks (tiles) and color rounds are used.
     #[test]
     fn conv2d_tiled_matches_direct_sum() {
-        let (x, w) = (random_input(&[2, 3, 40, 37], 10), random_input(&[5, 3, 3, 5], 11));
+        let (x, w) = (
+            random_input(&[2, 3, 40, 37], 10),
+            random_input(&[5, 3, 3, 5], 11),
+        );
         let b = random_input(&[5], 12);
         let o = Conv2dOpts::new().padding2((2, 1)).dilation2((2, 1));
-        let y = Var::constant(x.clone()).conv2d(&Var::constant(w.clone()), Some(&Var::constant(b.clone())), o);
+        let y = Var::constant(x.clone()).conv2d(
+            &Var::constant(w.clone()),
+            Some(&Var::constant(b.clone())),
+            o,
+        );
         let (ho, wo) = (y.shape()[2], y.shape()[3]);
         assert_eq!((ho, wo), (40, 35));
         for (n, co, oy, ox) in [(0, 0, 0, 0), (1, 4, 39, 34), (1, 2, 17, 9), (0, 3, 21, 0)] {
@@ -225,7 +275,10 @@ mod tests {
                     }
                 }
             }
-            assert!((y.value()[[n, co, oy, ox]] - s).abs() < 1e-12, "at {n},{co},{oy},{ox}");
+            assert!(
+                (y.value()[[n, co, oy, ox]] - s).abs() < 1e-12,
+                "at {n},{co},{oy},{ox}"
+            );
         }
     }
 

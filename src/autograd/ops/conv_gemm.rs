@@ -21,7 +21,6 @@ use crate::autograd::Float;
 
 /// Pixels per block: its im2col buffer (`K x TILE_PIXELS`) then fits in L2 for typical K.
 const TILE_PIXELS: usize = 1024;
-fn tile_pixels() -> usize { std::env::var("FF_TILE").ok().and_then(|s| s.parse().ok()).unwrap_or(TILE_PIXELS) }
 
 /// A raw pointer that may cross threads; each use says why its writes are disjoint.
 #[derive(Clone, Copy)]
@@ -50,7 +49,7 @@ pub(super) struct Tile {
 /// Output rows per block: about [`TILE_PIXELS`] pixels, but small enough that every thread
 /// gets several blocks.
 fn rows_per_tile(geom: &ConvGeom) -> usize {
-    let by_size = (tile_pixels() / geom.wo.max(1)).max(1);
+    let by_size = (TILE_PIXELS / geom.wo.max(1)).max(1);
     let threads = rayon::current_num_threads();
     let images = geom.n * geom.groups;
     let by_balance = (geom.ho * images).div_ceil(4 * threads).max(1);
@@ -64,7 +63,13 @@ pub(super) fn tiles(geom: &ConvGeom) -> Vec<Tile> {
         for g in 0..geom.groups {
             for (index, r0) in (0..geom.ho).step_by(rows).enumerate() {
                 let r1 = (r0 + rows).min(geom.ho);
-                out.push(Tile { n, g, r0, r1, index });
+                out.push(Tile {
+                    n,
+                    g,
+                    r0,
+                    r1,
+                    index,
+                });
             }
         }
     }
@@ -91,7 +96,10 @@ impl Tile {
     fn columns<F: Float>(&self, geom: &ConvGeom, x: &[F], buf: &mut Vec<F>) -> (*const F, isize) {
         let planes = &x[self.in_offset(geom)..][..geom.cin_g() * geom.h * geom.w];
         if geom.pointwise() {
-            return (planes[self.r0 * geom.w..].as_ptr(), (geom.h * geom.w) as isize);
+            return (
+                planes[self.r0 * geom.w..].as_ptr(),
+                (geom.h * geom.w) as isize,
+            );
         }
         let p = self.pixels(geom);
         buf.resize(geom.k() * p, F::zero());
@@ -131,7 +139,12 @@ pub(crate) fn grad_weight<F: Float>(geom: &ConvGeom, x: &[F], gy: &[F]) -> Vec<F
 }
 
 /// [`forward`] through im2col, for any geometry.
-pub(crate) fn forward_im2col<F: Float>(geom: &ConvGeom, x: &[F], w: &[F], bias: Option<&[F]>) -> Vec<F> {
+pub(crate) fn forward_im2col<F: Float>(
+    geom: &ConvGeom,
+    x: &[F],
+    w: &[F],
+    bias: Option<&[F]>,
+) -> Vec<F> {
     let (cout_g, k, plane) = (geom.cout_g(), geom.k(), geom.ho * geom.wo);
     let mut y = vec![F::zero(); geom.n * geom.cout * plane];
     let yp = SendPtr(y.as_mut_ptr());
@@ -152,10 +165,31 @@ pub(crate) fn forward_im2col<F: Float>(geom: &ConvGeom, x: &[F], w: &[F], bias: 
             }
             None => F::zero(),
         };
-        let lhs = Strided { ptr: cols, rs: 1, cs: col_rs };
-        let rhs = Strided { ptr: w[t.g * cout_g * k..].as_ptr(), rs: 1, cs: k as isize };
+        let lhs = Strided {
+            ptr: cols,
+            rs: 1,
+            cs: col_rs,
+        };
+        let rhs = Strided {
+            ptr: w[t.g * cout_g * k..].as_ptr(),
+            rs: 1,
+            cs: k as isize,
+        };
         // SAFETY: dst is the block's p x cout_g pixels (row stride 1, column stride one plane).
-        unsafe { gemm_strided(p, cout_g, k, dst, 1, plane as isize, beta, lhs, rhs, Par::Seq) };
+        unsafe {
+            gemm_strided(
+                p,
+                cout_g,
+                k,
+                dst,
+                1,
+                plane as isize,
+                beta,
+                lhs,
+                rhs,
+                Par::Seq,
+            )
+        };
     });
     y
 }
@@ -172,25 +206,65 @@ pub(crate) fn grad_input_col2im<F: Float>(geom: &ConvGeom, gy: &[F], w: &[F]) ->
     let halo = (geom.dilation.0 * (geom.kh - 1) + 1).saturating_sub(geom.stride.0);
     let colors = 1 + halo.div_ceil(rows * geom.stride.0);
     for color in 0..colors {
-        let round: Vec<Tile> = all.iter().copied().filter(|t| t.index % colors == color).collect();
-        round.par_iter().for_each_init(Vec::new, |buf: &mut Vec<F>, t| {
-            let p = t.pixels(geom);
-            let lhs = Strided { ptr: gy[t.out_offset(geom)..].as_ptr(), rs: 1, cs: plane as isize };
-            let rhs = Strided { ptr: w[t.g * cout_g * k..].as_ptr(), rs: k as isize, cs: 1 };
-            // SAFETY (both branches): this round's blocks of one image and group write input
-            // rows at least `halo` apart (see `colors`), other images and groups other planes.
-            let planes = unsafe { dxp.get().add(t.in_offset(geom)) };
-            if geom.pointwise() {
-                let dst = unsafe { planes.add(t.r0 * wd) };
-                unsafe { gemm_strided(p, k, cout_g, dst, 1, (h * wd) as isize, F::zero(), lhs, rhs, Par::Seq) };
-                return;
-            }
-            buf.resize(k * p, F::zero());
-            unsafe { gemm_strided(p, k, cout_g, buf.as_mut_ptr(), 1, p as isize, F::zero(), lhs, rhs, Par::Seq) };
-            geom.col2im(buf, t.r0, t.r1, |ci, iy| unsafe {
-                std::slice::from_raw_parts_mut(planes.add((ci * h + iy) * wd), wd)
+        let round: Vec<Tile> = all
+            .iter()
+            .copied()
+            .filter(|t| t.index % colors == color)
+            .collect();
+        round
+            .par_iter()
+            .for_each_init(Vec::new, |buf: &mut Vec<F>, t| {
+                let p = t.pixels(geom);
+                let lhs = Strided {
+                    ptr: gy[t.out_offset(geom)..].as_ptr(),
+                    rs: 1,
+                    cs: plane as isize,
+                };
+                let rhs = Strided {
+                    ptr: w[t.g * cout_g * k..].as_ptr(),
+                    rs: k as isize,
+                    cs: 1,
+                };
+                // SAFETY (both branches): this round's blocks of one image and group write input
+                // rows at least `halo` apart (see `colors`), other images and groups other planes.
+                let planes = unsafe { dxp.get().add(t.in_offset(geom)) };
+                if geom.pointwise() {
+                    let dst = unsafe { planes.add(t.r0 * wd) };
+                    unsafe {
+                        gemm_strided(
+                            p,
+                            k,
+                            cout_g,
+                            dst,
+                            1,
+                            (h * wd) as isize,
+                            F::zero(),
+                            lhs,
+                            rhs,
+                            Par::Seq,
+                        )
+                    };
+                    return;
+                }
+                buf.resize(k * p, F::zero());
+                unsafe {
+                    gemm_strided(
+                        p,
+                        k,
+                        cout_g,
+                        buf.as_mut_ptr(),
+                        1,
+                        p as isize,
+                        F::zero(),
+                        lhs,
+                        rhs,
+                        Par::Seq,
+                    )
+                };
+                geom.col2im(buf, t.r0, t.r1, |ci, iy| unsafe {
+                    std::slice::from_raw_parts_mut(planes.add((ci * h + iy) * wd), wd)
+                });
             });
-        });
     }
     dx
 }
@@ -206,11 +280,32 @@ pub(crate) fn grad_weight_im2col<F: Float>(geom: &ConvGeom, x: &[F], gy: &[F]) -
             |(mut dw, mut buf), t| {
                 let (cols, col_rs) = t.columns(geom, x, &mut buf);
                 let p = t.pixels(geom);
-                let lhs = Strided { ptr: cols, rs: col_rs, cs: 1 };
-                let rhs = Strided { ptr: gy[t.out_offset(geom)..].as_ptr(), rs: 1, cs: plane as isize };
+                let lhs = Strided {
+                    ptr: cols,
+                    rs: col_rs,
+                    cs: 1,
+                };
+                let rhs = Strided {
+                    ptr: gy[t.out_offset(geom)..].as_ptr(),
+                    rs: 1,
+                    cs: plane as isize,
+                };
                 let dst = dw[t.g * cout_g * k..].as_mut_ptr();
                 // SAFETY: dst is this fold's own k x cout_g block of weights (`[co, k]` order).
-                unsafe { gemm_strided(k, cout_g, p, dst, 1, k as isize, F::one(), lhs, rhs, Par::Seq) };
+                unsafe {
+                    gemm_strided(
+                        k,
+                        cout_g,
+                        p,
+                        dst,
+                        1,
+                        k as isize,
+                        F::one(),
+                        lhs,
+                        rhs,
+                        Par::Seq,
+                    )
+                };
                 (dw, buf)
             },
         )

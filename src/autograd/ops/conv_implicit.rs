@@ -1,7 +1,7 @@
 //! Stride-1 convolutions as GEMMs without im2col ("implicit GEMM").
 //!
-//! The input of one image and group is copied once into a zero-padded channels-last buffer
-//! `xp[(y, x), ci]` of `hp x wp` pixels (`hp = h + 2 ph`, `wp = w + 2 pw`). Output pixels are
+//! The input rows a block of output rows reads are copied into a zero-padded channels-last
+//! buffer `xp[(y, x), ci]` of `wp` pixels per row (`hp = h + 2 ph`, `wp = w + 2 pw`). Output pixels are
 //! indexed on the padded width, `p' = oy * wp + ox`; then, for a fixed kernel row `ki`, the
 //! `[pixels, (kj, ci)]` matrix that im2col would build is `xp` itself read at rows
 //! `p' + ki dh wp` with row stride `cin_g` (when `dw = 1`, the `kw` taps of a row are adjacent
@@ -33,26 +33,49 @@ fn padded(geom: &ConvGeom) -> (usize, usize) {
     (geom.h + 2 * geom.padding.0, geom.w + 2 * geom.padding.1)
 }
 
-/// Zero-padded channels-last copies of every image and group: `[n, groups, hp, wp, cin_g]`.
-fn padded_nhwc<F: Float>(geom: &ConvGeom, x: &[F]) -> Vec<F> {
-    let (hp, wp) = padded(geom);
+/// Fills `buf` with the zero-padded channels-last rows a block reads, `[rows, wp, cin_g]`:
+/// padded rows `r0 .. r1 - 1 + dh (kh - 1)` of the block's image and group.
+fn fill_padded<F: Float>(geom: &ConvGeom, x: &[F], t: &Tile, buf: &mut Vec<F>) {
+    let (_, wp) = padded(geom);
     let (c, h, w) = (geom.cin_g(), geom.h, geom.w);
     let (ph, pw) = geom.padding;
-    let mut xp = vec![F::zero(); geom.n * geom.groups * hp * wp * c];
-    xp.par_chunks_mut(wp * c).enumerate().for_each(|(row, dst)| {
-        let (image, y) = (row / hp, row % hp);
-        if y < ph || y >= ph + h {
-            return;
-        }
-        let planes = &x[image * c * h * w..][..c * h * w];
-        for ci in 0..c {
-            let src = &planes[(ci * h + y - ph) * w..][..w];
-            for (ix, &v) in src.iter().enumerate() {
-                dst[(ix + pw) * c + ci] = v;
+    let rows = t.r1 - t.r0 + geom.dilation.0 * (geom.kh - 1);
+    buf.clear();
+    buf.resize(rows * wp * c, F::zero());
+    let planes = &x[(t.n * geom.cin + t.g * c) * h * w..][..c * h * w];
+    for (j, dst) in buf.chunks_exact_mut(wp * c).enumerate() {
+        let Some(iy) = (t.r0 + j).checked_sub(ph).filter(|&iy| iy < h) else {
+            continue;
+        };
+        transpose_into(&planes[iy * w..], h * w, w, c, &mut dst[pw * c..][..w * c]);
+    }
+}
+
+/// `dst[ix * c + ci] = src[ci * stride + ix]` for `ix < w`, `ci < c`: one image row from
+/// channel-major to channels-last, in 8 x 8 blocks so both sides are read and written in runs.
+fn transpose_into<F: Float>(src: &[F], stride: usize, w: usize, c: usize, dst: &mut [F]) {
+    const B: usize = 8;
+    let (wb, cb) = (w - w % B, c - c % B);
+    for ci0 in (0..cb).step_by(B) {
+        for ix0 in (0..wb).step_by(B) {
+            let mut blk = [[F::zero(); B]; B];
+            for (a, row) in blk.iter_mut().enumerate() {
+                row.copy_from_slice(&src[(ci0 + a) * stride + ix0..][..B]);
+            }
+            for b in 0..B {
+                let d = &mut dst[(ix0 + b) * c + ci0..][..B];
+                for a in 0..B {
+                    d[a] = blk[a][b];
+                }
             }
         }
-    });
-    xp
+    }
+    for ix in 0..w {
+        let from = if ix < wb { cb } else { 0 };
+        for ci in from..c {
+            dst[ix * c + ci] = src[ci * stride + ix];
+        }
+    }
 }
 
 /// Weights reordered to `[groups, kh, kw, cin_g, cout_g]`, so that for a kernel row the
@@ -61,23 +84,27 @@ fn reorder<F: Float>(geom: &ConvGeom, w: &[F]) -> Vec<F> {
     let (kh, kw, ci_n, co_n) = (geom.kh, geom.kw, geom.cin_g(), geom.cout_g());
     let mut r = vec![F::zero(); w.len()];
     for (i, &v) in w.iter().enumerate() {
-        let (kj, ki, ci, co) = (i % kw, i / kw % kh, i / (kw * kh) % ci_n, i / (kw * kh * ci_n));
+        let (kj, ki, ci, co) = (
+            i % kw,
+            i / kw % kh,
+            i / (kw * kh) % ci_n,
+            i / (kw * kh * ci_n),
+        );
         let (g, co) = (co / co_n, co % co_n);
         r[(((g * kh + ki) * kw + kj) * ci_n + ci) * co_n + co] = v;
     }
     r
 }
 
-/// The GEMMs of one block: `(lhs offset in xp, rhs offset in reordered weights, K)`, one
-/// per kernel row, or per kernel tap when `dw > 1`.
+/// The GEMMs of one block: `(lhs offset in its padded rows, rhs offset in reordered weights,
+/// K)`, one per kernel row, or per kernel tap when `dw > 1`.
 fn taps(geom: &ConvGeom, t: &Tile) -> Vec<(usize, usize, usize)> {
-    let (hp, wp) = padded(geom);
+    let (_, wp) = padded(geom);
     let (c, co_n, kw) = (geom.cin_g(), geom.cout_g(), geom.kw);
-    let image = (t.n * geom.groups + t.g) * hp * wp * c;
     let wbase = t.g * geom.kh * kw * c * co_n;
     let mut out = Vec::new();
     for ki in 0..geom.kh {
-        let row = image + (t.r0 + ki * geom.dilation.0) * wp * c;
+        let row = ki * geom.dilation.0 * wp * c;
         let wrow = wbase + ki * kw * c * co_n;
         if geom.dilation.1 == 1 {
             out.push((row, wrow, kw * c));
@@ -97,32 +124,64 @@ fn block_rows(geom: &ConvGeom, t: &Tile) -> usize {
 
 /// `conv2d` forward for a stride-1 geometry (see the module doc).
 pub(crate) fn forward<F: Float>(geom: &ConvGeom, x: &[F], w: &[F], bias: Option<&[F]>) -> Vec<F> {
-    let (co_n, plane, wp, c) = (geom.cout_g(), geom.ho * geom.wo, padded(geom).1, geom.cin_g());
-    let (xp, wr) = (padded_nhwc(geom, x), reorder(geom, w));
+    let (co_n, plane, wp, c) = (
+        geom.cout_g(),
+        geom.ho * geom.wo,
+        padded(geom).1,
+        geom.cin_g(),
+    );
+    let wr = reorder(geom, w);
     let mut y = vec![F::zero(); geom.n * geom.cout * plane];
     let yp = SendPtr(y.as_mut_ptr());
-    tiles(geom).par_iter().for_each_init(Vec::new, |tmp: &mut Vec<F>, t| {
-        let m = block_rows(geom, t);
-        tmp.resize(co_n * m, F::zero());
-        for (i, (xo, wo, k)) in taps(geom, t).into_iter().enumerate() {
-            let lhs = Strided { ptr: xp[xo..].as_ptr(), rs: c as isize, cs: 1 };
-            let rhs = Strided { ptr: wr[wo..].as_ptr(), rs: co_n as isize, cs: 1 };
-            let beta = if i == 0 { F::zero() } else { F::one() };
-            // SAFETY: tmp is m x co_n column-major; lhs reads at most up to the last padded
-            // pixel of this image (see `block_rows`), rhs stays inside this group's weights.
-            unsafe { gemm_strided(m, co_n, k, tmp.as_mut_ptr(), 1, m as isize, beta, lhs, rhs, Par::Seq) };
-        }
-        for co in 0..co_n {
-            let b = bias.map_or(F::zero(), |b| b[t.g * co_n + co]);
-            let base = ((t.n * geom.cout + t.g * co_n + co) * geom.ho + t.r0) * geom.wo;
-            // SAFETY: this block alone writes output rows r0..r1 of its channels.
-            let dst = unsafe { std::slice::from_raw_parts_mut(yp.get().add(base), (t.r1 - t.r0) * geom.wo) };
-            for (oy, d) in dst.chunks_exact_mut(geom.wo).enumerate() {
-                let src = &tmp[co * m + oy * wp..][..geom.wo];
-                d.iter_mut().zip(src).for_each(|(d, &s)| *d = s + b);
+    let init = || (Vec::new(), Vec::new());
+    tiles(geom)
+        .par_iter()
+        .for_each_init(init, |(xp, tmp): &mut (Vec<F>, Vec<F>), t| {
+            fill_padded(geom, x, t, xp);
+            let m = block_rows(geom, t);
+            tmp.resize(co_n * m, F::zero());
+            for (i, (xo, wo, k)) in taps(geom, t).into_iter().enumerate() {
+                let lhs = Strided {
+                    ptr: xp[xo..].as_ptr(),
+                    rs: c as isize,
+                    cs: 1,
+                };
+                let rhs = Strided {
+                    ptr: wr[wo..].as_ptr(),
+                    rs: co_n as isize,
+                    cs: 1,
+                };
+                let beta = if i == 0 { F::zero() } else { F::one() };
+                // SAFETY: tmp is m x co_n column-major; lhs reads at most up to the last pixel of
+                // the block's padded rows (see `block_rows`), rhs stays in this group's weights.
+                unsafe {
+                    gemm_strided(
+                        m,
+                        co_n,
+                        k,
+                        tmp.as_mut_ptr(),
+                        1,
+                        m as isize,
+                        beta,
+                        lhs,
+                        rhs,
+                        Par::Seq,
+                    )
+                };
             }
-        }
-    });
+            for co in 0..co_n {
+                let b = bias.map_or(F::zero(), |b| b[t.g * co_n + co]);
+                let base = ((t.n * geom.cout + t.g * co_n + co) * geom.ho + t.r0) * geom.wo;
+                // SAFETY: this block alone writes output rows r0..r1 of its channels.
+                let dst = unsafe {
+                    std::slice::from_raw_parts_mut(yp.get().add(base), (t.r1 - t.r0) * geom.wo)
+                };
+                for (oy, d) in dst.chunks_exact_mut(geom.wo).enumerate() {
+                    let src = &tmp[co * m + oy * wp..][..geom.wo];
+                    d.iter_mut().zip(src).for_each(|(d, &s)| *d = s + b);
+                }
+            }
+        });
     y
 }
 
@@ -148,7 +207,12 @@ pub(crate) fn flipped<F: Float>(geom: &ConvGeom, w: &[F]) -> Option<(ConvGeom, V
     let (kh, kw, ci_n, co_n) = (geom.kh, geom.kw, geom.cin_g(), geom.cout_g());
     let mut wf = vec![F::zero(); w.len()];
     for (i, &v) in w.iter().enumerate() {
-        let (kj, ki, ci, co) = (i % kw, i / kw % kh, i / (kw * kh) % ci_n, i / (kw * kh * ci_n));
+        let (kj, ki, ci, co) = (
+            i % kw,
+            i / kw % kh,
+            i / (kw * kh) % ci_n,
+            i / (kw * kh * ci_n),
+        );
         let (g, co) = (co / co_n, co % co_n);
         wf[(((g * ci_n + ci) * co_n + co) * kh + kh - 1 - ki) * kw + kw - 1 - kj] = v;
     }
@@ -159,13 +223,13 @@ pub(crate) fn flipped<F: Float>(geom: &ConvGeom, w: &[F]) -> Option<(ConvGeom, V
 /// is the block's output gradient on the padded width (zeros where `ox >= wo`).
 pub(crate) fn grad_weight<F: Float>(geom: &ConvGeom, x: &[F], gy: &[F]) -> Vec<F> {
     let (co_n, wp, c) = (geom.cout_g(), padded(geom).1, geom.cin_g());
-    let xp = padded_nhwc(geom, x);
     let len = geom.cout * geom.k();
     let wr = tiles(geom)
         .par_iter()
         .fold(
-            || (vec![F::zero(); len], Vec::new()),
-            |(mut acc, mut tmp): (Vec<F>, Vec<F>), t| {
+            || (vec![F::zero(); len], Vec::new(), Vec::new()),
+            |(mut acc, mut xp, mut tmp): (Vec<F>, Vec<F>, Vec<F>), t| {
+                fill_padded(geom, x, t, &mut xp);
                 let m = block_rows(geom, t);
                 tmp.clear();
                 tmp.resize(co_n * m, F::zero());
@@ -177,16 +241,37 @@ pub(crate) fn grad_weight<F: Float>(geom: &ConvGeom, x: &[F], gy: &[F]) -> Vec<F
                     }
                 }
                 for (xo, wo, k) in taps(geom, t) {
-                    let lhs = Strided { ptr: xp[xo..].as_ptr(), rs: 1, cs: c as isize };
-                    let rhs = Strided { ptr: tmp.as_ptr(), rs: 1, cs: m as isize };
+                    let lhs = Strided {
+                        ptr: xp[xo..].as_ptr(),
+                        rs: 1,
+                        cs: c as isize,
+                    };
+                    let rhs = Strided {
+                        ptr: tmp.as_ptr(),
+                        rs: 1,
+                        cs: m as isize,
+                    };
                     // SAFETY: dst is this fold's own k x co_n block of reordered weights.
                     let dst = acc[wo..].as_mut_ptr();
-                    unsafe { gemm_strided(k, co_n, m, dst, co_n as isize, 1, F::one(), lhs, rhs, Par::Seq) };
+                    unsafe {
+                        gemm_strided(
+                            k,
+                            co_n,
+                            m,
+                            dst,
+                            co_n as isize,
+                            1,
+                            F::one(),
+                            lhs,
+                            rhs,
+                            Par::Seq,
+                        )
+                    };
                 }
-                (acc, tmp)
+                (acc, xp, tmp)
             },
         )
-        .map(|(acc, _)| acc)
+        .map(|(acc, _, _)| acc)
         .reduce(
             || vec![F::zero(); len],
             |mut a, b| {
@@ -211,10 +296,30 @@ mod tests {
     use crate::autograd::gradcheck::random_input;
     use crate::autograd::ops::conv_gemm;
 
-    fn geom(x: [usize; 4], w: [usize; 4], p: (usize, usize), d: (usize, usize), groups: usize) -> ConvGeom {
+    fn geom(
+        x: [usize; 4],
+        w: [usize; 4],
+        p: (usize, usize),
+        d: (usize, usize),
+        groups: usize,
+    ) -> ConvGeom {
         let ho = ConvGeom::out_len(x[2], w[2], 1, p.0, d.0).unwrap();
         let wo = ConvGeom::out_len(x[3], w[3], 1, p.1, d.1).unwrap();
-        ConvGeom { n: x[0], cin: x[1], h: x[2], w: x[3], cout: w[0], kh: w[2], kw: w[3], stride: (1, 1), padding: p, dilation: d, groups, ho, wo }
+        ConvGeom {
+            n: x[0],
+            cin: x[1],
+            h: x[2],
+            w: x[3],
+            cout: w[0],
+            kh: w[2],
+            kw: w[3],
+            stride: (1, 1),
+            padding: p,
+            dilation: d,
+            groups,
+            ho,
+            wo,
+        }
     }
 
     fn close(a: &[f64], b: &[f64]) {
@@ -237,13 +342,23 @@ mod tests {
         for (s, (xs, ws, p, d, g)) in cases.into_iter().enumerate() {
             let geom = geom(xs, ws, p, d, g);
             let x = random_input(&xs, 3 * s as u64).into_raw_vec_and_offset().0;
-            let w = random_input(&ws, 3 * s as u64 + 1).into_raw_vec_and_offset().0;
-            let b = random_input(&[ws[0]], 3 * s as u64 + 2).into_raw_vec_and_offset().0;
+            let w = random_input(&ws, 3 * s as u64 + 1)
+                .into_raw_vec_and_offset()
+                .0;
+            let b = random_input(&[ws[0]], 3 * s as u64 + 2)
+                .into_raw_vec_and_offset()
+                .0;
             let y = forward(&geom, &x, &w, Some(&b));
             close(&y, &conv_gemm::forward_im2col(&geom, &x, &w, Some(&b)));
             let (adj, wf) = flipped(&geom, &w).unwrap();
-            close(&forward(&adj, &y, &wf, None), &conv_gemm::grad_input_col2im(&geom, &y, &w));
-            close(&grad_weight(&geom, &x, &y), &conv_gemm::grad_weight_im2col(&geom, &x, &y));
+            close(
+                &forward(&adj, &y, &wf, None),
+                &conv_gemm::grad_input_col2im(&geom, &y, &w),
+            );
+            close(
+                &grad_weight(&geom, &x, &y),
+                &conv_gemm::grad_weight_im2col(&geom, &x, &y),
+            );
         }
     }
 }

@@ -111,13 +111,37 @@ impl<F: Float> Var<F> {
             o.dilation
         );
         let cout = w[1] * o.groups;
-        let ho = out_len(x[2], w[2], o.stride.0, o.padding.0, o.output_padding.0, o.dilation.0);
-        let wo = out_len(x[3], w[3], o.stride.1, o.padding.1, o.output_padding.1, o.dilation.1);
+        let ho = out_len(
+            x[2],
+            w[2],
+            o.stride.0,
+            o.padding.0,
+            o.output_padding.0,
+            o.dilation.0,
+        );
+        let wo = out_len(
+            x[3],
+            w[3],
+            o.stride.1,
+            o.padding.1,
+            o.output_padding.1,
+            o.dilation.1,
+        );
         let (Some(ho), Some(wo)) = (ho, wo) else {
-            panic!("conv_transpose2d: input {x:?} with weight {w:?} and {o:?} gives an empty output");
+            panic!(
+                "conv_transpose2d: input {x:?} with weight {w:?} and {o:?} gives an empty output"
+            );
         };
         // The conv this op is the adjoint of: [n, cout, ho, wo] -> [n, cin, h, w].
-        let mut geom = geometry("conv_transpose2d", &[x[0], cout, ho, wo], w, o.stride, o.padding, o.dilation, o.groups);
+        let mut geom = geometry(
+            "conv_transpose2d",
+            &[x[0], cout, ho, wo],
+            w,
+            o.stride,
+            o.padding,
+            o.dilation,
+            o.groups,
+        );
         assert!(
             geom.cout == x[1] && geom.ho >= x[2] && geom.wo >= x[3],
             "conv_transpose2d: input {x:?} does not match weight {w:?}"
@@ -141,8 +165,18 @@ impl<F: Float> Var<F> {
         Var::from_op("conv_transpose2d", y, &inputs, move |g, need| {
             let gy = contiguous(g);
             let mut grads = vec![
-                need[0].then(|| array(xv.shape(), conv_gemm::forward(&geom, &gy, &contiguous(&wv), None))),
-                need[1].then(|| array(wv.shape(), conv_gemm::grad_weight(&geom, &gy, &contiguous(&xv)))),
+                need[0].then(|| {
+                    array(
+                        xv.shape(),
+                        conv_gemm::forward(&geom, &gy, &contiguous(&wv), None),
+                    )
+                }),
+                need[1].then(|| {
+                    array(
+                        wv.shape(),
+                        conv_gemm::grad_weight(&geom, &gy, &contiguous(&xv)),
+                    )
+                }),
             ];
             if need.len() == 3 {
                 grads.push(need[2].then(|| {
@@ -177,27 +211,67 @@ mod tests {
     #[test]
     fn conv_transpose2d_gradients() {
         // PWC-Net's deconv: 4x4, stride 2, padding 1.
-        check(&[2, 3, 5, 7], &[3, 2, 4, 4], ConvTranspose2dOpts::new().stride(2).padding(1), true, 1);
-        let o = ConvTranspose2dOpts::new().stride2((2, 3)).padding2((1, 0)).output_padding2((1, 2));
+        check(
+            &[2, 3, 5, 7],
+            &[3, 2, 4, 4],
+            ConvTranspose2dOpts::new().stride(2).padding(1),
+            true,
+            1,
+        );
+        let o = ConvTranspose2dOpts::new()
+            .stride2((2, 3))
+            .padding2((1, 0))
+            .output_padding2((1, 2));
         check(&[1, 2, 4, 3], &[2, 3, 3, 2], o, true, 2);
-        let o = ConvTranspose2dOpts::new().dilation2((2, 1)).groups(2).padding(1);
+        let o = ConvTranspose2dOpts::new()
+            .dilation2((2, 1))
+            .groups(2)
+            .padding(1);
         check(&[2, 4, 3, 5], &[4, 1, 3, 3], o, false, 3);
         // output_padding >= stride is allowed when it is below the dilation.
-        let o = ConvTranspose2dOpts::new().dilation2((3, 1)).output_padding2((2, 0));
+        let o = ConvTranspose2dOpts::new()
+            .dilation2((3, 1))
+            .output_padding2((2, 0));
         check(&[1, 2, 3, 4], &[2, 2, 2, 3], o, true, 4);
     }
 
     /// The definition: every input pixel scatters `w * x` onto the output.
     #[test]
     fn conv_transpose2d_matches_scatter_definition() {
-        let (x, w, b) = (random_input(&[2, 3, 6, 5], 5), random_input(&[3, 2, 3, 4], 6), random_input(&[2], 7));
+        let (x, w, b) = (
+            random_input(&[2, 3, 6, 5], 5),
+            random_input(&[3, 2, 3, 4], 6),
+            random_input(&[2], 7),
+        );
         let (s, p, op, d) = ((2, 1), (1, 2), (1, 0), (1, 2));
-        let o = ConvTranspose2dOpts { stride: s, padding: p, output_padding: op, dilation: d, groups: 1 };
-        let y = Var::constant(x.clone()).conv_transpose2d(&Var::constant(w.clone()), Some(&Var::constant(b.clone())), o);
-        let (ho, wo) = ((6 - 1) * 2 - 2 + 2 + 1 + 1, (5 - 1) - 4 + 2 * 3 + 1);
+        let o = ConvTranspose2dOpts {
+            stride: s,
+            padding: p,
+            output_padding: op,
+            dilation: d,
+            groups: 1,
+        };
+        let y = Var::constant(x.clone()).conv_transpose2d(
+            &Var::constant(w.clone()),
+            Some(&Var::constant(b.clone())),
+            o,
+        );
+        let len = |i: usize, k: usize, s: usize, p: usize, op: usize, d: usize| {
+            (i - 1) * s - 2 * p + d * (k - 1) + op + 1
+        };
+        let (ho, wo) = (
+            len(6, 3, s.0, p.0, op.0, d.0),
+            len(5, 4, s.1, p.1, op.1, d.1),
+        );
+        assert_eq!((ho, wo), (12, 7));
         assert_eq!(y.shape(), &[2, 2, ho, wo]);
         let mut want = ArrayD::<f64>::zeros(IxDyn(&[2, 2, ho, wo]));
-        for ((n, ci, iy, ix), v) in x.clone().into_dimensionality::<ndarray::Ix4>().unwrap().indexed_iter() {
+        for ((n, ci, iy, ix), v) in x
+            .clone()
+            .into_dimensionality::<ndarray::Ix4>()
+            .unwrap()
+            .indexed_iter()
+        {
             for co in 0..2 {
                 for ki in 0..3 {
                     for kj in 0..4 {
@@ -221,6 +295,10 @@ mod tests {
     fn large_output_padding_is_rejected() {
         let x = Var::constant(ArrayD::<f32>::zeros(IxDyn(&[1, 2, 3, 3])));
         let w = Var::constant(ArrayD::<f32>::zeros(IxDyn(&[2, 2, 3, 3])));
-        x.conv_transpose2d(&w, None, ConvTranspose2dOpts::new().stride(2).output_padding2((2, 0)));
+        x.conv_transpose2d(
+            &w,
+            None,
+            ConvTranspose2dOpts::new().stride(2).output_padding2((2, 0)),
+        );
     }
 }

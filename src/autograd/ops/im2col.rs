@@ -109,7 +109,9 @@ impl ConvGeom {
                         if sw == 1 {
                             dst[lo..hi].copy_from_slice(&src[start..start + hi - lo]);
                         } else {
-                            for (d, s) in dst[lo..hi].iter_mut().zip(src[start..].iter().step_by(sw)) {
+                            for (d, s) in
+                                dst[lo..hi].iter_mut().zip(src[start..].iter().step_by(sw))
+                            {
                                 *d = *s;
                             }
                         }
@@ -159,7 +161,14 @@ impl ConvGeom {
 mod tests {
     use super::*;
 
-    fn geom(h: usize, w: usize, k: (usize, usize), s: (usize, usize), p: (usize, usize), d: (usize, usize)) -> ConvGeom {
+    fn geom(
+        h: usize,
+        w: usize,
+        k: (usize, usize),
+        s: (usize, usize),
+        p: (usize, usize),
+        d: (usize, usize),
+    ) -> ConvGeom {
         ConvGeom {
             n: 1,
             cin: 2,
@@ -185,10 +194,17 @@ mod tests {
                 for kj in 0..g.kw {
                     for oy in r0..r1 {
                         for ox in 0..g.wo {
-                            let iy = (oy * g.stride.0 + ki * g.dilation.0) as isize - g.padding.0 as isize;
-                            let ix = (ox * g.stride.1 + kj * g.dilation.1) as isize - g.padding.1 as isize;
-                            let inside = (0..g.h as isize).contains(&iy) && (0..g.w as isize).contains(&ix);
-                            col.push(if inside { x[(ci * g.h + iy as usize) * g.w + ix as usize] } else { 0.0 });
+                            let iy = (oy * g.stride.0 + ki * g.dilation.0) as isize
+                                - g.padding.0 as isize;
+                            let ix = (ox * g.stride.1 + kj * g.dilation.1) as isize
+                                - g.padding.1 as isize;
+                            let inside =
+                                (0..g.h as isize).contains(&iy) && (0..g.w as isize).contains(&ix);
+                            col.push(if inside {
+                                x[(ci * g.h + iy as usize) * g.w + ix as usize]
+                            } else {
+                                0.0
+                            });
                         }
                     }
                 }
@@ -197,18 +213,21 @@ mod tests {
         col
     }
 
-    const CASES: &[((usize, usize), (usize, usize), (usize, usize), (usize, usize))] = &[
-        ((3, 3), (1, 1), (1, 1), (1, 1)),
-        ((1, 5), (1, 1), (0, 2), (1, 1)),
-        ((5, 1), (2, 1), (2, 0), (1, 1)),
-        ((3, 2), (2, 3), (2, 1), (2, 1)),
-        ((7, 7), (2, 2), (3, 3), (1, 1)),
-        ((2, 3), (1, 2), (0, 0), (3, 2)),
+    /// (kernel, stride, padding, dilation), each (height, width).
+    type Case = [(usize, usize); 4];
+
+    const CASES: &[Case] = &[
+        [(3, 3), (1, 1), (1, 1), (1, 1)],
+        [(1, 5), (1, 1), (0, 2), (1, 1)],
+        [(5, 1), (2, 1), (2, 0), (1, 1)],
+        [(3, 2), (2, 3), (2, 1), (2, 1)],
+        [(7, 7), (2, 2), (3, 3), (1, 1)],
+        [(2, 3), (1, 2), (0, 0), (3, 2)],
     ];
 
     #[test]
     fn im2col_matches_elementwise_definition() {
-        for &(k, s, p, d) in CASES {
+        for &[k, s, p, d] in CASES {
             let g = geom(9, 11, k, s, p, d);
             let x: Vec<f64> = (0..2 * 9 * 11).map(|i| i as f64 + 1.0).collect();
             for (r0, r1) in [(0, g.ho), (1, g.ho.min(3))] {
@@ -222,9 +241,11 @@ mod tests {
     /// <im2col(x), c> == <x, col2im(c)> for every x and c: col2im is the adjoint.
     #[test]
     fn col2im_is_the_adjoint_of_im2col() {
-        for &(k, s, p, d) in CASES {
+        for &[k, s, p, d] in CASES {
             let g = geom(9, 11, k, s, p, d);
-            let x: Vec<f64> = (0..2 * 9 * 11).map(|i| ((i * 37) % 17) as f64 - 8.0).collect();
+            let x: Vec<f64> = (0..2 * 9 * 11)
+                .map(|i| ((i * 37) % 17) as f64 - 8.0)
+                .collect();
             let n = g.k() * g.ho * g.wo;
             let c: Vec<f64> = (0..n).map(|i| ((i * 13) % 11) as f64 - 5.0).collect();
             let mut col = vec![0.0; n];
@@ -237,7 +258,10 @@ mod tests {
                 std::slice::from_raw_parts_mut(base.add((ci * h + iy) * w), w)
             });
             let rhs: f64 = x.iter().zip(&dx).map(|(a, b)| a * b).sum();
-            assert!((lhs - rhs).abs() < 1e-9, "{k:?} {s:?} {p:?} {d:?}: {lhs} vs {rhs}");
+            assert!(
+                (lhs - rhs).abs() < 1e-9,
+                "{k:?} {s:?} {p:?} {d:?}: {lhs} vs {rhs}"
+            );
         }
     }
 }

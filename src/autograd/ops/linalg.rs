@@ -32,7 +32,10 @@ fn batched<F: Float>(a: ArrayView3<F>, ta: bool, b: ArrayView3<F>, tb: bool) -> 
         triples.for_each(|t| each(t, Par::Auto));
     } else {
         let c_par = c.axis_iter_mut(Axis(0)).into_par_iter();
-        let ab = a.axis_iter(Axis(0)).into_par_iter().zip(b.axis_iter(Axis(0)));
+        let ab = a
+            .axis_iter(Axis(0))
+            .into_par_iter()
+            .zip(b.axis_iter(Axis(0)));
         c_par.zip(ab).for_each(|t| each(t, Par::Seq));
     }
     c
@@ -49,7 +52,8 @@ fn as3<F: Float>(a: &ArrayD<F>) -> ArrayView3<'_, F> {
 }
 
 fn reshaped<F: Float>(c: Array3<F>, shape: &[usize]) -> ArrayD<F> {
-    c.into_shape_with_order(IxDyn(shape)).expect("matmul: result size")
+    c.into_shape_with_order(IxDyn(shape))
+        .expect("matmul: result size")
 }
 
 impl<F: Float> Var<F> {
@@ -70,9 +74,16 @@ impl<F: Float> Var<F> {
         // [B.., M, K] x [K, N] is one [B.. M, K] x [K, N] product.
         let flat = |x: &ArrayD<F>| -> ArrayD<F> {
             let k = x.shape()[x.ndim() - 1];
-            x.view().into_shape_with_order(IxDyn(&[1, x.len() / k.max(1), k])).expect("flat").to_owned()
+            x.view()
+                .into_shape_with_order(IxDyn(&[1, x.len() / k.max(1), k]))
+                .expect("flat")
+                .to_owned()
         };
-        let (a, b) = if shared_rhs { (flat(&a), b.insert_axis(Axis(0))) } else { (a, b) };
+        let (a, b) = if shared_rhs {
+            (flat(&a), b.insert_axis(Axis(0)))
+        } else {
+            (a, b)
+        };
         let y = reshaped(batched(as3(&a), false, as3(&b), false), &out_shape);
         Var::from_op("matmul", y, &[self, other], move |g, need| {
             let g = g.as_standard_layout().into_owned();
@@ -93,17 +104,32 @@ impl<F: Float> Var<F> {
             "linear: input {sx:?} does not match weight {sw:?}"
         );
         if let Some(b) = bias {
-            assert!(b.shape() == [sw[0]], "linear: bias {:?} does not match weight {sw:?}", b.shape());
+            assert!(
+                b.shape() == [sw[0]],
+                "linear: bias {:?} does not match weight {sw:?}",
+                b.shape()
+            );
         }
         let (fin, fout) = (sw[1], sw[0]);
         let rows = self.value().len() / fin.max(1);
         let x = self.value().as_standard_layout().into_owned();
-        let x2 = x.into_shape_with_order((rows, fin)).expect("linear: input size");
-        let w = weight.value().as_standard_layout().into_owned().into_dimensionality::<Ix2>().expect("2-D");
+        let x2 = x
+            .into_shape_with_order((rows, fin))
+            .expect("linear: input size");
+        let w = weight
+            .value()
+            .as_standard_layout()
+            .into_owned()
+            .into_dimensionality::<Ix2>()
+            .expect("2-D");
         let mut y = ndarray::Array2::zeros((rows, fout));
         let beta = match bias {
             Some(b) => {
-                y += &b.value().view().into_dimensionality::<ndarray::Ix1>().expect("1-D");
+                y += &b
+                    .value()
+                    .view()
+                    .into_dimensionality::<ndarray::Ix1>()
+                    .expect("1-D");
                 F::one()
             }
             None => F::zero(),
@@ -111,11 +137,17 @@ impl<F: Float> Var<F> {
         matmul_into(y.view_mut(), x2.view(), w.t(), beta, Par::Auto);
         let mut out_shape = sx.clone();
         *out_shape.last_mut().expect("non-empty") = fout;
-        let y = y.into_shape_with_order(IxDyn(&out_shape)).expect("linear: output size");
+        let y = y
+            .into_shape_with_order(IxDyn(&out_shape))
+            .expect("linear: output size");
         let mut inputs = vec![self, weight];
         inputs.extend(bias);
         Var::from_op("linear", y, &inputs, move |g, need| {
-            let g = g.as_standard_layout().into_owned().into_shape_with_order((rows, fout)).expect("grad size");
+            let g = g
+                .as_standard_layout()
+                .into_owned()
+                .into_shape_with_order((rows, fout))
+                .expect("grad size");
             let mut grads = vec![
                 need[0].then(|| {
                     let mut dx = ndarray::Array2::zeros((rows, fin));
@@ -146,7 +178,10 @@ mod tests {
     fn matmul_gradients_every_form() {
         let (a, b) = (random_input(&[3, 5], 1), random_input(&[5, 4], 2));
         gradcheck("matmul", &[a, b], |v| v[0].matmul(&v[1]));
-        let (a, b) = (random_input(&[2, 3, 3, 5], 3), random_input(&[2, 3, 5, 2], 4));
+        let (a, b) = (
+            random_input(&[2, 3, 3, 5], 3),
+            random_input(&[2, 3, 5, 2], 4),
+        );
         gradcheck("matmul", &[a, b], |v| v[0].matmul(&v[1]));
         let (a, b) = (random_input(&[2, 3, 4, 5], 5), random_input(&[5, 3], 6));
         gradcheck("matmul", &[a, b], |v| v[0].matmul(&v[1]));
@@ -159,8 +194,14 @@ mod tests {
             let (a, b) = (random_input(&[3, m, k], 7), random_input(&[3, k, n], 8));
             let y = Var::constant(a.clone()).matmul(&Var::constant(b.clone()));
             for i in 0..3 {
-                let (ai, bi) = (a.index_axis(ndarray::Axis(0), i), b.index_axis(ndarray::Axis(0), i));
-                let want = ai.into_dimensionality::<ndarray::Ix2>().unwrap().dot(&bi.into_dimensionality::<ndarray::Ix2>().unwrap());
+                let (ai, bi) = (
+                    a.index_axis(ndarray::Axis(0), i),
+                    b.index_axis(ndarray::Axis(0), i),
+                );
+                let want = ai
+                    .into_dimensionality::<ndarray::Ix2>()
+                    .unwrap()
+                    .dot(&bi.into_dimensionality::<ndarray::Ix2>().unwrap());
                 let got = y.value().index_axis(ndarray::Axis(0), i);
                 for (p, q) in got.iter().zip(want.iter()) {
                     assert!((p - q).abs() < 1e-10, "{p} vs {q}");
@@ -171,8 +212,14 @@ mod tests {
 
     #[test]
     fn linear_gradients() {
-        let (x, w, b) = (random_input(&[2, 3, 5], 9), random_input(&[4, 5], 10), random_input(&[4], 11));
-        gradcheck("linear", &[x.clone(), w.clone(), b], |v| v[0].linear(&v[1], Some(&v[2])));
+        let (x, w, b) = (
+            random_input(&[2, 3, 5], 9),
+            random_input(&[4, 5], 10),
+            random_input(&[4], 11),
+        );
+        gradcheck("linear", &[x.clone(), w.clone(), b], |v| {
+            v[0].linear(&v[1], Some(&v[2]))
+        });
         gradcheck("linear", &[x, w], |v| v[0].linear(&v[1], None));
     }
 
