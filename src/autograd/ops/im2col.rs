@@ -86,35 +86,49 @@ impl ConvGeom {
     /// Fills `col` (`[K, (r1 - r0) * wo]`, row-major) from `planes`, the `cin_g` input planes
     /// `[cin_g, h, w]` of one image and group, for output rows `r0..r1`.
     pub fn im2col<F: Copy + Default>(&self, planes: &[F], r0: usize, r1: usize, col: &mut [F]) {
-        let (h, w, wo, sw) = (self.h, self.w, self.wo, self.stride.1);
+        let (h, w, wo, sw, kw) = (self.h, self.w, self.wo, self.stride.1, self.kw);
         let pixels = (r1 - r0) * wo;
         assert_eq!(col.len(), self.k() * pixels, "im2col: buffer size");
         assert_eq!(planes.len(), self.cin_g() * h * w, "im2col: input size");
-        let mut rows = col.chunks_exact_mut(pixels);
-        for plane in planes.chunks_exact(h * w) {
+        // With a column stride, each input row is first split into its `sw` phases
+        // (`phased[r * pl + q] = row[q * sw + r]`), so every kernel column is a plain copy.
+        let pl = w.div_ceil(sw);
+        let mut phased = vec![F::default(); if sw > 1 { sw * pl } else { 0 }];
+        let spans: Vec<(usize, usize, usize)> = (0..kw)
+            .map(|kj| {
+                let off = self.col_offset(kj);
+                let (lo, hi) = Self::valid(wo, w, sw, off);
+                let first = (lo as isize * sw as isize + off) as usize;
+                let start = if sw == 1 {
+                    first
+                } else {
+                    (first % sw) * pl + first / sw
+                };
+                (lo, hi, start)
+            })
+            .collect();
+        for (ci, plane) in planes.chunks_exact(h * w).enumerate() {
             for ki in 0..self.kh {
-                for kj in 0..self.kw {
-                    let row = rows.next().expect("K rows");
-                    let off = self.col_offset(kj);
-                    let (lo, hi) = Self::valid(wo, w, sw, off);
-                    for (oy, dst) in (r0..r1).zip(row.chunks_exact_mut(wo)) {
-                        let Some(iy) = self.in_row(oy, ki) else {
-                            dst.fill(F::default());
-                            continue;
-                        };
-                        let src = &plane[iy * w..(iy + 1) * w];
-                        dst[..lo].fill(F::default());
-                        dst[hi..].fill(F::default());
-                        let start = (lo as isize * sw as isize + off) as usize;
-                        if sw == 1 {
-                            dst[lo..hi].copy_from_slice(&src[start..start + hi - lo]);
-                        } else {
-                            for (d, s) in
-                                dst[lo..hi].iter_mut().zip(src[start..].iter().step_by(sw))
-                            {
-                                *d = *s;
+                for oy in r0..r1 {
+                    let at = |kj: usize| ((ci * self.kh + ki) * kw + kj) * pixels + (oy - r0) * wo;
+                    let Some(iy) = self.in_row(oy, ki) else {
+                        (0..kw).for_each(|kj| col[at(kj)..][..wo].fill(F::default()));
+                        continue;
+                    };
+                    let mut src = &plane[iy * w..(iy + 1) * w];
+                    if sw > 1 {
+                        for (q, chunk) in src.chunks(sw).enumerate() {
+                            for (r, &v) in chunk.iter().enumerate() {
+                                phased[r * pl + q] = v;
                             }
                         }
+                        src = &phased;
+                    }
+                    for (kj, &(lo, hi, start)) in spans.iter().enumerate() {
+                        let dst = &mut col[at(kj)..][..wo];
+                        dst[..lo].fill(F::default());
+                        dst[hi..].fill(F::default());
+                        dst[lo..hi].copy_from_slice(&src[start..start + hi - lo]);
                     }
                 }
             }
