@@ -1,8 +1,9 @@
 //! `focusflow bench`: speed figures printed as JSON lines.
 //!
 //! `focusflow bench ops` times the kernels the networks spend their time in, each as the
-//! median of several runs after a warm-up, and gives every conv as a ratio to the sgemm figure
-//! of the same run (the machine is shared, so ratios are steadier than absolute times).
+//! median of several runs after a warm-up. Each case after the sgemm also reports
+//! `ratio_to_sgemm`: its GFLOP/s over the median GFLOP/s of sgemm runs interleaved with its own
+//! (sgemm, case, sgemm, case, ...), so that both figures see the same load on a shared machine.
 
 use std::time::Instant;
 
@@ -46,32 +47,69 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
     }
 }
 
-/// Median, min and max seconds of `runs` calls of `f` after one warm-up call.
-fn time(runs: usize, mut f: impl FnMut()) -> (f64, f64, f64) {
+/// Seconds taken by one call of `f`.
+fn once(f: &mut dyn FnMut()) -> f64 {
+    let start = Instant::now();
     f();
-    let mut t: Vec<f64> = (0..runs)
-        .map(|_| {
-            let start = Instant::now();
-            f();
-            start.elapsed().as_secs_f64()
-        })
-        .collect();
+    start.elapsed().as_secs_f64()
+}
+
+/// Median, min and max of a set of times.
+fn stats(mut t: Vec<f64>) -> (f64, f64, f64) {
     t.sort_by(|a, b| a.total_cmp(b));
     (t[t.len() / 2], t[0], t[t.len() - 1])
 }
 
-/// Times one case and prints its JSON line; returns its GFLOP/s.
-fn case(name: &str, flops: f64, sgemm: Option<f64>, runs: usize, f: impl FnMut()) -> f64 {
-    let (median, min, max) = time(runs, f);
+/// The 1024^3 sgemm every case is compared with.
+struct Sgemm {
+    a: Array2<f32>,
+    b: Array2<f32>,
+    c: Array2<f32>,
+}
+
+const SGEMM_N: usize = 1024;
+
+impl Sgemm {
+    fn new() -> Self {
+        let n = SGEMM_N;
+        Sgemm {
+            a: rand2(n, n, 1),
+            b: rand2(n, n, 2),
+            c: Array2::zeros((n, n)),
+        }
+    }
+    fn flops() -> f64 {
+        2.0 * (SGEMM_N * SGEMM_N * SGEMM_N) as f64
+    }
+    fn run(&mut self) {
+        let (a, b) = (self.a.view(), self.b.view());
+        matmul_into(self.c.view_mut(), a, b, 0.0, Par::Auto);
+    }
+}
+
+/// Times `f` (`runs` times after a warm-up, interleaved with sgemm runs when `base` is
+/// given) and prints its JSON line.
+fn case(name: &str, flops: f64, runs: usize, base: Option<&mut Sgemm>, mut f: impl FnMut()) {
+    f();
+    let mut times = Vec::new();
+    let mut base_times = Vec::new();
+    let mut base = base;
+    for _ in 0..runs {
+        if let Some(s) = base.as_deref_mut() {
+            base_times.push(once(&mut || s.run()));
+        }
+        times.push(once(&mut f));
+    }
+    let (median, min, max) = stats(times);
     let gflops = flops / median / 1e9;
     let mut line = json!({
         "case": name, "median_s": median, "min_s": min, "max_s": max, "gflops": gflops,
     });
-    if let Some(base) = sgemm {
-        line["ratio_to_sgemm"] = json!(gflops / base);
+    if !base_times.is_empty() {
+        let sgemm = Sgemm::flops() / stats(base_times).0 / 1e9;
+        line["ratio_to_sgemm"] = json!(gflops / sgemm);
     }
     println!("{line}");
-    gflops
 }
 
 fn rand(shape: &[usize], seed: u64) -> ArrayD<f32> {
@@ -85,22 +123,23 @@ fn rand2(r: usize, c: usize, seed: u64) -> Array2<f32> {
 /// One conv case: forward only, or forward plus the backward of every input.
 fn conv_case(
     name: &str,
-    x: [usize; 4],
-    w: [usize; 4],
+    (x, w): ([usize; 4], [usize; 4]),
     opts: Conv2dOpts,
     backward: bool,
-    sgemm: f64,
+    sgemm: &mut Sgemm,
     runs: usize,
 ) {
     let (xv, wv, bv) = (rand(&x, 10), rand(&w, 11), rand(&[w[0]], 12));
-    let f = || {
+    let probe = Var::constant(xv.clone()).conv2d(&Var::constant(wv.clone()), None, opts);
+    let out_px = probe.shape()[0] * probe.shape()[2] * probe.shape()[3];
+    // Forward: 2 * pixels * Cout * (Cin/g * kh * kw); the input and weight grads as much again each.
+    let macs = out_px * w[0] * w[1] * w[2] * w[3];
+    let passes = if backward { 3.0 } else { 1.0 };
+    case(name, 2.0 * macs as f64 * passes, runs, Some(sgemm), || {
         let tape = Tape::<f32>::new();
         let (xi, wi, bi) = if backward {
-            (
-                tape.leaf(xv.clone()),
-                tape.leaf(wv.clone()),
-                tape.leaf(bv.clone()),
-            )
+            let l = |a: &ArrayD<f32>| tape.leaf(a.clone());
+            (l(&xv), l(&wv), l(&bv))
         } else {
             let c = |a: &ArrayD<f32>| Var::constant(a.clone());
             (c(&xv), c(&wv), c(&bv))
@@ -111,59 +150,38 @@ fn conv_case(
             std::hint::black_box(y.backward_with(seed));
         }
         std::hint::black_box(y);
-    };
-    let probe = Var::constant(xv.clone()).conv2d(&Var::constant(wv.clone()), None, opts);
-    let out_px = probe.shape()[0] * probe.shape()[2] * probe.shape()[3];
-    // Forward: 2 * pixels * Cout * (Cin/g * kh * kw); the backward adds input and weight grads.
-    let macs = out_px * w[0] * w[1] * w[2] * w[3];
-    let passes = if backward { 3.0 } else { 1.0 };
-    case(name, 2.0 * macs as f64 * passes, Some(sgemm), runs, f);
+    });
 }
 
 fn bench_ops(runs: usize) {
-    let n = 1024;
-    let (a, b) = (rand2(n, n, 1), rand2(n, n, 2));
-    let mut c = Array2::<f32>::zeros((n, n));
-    let flops = 2.0 * (n * n * n) as f64;
-    let sgemm = case("sgemm_1024", flops, None, runs, || {
-        matmul_into(c.view_mut(), a.view(), b.view(), 0.0, Par::Auto)
-    });
+    let mut sgemm = Sgemm::new();
+    case("sgemm_1024", Sgemm::flops(), runs, None, || sgemm.run());
+    let (a, b) = (sgemm.a.clone(), sgemm.b.clone());
     case(
         "sgemm_1024_matrixmultiply_1thread",
-        flops,
-        None,
+        Sgemm::flops(),
         runs,
-        || c = a.dot(&b),
+        Some(&mut sgemm),
+        || {
+            std::hint::black_box(a.dot(&b));
+        },
     );
 
+    let shapes = ([1, 64, 96, 128], [64, 64, 3, 3]);
     let opts = Conv2dOpts::new().padding(1);
-    let (x, w) = ([1, 64, 96, 128], [64, 64, 3, 3]);
-    conv_case("conv3x3_64_64_96x128_fwd", x, w, opts, false, sgemm, runs);
-    conv_case(
-        "conv3x3_64_64_96x128_fwd_bwd",
-        x,
-        w,
-        opts,
-        true,
-        sgemm,
-        runs,
-    );
+    let s = &mut sgemm;
+    conv_case("conv3x3_64_64_96x128_fwd", shapes, opts, false, s, runs);
+    conv_case("conv3x3_64_64_96x128_fwd_bwd", shapes, opts, true, s, runs);
+    let shapes = ([2, 3, 368, 496], [64, 3, 7, 7]);
     let opts = Conv2dOpts::new().stride(2).padding(3);
-    let (x, w) = ([2, 3, 368, 496], [64, 3, 7, 7]);
-    conv_case("conv7x7s2_3_64_368x496_fwd", x, w, opts, false, sgemm, runs);
+    conv_case("conv7x7s2_3_64_368x496_fwd", shapes, opts, false, s, runs);
 
     // RAFT's all-pairs correlation at 1/8 of 368x496: fmap1^T fmap2 per image, as the op.
     let (hw, d) = (46 * 62, 256);
     let f1 = Var::constant(rand(&[2, hw, d], 3));
     let f2 = Var::constant(rand(&[2, d, hw], 4));
     let flops = 2.0 * (2 * hw * hw * d) as f64;
-    case(
-        "corr_matmul_2x2852x256x2852",
-        flops,
-        Some(sgemm),
-        runs,
-        || {
-            std::hint::black_box(f1.matmul(&f2));
-        },
-    );
+    case("corr_matmul_2x2852x256x2852", flops, runs, Some(s), || {
+        std::hint::black_box(f1.matmul(&f2));
+    });
 }

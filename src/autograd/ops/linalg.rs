@@ -4,7 +4,9 @@
 //! Backward of `C = A B`: `dA = dC B^T`, `dB = A^T dC` (summed over the batch when `B` is
 //! shared). Every product goes through [`gemm`](crate::autograd::gemm); transposes are views.
 
-use ndarray::{Array3, ArrayD, ArrayView2, ArrayView3, Axis, Ix2, IxDyn};
+use std::rc::Rc;
+
+use ndarray::{Array3, ArrayD, ArrayView2, ArrayView3, ArrayViewD, Axis, IxDyn};
 use rayon::prelude::*;
 
 use crate::autograd::gemm::{matmul_into, Par, PARALLEL_FLOPS};
@@ -41,14 +43,28 @@ fn batched<F: Float>(a: ArrayView3<F>, ta: bool, b: ArrayView3<F>, tb: bool) -> 
     c
 }
 
-/// A contiguous array seen as `[batch, rows, cols]` (the last two dims of `a`).
-fn as3<F: Float>(a: &ArrayD<F>) -> ArrayView3<'_, F> {
+/// A standard-layout array seen as `[batch, rows, cols]` (the last two dims are the matrix);
+/// with `merge`, as one matrix `[1, batch * rows, cols]`.
+fn as3<F: Float>(a: ArrayViewD<'_, F>, merge: bool) -> ArrayView3<'_, F> {
     let s = a.shape();
     let (r, c) = (s[s.len() - 2], s[s.len() - 1]);
     let batch = a.len().checked_div(r * c).unwrap_or(0);
-    a.view()
-        .into_shape_with_order((batch, r, c))
+    let shape = if merge {
+        (1, batch * r, c)
+    } else {
+        (batch, r, c)
+    };
+    a.into_shape_with_order(shape)
         .expect("matmul: operands are standard layout")
+}
+
+/// The value of `v` in standard layout, shared when it already is.
+fn standard<F: Float>(v: &Var<F>) -> Rc<ArrayD<F>> {
+    if v.value().is_standard_layout() {
+        v.value_rc()
+    } else {
+        Rc::new(v.value().as_standard_layout().into_owned())
+    }
 }
 
 fn reshaped<F: Float>(c: Array3<F>, shape: &[usize]) -> ArrayD<F> {
@@ -66,32 +82,20 @@ impl<F: Float> Var<F> {
             && sa[sa.len() - 1] == sb[sb.len() - 2]
             && (sb.len() == 2 || sa[..sa.len() - 2] == sb[..sb.len() - 2]);
         assert!(ok, "matmul: shapes {sa:?} and {sb:?} do not multiply");
-        let shared_rhs = sb.len() == 2 && sa.len() > 2;
-        let a = self.value().as_standard_layout().into_owned();
-        let b = other.value().as_standard_layout().into_owned();
+        // [B.., M, K] x [K, N] is one [B.. M, K] x [K, N] product.
+        let merge = sb.len() == 2 && sa.len() > 2;
+        let (a, b) = (standard(self), standard(other));
         let mut out_shape = sa.clone();
         *out_shape.last_mut().expect("2-D at least") = sb[sb.len() - 1];
-        // [B.., M, K] x [K, N] is one [B.. M, K] x [K, N] product.
-        let flat = |x: &ArrayD<F>| -> ArrayD<F> {
-            let k = x.shape()[x.ndim() - 1];
-            x.view()
-                .into_shape_with_order(IxDyn(&[1, x.len() / k.max(1), k]))
-                .expect("flat")
-                .to_owned()
-        };
-        let (a, b) = if shared_rhs {
-            (flat(&a), b.insert_axis(Axis(0)))
-        } else {
-            (a, b)
-        };
-        let y = reshaped(batched(as3(&a), false, as3(&b), false), &out_shape);
+        let y = batched(as3(a.view(), merge), false, as3(b.view(), false), false);
+        let y = reshaped(y, &out_shape);
         Var::from_op("matmul", y, &[self, other], move |g, need| {
-            let g = g.as_standard_layout().into_owned();
-            let g = if shared_rhs { flat(&g) } else { g };
-            let g3 = as3(&g);
+            let g = g.as_standard_layout();
+            let g3 = as3(g.view(), merge);
+            let (a3, b3) = (as3(a.view(), merge), as3(b.view(), false));
             vec![
-                need[0].then(|| reshaped(batched(g3, false, as3(&b), true), &sa)),
-                need[1].then(|| reshaped(batched(as3(&a), true, g3, false), &sb)),
+                need[0].then(|| reshaped(batched(g3, false, b3, true), &sa)),
+                need[1].then(|| reshaped(batched(a3, true, g3, false), &sb)),
             ]
         })
     }
@@ -112,16 +116,12 @@ impl<F: Float> Var<F> {
         }
         let (fin, fout) = (sw[1], sw[0]);
         let rows = self.value().len() / fin.max(1);
-        let x = self.value().as_standard_layout().into_owned();
-        let x2 = x
-            .into_shape_with_order((rows, fin))
-            .expect("linear: input size");
-        let w = weight
-            .value()
-            .as_standard_layout()
-            .into_owned()
-            .into_dimensionality::<Ix2>()
-            .expect("2-D");
+        let (x, w) = (standard(self), standard(weight));
+        fn mat<F: Float>(a: &ArrayD<F>, r: usize, c: usize) -> ArrayView2<'_, F> {
+            a.view()
+                .into_shape_with_order((r, c))
+                .expect("linear: sizes")
+        }
         let mut y = ndarray::Array2::zeros((rows, fout));
         let beta = match bias {
             Some(b) => {
@@ -134,7 +134,8 @@ impl<F: Float> Var<F> {
             }
             None => F::zero(),
         };
-        matmul_into(y.view_mut(), x2.view(), w.t(), beta, Par::Auto);
+        let (x2, w2) = (mat(&x, rows, fin), mat(&w, fout, fin));
+        matmul_into(y.view_mut(), x2, w2.t(), beta, Par::Auto);
         let mut out_shape = sx.clone();
         *out_shape.last_mut().expect("non-empty") = fout;
         let y = y
@@ -143,20 +144,21 @@ impl<F: Float> Var<F> {
         let mut inputs = vec![self, weight];
         inputs.extend(bias);
         Var::from_op("linear", y, &inputs, move |g, need| {
+            let (x2, w2) = (mat(&x, rows, fin), mat(&w, fout, fin));
+            let g = g.as_standard_layout();
             let g = g
-                .as_standard_layout()
-                .into_owned()
+                .view()
                 .into_shape_with_order((rows, fout))
                 .expect("grad size");
             let mut grads = vec![
                 need[0].then(|| {
                     let mut dx = ndarray::Array2::zeros((rows, fin));
-                    matmul_into(dx.view_mut(), g.view(), w.view(), F::zero(), Par::Auto);
+                    matmul_into(dx.view_mut(), g.view(), w2, F::zero(), Par::Auto);
                     dx.into_shape_with_order(IxDyn(&sx)).expect("dx size")
                 }),
                 need[1].then(|| {
                     let mut dw = ndarray::Array2::zeros((fout, fin));
-                    matmul_into(dw.view_mut(), g.t(), x2.view(), F::zero(), Par::Auto);
+                    matmul_into(dw.view_mut(), g.t(), x2, F::zero(), Par::Auto);
                     dw.into_dyn()
                 }),
             ];
