@@ -2,7 +2,8 @@
 //! `[Cout, Cin/groups, kh, kw]` weights, zero padding, stride, dilation and channel groups;
 //! `y[n, co, oy, ox] = b[co] + sum_{ci, ki, kj} w[co, ci, ki, kj] x[n, g Cin_g + ci,
 //! oy s_h - p_h + ki d_h, ox s_w - p_w + kj d_w]` with `g = co / Cout_g`.
-//! The work is im2col + GEMM (see `conv_gemm`); gradients are GEMMs too.
+//! The work is GEMMs over blocks of output rows: implicit GEMM for stride 1 (`conv_implicit`),
+//! im2col + GEMM otherwise (`conv_gemm`); the gradients are GEMMs too.
 
 use ndarray::{ArrayD, IxDyn};
 

@@ -11,6 +11,10 @@
 //! rayon; each block's GEMM then runs on one thread and its im2col buffer stays in cache.
 //! The input gradient's blocks overlap in the input rows they write (the kernel's halo), so
 //! they run in a few rounds ("colors") of blocks far enough apart to write disjoint rows.
+//!
+//! Stride-1 convs (all but 1x1) skip im2col: [`forward`], [`grad_input`] and [`grad_weight`]
+//! hand them to `conv_implicit`, which reads the padded input in place. A 1x1 stride-1
+//! unpadded conv needs no im2col at all (its input planes are the `[K, P]` matrix).
 
 use rayon::prelude::*;
 
