@@ -165,20 +165,15 @@ impl<F: Float> Var<F> {
         let mut inputs = vec![self, weight];
         inputs.extend(bias);
         Var::from_op("conv2d", y, &inputs, move |g, need| {
-            let gy = contiguous(g);
+            let (gy, xs, ws) = (contiguous(g), contiguous(&x), contiguous(&w));
+            // The two gradients are independent: run them side by side on the pool.
+            let (dx, dw) = rayon::join(
+                || need[0].then(|| conv_gemm::grad_input(&geom, &gy, &ws)),
+                || need[1].then(|| conv_gemm::grad_weight(&geom, &xs, &gy)),
+            );
             let mut grads = vec![
-                need[0].then(|| {
-                    array(
-                        x.shape(),
-                        conv_gemm::grad_input(&geom, &gy, &contiguous(&w)),
-                    )
-                }),
-                need[1].then(|| {
-                    array(
-                        w.shape(),
-                        conv_gemm::grad_weight(&geom, &contiguous(&x), &gy),
-                    )
-                }),
+                dx.map(|d| array(x.shape(), d)),
+                dw.map(|d| array(w.shape(), d)),
             ];
             if need.len() == 3 {
                 grads.push(need[2].then(|| array(&[geom.cout], conv_gemm::grad_bias(&geom, &gy))));

@@ -163,20 +163,14 @@ impl<F: Float> Var<F> {
         let mut inputs = vec![self, weight];
         inputs.extend(bias);
         Var::from_op("conv_transpose2d", y, &inputs, move |g, need| {
-            let gy = contiguous(g);
+            let (gy, xs, ws) = (contiguous(g), contiguous(&xv), contiguous(&wv));
+            let (dx, dw) = rayon::join(
+                || need[0].then(|| conv_gemm::forward(&geom, &gy, &ws, None)),
+                || need[1].then(|| conv_gemm::grad_weight(&geom, &gy, &xs)),
+            );
             let mut grads = vec![
-                need[0].then(|| {
-                    array(
-                        xv.shape(),
-                        conv_gemm::forward(&geom, &gy, &contiguous(&wv), None),
-                    )
-                }),
-                need[1].then(|| {
-                    array(
-                        wv.shape(),
-                        conv_gemm::grad_weight(&geom, &gy, &contiguous(&xv)),
-                    )
-                }),
+                dx.map(|d| array(xv.shape(), d)),
+                dw.map(|d| array(wv.shape(), d)),
             ];
             if need.len() == 3 {
                 grads.push(need[2].then(|| {
