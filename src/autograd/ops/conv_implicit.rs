@@ -1,15 +1,16 @@
 //! Stride-1 convolutions as GEMMs without im2col ("implicit GEMM").
 //!
-//! The input rows a block of output rows reads are copied into a zero-padded channels-last
-//! buffer `xp[(y, x), ci]` of `wp` pixels per row (`hp = h + 2 ph`, `wp = w + 2 pw`). Output pixels are
-//! indexed on the padded width, `p' = oy * wp + ox`; then, for a fixed kernel row `ki`, the
-//! `[pixels, (kj, ci)]` matrix that im2col would build is `xp` itself read at rows
-//! `p' + ki dh wp` with row stride `cin_g` (when `dw = 1`, the `kw` taps of a row are adjacent
-//! pixels, so `(kj, ci)` is one contiguous index). The conv is `kh` such GEMMs accumulated
-//! (`kh kw` of them when `dw > 1`), and the output pixels with `ox >= wo` (which read past
-//! the row) are dropped when the block is copied out. This moves `1 / (kh kw)` of the data
-//! im2col moves. The input gradient of a stride-1 conv is the stride-1 conv of the output
-//! gradient with flipped, transposed weights ([`flipped`]), so it runs here too.
+//! The input rows a block of output rows reads are copied (plain row copies) into a
+//! zero-padded buffer `xp[ci][y][x]` of `wp = w + 2 pw` pixels per row. Output pixels are
+//! indexed on the padded width, `p' = oy * wp + ox`; then, for a kernel tap `(ki, kj)`, the
+//! `[pixels, ci]` slice of the matrix im2col would build is `xp` itself read from offset
+//! `ki dh wp + kj dw`: pixel stride 1, channel stride one padded plane. The conv is `kh kw`
+//! such GEMMs (`K = cin_g` each) accumulated into a block buffer, and the output pixels with
+//! `ox >= wo` (which read past the row) are dropped when the block is copied out. This moves
+//! `1 / (kh kw)` of the data im2col moves, and its column-major left operand was measured
+//! faster with the `gemm` crate than a channels-last one (fewer, longer GEMMs).
+//! The input gradient of a stride-1 conv is the stride-1 conv of the output gradient with
+//! flipped, transposed weights ([`flipped`]), so it runs here too.
 
 use rayon::prelude::*;
 
@@ -33,53 +34,31 @@ fn padded(geom: &ConvGeom) -> (usize, usize) {
     (geom.h + 2 * geom.padding.0, geom.w + 2 * geom.padding.1)
 }
 
-/// Fills `buf` with the zero-padded channels-last rows a block reads, `[rows, wp, cin_g]`:
-/// padded rows `r0 .. r1 - 1 + dh (kh - 1)` of the block's image and group.
+/// Padded rows a block reads: `r0 .. r1 - 1 + dh (kh - 1)` (padded coordinates).
+fn block_in_rows(geom: &ConvGeom, t: &Tile) -> usize {
+    t.r1 - t.r0 + geom.dilation.0 * (geom.kh - 1)
+}
+
+/// Fills `buf` with the zero-padded input rows a block reads, `[cin_g, rows, wp]`.
 fn fill_padded<F: Float>(geom: &ConvGeom, x: &[F], t: &Tile, buf: &mut Vec<F>) {
     let (_, wp) = padded(geom);
     let (c, h, w) = (geom.cin_g(), geom.h, geom.w);
     let (ph, pw) = geom.padding;
-    let rows = t.r1 - t.r0 + geom.dilation.0 * (geom.kh - 1);
+    let rows = block_in_rows(geom, t);
     buf.clear();
-    buf.resize(rows * wp * c, F::zero());
+    buf.resize(c * rows * wp, F::zero());
     let planes = &x[(t.n * geom.cin + t.g * c) * h * w..][..c * h * w];
-    for (j, dst) in buf.chunks_exact_mut(wp * c).enumerate() {
-        let Some(iy) = (t.r0 + j).checked_sub(ph).filter(|&iy| iy < h) else {
-            continue;
-        };
-        transpose_into(&planes[iy * w..], h * w, w, c, &mut dst[pw * c..][..w * c]);
-    }
-}
-
-/// `dst[ix * c + ci] = src[ci * stride + ix]` for `ix < w`, `ci < c`: one image row from
-/// channel-major to channels-last, in 8 x 8 blocks so both sides are read and written in runs.
-fn transpose_into<F: Float>(src: &[F], stride: usize, w: usize, c: usize, dst: &mut [F]) {
-    const B: usize = 8;
-    let (wb, cb) = (w - w % B, c - c % B);
-    for ci0 in (0..cb).step_by(B) {
-        for ix0 in (0..wb).step_by(B) {
-            let mut blk = [[F::zero(); B]; B];
-            for (a, row) in blk.iter_mut().enumerate() {
-                row.copy_from_slice(&src[(ci0 + a) * stride + ix0..][..B]);
+    for (ci, dst) in buf.chunks_exact_mut(rows * wp).enumerate() {
+        for (j, d) in dst.chunks_exact_mut(wp).enumerate() {
+            if let Some(iy) = (t.r0 + j).checked_sub(ph).filter(|&iy| iy < h) {
+                d[pw..pw + w].copy_from_slice(&planes[(ci * h + iy) * w..][..w]);
             }
-            for b in 0..B {
-                let d = &mut dst[(ix0 + b) * c + ci0..][..B];
-                for a in 0..B {
-                    d[a] = blk[a][b];
-                }
-            }
-        }
-    }
-    for ix in 0..w {
-        let from = if ix < wb { cb } else { 0 };
-        for ci in from..c {
-            dst[ix * c + ci] = src[ci * stride + ix];
         }
     }
 }
 
-/// Weights reordered to `[groups, kh, kw, cin_g, cout_g]`, so that for a kernel row the
-/// `(kj, ci)` rows of the GEMM's right operand are contiguous.
+/// Weights reordered to `[groups, kh, kw, cin_g, cout_g]`: for each tap, the GEMM's right
+/// operand `[ci, co]` is one contiguous row-major block.
 fn reorder<F: Float>(geom: &ConvGeom, w: &[F]) -> Vec<F> {
     let (kh, kw, ci_n, co_n) = (geom.kh, geom.kw, geom.cin_g(), geom.cout_g());
     let mut r = vec![F::zero(); w.len()];
@@ -96,22 +75,16 @@ fn reorder<F: Float>(geom: &ConvGeom, w: &[F]) -> Vec<F> {
     r
 }
 
-/// The GEMMs of one block: `(lhs offset in its padded rows, rhs offset in reordered weights,
-/// K)`, one per kernel row, or per kernel tap when `dw > 1`.
-fn taps(geom: &ConvGeom, t: &Tile) -> Vec<(usize, usize, usize)> {
+/// The GEMMs of one block, one per kernel tap: `(lhs offset in its padded rows, rhs offset
+/// in reordered weights)`; each has `K = cin_g`.
+fn taps(geom: &ConvGeom, t: &Tile) -> Vec<(usize, usize)> {
     let (_, wp) = padded(geom);
-    let (c, co_n, kw) = (geom.cin_g(), geom.cout_g(), geom.kw);
-    let wbase = t.g * geom.kh * kw * c * co_n;
-    let mut out = Vec::new();
-    for ki in 0..geom.kh {
-        let row = ki * geom.dilation.0 * wp * c;
-        let wrow = wbase + ki * kw * c * co_n;
-        if geom.dilation.1 == 1 {
-            out.push((row, wrow, kw * c));
-        } else {
-            for kj in 0..kw {
-                out.push((row + kj * geom.dilation.1 * c, wrow + kj * c * co_n, c));
-            }
+    let (c, co_n, kh, kw) = (geom.cin_g(), geom.cout_g(), geom.kh, geom.kw);
+    let mut out = Vec::with_capacity(kh * kw);
+    for ki in 0..kh {
+        for kj in 0..kw {
+            let lhs = ki * geom.dilation.0 * wp + kj * geom.dilation.1;
+            out.push((lhs, (((t.g * kh + ki) * kw + kj) * c) * co_n));
         }
     }
     out
@@ -140,11 +113,12 @@ pub(crate) fn forward<F: Float>(geom: &ConvGeom, x: &[F], w: &[F], bias: Option<
             fill_padded(geom, x, t, xp);
             let m = block_rows(geom, t);
             tmp.resize(co_n * m, F::zero());
-            for (i, (xo, wo, k)) in taps(geom, t).into_iter().enumerate() {
+            let chan = (block_in_rows(geom, t) * wp) as isize;
+            for (i, (xo, wo)) in taps(geom, t).into_iter().enumerate() {
                 let lhs = Strided {
                     ptr: xp[xo..].as_ptr(),
-                    rs: c as isize,
-                    cs: 1,
+                    rs: 1,
+                    cs: chan,
                 };
                 let rhs = Strided {
                     ptr: wr[wo..].as_ptr(),
@@ -153,12 +127,12 @@ pub(crate) fn forward<F: Float>(geom: &ConvGeom, x: &[F], w: &[F], bias: Option<
                 };
                 let beta = if i == 0 { F::zero() } else { F::one() };
                 // SAFETY: tmp is m x co_n column-major; lhs reads at most up to the last pixel of
-                // the block's padded rows (see `block_rows`), rhs stays in this group's weights.
+                // each channel's padded rows (see `block_rows`), rhs stays in this group's weights.
                 unsafe {
                     gemm_strided(
                         m,
                         co_n,
-                        k,
+                        c,
                         tmp.as_mut_ptr(),
                         1,
                         m as isize,
@@ -240,22 +214,23 @@ pub(crate) fn grad_weight<F: Float>(geom: &ConvGeom, x: &[F], gy: &[F]) -> Vec<F
                         tmp[co * m + oy * wp..][..geom.wo].copy_from_slice(s);
                     }
                 }
-                for (xo, wo, k) in taps(geom, t) {
+                let chan = (block_in_rows(geom, t) * wp) as isize;
+                for (xo, wo) in taps(geom, t) {
                     let lhs = Strided {
                         ptr: xp[xo..].as_ptr(),
-                        rs: 1,
-                        cs: c as isize,
+                        rs: chan,
+                        cs: 1,
                     };
                     let rhs = Strided {
                         ptr: tmp.as_ptr(),
                         rs: 1,
                         cs: m as isize,
                     };
-                    // SAFETY: dst is this fold's own k x co_n block of reordered weights.
+                    // SAFETY: dst is this fold's own c x co_n block of reordered weights.
                     let dst = acc[wo..].as_mut_ptr();
                     unsafe {
                         gemm_strided(
-                            k,
+                            c,
                             co_n,
                             m,
                             dst,
