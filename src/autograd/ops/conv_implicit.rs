@@ -29,9 +29,9 @@ pub(crate) fn applies(geom: &ConvGeom) -> bool {
         && ConvGeom::out_len(geom.w, k.1, 1, p.1, d.1) == Some(geom.wo)
 }
 
-/// Padded width and height.
-fn padded(geom: &ConvGeom) -> (usize, usize) {
-    (geom.h + 2 * geom.padding.0, geom.w + 2 * geom.padding.1)
+/// Padded width `wp`.
+fn padded_width(geom: &ConvGeom) -> usize {
+    geom.w + 2 * geom.padding.1
 }
 
 /// Padded rows a block reads: `r0 .. r1 - 1 + dh (kh - 1)` (padded coordinates).
@@ -41,7 +41,7 @@ fn block_in_rows(geom: &ConvGeom, t: &Tile) -> usize {
 
 /// Fills `buf` with the zero-padded input rows a block reads, `[cin_g, rows, wp]`.
 fn fill_padded<F: Float>(geom: &ConvGeom, x: &[F], t: &Tile, buf: &mut Vec<F>) {
-    let (_, wp) = padded(geom);
+    let wp = padded_width(geom);
     let (c, h, w) = (geom.cin_g(), geom.h, geom.w);
     let (ph, pw) = geom.padding;
     let rows = block_in_rows(geom, t);
@@ -78,7 +78,7 @@ fn reorder<F: Float>(geom: &ConvGeom, w: &[F]) -> Vec<F> {
 /// The GEMMs of one block, one per kernel tap: `(lhs offset in its padded rows, rhs offset
 /// in reordered weights)`; each has `K = cin_g`.
 fn taps(geom: &ConvGeom, t: &Tile) -> Vec<(usize, usize)> {
-    let (_, wp) = padded(geom);
+    let wp = padded_width(geom);
     let (c, co_n, kh, kw) = (geom.cin_g(), geom.cout_g(), geom.kh, geom.kw);
     let mut out = Vec::with_capacity(kh * kw);
     for ki in 0..kh {
@@ -92,7 +92,7 @@ fn taps(geom: &ConvGeom, t: &Tile) -> Vec<(usize, usize)> {
 
 /// GEMM rows of a block: every padded-width pixel but the last row's overhang.
 fn block_rows(geom: &ConvGeom, t: &Tile) -> usize {
-    (t.r1 - t.r0 - 1) * padded(geom).1 + geom.wo
+    (t.r1 - t.r0 - 1) * padded_width(geom) + geom.wo
 }
 
 /// `conv2d` forward for a stride-1 geometry (see the module doc).
@@ -100,7 +100,7 @@ pub(crate) fn forward<F: Float>(geom: &ConvGeom, x: &[F], w: &[F], bias: Option<
     let (co_n, plane, wp, c) = (
         geom.cout_g(),
         geom.ho * geom.wo,
-        padded(geom).1,
+        padded_width(geom),
         geom.cin_g(),
     );
     let wr = reorder(geom, w);
@@ -193,10 +193,10 @@ pub(crate) fn flipped<F: Float>(geom: &ConvGeom, w: &[F]) -> Option<(ConvGeom, V
     Some((adj, wf))
 }
 
-/// `dL/dw` for a stride-1 geometry: per block and kernel row, `dW_ki += xp^T dY'`, where `dY'`
+/// `dL/dw` for a stride-1 geometry: per block and kernel tap, `dW_tap += xp^T dY'`, where `dY'`
 /// is the block's output gradient on the padded width (zeros where `ox >= wo`).
 pub(crate) fn grad_weight<F: Float>(geom: &ConvGeom, x: &[F], gy: &[F]) -> Vec<F> {
-    let (co_n, wp, c) = (geom.cout_g(), padded(geom).1, geom.cin_g());
+    let (co_n, wp, c) = (geom.cout_g(), padded_width(geom), geom.cin_g());
     let len = geom.cout * geom.k();
     let wr = tiles(geom)
         .par_iter()
