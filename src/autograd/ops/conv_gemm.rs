@@ -11,6 +11,10 @@
 //! rayon; each block's GEMM then runs on one thread and its im2col buffer stays in cache.
 //! The input gradient's blocks overlap in the input rows they write (the kernel's halo), so
 //! they run in a few rounds ("colors") of blocks far enough apart to write disjoint rows.
+//!
+//! Stride-1 convs (all but 1x1) skip im2col: [`forward`], [`grad_input`] and [`grad_weight`]
+//! hand them to `conv_implicit`, which reads the padded input in place. A 1x1 stride-1
+//! unpadded conv needs no im2col at all (its input planes are the `[K, P]` matrix).
 
 use rayon::prelude::*;
 
@@ -21,12 +25,6 @@ use crate::autograd::Float;
 
 /// Pixels per block: its im2col buffer (`K x TILE_PIXELS`) then fits in L2 for typical K.
 const TILE_PIXELS: usize = 1024;
-fn tile_pixels() -> usize {
-    std::env::var("FF_TILE")
-        .ok()
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(TILE_PIXELS)
-}
 
 /// A raw pointer that may cross threads; each use says why its writes are disjoint.
 #[derive(Clone, Copy)]
@@ -55,7 +53,7 @@ pub(super) struct Tile {
 /// Output rows per block: about [`TILE_PIXELS`] pixels, but small enough that every thread
 /// gets several blocks.
 fn rows_per_tile(geom: &ConvGeom) -> usize {
-    let by_size = (tile_pixels() / geom.wo.max(1)).max(1);
+    let by_size = (TILE_PIXELS / geom.wo.max(1)).max(1);
     let threads = rayon::current_num_threads();
     let images = geom.n * geom.groups;
     let by_balance = (geom.ho * images).div_ceil(4 * threads).max(1);

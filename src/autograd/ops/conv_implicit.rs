@@ -1,15 +1,16 @@
 //! Stride-1 convolutions as GEMMs without im2col ("implicit GEMM").
 //!
-//! The input of one image and group is copied once into a zero-padded channels-last buffer
-//! `xp[(y, x), ci]` of `hp x wp` pixels (`hp = h + 2 ph`, `wp = w + 2 pw`). Output pixels are
-//! indexed on the padded width, `p' = oy * wp + ox`; then, for a fixed kernel row `ki`, the
-//! `[pixels, (kj, ci)]` matrix that im2col would build is `xp` itself read at rows
-//! `p' + ki dh wp` with row stride `cin_g` (when `dw = 1`, the `kw` taps of a row are adjacent
-//! pixels, so `(kj, ci)` is one contiguous index). The conv is `kh` such GEMMs accumulated
-//! (`kh kw` of them when `dw > 1`), and the output pixels with `ox >= wo` (which read past
-//! the row) are dropped when the block is copied out. This moves `1 / (kh kw)` of the data
-//! im2col moves. The input gradient of a stride-1 conv is the stride-1 conv of the output
-//! gradient with flipped, transposed weights ([`flipped`]), so it runs here too.
+//! The input rows a block of output rows reads are copied (plain row copies) into a
+//! zero-padded buffer `xp[ci][y][x]` of `wp = w + 2 pw` pixels per row. Output pixels are
+//! indexed on the padded width, `p' = oy * wp + ox`; then, for a kernel tap `(ki, kj)`, the
+//! `[pixels, ci]` slice of the matrix im2col would build is `xp` itself read from offset
+//! `ki dh wp + kj dw`: pixel stride 1, channel stride one padded plane. The conv is `kh kw`
+//! such GEMMs (`K = cin_g` each) accumulated into a block buffer, and the output pixels with
+//! `ox >= wo` (which read past the row) are dropped when the block is copied out. This moves
+//! `1 / (kh kw)` of the data im2col moves, and its column-major left operand was measured
+//! faster with the `gemm` crate than a channels-last one (fewer, longer GEMMs).
+//! The input gradient of a stride-1 conv is the stride-1 conv of the output gradient with
+//! flipped, transposed weights ([`flipped`]), so it runs here too.
 
 use rayon::prelude::*;
 
@@ -28,37 +29,36 @@ pub(crate) fn applies(geom: &ConvGeom) -> bool {
         && ConvGeom::out_len(geom.w, k.1, 1, p.1, d.1) == Some(geom.wo)
 }
 
-/// Padded width and height.
-fn padded(geom: &ConvGeom) -> (usize, usize) {
-    (geom.h + 2 * geom.padding.0, geom.w + 2 * geom.padding.1)
+/// Padded width `wp`.
+fn padded_width(geom: &ConvGeom) -> usize {
+    geom.w + 2 * geom.padding.1
 }
 
-/// Zero-padded channels-last copies of every image and group: `[n, groups, hp, wp, cin_g]`.
-fn padded_nhwc<F: Float>(geom: &ConvGeom, x: &[F]) -> Vec<F> {
-    let (hp, wp) = padded(geom);
+/// Padded rows a block reads: `r0 .. r1 - 1 + dh (kh - 1)` (padded coordinates).
+fn block_in_rows(geom: &ConvGeom, t: &Tile) -> usize {
+    t.r1 - t.r0 + geom.dilation.0 * (geom.kh - 1)
+}
+
+/// Fills `buf` with the zero-padded input rows a block reads, `[cin_g, rows, wp]`.
+fn fill_padded<F: Float>(geom: &ConvGeom, x: &[F], t: &Tile, buf: &mut Vec<F>) {
+    let wp = padded_width(geom);
     let (c, h, w) = (geom.cin_g(), geom.h, geom.w);
     let (ph, pw) = geom.padding;
-    let mut xp = vec![F::zero(); geom.n * geom.groups * hp * wp * c];
-    xp.par_chunks_mut(wp * c)
-        .enumerate()
-        .for_each(|(row, dst)| {
-            let (image, y) = (row / hp, row % hp);
-            if y < ph || y >= ph + h {
-                return;
+    let rows = block_in_rows(geom, t);
+    buf.clear();
+    buf.resize(c * rows * wp, F::zero());
+    let planes = &x[(t.n * geom.cin + t.g * c) * h * w..][..c * h * w];
+    for (ci, dst) in buf.chunks_exact_mut(rows * wp).enumerate() {
+        for (j, d) in dst.chunks_exact_mut(wp).enumerate() {
+            if let Some(iy) = (t.r0 + j).checked_sub(ph).filter(|&iy| iy < h) {
+                d[pw..pw + w].copy_from_slice(&planes[(ci * h + iy) * w..][..w]);
             }
-            let planes = &x[image * c * h * w..][..c * h * w];
-            for ci in 0..c {
-                let src = &planes[(ci * h + y - ph) * w..][..w];
-                for (ix, &v) in src.iter().enumerate() {
-                    dst[(ix + pw) * c + ci] = v;
-                }
-            }
-        });
-    xp
+        }
+    }
 }
 
-/// Weights reordered to `[groups, kh, kw, cin_g, cout_g]`, so that for a kernel row the
-/// `(kj, ci)` rows of the GEMM's right operand are contiguous.
+/// Weights reordered to `[groups, kh, kw, cin_g, cout_g]`: for each tap, the GEMM's right
+/// operand `[ci, co]` is one contiguous row-major block.
 fn reorder<F: Float>(geom: &ConvGeom, w: &[F]) -> Vec<F> {
     let (kh, kw, ci_n, co_n) = (geom.kh, geom.kw, geom.cin_g(), geom.cout_g());
     let mut r = vec![F::zero(); w.len()];
@@ -75,23 +75,16 @@ fn reorder<F: Float>(geom: &ConvGeom, w: &[F]) -> Vec<F> {
     r
 }
 
-/// The GEMMs of one block: `(lhs offset in xp, rhs offset in reordered weights, K)`, one
-/// per kernel row, or per kernel tap when `dw > 1`.
-fn taps(geom: &ConvGeom, t: &Tile) -> Vec<(usize, usize, usize)> {
-    let (hp, wp) = padded(geom);
-    let (c, co_n, kw) = (geom.cin_g(), geom.cout_g(), geom.kw);
-    let image = (t.n * geom.groups + t.g) * hp * wp * c;
-    let wbase = t.g * geom.kh * kw * c * co_n;
-    let mut out = Vec::new();
-    for ki in 0..geom.kh {
-        let row = image + (t.r0 + ki * geom.dilation.0) * wp * c;
-        let wrow = wbase + ki * kw * c * co_n;
-        if geom.dilation.1 == 1 {
-            out.push((row, wrow, kw * c));
-        } else {
-            for kj in 0..kw {
-                out.push((row + kj * geom.dilation.1 * c, wrow + kj * c * co_n, c));
-            }
+/// The GEMMs of one block, one per kernel tap: `(lhs offset in its padded rows, rhs offset
+/// in reordered weights)`; each has `K = cin_g`.
+fn taps(geom: &ConvGeom, t: &Tile) -> Vec<(usize, usize)> {
+    let wp = padded_width(geom);
+    let (c, co_n, kh, kw) = (geom.cin_g(), geom.cout_g(), geom.kh, geom.kw);
+    let mut out = Vec::with_capacity(kh * kw);
+    for ki in 0..kh {
+        for kj in 0..kw {
+            let lhs = ki * geom.dilation.0 * wp + kj * geom.dilation.1;
+            out.push((lhs, (((t.g * kh + ki) * kw + kj) * c) * co_n));
         }
     }
     out
@@ -99,7 +92,7 @@ fn taps(geom: &ConvGeom, t: &Tile) -> Vec<(usize, usize, usize)> {
 
 /// GEMM rows of a block: every padded-width pixel but the last row's overhang.
 fn block_rows(geom: &ConvGeom, t: &Tile) -> usize {
-    (t.r1 - t.r0 - 1) * padded(geom).1 + geom.wo
+    (t.r1 - t.r0 - 1) * padded_width(geom) + geom.wo
 }
 
 /// `conv2d` forward for a stride-1 geometry (see the module doc).
@@ -107,22 +100,25 @@ pub(crate) fn forward<F: Float>(geom: &ConvGeom, x: &[F], w: &[F], bias: Option<
     let (co_n, plane, wp, c) = (
         geom.cout_g(),
         geom.ho * geom.wo,
-        padded(geom).1,
+        padded_width(geom),
         geom.cin_g(),
     );
-    let (xp, wr) = (padded_nhwc(geom, x), reorder(geom, w));
+    let wr = reorder(geom, w);
     let mut y = vec![F::zero(); geom.n * geom.cout * plane];
     let yp = SendPtr(y.as_mut_ptr());
+    let init = || (Vec::new(), Vec::new());
     tiles(geom)
         .par_iter()
-        .for_each_init(Vec::new, |tmp: &mut Vec<F>, t| {
+        .for_each_init(init, |(xp, tmp): &mut (Vec<F>, Vec<F>), t| {
+            fill_padded(geom, x, t, xp);
             let m = block_rows(geom, t);
             tmp.resize(co_n * m, F::zero());
-            for (i, (xo, wo, k)) in taps(geom, t).into_iter().enumerate() {
+            let chan = (block_in_rows(geom, t) * wp) as isize;
+            for (i, (xo, wo)) in taps(geom, t).into_iter().enumerate() {
                 let lhs = Strided {
                     ptr: xp[xo..].as_ptr(),
-                    rs: c as isize,
-                    cs: 1,
+                    rs: 1,
+                    cs: chan,
                 };
                 let rhs = Strided {
                     ptr: wr[wo..].as_ptr(),
@@ -130,13 +126,13 @@ pub(crate) fn forward<F: Float>(geom: &ConvGeom, x: &[F], w: &[F], bias: Option<
                     cs: 1,
                 };
                 let beta = if i == 0 { F::zero() } else { F::one() };
-                // SAFETY: tmp is m x co_n column-major; lhs reads at most up to the last padded
-                // pixel of this image (see `block_rows`), rhs stays inside this group's weights.
+                // SAFETY: tmp is m x co_n column-major; lhs reads at most up to the last pixel of
+                // each channel's padded rows (see `block_rows`), rhs stays in this group's weights.
                 unsafe {
                     gemm_strided(
                         m,
                         co_n,
-                        k,
+                        c,
                         tmp.as_mut_ptr(),
                         1,
                         m as isize,
@@ -197,17 +193,17 @@ pub(crate) fn flipped<F: Float>(geom: &ConvGeom, w: &[F]) -> Option<(ConvGeom, V
     Some((adj, wf))
 }
 
-/// `dL/dw` for a stride-1 geometry: per block and kernel row, `dW_ki += xp^T dY'`, where `dY'`
+/// `dL/dw` for a stride-1 geometry: per block and kernel tap, `dW_tap += xp^T dY'`, where `dY'`
 /// is the block's output gradient on the padded width (zeros where `ox >= wo`).
 pub(crate) fn grad_weight<F: Float>(geom: &ConvGeom, x: &[F], gy: &[F]) -> Vec<F> {
-    let (co_n, wp, c) = (geom.cout_g(), padded(geom).1, geom.cin_g());
-    let xp = padded_nhwc(geom, x);
+    let (co_n, wp, c) = (geom.cout_g(), padded_width(geom), geom.cin_g());
     let len = geom.cout * geom.k();
     let wr = tiles(geom)
         .par_iter()
         .fold(
-            || (vec![F::zero(); len], Vec::new()),
-            |(mut acc, mut tmp): (Vec<F>, Vec<F>), t| {
+            || (vec![F::zero(); len], Vec::new(), Vec::new()),
+            |(mut acc, mut xp, mut tmp): (Vec<F>, Vec<F>, Vec<F>), t| {
+                fill_padded(geom, x, t, &mut xp);
                 let m = block_rows(geom, t);
                 tmp.clear();
                 tmp.resize(co_n * m, F::zero());
@@ -218,22 +214,23 @@ pub(crate) fn grad_weight<F: Float>(geom: &ConvGeom, x: &[F], gy: &[F]) -> Vec<F
                         tmp[co * m + oy * wp..][..geom.wo].copy_from_slice(s);
                     }
                 }
-                for (xo, wo, k) in taps(geom, t) {
+                let chan = (block_in_rows(geom, t) * wp) as isize;
+                for (xo, wo) in taps(geom, t) {
                     let lhs = Strided {
                         ptr: xp[xo..].as_ptr(),
-                        rs: 1,
-                        cs: c as isize,
+                        rs: chan,
+                        cs: 1,
                     };
                     let rhs = Strided {
                         ptr: tmp.as_ptr(),
                         rs: 1,
                         cs: m as isize,
                     };
-                    // SAFETY: dst is this fold's own k x co_n block of reordered weights.
+                    // SAFETY: dst is this fold's own c x co_n block of reordered weights.
                     let dst = acc[wo..].as_mut_ptr();
                     unsafe {
                         gemm_strided(
-                            k,
+                            c,
                             co_n,
                             m,
                             dst,
@@ -246,10 +243,10 @@ pub(crate) fn grad_weight<F: Float>(geom: &ConvGeom, x: &[F], gy: &[F]) -> Vec<F
                         )
                     };
                 }
-                (acc, tmp)
+                (acc, xp, tmp)
             },
         )
-        .map(|(acc, _)| acc)
+        .map(|(acc, _, _)| acc)
         .reduce(
             || vec![F::zero(); len],
             |mut a, b| {

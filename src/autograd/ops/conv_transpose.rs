@@ -163,20 +163,14 @@ impl<F: Float> Var<F> {
         let mut inputs = vec![self, weight];
         inputs.extend(bias);
         Var::from_op("conv_transpose2d", y, &inputs, move |g, need| {
-            let gy = contiguous(g);
+            let (gy, xs, ws) = (contiguous(g), contiguous(&xv), contiguous(&wv));
+            let (dx, dw) = rayon::join(
+                || need[0].then(|| conv_gemm::forward(&geom, &gy, &ws, None)),
+                || need[1].then(|| conv_gemm::grad_weight(&geom, &gy, &xs)),
+            );
             let mut grads = vec![
-                need[0].then(|| {
-                    array(
-                        xv.shape(),
-                        conv_gemm::forward(&geom, &gy, &contiguous(&wv), None),
-                    )
-                }),
-                need[1].then(|| {
-                    array(
-                        wv.shape(),
-                        conv_gemm::grad_weight(&geom, &gy, &contiguous(&xv)),
-                    )
-                }),
+                dx.map(|d| array(xv.shape(), d)),
+                dw.map(|d| array(wv.shape(), d)),
             ];
             if need.len() == 3 {
                 grads.push(need[2].then(|| {
@@ -256,7 +250,14 @@ mod tests {
             Some(&Var::constant(b.clone())),
             o,
         );
-        let (ho, wo) = ((6 - 1) * 2 - 2 + 2 + 1 + 1, (5 - 1) - 4 + 2 * 3 + 1);
+        let len = |i: usize, k: usize, s: usize, p: usize, op: usize, d: usize| {
+            (i - 1) * s - 2 * p + d * (k - 1) + op + 1
+        };
+        let (ho, wo) = (
+            len(6, 3, s.0, p.0, op.0, d.0),
+            len(5, 4, s.1, p.1, op.1, d.1),
+        );
+        assert_eq!((ho, wo), (12, 7));
         assert_eq!(y.shape(), &[2, 2, ho, wo]);
         let mut want = ArrayD::<f64>::zeros(IxDyn(&[2, 2, ho, wo]));
         for ((n, ci, iy, ix), v) in x
