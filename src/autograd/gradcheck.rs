@@ -108,3 +108,40 @@ pub fn gradcheck_with(
         );
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::{gradcheck, random_input};
+    use crate::autograd::tensor::map;
+    use crate::autograd::Var;
+
+    /// `y = x^2` whose backward forgets the factor 2 of `2 x g`.
+    fn square_with_wrong_backward(x: &Var<f64>) -> Var<f64> {
+        let kept = x.value_rc();
+        let y = map(x.value(), |v| v * v);
+        Var::from_op("wrong_square", y, &[x], move |g, _| vec![Some(g * &*kept)])
+    }
+
+    #[test]
+    #[should_panic(expected = "gradcheck `wrong_square`: input 0")]
+    fn a_wrong_backward_is_caught() {
+        gradcheck("wrong_square", &[random_input(&[2, 3], 1)], |v| {
+            square_with_wrong_backward(&v[0])
+        });
+    }
+
+    #[test]
+    #[should_panic(expected = "gradcheck `transposed`: input 0")]
+    fn a_transposed_gradient_is_caught() {
+        // The right gradient values at the wrong positions: a plain sum(y) would not notice.
+        gradcheck("transposed", &[random_input(&[3, 3], 2)], |v| {
+            let y = v[0].value().t().as_standard_layout().into_owned();
+            Var::from_op("transposed", y, &[&v[0]], |g, _| vec![Some(g.clone())])
+        });
+    }
+
+    #[test]
+    fn a_right_backward_passes() {
+        gradcheck("mul", &[random_input(&[2, 3], 1)], |v| v[0].mul(&v[0]));
+    }
+}
