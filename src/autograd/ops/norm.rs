@@ -53,7 +53,7 @@ impl<F: Float> Var<F> {
         eps: f64,
     ) -> (Var<F>, Vec<f64>, Vec<f64>) {
         assert!(
-            cols > 0 && self.value().len() % cols == 0,
+            cols > 0 && self.value().len().is_multiple_of(cols),
             "{op}: cannot normalize shape {:?} in groups of {cols}",
             self.shape()
         );
@@ -263,7 +263,7 @@ impl<F: Float> Var<F> {
     ) -> Var<F> {
         let shape = self.shape();
         assert!(
-            shape.len() >= 2 && groups > 0 && shape[1] % groups == 0,
+            shape.len() >= 2 && groups > 0 && shape[1].is_multiple_of(groups),
             "group_norm: {groups} groups do not divide the channels of shape {shape:?}"
         );
         let per_group = self.value().len() / (shape[0] * groups).max(1);

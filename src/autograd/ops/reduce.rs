@@ -198,7 +198,7 @@ impl<F: Float> Var<F> {
                     let total: F = gl.sum();
                     Zip::from(&mut gl)
                         .and(&yl)
-                        .for_each(|g, &y| *g = *g - y.exp() * total);
+                        .for_each(|g, &y| *g -= y.exp() * total);
                 });
             vec![Some(gx)]
         })
