@@ -202,10 +202,10 @@ impl<F: Float> Var<F> {
 
     /// `F.batch_norm(x, running_mean, running_var, weight, bias, training=False, eps=eps)`:
     /// `(x - running_mean[c]) / sqrt(running_var[c] + eps) * w[c] + b[c]`.
-    pub fn batch_norm_eval<S: Data<Elem = F>, D: Dimension>(
+    pub fn batch_norm_eval<S: Data<Elem = F>, D: Dimension, T: Data<Elem = F>, E: Dimension>(
         &self,
         running_mean: &ArrayBase<S, D>,
-        running_var: &ArrayBase<S, D>,
+        running_var: &ArrayBase<T, E>,
         weight: Option<&Var<F>>,
         bias: Option<&Var<F>>,
         eps: f64,
@@ -227,17 +227,22 @@ impl<F: Float> Var<F> {
             .iter()
             .map(|&v| F::cast(1.0 / (v.as_f64() + eps).sqrt()))
             .collect();
-        let mut y = self.value().as_standard_layout().into_owned();
-        for (k, v) in y.iter_mut().enumerate() {
-            let ch = (k / i) % c;
-            *v = (*v - mean[ch]) * rstd[ch];
-        }
+        // In standard layout the input is a sequence of runs of `i` values of one channel each.
+        let scale_runs = move |a: &ArrayD<F>, shift: bool| {
+            let mut a = a.as_standard_layout().into_owned();
+            let runs = a.as_slice_mut().expect("standard layout");
+            runs.par_chunks_mut(i.max(1))
+                .enumerate()
+                .for_each(|(k, run)| {
+                    let ch = k % c;
+                    let m = if shift { mean[ch] } else { F::zero() };
+                    run.iter_mut().for_each(|v| *v = (*v - m) * rstd[ch]);
+                });
+            a
+        };
+        let y = scale_runs(self.value(), true);
         let xhat = Var::from_op("batch_norm_eval", y, &[self], move |g, _| {
-            let mut gx = g.as_standard_layout().into_owned();
-            for (k, v) in gx.iter_mut().enumerate() {
-                *v *= rstd[(k / i) % c];
-            }
-            vec![Some(gx)]
+            vec![Some(scale_runs(g, false))]
         });
         xhat.channel_affine(1, weight, bias)
     }
