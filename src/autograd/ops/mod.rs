@@ -24,7 +24,13 @@ mod registry {
     ];
 
     /// Calls whose first argument is the name of an op being recorded.
-    const RECORDERS: &[&str] = &["from_op(", "from_op_shared(", "unary("];
+    const RECORDERS: &[&str] = &[
+        "from_op(",
+        "from_op_shared(",
+        "unary(",
+        "sum_or_mean(",
+        "normalize_rows(",
+    ];
 
     fn quoted_after<'a>(src: &'a str, marker: &str) -> Vec<&'a str> {
         src.match_indices(marker)
