@@ -10,7 +10,7 @@ use anyhow::Context;
 use clap::Args;
 
 use crate::autograd::params::{write_safetensors, StoredTensor};
-use crate::autograd::pth::read_pth_tensors;
+use crate::autograd::pth::read_pth_tensors_with;
 
 /// Arguments of `focusflow convert`.
 #[derive(Args, Debug)]
@@ -19,11 +19,15 @@ pub struct ConvertArgs {
     pub input: PathBuf,
     /// The safetensors file to write.
     pub output: PathBuf,
+    /// Read past objects of classes outside the tensor-rebuilding allow-list (kept as inert
+    /// placeholders, never constructed) instead of refusing the file.
+    #[arg(long)]
+    pub lenient: bool,
 }
 
 /// Converts the checkpoint and prints how many tensors and values were written.
 pub fn run(args: &ConvertArgs) -> anyhow::Result<()> {
-    let tensors = read_pth_tensors(&args.input)?;
+    let tensors = read_pth_tensors_with(&args.input, args.lenient)?;
     let values: usize = tensors
         .values()
         .map(|t| t.shape().iter().product::<usize>())

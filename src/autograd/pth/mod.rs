@@ -10,8 +10,13 @@
 //! The state_dict may be the whole object or nested one level in a checkpoint dict under
 //! `state_dict`, `model_state_dict`, `model`, `net` or `network`; when every name starts
 //! with `module.` (a `DataParallel` model) the prefix is stripped.
+//!
+//! By default any global outside the allowed list refuses the file, naming the global; the
+//! lenient mode ([`read_pth_tensors_with`]) keeps foreign objects as inert placeholders, for
+//! training checkpoints that pickle more than tensors (never constructed, never tensors).
 
 pub mod pickle;
+mod value;
 mod zip;
 
 use std::collections::BTreeMap;
@@ -38,7 +43,7 @@ pub enum PthError {
     },
     #[error("{path}: not a readable torch.save archive: {message}")]
     Archive { path: PathBuf, message: String },
-    #[error("{path}: the pickle uses the global `{global}`, which is not allowed (only tensor-rebuilding globals are; no code is run)")]
+    #[error("{path}: the pickle uses the global `{global}`, which is not allowed (only tensor-rebuilding globals are; nothing was run). The lenient mode reads the state_dict next to such objects without constructing them")]
     ForbiddenGlobal { path: PathBuf, global: String },
     #[error("{path}: bad pickle at byte {at}: {message}")]
     Pickle {
@@ -71,7 +76,18 @@ pub fn read_pth(path: &Path) -> Result<BTreeMap<String, ArrayD<f32>>, PthError> 
 }
 
 /// Reads the state_dict of a `.pth` checkpoint, keeping integer tensors as integers.
+/// A global outside the allowed list anywhere in the pickle is an error naming it.
 pub fn read_pth_tensors(path: &Path) -> Result<BTreeMap<String, StoredTensor>, PthError> {
+    read_pth_tensors_with(path, false)
+}
+
+/// As [`read_pth_tensors`]; with `lenient`, objects of foreign classes (a pickled scheduler
+/// next to the state_dict, say) are kept as inert placeholders instead of refusing the file.
+/// Nothing is constructed or run either way, and placeholders never become tensors.
+pub fn read_pth_tensors_with(
+    path: &Path,
+    lenient: bool,
+) -> Result<BTreeMap<String, StoredTensor>, PthError> {
     let data = std::fs::read(path).map_err(|source| PthError::Io {
         path: path.to_path_buf(),
         source,
@@ -88,17 +104,18 @@ pub fn read_pth_tensors(path: &Path) -> Result<BTreeMap<String, StoredTensor>, P
         .ok_or_else(|| archive("no <name>/data.pkl entry (a legacy, pre-1.6 checkpoint?)".into()))?
         .clone();
     let prefix = &pkl_name[..pkl_name.len() - "data.pkl".len()];
-    let root = pickle::unpickle(&data[entries[&pkl_name].clone()]).map_err(|e| match e {
-        PickleError::Forbidden(global) => PthError::ForbiddenGlobal {
-            path: path.to_path_buf(),
-            global,
-        },
-        PickleError::Malformed { at, message } => PthError::Pickle {
-            path: path.to_path_buf(),
-            at,
-            message,
-        },
-    })?;
+    let root =
+        pickle::unpickle_with(&data[entries[&pkl_name].clone()], lenient).map_err(|e| match e {
+            PickleError::Forbidden(global) => PthError::ForbiddenGlobal {
+                path: path.to_path_buf(),
+                global,
+            },
+            PickleError::Malformed { at, message } => PthError::Pickle {
+                path: path.to_path_buf(),
+                at,
+                message,
+            },
+        })?;
     let state = find_state_dict(&root).ok_or_else(|| PthError::NoStateDict {
         path: path.to_path_buf(),
         keys: top_keys(&root),

@@ -6,6 +6,10 @@
 //! the names in [`Global`] (`collections.OrderedDict`, `torch._utils._rebuild_tensor_v2`,
 //! `torch._utils._rebuild_parameter`, the typed storages, `torch.device`); any other global is
 //! an error naming it. `REDUCE` "calls" these by building plain values, never by executing.
+//! In lenient mode a foreign global is not an error but an inert [`Value::Foreign`]
+//! placeholder (calling or building it yields another placeholder): still nothing runs, and
+//! such objects can never become tensors. This reads training checkpoints that also pickle,
+//! say, a scheduler object next to the state_dict.
 //! Storages arrive through `BINPERSID` as `('storage', <type>, key, location, numel)`, the
 //! `persistent_id` of `torch.save`; their bytes live in the archive's `data/<key>` entries.
 
@@ -13,106 +17,7 @@ use std::cell::RefCell;
 use std::collections::HashMap;
 use std::rc::Rc;
 
-/// Element type of a storage, from its `torch.<Type>Storage` global.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum StorageDtype {
-    F32,
-    F64,
-    F16,
-    BF16,
-    I64,
-    I32,
-    U8,
-    Bool,
-}
-
-impl StorageDtype {
-    /// Bytes per element.
-    pub fn size(self) -> usize {
-        match self {
-            StorageDtype::F64 | StorageDtype::I64 => 8,
-            StorageDtype::F32 | StorageDtype::I32 => 4,
-            StorageDtype::F16 | StorageDtype::BF16 => 2,
-            StorageDtype::U8 | StorageDtype::Bool => 1,
-        }
-    }
-}
-
-/// The only Python objects a checkpoint may import.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Global {
-    OrderedDict,
-    RebuildTensorV2,
-    RebuildParameter,
-    Storage(StorageDtype),
-    Device,
-}
-
-impl Global {
-    fn resolve(module: &str, name: &str) -> Option<Global> {
-        use StorageDtype::*;
-        Some(match (module, name) {
-            ("collections", "OrderedDict") => Global::OrderedDict,
-            ("torch._utils", "_rebuild_tensor_v2") => Global::RebuildTensorV2,
-            ("torch._utils", "_rebuild_parameter") => Global::RebuildParameter,
-            ("torch", "device") => Global::Device,
-            ("torch", "FloatStorage") => Global::Storage(F32),
-            ("torch", "DoubleStorage") => Global::Storage(F64),
-            ("torch", "HalfStorage") => Global::Storage(F16),
-            ("torch", "BFloat16Storage") => Global::Storage(BF16),
-            ("torch", "LongStorage") => Global::Storage(I64),
-            ("torch", "IntStorage") => Global::Storage(I32),
-            ("torch", "ByteStorage") => Global::Storage(U8),
-            ("torch", "BoolStorage") => Global::Storage(Bool),
-            _ => return None,
-        })
-    }
-}
-
-/// A storage reference: which archive entry holds its bytes and how many elements it has.
-#[derive(Debug, Clone, PartialEq)]
-pub struct StorageRef {
-    pub dtype: StorageDtype,
-    pub key: String,
-    pub numel: usize,
-}
-
-/// A tensor as `_rebuild_tensor_v2` describes it: a strided view of a storage.
-#[derive(Debug, Clone, PartialEq)]
-pub struct TensorRef {
-    pub storage: StorageRef,
-    pub offset: usize,
-    pub shape: Vec<usize>,
-    pub stride: Vec<usize>,
-}
-
-/// A value on the pickle machine's stack.
-#[derive(Debug, Clone)]
-pub enum Value {
-    None,
-    Bool(bool),
-    Int(i64),
-    Float(f64),
-    Str(String),
-    Bytes(Vec<u8>),
-    Tuple(Rc<Vec<Value>>),
-    List(Rc<RefCell<Vec<Value>>>),
-    Dict(Rc<RefCell<Vec<(Value, Value)>>>),
-    Global(Global),
-    Storage(StorageRef),
-    Tensor(Rc<TensorRef>),
-    /// The stack marker of `MARK`.
-    Mark,
-}
-
-/// Why a pickle was refused.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub enum PickleError {
-    /// A global outside the allowed list, as `module.name`.
-    Forbidden(String),
-    /// Anything else, with the byte offset of the opcode.
-    Malformed { at: usize, message: String },
-}
+pub use super::value::*;
 
 struct Machine<'a> {
     data: &'a [u8],
@@ -121,16 +26,24 @@ struct Machine<'a> {
     op_at: usize,
     stack: Vec<Value>,
     memo: HashMap<u32, Value>,
+    /// Foreign globals become placeholders instead of errors.
+    lenient: bool,
 }
 
-/// Runs a pickle and returns the object it builds.
+/// Runs a pickle and returns the object it builds; any foreign global is an error.
 pub fn unpickle(data: &[u8]) -> Result<Value, PickleError> {
+    unpickle_with(data, false)
+}
+
+/// As [`unpickle`]; with `lenient`, foreign objects become [`Value::Foreign`] placeholders.
+pub fn unpickle_with(data: &[u8], lenient: bool) -> Result<Value, PickleError> {
     let mut m = Machine {
         data,
         pos: 0,
         op_at: 0,
         stack: Vec::new(),
         memo: HashMap::new(),
+        lenient,
     };
     loop {
         m.op_at = m.pos;
@@ -210,6 +123,11 @@ impl Machine<'_> {
         match Global::resolve(module, name) {
             Some(g) => {
                 self.stack.push(Value::Global(g));
+                Ok(())
+            }
+            None if self.lenient => {
+                self.stack
+                    .push(Value::Foreign(format!("{module}.{name}").into()));
                 Ok(())
             }
             None => Err(PickleError::Forbidden(format!("{module}.{name}"))),
@@ -388,11 +306,19 @@ impl Machine<'_> {
                 let f = self.pop()?;
                 self.reduce(f, args)?
             }
+            0x81 => {
+                // NEWOBJ: `cls.__new__(cls, *args)`; only a foreign class can get here.
+                self.pop()?;
+                match self.pop()? {
+                    f @ Value::Foreign(_) => f,
+                    _ => return self.err("NEWOBJ of an allowed global"),
+                }
+            }
             b'b' => {
                 // BUILD sets an object's state; only an OrderedDict's `_metadata` comes here.
                 self.pop()?;
                 return match self.top()? {
-                    Value::Dict(_) => Ok(()),
+                    Value::Dict(_) | Value::Foreign(_) => Ok(()),
                     _ => self.err("BUILD on an object other than a dict"),
                 };
             }
@@ -421,6 +347,9 @@ impl Machine<'_> {
     }
 
     fn reduce(&self, f: Value, args: Value) -> Result<Value, PickleError> {
+        if let Value::Foreign(name) = f {
+            return Ok(Value::Foreign(name));
+        }
         let Value::Tuple(args) = args else {
             return self.err("REDUCE arguments are not a tuple");
         };

@@ -87,12 +87,17 @@ fn every_truncation_of_a_pickle_is_an_error_not_a_panic() {
     assert!(pickle::unpickle(pkl).is_ok());
     for n in 0..pkl.len() {
         assert!(pickle::unpickle(&pkl[..n]).is_err(), "prefix of {n} bytes");
+        assert!(
+            pickle::unpickle_with(&pkl[..n], true).is_err(),
+            "prefix of {n} bytes"
+        );
     }
     // Every single-byte corruption either fails cleanly or still parses; none panics.
     for i in 0..pkl.len() {
         let mut bad = pkl.to_vec();
         bad[i] ^= 0x5a;
         let _ = pickle::unpickle(&bad);
+        let _ = pickle::unpickle_with(&bad, true);
     }
 }
 
@@ -141,4 +146,23 @@ fn a_store_loads_a_pth_with_renaming() {
         .load_pth_mapped(&fixture("small.pth"), true, |n| Some(n.to_string()))
         .unwrap_err();
     assert!(err.to_string().contains("small.pth"), "{err}");
+}
+
+#[test]
+fn foreign_objects_are_refused_or_left_inert_in_lenient_mode() {
+    let path = fixture("foreign.pth");
+    let msg = read_pth_tensors(&path).unwrap_err().to_string();
+    assert!(
+        msg.contains("getattr") && msg.contains("foreign.pth"),
+        "{msg}"
+    );
+    let t = read_pth_tensors_with(&path, true).unwrap();
+    assert_eq!(t.keys().collect::<Vec<_>>(), ["w"]);
+    assert_eq!(
+        t["w"],
+        StoredTensor::F32(ndarray::arr1(&[0.0f32, 1.0, 2.0]).into_dyn())
+    );
+    // Lenient mode still never calls anything: os.system becomes a placeholder.
+    let evil = read_pth_tensors_with(&fixture("evil.pth"), true).unwrap();
+    assert_eq!(evil.keys().collect::<Vec<_>>(), ["weight"]);
 }
