@@ -7,6 +7,9 @@
 //! and copies each tensor out of its storage honouring its offset and strides (transposed
 //! views, slices, several tensors sharing one storage).
 //!
+//! The legacy format of older PyTorch (a stream of pickles followed by the raw storages) is
+//! read too ([`legacy`]).
+//!
 //! The state_dict may be the whole object or nested one level in a checkpoint dict under
 //! `state_dict`, `model_state_dict`, `model`, `net` or `network`; when every name starts
 //! with `module.` (a `DataParallel` model) the prefix is stripped.
@@ -15,6 +18,7 @@
 //! lenient mode ([`read_pth_tensors_with`]) keeps foreign objects as inert placeholders, for
 //! training checkpoints that pickle more than tensors (never constructed, never tensors).
 
+mod legacy;
 pub mod pickle;
 mod value;
 mod zip;
@@ -96,26 +100,37 @@ pub fn read_pth_tensors_with(
         path: path.to_path_buf(),
         message,
     };
-    let entries = zip::entries(&data).map_err(archive)?;
-    let pkl_name = entries
-        .keys()
-        .filter(|k| k.ends_with("data.pkl") && k.matches('/').count() == 1)
-        .min()
-        .ok_or_else(|| archive("no <name>/data.pkl entry (a legacy, pre-1.6 checkpoint?)".into()))?
-        .clone();
-    let prefix = &pkl_name[..pkl_name.len() - "data.pkl".len()];
-    let root =
-        pickle::unpickle_with(&data[entries[&pkl_name].clone()], lenient).map_err(|e| match e {
-            PickleError::Forbidden(global) => PthError::ForbiddenGlobal {
-                path: path.to_path_buf(),
-                global,
-            },
-            PickleError::Malformed { at, message } => PthError::Pickle {
-                path: path.to_path_buf(),
-                at,
-                message,
-            },
-        })?;
+    let pickle_error = |e| match e {
+        PickleError::Forbidden(global) => PthError::ForbiddenGlobal {
+            path: path.to_path_buf(),
+            global,
+        },
+        PickleError::Malformed { at, message } => PthError::Pickle {
+            path: path.to_path_buf(),
+            at,
+            message,
+        },
+    };
+    // The pickled object, and each storage's bytes by key.
+    let (root, storages) = if legacy::is_legacy(&data) {
+        legacy::read(&data, lenient).map_err(pickle_error)?
+    } else {
+        let entries = zip::entries(&data).map_err(archive)?;
+        let pkl_name = entries
+            .keys()
+            .filter(|k| k.ends_with("/data.pkl") && k.matches('/').count() == 1)
+            .min()
+            .ok_or_else(|| archive("no <name>/data.pkl entry".into()))?
+            .clone();
+        let data_dir = format!("{}data/", &pkl_name[..pkl_name.len() - "data.pkl".len()]);
+        let root = pickle::unpickle_with(&data[entries[&pkl_name].clone()], lenient)
+            .map_err(pickle_error)?;
+        let storages = entries
+            .into_iter()
+            .filter_map(|(k, r)| Some((k.strip_prefix(&data_dir)?.to_string(), r)))
+            .collect();
+        (root, storages)
+    };
     let state = find_state_dict(&root).ok_or_else(|| PthError::NoStateDict {
         path: path.to_path_buf(),
         keys: top_keys(&root),
@@ -133,10 +148,10 @@ pub fn read_pth_tensors_with(
             name: name.clone(),
             message,
         };
-        let key = format!("{prefix}data/{}", t.storage.key);
-        let range = entries
-            .get(&key)
-            .ok_or_else(|| bad(format!("storage entry `{key}` is missing")))?;
+        let key = &t.storage.key;
+        let range = storages
+            .get(key)
+            .ok_or_else(|| bad(format!("storage `{key}` is missing")))?;
         let tensor = gather(&t, &data[range.clone()]).map_err(bad)?;
         out.insert(name, tensor);
     }

@@ -28,6 +28,17 @@ struct Machine<'a> {
     memo: HashMap<u32, Value>,
     /// Foreign globals become placeholders instead of errors.
     lenient: bool,
+    /// Every storage the persistent ids named, by key.
+    storages: HashMap<String, StorageDtype>,
+}
+
+/// The result of one pickle inside a longer byte stream.
+pub struct Unpickled {
+    pub value: Value,
+    /// Offset just past the pickle's STOP.
+    pub end: usize,
+    /// The storages its persistent ids named, by key.
+    pub storages: HashMap<String, StorageDtype>,
 }
 
 /// Runs a pickle and returns the object it builds; any foreign global is an error.
@@ -37,19 +48,31 @@ pub fn unpickle(data: &[u8]) -> Result<Value, PickleError> {
 
 /// As [`unpickle`]; with `lenient`, foreign objects become [`Value::Foreign`] placeholders.
 pub fn unpickle_with(data: &[u8], lenient: bool) -> Result<Value, PickleError> {
+    unpickle_at(data, 0, lenient).map(|u| u.value)
+}
+
+/// Runs the pickle that starts at `start` (several pickles follow each other in the legacy
+/// `torch.save` format).
+pub fn unpickle_at(data: &[u8], start: usize, lenient: bool) -> Result<Unpickled, PickleError> {
     let mut m = Machine {
         data,
-        pos: 0,
-        op_at: 0,
+        pos: start,
+        op_at: start,
         stack: Vec::new(),
         memo: HashMap::new(),
         lenient,
+        storages: HashMap::new(),
     };
     loop {
         m.op_at = m.pos;
         let op = m.take(1)?[0];
         if op == b'.' {
-            return m.pop();
+            let value = m.pop()?;
+            return Ok(Unpickled {
+                value,
+                end: m.pos,
+                storages: m.storages,
+            });
         }
         m.step(op)?;
     }
@@ -328,14 +351,17 @@ impl Machine<'_> {
         Ok(())
     }
 
-    fn persistent_load(&self, pid: Value) -> Result<Value, PickleError> {
+    /// `('storage', <Type>Storage, key, location, numel)`; the legacy format adds a sixth
+    /// field, `None` unless the storage is a view (not supported).
+    fn persistent_load(&mut self, pid: Value) -> Result<Value, PickleError> {
         let Value::Tuple(t) = pid else {
             return self.err("persistent id is not a tuple");
         };
         match t.as_slice() {
-            [Value::Str(kind), Value::Global(Global::Storage(dtype)), Value::Str(key), _, Value::Int(numel)]
-                if kind == "storage" && *numel >= 0 =>
+            [Value::Str(kind), Value::Global(Global::Storage(dtype)), Value::Str(key), _, Value::Int(numel), rest @ ..]
+                if kind == "storage" && *numel >= 0 && matches!(rest, [] | [Value::None]) =>
             {
+                self.storages.insert(key.clone(), *dtype);
                 Ok(Value::Storage(StorageRef {
                     dtype: *dtype,
                     key: key.clone(),

@@ -166,3 +166,21 @@ fn foreign_objects_are_refused_or_left_inert_in_lenient_mode() {
     let evil = read_pth_tensors_with(&fixture("evil.pth"), true).unwrap();
     assert_eq!(evil.keys().collect::<Vec<_>>(), ["weight"]);
 }
+
+#[test]
+fn legacy_format_reads_the_same_tensors() {
+    let legacy = read_pth_tensors(&fixture("small_legacy.pth")).unwrap();
+    let zipped = read_pth_tensors(&fixture("small.pth")).unwrap();
+    assert_eq!(legacy, zipped);
+    // Truncated anywhere, it is an error naming the file.
+    let bytes = std::fs::read(fixture("small_legacy.pth")).unwrap();
+    let dir = std::env::temp_dir().join(format!("ff-legacy-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("cut_legacy.pth");
+    for cut in (15..bytes.len()).step_by(7) {
+        std::fs::write(&path, &bytes[..cut]).unwrap();
+        let msg = read_pth_tensors(&path).unwrap_err().to_string();
+        assert!(msg.contains("cut_legacy.pth"), "{msg}");
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
