@@ -329,7 +329,8 @@ impl<F: Float> ParamStore<F> {
                 Slot::Buffer(b) => (b.shape().to_vec(), false),
                 Slot::IntBuffer(b) => (b.shape().to_vec(), true),
             });
-            let Some((shape, is_int)) = expected else {
+            // Unknown names, and a second source tensor mapped onto an already matched name.
+            let Some((shape, is_int)) = expected.filter(|_| !seen.contains(&name)) else {
                 report.unexpected.push(file_name);
                 continue;
             };

@@ -208,6 +208,10 @@ fn load_reports_missing_unexpected_and_mismatched_names() {
         ["fnet.norm1.num_batches_tracked", "fnet.norm1.weight"]
     );
     assert_eq!(r.loaded, 0);
+    // Two source tensors mapped onto one name: the second is reported, not silently kept.
+    let r = dst.load_safetensors_mapped(&path, false, |_| Some("fnet.norm1.weight".into()));
+    let r = r.unwrap();
+    assert_eq!((r.unexpected.len(), r.shape_mismatch.len()), (3, 1));
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
