@@ -162,16 +162,17 @@ impl OneCycleLr {
         self.at(n).map(|(lr, _)| lr)
     }
 
-    /// The learning rate for the current step.
+    /// The learning rate for the current step. `step()` never passes `total_steps`; a state
+    /// edited or deserialized past it reads the rate at `total_steps`.
     pub fn lr(&self) -> f64 {
-        self.lr_at(self.step)
-            .expect("step is kept within total_steps")
+        self.lr_at(self.step.min(self.total_steps))
+            .unwrap_or(f64::NAN)
     }
 
     /// The momentum (SGD momentum / Adam beta1) for the current step, if it is cycled.
     pub fn momentum(&self) -> Option<f64> {
         self.cycle_momentum
-            .then(|| self.at(self.step).map(|(_, m)| m))
+            .then(|| self.at(self.step.min(self.total_steps)).map(|(_, m)| m))
             .flatten()
     }
 

@@ -245,6 +245,11 @@ impl<F: Float> super::ParamStore<F> {
         self.load_tensors(file.tensors, strict, &path.display().to_string(), map)
     }
 
+    /// Loads a PyTorch `.pth` checkpoint (see [`crate::autograd::pth`]), names as in the store.
+    pub fn load_pth(&self, path: &Path, strict: bool) -> Result<super::LoadReport, ParamError> {
+        self.load_pth_mapped(path, strict, |n| Some(n.to_string()))
+    }
+
     /// Loads a PyTorch `.pth` checkpoint (see [`crate::autograd::pth`]), renaming with `map`.
     pub fn load_pth_mapped(
         &self,

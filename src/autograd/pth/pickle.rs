@@ -351,56 +351,26 @@ impl Machine<'_> {
         Ok(())
     }
 
-    /// `('storage', <Type>Storage, key, location, numel)`; the legacy format adds a sixth
-    /// field, `None` unless the storage is a view (not supported).
     fn persistent_load(&mut self, pid: Value) -> Result<Value, PickleError> {
         let Value::Tuple(t) = pid else {
             return self.err("persistent id is not a tuple");
         };
-        match t.as_slice() {
-            [Value::Str(kind), Value::Global(Global::Storage(dtype)), Value::Str(key), _, Value::Int(numel), rest @ ..]
-                if kind == "storage" && *numel >= 0 && matches!(rest, [] | [Value::None]) =>
-            {
-                self.storages.insert(key.clone(), *dtype);
-                Ok(Value::Storage(StorageRef {
-                    dtype: *dtype,
-                    key: key.clone(),
-                    numel: *numel as usize,
-                }))
-            }
-            _ => self.err("persistent id is not ('storage', <Type>Storage, key, location, numel)"),
-        }
+        let Some(storage) = StorageRef::from_persistent_id(&t) else {
+            return self
+                .err("persistent id is not ('storage', <Type>Storage, key, location, numel)");
+        };
+        self.storages.insert(storage.key.clone(), storage.dtype);
+        Ok(Value::Storage(storage))
     }
 
     fn reduce(&self, f: Value, args: Value) -> Result<Value, PickleError> {
-        if let Value::Foreign(name) = f {
-            return Ok(Value::Foreign(name));
-        }
-        let Value::Tuple(args) = args else {
-            return self.err("REDUCE arguments are not a tuple");
-        };
-        let Value::Global(g) = f else {
-            return self.err("REDUCE of something that is not an allowed global");
-        };
-        match (g, args.as_slice()) {
-            (Global::OrderedDict, []) => Ok(Value::Dict(Rc::default())),
-            (Global::Device, [Value::Str(s), ..]) => Ok(Value::Str(s.clone())),
-            (Global::RebuildParameter, [t @ Value::Tensor(_), ..]) => Ok(t.clone()),
-            (Global::RebuildTensorV2, [Value::Storage(s), Value::Int(off), size, stride, ..]) => {
-                let (Some(shape), Some(stride)) = (ints(size), ints(stride)) else {
-                    return self.err("tensor size or stride is not a tuple of non-negative ints");
-                };
-                if shape.len() != stride.len() || *off < 0 {
-                    return self.err("tensor size, stride and offset disagree");
-                }
-                Ok(Value::Tensor(Rc::new(TensorRef {
-                    storage: s.clone(),
-                    offset: *off as usize,
-                    shape,
-                    stride,
-                })))
-            }
-            (g, _) => self.err(format!("unexpected arguments to {g:?}")),
+        match (f, args) {
+            (Value::Foreign(name), _) => Ok(Value::Foreign(name)),
+            (Value::Global(g), Value::Tuple(args)) => match g.call(&args) {
+                Ok(v) => Ok(v),
+                Err(e) => self.err(e),
+            },
+            _ => self.err("REDUCE of something that is not an allowed global with a tuple"),
         }
     }
 }
@@ -412,14 +382,4 @@ fn pairs(items: Vec<Value>) -> Vec<(Value, Value)> {
         out.push((k, v));
     }
     out
-}
-
-fn ints(v: &Value) -> Option<Vec<usize>> {
-    let Value::Tuple(t) = v else { return None };
-    t.iter()
-        .map(|x| match x {
-            Value::Int(i) if *i >= 0 => Some(*i as usize),
-            _ => None,
-        })
-        .collect()
 }

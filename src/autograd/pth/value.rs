@@ -107,3 +107,62 @@ pub enum PickleError {
     /// Anything else, with the byte offset of the opcode.
     Malformed { at: usize, message: String },
 }
+
+impl StorageRef {
+    /// Reads `('storage', <Type>Storage, key, location, numel)`, the persistent id of
+    /// `torch.save`; the legacy format adds a sixth field, `None` unless the storage is a view
+    /// of another (not supported).
+    pub(crate) fn from_persistent_id(pid: &[Value]) -> Option<StorageRef> {
+        match pid {
+            [Value::Str(kind), Value::Global(Global::Storage(dtype)), Value::Str(key), _, Value::Int(numel), rest @ ..]
+                if kind == "storage" && *numel >= 0 && matches!(rest, [] | [Value::None]) =>
+            {
+                Some(StorageRef {
+                    dtype: *dtype,
+                    key: key.clone(),
+                    numel: *numel as usize,
+                })
+            }
+            _ => None,
+        }
+    }
+}
+
+impl Global {
+    /// What "calling" an allowed global builds, as plain data (`REDUCE`):
+    /// `OrderedDict()` -> an empty dict, `torch.device("cpu")` -> its string,
+    /// `_rebuild_parameter(tensor, requires_grad, hooks)` -> the tensor,
+    /// `_rebuild_tensor_v2(storage, offset, size, stride, ...)` -> a strided view.
+    pub(crate) fn call(self, args: &[Value]) -> Result<Value, String> {
+        match (self, args) {
+            (Global::OrderedDict, []) => Ok(Value::Dict(Rc::default())),
+            (Global::Device, [Value::Str(s), ..]) => Ok(Value::Str(s.clone())),
+            (Global::RebuildParameter, [t @ Value::Tensor(_), ..]) => Ok(t.clone()),
+            (Global::RebuildTensorV2, [Value::Storage(s), Value::Int(off), size, stride, ..]) => {
+                let (Some(shape), Some(stride)) = (ints(size), ints(stride)) else {
+                    return Err("tensor size or stride is not a tuple of non-negative ints".into());
+                };
+                if shape.len() != stride.len() || *off < 0 {
+                    return Err("tensor size, stride and offset disagree".into());
+                }
+                Ok(Value::Tensor(Rc::new(TensorRef {
+                    storage: s.clone(),
+                    offset: *off as usize,
+                    shape,
+                    stride,
+                })))
+            }
+            (g, _) => Err(format!("unexpected arguments to {g:?}")),
+        }
+    }
+}
+
+fn ints(v: &Value) -> Option<Vec<usize>> {
+    let Value::Tuple(t) = v else { return None };
+    t.iter()
+        .map(|x| match x {
+            Value::Int(i) if *i >= 0 => Some(*i as usize),
+            _ => None,
+        })
+        .collect()
+}
