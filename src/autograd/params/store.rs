@@ -306,10 +306,11 @@ impl<F: Float> ParamStore<F> {
             .collect()
     }
 
-    /// Loads a state_dict. `map` renames each source name to a store name (`None` drops
-    /// the tensor on purpose). Nothing is changed unless every matched tensor converts; in
-    /// `strict` mode nothing is changed unless the report is clean. `source` names the origin
-    /// (a file) in errors.
+    /// Loads a state_dict, as `load_state_dict`: `map` renames each source name to a store
+    /// name (`None` drops the tensor on purpose); tensors whose name, kind (float / integer)
+    /// and shape match are copied (floats converted to `F`), the rest are reported. In
+    /// `strict` mode a report that is not clean is an error and nothing is changed. `source`
+    /// names the origin (a file) in errors.
     pub fn load_tensors(
         &self,
         tensors: BTreeMap<String, StoredTensor>,
