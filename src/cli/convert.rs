@@ -15,7 +15,7 @@ use crate::autograd::pth::read_pth_tensors_with;
 /// Arguments of `focusflow convert`.
 #[derive(Args, Debug)]
 pub struct ConvertArgs {
-    /// The PyTorch checkpoint to read (`torch.save` zip format).
+    /// The PyTorch checkpoint to read (`torch.save`, zip or legacy format).
     pub input: PathBuf,
     /// The safetensors file to write.
     pub output: PathBuf,
