@@ -1,8 +1,8 @@
 //! Property tests standing in for a fuzzer: every parser, fed arbitrary bytes, arbitrary bytes
 //! behind its magic number, and randomly mutated valid files (bytes overwritten, truncated,
 //! extended), returns `Ok` or `Err` and never panics. 256 cases per property, so the whole file
-//! runs in seconds. When a parser accepts a mutated file, its output must still be consistent
-//! with the file size.
+//! runs in seconds (set `FOCUSFLOW_FUZZ_CASES=100000` for a longer local campaign). When a
+//! parser accepts a mutated file, its output must still be consistent with the file size.
 
 use super::flo::{decode_flo, encode_flo};
 use super::image::{decode_pnm, decode_rgb, encode_png, encode_ppm};
@@ -98,12 +98,20 @@ fn valid_kitti() -> Vec<u8> {
     encode_kitti_flow(&flow.view(), &valid.view()).unwrap()
 }
 
+/// Cases per property: 256, or `FOCUSFLOW_FUZZ_CASES`.
+fn cases() -> u32 {
+    std::env::var("FOCUSFLOW_FUZZ_CASES")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(256)
+}
+
 fn bytes(max: usize) -> impl Strategy<Value = Vec<u8>> {
     prop::collection::vec(any::<u8>(), 0..max)
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 256, failure_persistence: None, ..ProptestConfig::default() })]
+    #![proptest_config(ProptestConfig { cases: cases(), failure_persistence: None, ..ProptestConfig::default() })]
 
     #[test]
     fn flo_never_panics(raw in bytes(200), tail in bytes(64), m in mutation()) {
