@@ -5,9 +5,10 @@
 //! parser accepts a mutated file, its output must still be consistent with the file size.
 
 use super::flo::{decode_flo, encode_flo};
-use super::image::{decode_pnm, decode_rgb, encode_png, encode_ppm};
+use super::image::{decode_rgb, encode_png};
 use super::kitti_png::{decode_kitti_flow, encode_kitti_flow};
 use super::pfm::{decode_pfm, encode_pfm};
+use super::pnm::{decode_pnm, encode_ppm};
 use super::test_util::crc32;
 use ::image::codecs::jpeg::JpegEncoder;
 use ::image::{ExtendedColorType, ImageEncoder};

@@ -1,5 +1,5 @@
 //! Real file formats, parsed strictly: Middlebury `.flo`, PFM (FlyingThings3D), KITTI 16-bit
-//! PNG flow, and 8-bit images (PPM P5/P6 by hand; PNG and JPEG through the `image` crate).
+//! PNG flow, and 8-bit images (PPM P6 / PGM P5 by hand; PNG and JPEG through the `image` crate).
 //!
 //! Every format has a byte-level `decode_*` / `encode_*` pair (pure, no file system; the fuzz
 //! tests drive these) and a `read_*` / `write_*` pair that adds the path to every error.
@@ -11,14 +11,16 @@ pub mod flo;
 pub mod image;
 pub mod kitti_png;
 pub mod pfm;
+pub mod pnm;
 
 use ndarray::{Array2, Array3};
 use std::path::{Path, PathBuf};
 
 pub use self::flo::{dense_valid, read_flo, write_flo, UNKNOWN_FLOW_THRESH};
-pub use self::image::{read_rgb, write_png_gray, write_png_rgb, write_ppm};
+pub use self::image::{read_rgb, write_png_gray, write_png_rgb};
 pub use self::kitti_png::{read_kitti_flow, write_kitti_flow};
 pub use self::pfm::{read_pfm, read_pfm_flow, write_pfm};
+pub use self::pnm::write_ppm;
 
 /// Why reading or writing a file failed. Both variants name the file.
 #[derive(Debug, thiserror::Error)]
