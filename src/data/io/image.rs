@@ -73,7 +73,7 @@ pub(crate) fn decode_compressed(bytes: &[u8]) -> std::result::Result<Decoded, Fo
             .map_err(|e| format!("invalid JPEG: {e}"))?;
         read_decoder(decoder, budget, "JPEG")
     } else {
-        Err("not a PNG or JPEG file (unknown signature)".into())
+        Err("unknown signature: not a PPM (P6), PGM (P5), PNG or JPEG file".into())
     }
 }
 
