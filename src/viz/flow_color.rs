@@ -175,8 +175,14 @@ mod tests {
         let expected = read_rgb(&fixture("flow_viz_expected.ppm")).unwrap();
         let got = flow_to_color(&flow.view(), None, None);
         assert!(max_channel_diff(&got, &expected) <= 1);
-        // Zero flow is white; +x (flow to the right) is on the wheel's blue-magenta side.
-        assert_eq!(got.slice(ndarray::s![0, 0, ..]), array![255u8, 255, 255]);
+        // Zero flow is white; +x (pixel (1, 0), flow (3, 0)) is a pale red, +y (pixel (3, 0),
+        // flow (0, 3)) a pale orange-yellow.
+        let px = |x: usize| [got[[0, x, 0]], got[[0, x, 1]], got[[0, x, 2]]];
+        assert_eq!(px(0), [255, 255, 255]);
+        let [r, g, b] = px(1);
+        assert!(r == 255 && g == b && g < 200, "{:?}", px(1));
+        let [r, g, b] = px(3);
+        assert!(r == 255 && g > b + 20 && b < 200, "{:?}", px(3));
     }
 
     #[test]
