@@ -48,11 +48,27 @@ pub fn run(args: &SynthArgs) -> anyhow::Result<()> {
     match &args.dataset {
         SynthDataset::Chairs(a) => {
             anyhow::ensure!(a.pairs > 0, "--pairs must be at least 1");
-            anyhow::ensure!(a.height >= 8 && a.width >= 8, "frames must be at least 8x8, got {}x{}", a.height, a.width);
-            anyhow::ensure!((0.0..=1.0).contains(&a.val_fraction), "--val-fraction must be in [0, 1]");
-            let cfg = SynthConfig { pairs: a.pairs, height: a.height, width: a.width, seed: a.seed, val_fraction: a.val_fraction };
+            anyhow::ensure!(
+                a.height >= 8 && a.width >= 8,
+                "frames must be at least 8x8, got {}x{}",
+                a.height,
+                a.width
+            );
+            anyhow::ensure!(
+                (0.0..=1.0).contains(&a.val_fraction),
+                "--val-fraction must be in [0, 1]"
+            );
+            let cfg = SynthConfig {
+                pairs: a.pairs,
+                height: a.height,
+                width: a.width,
+                seed: a.seed,
+                val_fraction: a.val_fraction,
+            };
             let start = std::time::Instant::now();
-            let root = write_chairs(&a.out, &cfg).with_context(|| format!("writing synthetic FlyingChairs to {}", a.out.display()))?;
+            let root = write_chairs(&a.out, &cfg).with_context(|| {
+                format!("writing synthetic FlyingChairs to {}", a.out.display())
+            })?;
             println!(
                 "wrote {} pairs of {}x{} to {} in {:.1} s",
                 a.pairs,

@@ -100,7 +100,8 @@ impl<'a, S: PairSource> Loader<'a, S> {
     pub fn order(&self, epoch: u64) -> Vec<usize> {
         let mut idx: Vec<usize> = (0..self.source.len()).collect();
         if self.config.shuffle {
-            let mut rng = ChaCha8Rng::seed_from_u64(mix64(mix64(self.config.seed) ^ epoch) ^ u64::MAX);
+            let mut rng =
+                ChaCha8Rng::seed_from_u64(mix64(mix64(self.config.seed) ^ epoch) ^ u64::MAX);
             idx.shuffle(&mut rng);
         }
         idx
@@ -123,7 +124,10 @@ impl<'a, S: PairSource> Loader<'a, S> {
         let indices: Vec<usize> = order.iter().skip(b * bs).take(bs).copied().collect();
         let samples: Vec<Sample> = indices
             .par_iter()
-            .map(|&i| self.source.sample(i, &mut sample_rng(self.config.seed, epoch, i as u64)))
+            .map(|&i| {
+                self.source
+                    .sample(i, &mut sample_rng(self.config.seed, epoch, i as u64))
+            })
             .collect::<Result<_, _>>()?;
         collate(&samples, indices)
     }
@@ -168,14 +172,146 @@ pub fn collate(samples: &[Sample], indices: Vec<usize>) -> Result<Batch, Dataset
     };
     for (k, s) in samples.iter().enumerate() {
         let hwc_to_chw = |a: ndarray::ArrayView3<f32>| a.permuted_axes([2, 0, 1]).to_owned();
-        batch.img1.index_axis_mut(Axis(0), k).assign(&hwc_to_chw(s.img1.mapv(f32::from).view()));
-        batch.img2.index_axis_mut(Axis(0), k).assign(&hwc_to_chw(s.img2.mapv(f32::from).view()));
-        batch.flow.index_axis_mut(Axis(0), k).assign(&hwc_to_chw(s.flow.view()));
-        batch.valid.index_axis_mut(Axis(0), k).index_axis_mut(Axis(0), 0).assign(&s.valid.mapv(|v| v as u8 as f32));
-        if let (Some(m1), Some(m2), Some(b1), Some(b2)) = (&s.mask1, &s.mask2, &mut batch.mask1, &mut batch.mask2) {
-            b1.index_axis_mut(Axis(0), k).index_axis_mut(Axis(0), 0).assign(&m1.mapv(f32::from));
-            b2.index_axis_mut(Axis(0), k).index_axis_mut(Axis(0), 0).assign(&m2.mapv(f32::from));
+        batch
+            .img1
+            .index_axis_mut(Axis(0), k)
+            .assign(&hwc_to_chw(s.img1.mapv(f32::from).view()));
+        batch
+            .img2
+            .index_axis_mut(Axis(0), k)
+            .assign(&hwc_to_chw(s.img2.mapv(f32::from).view()));
+        batch
+            .flow
+            .index_axis_mut(Axis(0), k)
+            .assign(&hwc_to_chw(s.flow.view()));
+        batch
+            .valid
+            .index_axis_mut(Axis(0), k)
+            .index_axis_mut(Axis(0), 0)
+            .assign(&s.valid.mapv(|v| v as u8 as f32));
+        if let (Some(m1), Some(m2), Some(b1), Some(b2)) =
+            (&s.mask1, &s.mask2, &mut batch.mask1, &mut batch.mask2)
+        {
+            b1.index_axis_mut(Axis(0), k)
+                .index_axis_mut(Axis(0), 0)
+                .assign(&m1.mapv(f32::from));
+            b2.index_axis_mut(Axis(0), k)
+                .index_axis_mut(Axis(0), 0)
+                .assign(&m2.mapv(f32::from));
         }
     }
     Ok(batch)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::data::augment::AugParams;
+    use crate::data::datasets::{chairs, MaskKind, MaskSource, Split};
+    use crate::data::synthetic::{self, SynthConfig};
+
+    fn masked_chairs(dir: &std::path::Path) -> FlowDataset {
+        let cfg = SynthConfig {
+            pairs: 7,
+            height: 24,
+            width: 32,
+            seed: 3,
+            val_fraction: 0.0,
+        };
+        synthetic::write_chairs(dir, &cfg).unwrap();
+        // Masks from a stand-in detector: the brightest pixel of the red channel.
+        let detector = |img: &ndarray::Array3<u8>| {
+            let (mut best, mut at) = (0u8, (0, 0));
+            for ((y, x, c), &v) in img.indexed_iter() {
+                if c == 0 && v >= best {
+                    (best, at) = (v, (x, y));
+                }
+            }
+            vec![crate::data::keypoints::KeyPoint {
+                x: at.0 as f32 + 0.7,
+                y: at.1 as f32,
+                response: 1.0,
+                size: 7.0,
+            }]
+        };
+        assert_eq!(
+            synthetic::write_chairs_masks(dir, "orb", detector).unwrap(),
+            14
+        );
+        chairs::flying_chairs(dir, Split::Train)
+            .unwrap()
+            .with_augmentation(AugParams::chairs((16, 24)))
+            .with_masks(&MaskSource::new(
+                dir.join("mask/FlyingChairs_release"),
+                MaskKind::Orb,
+            ))
+            .unwrap()
+    }
+
+    fn run_epoch(pool_threads: usize, data: &FlowDataset, epoch: u64) -> Vec<Batch> {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(pool_threads)
+            .build()
+            .unwrap();
+        let loader = Loader::new(
+            data,
+            LoaderConfig {
+                batch_size: 3,
+                seed: 11,
+                shuffle: true,
+                drop_last: true,
+            },
+        );
+        pool.install(|| loader.epoch(epoch).collect::<Result<Vec<_>, _>>().unwrap())
+    }
+
+    #[test]
+    fn batches_are_identical_for_one_and_two_threads() {
+        let tmp = tempfile::tempdir().unwrap();
+        let data = masked_chairs(tmp.path());
+        let one = run_epoch(1, &data, 0);
+        let two = run_epoch(2, &data, 0);
+        assert_eq!(one.len(), 2, "7 pairs, batch 3, drop_last");
+        assert_eq!(one, two);
+        let b = &one[0];
+        assert_eq!(b.img1.shape(), &[3, 3, 16, 24]);
+        assert_eq!(b.flow.shape(), &[3, 2, 16, 24]);
+        assert_eq!(b.valid.shape(), &[3, 1, 16, 24]);
+        let m = b.mask1.as_ref().unwrap();
+        assert_eq!(m.shape(), &[3, 1, 16, 24]);
+        assert!(m.iter().all(|&v| v == 0.0 || v == 255.0));
+        // Another epoch reshuffles and re-augments.
+        let next = run_epoch(2, &data, 1);
+        assert_ne!(one[0].indices, next[0].indices);
+    }
+
+    #[test]
+    fn order_is_a_seeded_permutation() {
+        let tmp = tempfile::tempdir().unwrap();
+        let data = masked_chairs(tmp.path());
+        let cfg = LoaderConfig {
+            batch_size: 2,
+            seed: 5,
+            shuffle: true,
+            drop_last: false,
+        };
+        let loader = Loader::new(&data, cfg);
+        let mut order = loader.order(3);
+        assert_eq!(order, Loader::new(&data, cfg).order(3));
+        assert_ne!(order, loader.order(4));
+        order.sort();
+        assert_eq!(order, (0..7).collect::<Vec<_>>());
+        assert_eq!(loader.num_batches(), 4);
+        let last = loader.batch(0, 3).unwrap();
+        assert_eq!(
+            last.img1.shape()[0],
+            1,
+            "the incomplete last batch is kept without drop_last"
+        );
+        // The batch holds exactly the samples the dataset gives for those RNG streams.
+        let i = last.indices[0];
+        let s = data.get(i, &mut sample_rng(5, 0, i as u64)).unwrap();
+        assert_eq!(last.flow[[0, 1, 2, 3]], s.flow[[2, 3, 1]]);
+        assert_eq!(last.img2[[0, 2, 5, 7]], s.img2[[5, 7, 2]] as f32);
+    }
 }

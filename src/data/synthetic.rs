@@ -52,7 +52,10 @@ impl Affine {
         let [[a, b], [c, d]] = self.a;
         let det = a * d - b * c;
         let ai = [[d / det, -b / det], [-c / det, a / det]];
-        let t = [-(ai[0][0] * self.t[0] + ai[0][1] * self.t[1]), -(ai[1][0] * self.t[0] + ai[1][1] * self.t[1])];
+        let t = [
+            -(ai[0][0] * self.t[0] + ai[0][1] * self.t[1]),
+            -(ai[1][0] * self.t[0] + ai[1][1] * self.t[1]),
+        ];
         Self { a: ai, t }
     }
 }
@@ -74,12 +77,21 @@ impl Object {
     fn covers(&self, p: [f32; 2]) -> bool {
         let (dx, dy) = (p[0] - self.centre[0], p[1] - self.centre[1]);
         let phi = dy.atan2(dx);
-        let r = self.radius * (1.0 + self.harmonics.iter().map(|&(k, a, ph)| a * (k * phi + ph).cos()).sum::<f32>());
+        let r = self.radius
+            * (1.0
+                + self
+                    .harmonics
+                    .iter()
+                    .map(|&(k, a, ph)| a * (k * phi + ph).cos())
+                    .sum::<f32>());
         dx * dx + dy * dy <= r * r
     }
 
     fn colour(&self, p: [f32; 2]) -> [f32; 3] {
-        self.texture.colour(p[0] - self.centre[0] + self.tex_offset[0], p[1] - self.centre[1] + self.tex_offset[1])
+        self.texture.colour(
+            p[0] - self.centre[0] + self.tex_offset[0],
+            p[1] - self.centre[1] + self.tex_offset[1],
+        )
     }
 }
 
@@ -132,10 +144,59 @@ impl Scene {
                     rng.gen_range(-15.0..15.0f32).to_radians(),
                     rng.gen_range(0.85..1.15),
                 );
-                Object { centre, radius, harmonics, texture, tex_offset, inverse_motion: motion.inverse(), motion }
+                Object {
+                    centre,
+                    radius,
+                    harmonics,
+                    texture,
+                    tex_offset,
+                    inverse_motion: motion.inverse(),
+                    motion,
+                }
             })
             .collect();
-        Self { height, width, background, bg_motion, bg_inverse: bg_motion.inverse(), objects }
+        Self {
+            height,
+            width,
+            background,
+            bg_motion,
+            bg_inverse: bg_motion.inverse(),
+            objects,
+        }
+    }
+
+    /// Frame 1 at point `p`: the visible layer (0 = background, `k + 1` = object `k`), its
+    /// colour, and where that layer's point is in frame 2.
+    pub fn frame1_at(&self, p: [f32; 2]) -> (usize, [f32; 3], [f32; 2]) {
+        match self
+            .objects
+            .iter()
+            .enumerate()
+            .rev()
+            .find(|(_, o)| o.covers(p))
+        {
+            Some((k, o)) => (k + 1, o.colour(p), o.motion.apply(p)),
+            None => (
+                0,
+                self.background.colour(p[0], p[1]),
+                self.bg_motion.apply(p),
+            ),
+        }
+    }
+
+    /// Frame 2 at point `p`: each layer is pulled back to its frame-1 pose; front-most wins.
+    pub fn frame2_at(&self, p: [f32; 2]) -> (usize, [f32; 3]) {
+        self.objects
+            .iter()
+            .enumerate()
+            .rev()
+            .map(|(k, o)| (k, o, o.inverse_motion.apply(p)))
+            .find(|(_, o, q)| o.covers(*q))
+            .map(|(k, o, q)| (k + 1, o.colour(q)))
+            .unwrap_or_else(|| {
+                let q = self.bg_inverse.apply(p);
+                (0, self.background.colour(q[0], q[1]))
+            })
     }
 
     /// Renders frame 1, frame 2 and frame 1's flow.
@@ -144,31 +205,14 @@ impl Scene {
         let mut img1 = Array3::<u8>::zeros((h, w, 3));
         let mut img2 = Array3::<u8>::zeros((h, w, 3));
         let mut flow = Array3::<f32>::zeros((h, w, 2));
-        let byte = |c: [f32; 3]| c.map(|v| v.round().clamp(0.0, 255.0) as u8);
         for y in 0..h {
             for x in 0..w {
                 let p = [x as f32, y as f32];
-                // Frame 1: front-most object covering p, else background.
-                let (c1, moved) = match self.objects.iter().rev().find(|o| o.covers(p)) {
-                    Some(o) => (o.colour(p), o.motion.apply(p)),
-                    None => (self.background.colour(p[0], p[1]), self.bg_motion.apply(p)),
-                };
-                // Frame 2: pull each layer back to its frame-1 pose.
-                let c2 = self
-                    .objects
-                    .iter()
-                    .rev()
-                    .map(|o| (o, o.inverse_motion.apply(p)))
-                    .find(|(o, q)| o.covers(*q))
-                    .map(|(o, q)| o.colour(q))
-                    .unwrap_or_else(|| {
-                        let q = self.bg_inverse.apply(p);
-                        self.background.colour(q[0], q[1])
-                    });
-                let (b1, b2) = (byte(c1), byte(c2));
+                let (_, c1, moved) = self.frame1_at(p);
+                let (_, c2) = self.frame2_at(p);
                 for c in 0..3 {
-                    img1[[y, x, c]] = b1[c];
-                    img2[[y, x, c]] = b2[c];
+                    img1[[y, x, c]] = to_byte(c1[c]);
+                    img2[[y, x, c]] = to_byte(c2[c]);
                 }
                 flow[[y, x, 0]] = moved[0] - p[0];
                 flow[[y, x, 1]] = moved[1] - p[1];
@@ -176,6 +220,10 @@ impl Scene {
         }
         (img1, img2, flow)
     }
+}
+
+fn to_byte(v: f32) -> u8 {
+    v.round().clamp(0.0, 255.0) as u8
 }
 
 /// What to generate.
@@ -197,7 +245,12 @@ fn pair_rng(seed: u64, index: usize) -> ChaCha8Rng {
 }
 
 /// Pair `index` of the synthetic dataset with `seed`: `(img1, img2, flow)`.
-pub fn synth_pair(height: usize, width: usize, seed: u64, index: usize) -> (Array3<u8>, Array3<u8>, Array3<f32>) {
+pub fn synth_pair(
+    height: usize,
+    width: usize,
+    seed: u64,
+    index: usize,
+) -> (Array3<u8>, Array3<u8>, Array3<f32>) {
     Scene::random(height, width, &mut pair_rng(seed, index)).render()
 }
 
@@ -208,7 +261,8 @@ pub fn chairs_root(out: &Path) -> PathBuf {
 
 /// The split: pair `i` is val (2) for `round(pairs * val_fraction)` seeded-random pairs, else 1.
 pub fn split_flags(cfg: &SynthConfig) -> Vec<u8> {
-    let n_val = ((cfg.pairs as f64 * cfg.val_fraction.clamp(0.0, 1.0)).round() as usize).min(cfg.pairs);
+    let n_val =
+        ((cfg.pairs as f64 * cfg.val_fraction.clamp(0.0, 1.0)).round() as usize).min(cfg.pairs);
     let mut idx: Vec<usize> = (0..cfg.pairs).collect();
     idx.shuffle(&mut pair_rng(cfg.seed, usize::MAX - 1));
     let mut flags = vec![1u8; cfg.pairs];
@@ -224,17 +278,32 @@ pub fn split_flags(cfg: &SynthConfig) -> Vec<u8> {
 pub fn write_chairs(out: &Path, cfg: &SynthConfig) -> Result<PathBuf, IoError> {
     let root = chairs_root(out);
     let data = root.join("data");
-    std::fs::create_dir_all(&data).map_err(|source| IoError::Io { path: data.clone(), source })?;
+    std::fs::create_dir_all(&data).map_err(|source| IoError::Io {
+        path: data.clone(),
+        source,
+    })?;
     (0..cfg.pairs).into_par_iter().try_for_each(|i| {
         let (img1, img2, flow) = synth_pair(cfg.height, cfg.width, cfg.seed, i);
         let stem = data.join(format!("{:05}", i + 1));
-        io::write_ppm(&PathBuf::from(format!("{}_img1.ppm", stem.display())), &img1.view())?;
-        io::write_ppm(&PathBuf::from(format!("{}_img2.ppm", stem.display())), &img2.view())?;
-        io::write_flo(&PathBuf::from(format!("{}_flow.flo", stem.display())), &flow.view())
+        io::write_ppm(
+            &PathBuf::from(format!("{}_img1.ppm", stem.display())),
+            &img1.view(),
+        )?;
+        io::write_ppm(
+            &PathBuf::from(format!("{}_img2.ppm", stem.display())),
+            &img2.view(),
+        )?;
+        io::write_flo(
+            &PathBuf::from(format!("{}_flow.flo", stem.display())),
+            &flow.view(),
+        )
     })?;
     let split: String = split_flags(cfg).iter().map(|f| format!("{f}\n")).collect();
     let split_path = root.join(super::datasets::chairs::SPLIT_FILE);
-    std::fs::write(&split_path, split).map_err(|source| IoError::Io { path: split_path, source })?;
+    std::fs::write(&split_path, split).map_err(|source| IoError::Io {
+        path: split_path,
+        source,
+    })?;
     Ok(root)
 }
 
@@ -259,8 +328,14 @@ where
 {
     let data = chairs_root(out).join("data");
     let dir = out.join("mask").join("FlyingChairs_release").join(kind);
-    std::fs::create_dir_all(&dir).map_err(|source| IoError::Io { path: dir.clone(), source })?;
-    let rd = std::fs::read_dir(&data).map_err(|source| IoError::Io { path: data.clone(), source })?;
+    std::fs::create_dir_all(&dir).map_err(|source| IoError::Io {
+        path: dir.clone(),
+        source,
+    })?;
+    let rd = std::fs::read_dir(&data).map_err(|source| IoError::Io {
+        path: data.clone(),
+        source,
+    })?;
     let frames: Vec<PathBuf> = rd
         .filter_map(|e| e.ok().map(|e| e.path()))
         .filter(|p| p.extension().is_some_and(|e| e == "ppm"))
@@ -274,4 +349,94 @@ where
         io::write_png_gray(&dir.join(name), &mask.view())
     })?;
     Ok(frames.len())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn flow_points_to_the_same_colour_where_the_layer_stays_visible() {
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        for _ in 0..4 {
+            let scene = Scene::random(48, 64, &mut rng);
+            let (mut same_layer, mut matched) = (0, 0);
+            for y in 0..48 {
+                for x in 0..64 {
+                    let (l1, c1, moved) = scene.frame1_at([x as f32, y as f32]);
+                    let (l2, c2) = scene.frame2_at(moved);
+                    if l1 == l2 {
+                        same_layer += 1;
+                        matched += c1.iter().zip(c2).all(|(a, b)| (a - b).abs() < 1.0) as usize;
+                    }
+                }
+            }
+            assert!(same_layer > 48 * 64 / 2, "{same_layer}");
+            // Hard pattern edges may flip under float round-off of M^-1(M(p)); nothing else may.
+            assert!(
+                matched as f64 > 0.995 * same_layer as f64,
+                "{matched} of {same_layer}"
+            );
+        }
+    }
+
+    #[test]
+    fn displacements_span_a_few_pixels_to_fifteen_percent_of_the_width() {
+        let (h, w) = (96, 128);
+        let mut maxima = Vec::new();
+        for i in 0..12 {
+            let (_, _, flow) = synth_pair(h, w, 4, i);
+            let mag = |y, x| f32::hypot(flow[[y, x, 0]], flow[[y, x, 1]]);
+            let max = (0..h)
+                .flat_map(|y| (0..w).map(move |x| (y, x)))
+                .map(|(y, x)| mag(y, x))
+                .fold(0f32, f32::max);
+            maxima.push(max);
+        }
+        let top = maxima.iter().cloned().fold(0f32, f32::max);
+        let low = maxima.iter().cloned().fold(f32::MAX, f32::min);
+        assert!(
+            top > 0.12 * w as f32 && top < 0.45 * w as f32,
+            "largest displacement {top}"
+        );
+        assert!(low > 2.0, "every pair has a moving object: {maxima:?}");
+    }
+
+    #[test]
+    fn pairs_are_deterministic_and_distinct() {
+        assert_eq!(synth_pair(20, 24, 1, 3), synth_pair(20, 24, 1, 3));
+        assert_ne!(synth_pair(20, 24, 1, 3).0, synth_pair(20, 24, 1, 4).0);
+        assert_ne!(synth_pair(20, 24, 1, 3).0, synth_pair(20, 24, 2, 3).0);
+        let cfg = SynthConfig {
+            pairs: 40,
+            height: 8,
+            width: 8,
+            seed: 1,
+            val_fraction: 0.25,
+        };
+        assert_eq!(split_flags(&cfg).iter().filter(|&&f| f == 2).count(), 10);
+    }
+
+    #[test]
+    fn textures_have_corners_and_edges() {
+        // A crude corner measure: pixels whose 3x3 neighbourhood varies strongly both along x
+        // and along y. Flat or purely 1-D patterns would score near zero.
+        let (img, _, _) = synth_pair(96, 128, 0, 0);
+        let g = |y: usize, x: usize| {
+            img.slice(ndarray::s![y, x, ..])
+                .iter()
+                .map(|&v| v as f32)
+                .sum::<f32>()
+                / 3.0
+        };
+        let mut corners = 0;
+        for y in 1..95 {
+            for x in 1..127 {
+                let gx = (g(y, x + 1) - g(y, x - 1)).abs();
+                let gy = (g(y + 1, x) - g(y - 1, x)).abs();
+                corners += (gx > 20.0 && gy > 20.0) as usize;
+            }
+        }
+        assert!(corners > 200, "{corners} corner-like pixels");
+    }
 }

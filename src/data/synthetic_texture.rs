@@ -18,7 +18,11 @@ pub enum Pattern {
     /// A rotated checkerboard with square cells.
     Checker { cell: f32, angle: f32 },
     /// Discs of `radius` on a jittered lattice of `spacing`, some cells left empty.
-    Dots { spacing: f32, radius: f32, seed: u32 },
+    Dots {
+        spacing: f32,
+        radius: f32,
+        seed: u32,
+    },
 }
 
 /// A two-colour layer: `lerp(a, b, pattern)`; an overlay layer is opaque where its pattern is 1.
@@ -38,7 +42,9 @@ pub struct Texture {
 
 /// Integer hash (a 32-bit avalanche mix) of a lattice point, in `[0, 1)`.
 fn hash01(x: i32, y: i32, seed: u32) -> f32 {
-    let mut h = (x as u32).wrapping_mul(0x8da6_b343) ^ (y as u32).wrapping_mul(0xd816_3841) ^ seed.wrapping_mul(0xcb1a_b31f);
+    let mut h = (x as u32).wrapping_mul(0x8da6_b343)
+        ^ (y as u32).wrapping_mul(0xd816_3841)
+        ^ seed.wrapping_mul(0xcb1a_b31f);
     h ^= h >> 16;
     h = h.wrapping_mul(0x7feb_352d);
     h ^= h >> 15;
@@ -71,7 +77,11 @@ impl Pattern {
     /// The pattern at point `(x, y)` (texture coordinates, pixels).
     pub fn value(&self, x: f32, y: f32) -> f32 {
         match *self {
-            Pattern::Noise { cell, octaves, seed } => {
+            Pattern::Noise {
+                cell,
+                octaves,
+                seed,
+            } => {
                 let (mut sum, mut amp, mut norm, mut scale) = (0.0, 1.0, 0.0, 1.0 / cell);
                 for o in 0..octaves {
                     sum += amp * value_noise(x * scale, y * scale, seed.wrapping_add(o * 7919));
@@ -82,7 +92,11 @@ impl Pattern {
                 // Stretch contrast: summed octaves cluster around 0.5.
                 ((sum / norm - 0.5) * 2.2 + 0.5).clamp(0.0, 1.0)
             }
-            Pattern::Stripes { period, duty, angle } => {
+            Pattern::Stripes {
+                period,
+                duty,
+                angle,
+            } => {
                 let (u, _) = rotate(x, y, angle);
                 let phase = (u / period).rem_euclid(1.0);
                 (phase < duty) as u8 as f32
@@ -92,7 +106,11 @@ impl Pattern {
                 let parity = ((u / cell).floor() as i64 + (v / cell).floor() as i64).rem_euclid(2);
                 parity as f32
             }
-            Pattern::Dots { spacing, radius, seed } => {
+            Pattern::Dots {
+                spacing,
+                radius,
+                seed,
+            } => {
                 let (gx, gy) = ((x / spacing).floor(), (y / spacing).floor());
                 let (ix, iy) = (gx as i32, gy as i32);
                 if hash01(ix, iy, seed ^ 0x5bd1) < 0.3 {
@@ -110,12 +128,31 @@ impl Pattern {
     /// A random pattern whose features are around `scale` pixels.
     pub fn random(rng: &mut impl Rng, scale: f32, overlay: bool) -> Self {
         let angle = rng.gen_range(0.0..std::f32::consts::PI);
-        let kind = if overlay { rng.gen_range(0..3) + 1 } else { rng.gen_range(0..3) };
+        let kind = if overlay {
+            rng.gen_range(0..3) + 1
+        } else {
+            rng.gen_range(0..3)
+        };
         match kind {
-            0 => Pattern::Noise { cell: scale * rng.gen_range(1.0..3.0), octaves: rng.gen_range(2..5), seed: rng.gen() },
-            1 => Pattern::Stripes { period: scale * rng.gen_range(0.5..1.5), duty: rng.gen_range(0.2..0.6), angle },
-            2 => Pattern::Checker { cell: scale * rng.gen_range(0.4..1.2), angle },
-            _ => Pattern::Dots { spacing: scale * rng.gen_range(0.8..2.0), radius: scale * rng.gen_range(0.15..0.35), seed: rng.gen() },
+            0 => Pattern::Noise {
+                cell: scale * rng.gen_range(1.0..3.0),
+                octaves: rng.gen_range(2..5),
+                seed: rng.gen(),
+            },
+            1 => Pattern::Stripes {
+                period: scale * rng.gen_range(0.5..1.5),
+                duty: rng.gen_range(0.2..0.6),
+                angle,
+            },
+            2 => Pattern::Checker {
+                cell: scale * rng.gen_range(0.4..1.2),
+                angle,
+            },
+            _ => Pattern::Dots {
+                spacing: scale * rng.gen_range(0.8..2.0),
+                radius: scale * rng.gen_range(0.15..0.35),
+                seed: rng.gen(),
+            },
         }
     }
 }
@@ -123,7 +160,11 @@ impl Pattern {
 /// A random colour; `dark` picks the lower half of the range, so layers contrast.
 fn random_colour(rng: &mut impl Rng, dark: bool) -> [f32; 3] {
     let (lo, hi) = if dark { (0.0, 120.0) } else { (135.0, 255.0) };
-    [rng.gen_range(lo..hi), rng.gen_range(lo..hi), rng.gen_range(lo..hi)]
+    [
+        rng.gen_range(lo..hi),
+        rng.gen_range(lo..hi),
+        rng.gen_range(lo..hi),
+    ]
 }
 
 impl Texture {
@@ -136,10 +177,19 @@ impl Texture {
             a: random_colour(rng, dark_first),
             b: random_colour(rng, !dark_first),
         };
-        let overlay_scale = scale * if rng.gen::<bool>() { rng.gen_range(0.25..0.6) } else { rng.gen_range(1.5..2.5) };
+        let overlay_scale = scale
+            * if rng.gen::<bool>() {
+                rng.gen_range(0.25..0.6)
+            } else {
+                rng.gen_range(1.5..2.5)
+            };
         let pattern = Pattern::random(rng, overlay_scale, true);
         let dark = rng.gen::<bool>();
-        let overlay = Layer { pattern, a: [0.0; 3], b: random_colour(rng, dark) };
+        let overlay = Layer {
+            pattern,
+            a: [0.0; 3],
+            b: random_colour(rng, dark),
+        };
         Self { base, overlay }
     }
 
@@ -169,9 +219,13 @@ mod tests {
         for overlay in [false, true] {
             for _ in 0..20 {
                 let p = Pattern::random(&mut rng, 8.0, overlay);
-                let vals: Vec<f32> = (0..400).map(|i| p.value((i % 20) as f32 * 1.7, (i / 20) as f32 * 1.3)).collect();
+                let vals: Vec<f32> = (0..400)
+                    .map(|i| p.value((i % 20) as f32 * 1.7, (i / 20) as f32 * 1.3))
+                    .collect();
                 assert!(vals.iter().all(|v| (0.0..=1.0).contains(v)), "{p:?}");
-                let (lo, hi) = vals.iter().fold((1f32, 0f32), |(a, b), &v| (a.min(v), b.max(v)));
+                let (lo, hi) = vals
+                    .iter()
+                    .fold((1f32, 0f32), |(a, b), &v| (a.min(v), b.max(v)));
                 assert!(hi - lo > 0.3, "{p:?} is nearly flat on a 34x26 patch");
             }
         }
@@ -179,7 +233,11 @@ mod tests {
 
     #[test]
     fn noise_is_continuous() {
-        let p = Pattern::Noise { cell: 10.0, octaves: 3, seed: 5 };
+        let p = Pattern::Noise {
+            cell: 10.0,
+            octaves: 3,
+            seed: 5,
+        };
         for i in 0..100 {
             let x = i as f32 * 0.731;
             assert!((p.value(x, 3.3) - p.value(x + 1e-3, 3.3)).abs() < 0.01);

@@ -28,6 +28,10 @@ use color::ColorJitter;
 use ndarray::{Array2, Array3, Axis};
 use rand::Rng;
 
+/// RAFT writes the hue strength as `0.5/3.14` with the literal `3.14`, not `math.pi`.
+#[allow(clippy::approx_constant)]
+pub const RAFT_PI: f64 = 3.14;
+
 /// A stage's augmentation settings (RAFT's `aug_params`). `crop_size` is `(height, width)`;
 /// scales are log2 bounds: the scale is `2^U(min_scale, max_scale)`.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -41,23 +45,48 @@ pub struct AugParams {
 impl AugParams {
     /// RAFT's `chairs` stage: scale 2^U(-0.1, 1.0), flips.
     pub fn chairs(crop_size: (usize, usize)) -> Self {
-        Self { crop_size, min_scale: -0.1, max_scale: 1.0, do_flip: true }
+        Self {
+            crop_size,
+            min_scale: -0.1,
+            max_scale: 1.0,
+            do_flip: true,
+        }
     }
     /// RAFT's `things` stage: 2^U(-0.4, 0.8), flips.
     pub fn things(crop_size: (usize, usize)) -> Self {
-        Self { crop_size, min_scale: -0.4, max_scale: 0.8, do_flip: true }
+        Self {
+            crop_size,
+            min_scale: -0.4,
+            max_scale: 0.8,
+            do_flip: true,
+        }
     }
     /// RAFT's `sintel` stage (also used for Things inside the Sintel mix): 2^U(-0.2, 0.6), flips.
     pub fn sintel(crop_size: (usize, usize)) -> Self {
-        Self { crop_size, min_scale: -0.2, max_scale: 0.6, do_flip: true }
+        Self {
+            crop_size,
+            min_scale: -0.2,
+            max_scale: 0.6,
+            do_flip: true,
+        }
     }
     /// KITTI inside the Sintel-stage mix: 2^U(-0.3, 0.5), flips.
     pub fn kitti_in_mix(crop_size: (usize, usize)) -> Self {
-        Self { crop_size, min_scale: -0.3, max_scale: 0.5, do_flip: true }
+        Self {
+            crop_size,
+            min_scale: -0.3,
+            max_scale: 0.5,
+            do_flip: true,
+        }
     }
     /// RAFT's `kitti` fine-tuning stage: 2^U(-0.2, 0.4), no flips.
     pub fn kitti(crop_size: (usize, usize)) -> Self {
-        Self { crop_size, min_scale: -0.2, max_scale: 0.4, do_flip: false }
+        Self {
+            crop_size,
+            min_scale: -0.2,
+            max_scale: 0.4,
+            do_flip: false,
+        }
     }
 }
 
@@ -65,7 +94,12 @@ impl AugParams {
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum AugmentError {
     #[error("image {h}x{w} is smaller than the crop {crop_h}x{crop_w}")]
-    TooSmall { h: usize, w: usize, crop_h: usize, crop_w: usize },
+    TooSmall {
+        h: usize,
+        w: usize,
+        crop_h: usize,
+        crop_w: usize,
+    },
 }
 
 /// RAFT's augmentor; build it with [`FlowAugmentor::dense`] or [`FlowAugmentor::sparse`]. The
@@ -96,7 +130,7 @@ impl FlowAugmentor {
         Self {
             params,
             sparse: false,
-            photo_aug: ColorJitter::new(0.4, 0.4, 0.4, 0.5 / 3.14),
+            photo_aug: ColorJitter::new(0.4, 0.4, 0.4, 0.5 / RAFT_PI),
             asymmetric_color_aug_prob: 0.2,
             eraser_aug_prob: 0.5,
             eraser_bounds: (50, 100),
@@ -114,7 +148,7 @@ impl FlowAugmentor {
     pub fn sparse(params: AugParams) -> Self {
         Self {
             sparse: true,
-            photo_aug: ColorJitter::new(0.3, 0.3, 0.3, 0.3 / 3.14),
+            photo_aug: ColorJitter::new(0.3, 0.3, 0.3, 0.3 / RAFT_PI),
             asymmetric_color_aug_prob: 0.0,
             stretch_prob: 0.0,
             v_flip_prob: 0.0,
@@ -156,7 +190,14 @@ impl FlowAugmentor {
         }
         let n = (ht * wd) as f64;
         let mean: Vec<u8> = (0..3)
-            .map(|c| (img2.index_axis(Axis(2), c).iter().map(|&v| v as f64).sum::<f64>() / n) as u8)
+            .map(|c| {
+                (img2
+                    .index_axis(Axis(2), c)
+                    .iter()
+                    .map(|&v| v as f64)
+                    .sum::<f64>()
+                    / n) as u8
+            })
             .collect();
         let (lo, hi) = self.eraser_bounds;
         for _ in 0..rng.gen_range(1..3) {
@@ -196,8 +237,10 @@ impl FlowAugmentor {
                 (s.flow, s.valid) = spatial::resize_sparse_flow(&s.flow, &s.valid, sx, sy);
             } else {
                 let mut flow = spatial::resize_linear_f32(s.flow.view(), sx, sy);
-                flow.index_axis_mut(Axis(2), 0).mapv_inplace(|u| u * sx as f32);
-                flow.index_axis_mut(Axis(2), 1).mapv_inplace(|v| v * sy as f32);
+                flow.index_axis_mut(Axis(2), 0)
+                    .mapv_inplace(|u| u * sx as f32);
+                flow.index_axis_mut(Axis(2), 1)
+                    .mapv_inplace(|v| v * sy as f32);
                 s.flow = flow;
                 s.valid = dense_valid(&s.flow);
             }
@@ -216,7 +259,12 @@ impl FlowAugmentor {
 
         let (h1, w1, _) = s.img1.dim();
         if h1 < ch || w1 < cw {
-            return Err(AugmentError::TooSmall { h: h1, w: w1, crop_h: ch, crop_w: cw });
+            return Err(AugmentError::TooSmall {
+                h: h1,
+                w: w1,
+                crop_h: ch,
+                crop_w: cw,
+            });
         }
         let (y0, x0) = self.crop_corner(h1 - ch, w1 - cw, rng);
         Ok(Sample {
@@ -236,8 +284,12 @@ impl FlowAugmentor {
             // RAFT: np.random.randint(0, size - crop), i.e. U[0, slack); 0 when there is no slack.
             (below(slack_y, rng), below(slack_x, rng))
         } else {
-            let y0 = rng.gen_range(0..slack_y as i64 + my).clamp(0, slack_y as i64);
-            let x0 = rng.gen_range(-mx..slack_x as i64 + mx).clamp(0, slack_x as i64);
+            let y0 = rng
+                .gen_range(0..slack_y as i64 + my)
+                .clamp(0, slack_y as i64);
+            let x0 = rng
+                .gen_range(-mx..slack_x as i64 + mx)
+                .clamp(0, slack_x as i64);
             (y0 as usize, x0 as usize)
         }
     }
@@ -267,7 +319,9 @@ fn flip(s: Sample, axis: usize) -> Sample {
 /// RAFT's dense validity: `(flow[0].abs() < 1000) & (flow[1].abs() < 1000)`.
 pub fn dense_valid(flow: &Array3<f32>) -> Array2<bool> {
     let (h, w, _) = flow.dim();
-    Array2::from_shape_fn((h, w), |(y, x)| flow[[y, x, 0]].abs() < 1000.0 && flow[[y, x, 1]].abs() < 1000.0)
+    Array2::from_shape_fn((h, w), |(y, x)| {
+        flow[[y, x, 0]].abs() < 1000.0 && flow[[y, x, 1]].abs() < 1000.0
+    })
 }
 
 #[cfg(test)]

@@ -61,7 +61,14 @@ pub fn resize_linear_u8(src: &Array3<u8>, fx: f64, fy: f64) -> Array3<u8> {
 }
 
 /// Where source pixel `(x, y)` lands after scaling by `(fx, fy)` into an `h1 x w1` grid.
-pub fn scale_point(x: usize, y: usize, fx: f64, fy: f64, h1: usize, w1: usize) -> Option<(usize, usize)> {
+pub fn scale_point(
+    x: usize,
+    y: usize,
+    fx: f64,
+    fy: f64,
+    h1: usize,
+    w1: usize,
+) -> Option<(usize, usize)> {
     let x1 = ((x as f64 + 0.5) * fx).floor();
     let y1 = ((y as f64 + 0.5) * fy).floor();
     (x1 >= 0.0 && y1 >= 0.0 && (x1 as usize) < w1 && (y1 as usize) < h1)
@@ -163,7 +170,11 @@ mod tests {
         assert_eq!(out.dim(), (6, 12, 1));
         for x in 1..11 {
             let want = (x as f32 + 0.5) / 2.0 - 0.5;
-            assert!((out[[2, x, 0]] - want).abs() < 1e-6, "x={x}: {}", out[[2, x, 0]]);
+            assert!(
+                (out[[2, x, 0]] - want).abs() < 1e-6,
+                "x={x}: {}",
+                out[[2, x, 0]]
+            );
         }
         assert_eq!(out[[0, 0, 0]], 0.0); // replicated border
         assert_eq!(out[[0, 11, 0]], 5.0);
@@ -187,7 +198,8 @@ mod tests {
 
     #[test]
     fn flips_negate_the_matching_component() {
-        let flow = Array3::from_shape_fn((2, 3, 2), |(y, x, c)| (10 * y + x) as f32 + c as f32 * 0.5);
+        let flow =
+            Array3::from_shape_fn((2, 3, 2), |(y, x, c)| (10 * y + x) as f32 + c as f32 * 0.5);
         let h = flip_flow(&flow, 1);
         assert_eq!(h[[0, 0, 0]], -flow[[0, 2, 0]]);
         assert_eq!(h[[0, 0, 1]], flow[[0, 2, 1]]);

@@ -28,7 +28,14 @@ fn smooth_pair(h: usize, w: usize) -> Sample {
         px(scene(x as f32 + f[0], y as f32 + f[1]))[c]
     });
     let flow = Array3::from_shape_fn((h, w, 2), |(y, x, c)| gt_flow(x as f32, y as f32)[c]);
-    Sample { img1, img2, flow, valid: Array2::from_elem((h, w), true), mask1: None, mask2: None }
+    Sample {
+        img1,
+        img2,
+        flow,
+        valid: Array2::from_elem((h, w), true),
+        mask1: None,
+        mask2: None,
+    }
 }
 
 /// Bilinear sample of channel `c` (None outside the image).
@@ -54,7 +61,10 @@ fn warp_error(s: &Sample, sign: f32) -> (f32, usize) {
         if !v {
             continue;
         }
-        let (tx, ty) = (x as f32 + sign * s.flow[[y, x, 0]], y as f32 + sign * s.flow[[y, x, 1]]);
+        let (tx, ty) = (
+            x as f32 + sign * s.flow[[y, x, 0]],
+            y as f32 + sign * s.flow[[y, x, 1]],
+        );
         for c in 0..3 {
             if let Some(v2) = bilinear(&s.img2, tx, ty, c) {
                 sum += (s.img1[[y, x, c]] as f32 - v2).abs();
@@ -74,14 +84,19 @@ fn dense_augmentation_keeps_img2_warped_by_flow_equal_to_img1() {
     aug.eraser_aug_prob = 0.0; // the eraser deliberately breaks frame 2
     aug.asymmetric_color_aug_prob = 0.0; // so does per-frame jitter
     for seed in 0..16 {
-        let out = aug.apply(pair.clone(), &mut ChaCha8Rng::seed_from_u64(seed)).unwrap();
+        let out = aug
+            .apply(pair.clone(), &mut ChaCha8Rng::seed_from_u64(seed))
+            .unwrap();
         assert_eq!(out.img1.dim(), (40, 56, 3));
         assert_eq!(out.flow.dim(), (40, 56, 2));
         let (err, n) = warp_error(&out, 1.0);
         let (wrong, _) = warp_error(&out, -1.0);
         assert!(n > 1000, "seed {seed}: only {n} comparable pixels");
         assert!(err < 2.5, "seed {seed}: warp error {err}");
-        assert!(wrong > 3.0 * err, "seed {seed}: reversed flow should not match ({wrong} vs {err})");
+        assert!(
+            wrong > 3.0 * err,
+            "seed {seed}: reversed flow should not match ({wrong} vs {err})"
+        );
     }
 }
 
@@ -99,7 +114,9 @@ fn sparse_augmentation_keeps_flow_on_valid_points_only() {
     let mut aug = FlowAugmentor::sparse(AugParams::kitti_in_mix((36, 48)));
     aug.eraser_aug_prob = 0.0;
     for seed in 0..16 {
-        let out = aug.apply(pair.clone(), &mut ChaCha8Rng::seed_from_u64(seed)).unwrap();
+        let out = aug
+            .apply(pair.clone(), &mut ChaCha8Rng::seed_from_u64(seed))
+            .unwrap();
         let (err, n) = warp_error(&out, 1.0);
         assert!(n > 100, "seed {seed}: {n}");
         assert!(err < 2.5, "seed {seed}: warp error {err}");
@@ -111,7 +128,10 @@ fn sparse_augmentation_keeps_flow_on_valid_points_only() {
             }
         }
         let kept = out.valid.iter().filter(|&&v| v).count() as f64;
-        assert!(kept <= n_valid, "seed {seed}: {kept} valid after, {n_valid} before");
+        assert!(
+            kept <= n_valid,
+            "seed {seed}: {kept} valid after, {n_valid} before"
+        );
     }
 }
 
@@ -139,8 +159,15 @@ fn patch_pair(h: usize, w: usize) -> (Sample, Vec<[u8; 3]>) {
     let mut img = Array3::<u8>::zeros((h, w, 3));
     let mut mask = Array2::<u8>::zeros((h, w));
     let mut colours = Vec::new();
-    for (k, (cy, cx)) in (0..4).flat_map(|i| (0..5).map(move |j| (6 + 12 * i, 6 + 14 * j))).enumerate() {
-        let col = [40 + 10 * k as u8, 250 - 9 * k as u8, if k % 2 == 0 { 60 } else { 200 }];
+    for (k, (cy, cx)) in (0..4)
+        .flat_map(|i| (0..5).map(move |j| (6 + 12 * i, 6 + 14 * j)))
+        .enumerate()
+    {
+        let col = [
+            40 + 10 * k as u8,
+            250 - 9 * k as u8,
+            if k % 2 == 0 { 60 } else { 200 },
+        ];
         colours.push(col);
         for y in cy - 3..=cy + 3 {
             for x in cx - 3..=cx + 3 {
@@ -169,8 +196,14 @@ fn check_mask_points(img: &Array3<u8>, mask: &Array2<u8>, colours: &[[u8; 3]]) -
         assert!(m == 0 || m == 255, "mask value {m}");
         if m == 255 {
             let px = [img[[y, x, 0]], img[[y, x, 1]], img[[y, x, 2]]];
-            let k = colours.iter().position(|c| c.iter().zip(px).all(|(a, b)| (*a as i32 - b as i32).abs() <= 2));
-            let k = k.unwrap_or_else(|| panic!("mask point ({y}, {x}) on {px:?}, not on a key-point patch"));
+            let k = colours.iter().position(|c| {
+                c.iter()
+                    .zip(px)
+                    .all(|(a, b)| (*a as i32 - b as i32).abs() <= 2)
+            });
+            let k = k.unwrap_or_else(|| {
+                panic!("mask point ({y}, {x}) on {px:?}, not on a key-point patch")
+            });
             assert!(seen.insert(k), "key point {k} appears twice");
         }
     }
@@ -181,13 +214,24 @@ fn check_mask_points(img: &Array3<u8>, mask: &Array2<u8>, colours: &[[u8; 3]]) -
 fn masks_stay_binary_points_on_their_key_points() {
     let (pair, colours) = patch_pair(50, 72);
     for sparse in [false, true] {
-        let params = AugParams { crop_size: (40, 56), min_scale: -0.5, max_scale: 1.0, do_flip: true };
-        let mut aug = if sparse { FlowAugmentor::sparse(params) } else { FlowAugmentor::dense(params) };
+        let params = AugParams {
+            crop_size: (40, 56),
+            min_scale: -0.5,
+            max_scale: 1.0,
+            do_flip: true,
+        };
+        let mut aug = if sparse {
+            FlowAugmentor::sparse(params)
+        } else {
+            FlowAugmentor::dense(params)
+        };
         aug.photo_aug = color::ColorJitter::new(0.0, 0.0, 0.0, 0.0); // colours identify patches
         aug.eraser_aug_prob = 0.0;
         let mut total = 0;
         for seed in 0..20 {
-            let out = aug.apply(pair.clone(), &mut ChaCha8Rng::seed_from_u64(seed)).unwrap();
+            let out = aug
+                .apply(pair.clone(), &mut ChaCha8Rng::seed_from_u64(seed))
+                .unwrap();
             let (m1, m2) = (out.mask1.as_ref().unwrap(), out.mask2.as_ref().unwrap());
             assert_eq!(m1.dim(), (40, 56));
             total += check_mask_points(&out.img1, m1, &colours);
@@ -202,6 +246,16 @@ fn too_small_images_are_an_error_not_a_panic() {
     let pair = smooth_pair(10, 12);
     let mut aug = FlowAugmentor::dense(AugParams::chairs((16, 16)));
     aug.spatial_aug_prob = 0.0;
-    let err = aug.apply(pair, &mut ChaCha8Rng::seed_from_u64(0)).unwrap_err();
-    assert_eq!(err, AugmentError::TooSmall { h: 10, w: 12, crop_h: 16, crop_w: 16 });
+    let err = aug
+        .apply(pair, &mut ChaCha8Rng::seed_from_u64(0))
+        .unwrap_err();
+    assert_eq!(
+        err,
+        AugmentError::TooSmall {
+            h: 10,
+            w: 12,
+            crop_h: 16,
+            crop_w: 16
+        }
+    );
 }

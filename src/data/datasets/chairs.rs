@@ -27,11 +27,18 @@ pub fn flying_chairs(root: &Path, split: Split) -> Result<FlowDataset, DatasetEr
     if images.len() != 2 * flows.len() {
         return Err(DatasetError::Layout {
             path: data,
-            problem: format!("{} .ppm frames for {} .flo files; expected two per flow", images.len(), flows.len()),
+            problem: format!(
+                "{} .ppm frames for {} .flo files; expected two per flow",
+                images.len(),
+                flows.len()
+            ),
         });
     }
     let (split_path, text) = read_split_file(&root)?;
-    let splits = parse_chairs_split(&text).map_err(|problem| DatasetError::Layout { path: split_path.clone(), problem })?;
+    let splits = parse_chairs_split(&text).map_err(|problem| DatasetError::Layout {
+        path: split_path.clone(),
+        problem,
+    })?;
     if splits.len() < flows.len() {
         return Err(DatasetError::Layout {
             path: split_path,
@@ -69,12 +76,19 @@ fn read_split_file(root: &Path) -> Result<(PathBuf, String), DatasetError> {
     let tried = [root.join(SPLIT_FILE), root.join("chairs_split.txt")];
     for p in &tried {
         if p.is_file() {
-            let text = std::fs::read_to_string(p).map_err(|source| DatasetError::Os { path: p.clone(), source })?;
+            let text = std::fs::read_to_string(p).map_err(|source| DatasetError::Os {
+                path: p.clone(),
+                source,
+            })?;
             return Ok((p.clone(), text));
         }
     }
     Err(DatasetError::Layout {
         path: root.to_path_buf(),
-        problem: format!("no split file; looked for {} and {}", tried[0].display(), tried[1].display()),
+        problem: format!(
+            "no split file; looked for {} and {}",
+            tried[0].display(),
+            tried[1].display()
+        ),
     })
 }

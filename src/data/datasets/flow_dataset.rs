@@ -23,7 +23,13 @@ pub struct PairEntry {
 impl PairEntry {
     /// A pair without masks.
     pub fn new(img1: PathBuf, img2: PathBuf, flow: PathBuf) -> Self {
-        Self { img1, img2, flow, mask1: None, mask2: None }
+        Self {
+            img1,
+            img2,
+            flow,
+            mask1: None,
+            mask2: None,
+        }
     }
 }
 
@@ -69,10 +75,23 @@ impl FlowDataset {
     /// frame and the paths tried if one mask file is absent.
     pub fn with_masks(mut self, source: &MaskSource) -> Result<Self, DatasetError> {
         let folder = source.folder();
-        super::require_dir(&folder, &format!("{} {} masks", self.name, source.kind.folder_name()))?;
+        super::require_dir(
+            &folder,
+            &format!("{} {} masks", self.name, source.kind.folder_name()),
+        )?;
         for e in &mut self.entries {
-            e.mask1 = Some(masks::find_mask(self.mask_layout, &self.root, &folder, &e.img1)?);
-            e.mask2 = Some(masks::find_mask(self.mask_layout, &self.root, &folder, &e.img2)?);
+            e.mask1 = Some(masks::find_mask(
+                self.mask_layout,
+                &self.root,
+                &folder,
+                &e.img1,
+            )?);
+            e.mask2 = Some(masks::find_mask(
+                self.mask_layout,
+                &self.root,
+                &folder,
+                &e.img2,
+            )?);
         }
         Ok(self)
     }
@@ -80,17 +99,27 @@ impl FlowDataset {
     /// Decodes pair `index` (no augmentation): images as RGB, flow with its validity, masks'
     /// channel 0. Checks that all parts have the same size.
     pub fn load(&self, index: usize) -> Result<Sample, DatasetError> {
-        let e = self.entries.get(index).ok_or_else(|| DatasetError::Layout {
-            path: self.root.clone(),
-            problem: format!("{}: index {index} out of range ({} pairs)", self.name, self.len()),
-        })?;
+        let e = self
+            .entries
+            .get(index)
+            .ok_or_else(|| DatasetError::Layout {
+                path: self.root.clone(),
+                problem: format!(
+                    "{}: index {index} out of range ({} pairs)",
+                    self.name,
+                    self.len()
+                ),
+            })?;
         let img1 = io::read_rgb(&e.img1)?;
         let img2 = io::read_rgb(&e.img2)?;
         let io::FlowFile { flow, valid } = io::read_flow(&e.flow)?;
         let mask1 = e.mask1.as_deref().map(read_mask).transpose()?;
         let mask2 = e.mask2.as_deref().map(read_mask).transpose()?;
         let (h, w, _) = img1.dim();
-        let mut sizes = vec![("img2", img2.dim().0, img2.dim().1), ("flow", flow.dim().0, flow.dim().1)];
+        let mut sizes = vec![
+            ("img2", img2.dim().0, img2.dim().1),
+            ("flow", flow.dim().0, flow.dim().1),
+        ];
         for (name, m) in [("mask1", &mask1), ("mask2", &mask2)] {
             if let Some(m) = m {
                 sizes.push((name, m.dim().0, m.dim().1));
@@ -105,7 +134,14 @@ impl FlowDataset {
                 });
             }
         }
-        Ok(Sample { img1, img2, flow, valid, mask1, mask2 })
+        Ok(Sample {
+            img1,
+            img2,
+            flow,
+            valid,
+            mask1,
+            mask2,
+        })
     }
 
     /// Decodes pair `index` and applies the augmentor (if any) with `rng`.

@@ -22,7 +22,11 @@ pub fn kitti_2015(root: &Path, split: Split) -> Result<FlowDataset, DatasetError
 }
 
 /// As [`kitti_2015`] with a caller-provided split list of frame file names.
-pub fn kitti_2015_with_split(root: &Path, split: Split, list: &SplitList) -> Result<FlowDataset, DatasetError> {
+pub fn kitti_2015_with_split(
+    root: &Path,
+    split: Split,
+    list: &SplitList,
+) -> Result<FlowDataset, DatasetError> {
     let custom_val = root.join("val");
     let base = if split == Split::Val && custom_val.join("image_2").is_dir() {
         custom_val
@@ -52,7 +56,10 @@ pub fn kitti_2015_with_split(root: &Path, split: Split, list: &SplitList) -> Res
         .into_iter()
         .zip(images2)
         .zip(flows)
-        .filter(|((a, _), _)| a.file_name().is_some_and(|n| wanted.contains(n.to_string_lossy().as_ref())))
+        .filter(|((a, _), _)| {
+            a.file_name()
+                .is_some_and(|n| wanted.contains(n.to_string_lossy().as_ref()))
+        })
         .map(|((a, b), f)| PairEntry::new(a, b, f))
         .collect();
     Ok(FlowDataset {

@@ -32,7 +32,12 @@ pub enum MaskKind {
 
 impl MaskKind {
     /// All kinds, in the paper's order.
-    pub const ALL: [MaskKind; 4] = [MaskKind::Orb, MaskKind::Sift, MaskKind::GoodFeature, MaskKind::Silk];
+    pub const ALL: [MaskKind; 4] = [
+        MaskKind::Orb,
+        MaskKind::Sift,
+        MaskKind::GoodFeature,
+        MaskKind::Silk,
+    ];
 
     /// The folder name in the official layout.
     pub fn folder_name(self) -> &'static str {
@@ -65,7 +70,10 @@ pub struct MaskSource {
 
 impl MaskSource {
     pub fn new(root: impl Into<PathBuf>, kind: MaskKind) -> Self {
-        Self { root: root.into(), kind }
+        Self {
+            root: root.into(),
+            kind,
+        }
     }
 
     /// `root/<kind>`, the folder every mask of this source lives under.
@@ -88,7 +96,12 @@ pub enum MaskLayout {
 }
 
 /// Finds the mask of frame `img` (inside dataset `root`) below `folder` = `<mask root>/<kind>`.
-pub fn find_mask(layout: MaskLayout, root: &Path, folder: &Path, img: &Path) -> Result<PathBuf, DatasetError> {
+pub fn find_mask(
+    layout: MaskLayout,
+    root: &Path,
+    folder: &Path,
+    img: &Path,
+) -> Result<PathBuf, DatasetError> {
     let candidates = candidates(layout, root, folder, img);
     if let Some(found) = candidates.iter().find(|p| p.is_file()) {
         return Ok(found.clone());
@@ -96,14 +109,24 @@ pub fn find_mask(layout: MaskLayout, root: &Path, folder: &Path, img: &Path) -> 
     let tried: Vec<String> = candidates.iter().map(|p| p.display().to_string()).collect();
     Err(DatasetError::Layout {
         path: img.to_path_buf(),
-        problem: format!("no key-point mask for this frame; looked for {}", tried.join(", ")),
+        problem: format!(
+            "no key-point mask for this frame; looked for {}",
+            tried.join(", ")
+        ),
     })
 }
 
 /// The mask paths to try for one frame, in order.
 fn candidates(layout: MaskLayout, root: &Path, folder: &Path, img: &Path) -> Vec<PathBuf> {
-    let png_name = img.with_extension("png").file_name().map(PathBuf::from).unwrap_or_default();
-    let rel = img.strip_prefix(root).map(|r| r.with_extension("png")).unwrap_or_else(|_| png_name.clone());
+    let png_name = img
+        .with_extension("png")
+        .file_name()
+        .map(PathBuf::from)
+        .unwrap_or_default();
+    let rel = img
+        .strip_prefix(root)
+        .map(|r| r.with_extension("png"))
+        .unwrap_or_else(|_| png_name.clone());
     let with_first = |first: &str, rest: &Path| folder.join(first).join(rest);
     match layout {
         MaskLayout::FlatByName => vec![folder.join(&png_name)],
@@ -137,7 +160,12 @@ mod tests {
     #[test]
     fn official_paths_are_reproduced() {
         let folder = Path::new("/m/orb");
-        let c = candidates(MaskLayout::FlatByName, Path::new("/d/FC"), folder, Path::new("/d/FC/data/00001_img1.ppm"));
+        let c = candidates(
+            MaskLayout::FlatByName,
+            Path::new("/d/FC"),
+            folder,
+            Path::new("/d/FC/data/00001_img1.ppm"),
+        );
         assert_eq!(c, vec![PathBuf::from("/m/orb/00001_img1.png")]);
         let c = candidates(
             MaskLayout::MirrorRootTrainingOrVal,
@@ -145,9 +173,20 @@ mod tests {
             folder,
             Path::new("/d/S/training/final/alley_1/frame_0003.png"),
         );
-        assert_eq!(c[0], PathBuf::from("/m/orb/training/final/alley_1/frame_0003.png"));
-        assert_eq!(c[1], PathBuf::from("/m/orb/val/final/alley_1/frame_0003.png"));
-        let c = candidates(MaskLayout::KittiFlat, Path::new("/d/K"), folder, Path::new("/d/K/training/image_2/000007_11.png"));
+        assert_eq!(
+            c[0],
+            PathBuf::from("/m/orb/training/final/alley_1/frame_0003.png")
+        );
+        assert_eq!(
+            c[1],
+            PathBuf::from("/m/orb/val/final/alley_1/frame_0003.png")
+        );
+        let c = candidates(
+            MaskLayout::KittiFlat,
+            Path::new("/d/K"),
+            folder,
+            Path::new("/d/K/training/image_2/000007_11.png"),
+        );
         assert_eq!(c[0], PathBuf::from("/m/orb/training/000007_11.png"));
         let c = candidates(
             MaskLayout::MirrorRoot,
@@ -155,7 +194,12 @@ mod tests {
             folder,
             Path::new("/d/T/frames_cleanpass/TRAIN/A/0000/left/0006.png"),
         );
-        assert_eq!(c, vec![PathBuf::from("/m/orb/frames_cleanpass/TRAIN/A/0000/left/0006.png")]);
+        assert_eq!(
+            c,
+            vec![PathBuf::from(
+                "/m/orb/frames_cleanpass/TRAIN/A/0000/left/0006.png"
+            )]
+        );
     }
 
     #[test]

@@ -65,7 +65,9 @@ pub struct MixedDataset {
 impl MixedDataset {
     /// One dataset, once.
     pub fn single(d: FlowDataset) -> Self {
-        Self { parts: vec![(d, 1)] }
+        Self {
+            parts: vec![(d, 1)],
+        }
     }
 
     /// Appends `repeat * dataset`.
@@ -112,7 +114,12 @@ fn need(root: &Option<PathBuf>, what: &str) -> Result<PathBuf, DatasetError> {
     })
 }
 
-fn masked(d: FlowDataset, root: &Option<PathBuf>, kind: Option<MaskKind>, what: &str) -> Result<FlowDataset, DatasetError> {
+fn masked(
+    d: FlowDataset,
+    root: &Option<PathBuf>,
+    kind: Option<MaskKind>,
+    what: &str,
+) -> Result<FlowDataset, DatasetError> {
     match kind {
         None => Ok(d),
         Some(kind) => d.with_masks(&MaskSource::new(need(root, &format!("{what} mask"))?, kind)),
@@ -129,7 +136,8 @@ pub fn stage_dataset(
 ) -> Result<MixedDataset, DatasetError> {
     let mut mix = MixedDataset::default();
     let things = |pass, aug| -> Result<FlowDataset, DatasetError> {
-        let d = things::flying_things(&need(&roots.things, "FlyingThings3D")?, pass)?.with_augmentation(aug);
+        let d = things::flying_things(&need(&roots.things, "FlyingThings3D")?, pass)?
+            .with_augmentation(aug);
         masked(d, &roots.things_masks, mask_kind, "FlyingThings3D")
     };
     let sintel = |pass| -> Result<FlowDataset, DatasetError> {
@@ -141,7 +149,10 @@ pub fn stage_dataset(
         Stage::C => {
             let d = chairs::flying_chairs(&need(&roots.chairs, "FlyingChairs")?, Split::Train)?
                 .with_augmentation(AugParams::chairs(crop_size));
-            mix.push(masked(d, &roots.chairs_masks, mask_kind, "FlyingChairs")?, 1);
+            mix.push(
+                masked(d, &roots.chairs_masks, mask_kind, "FlyingChairs")?,
+                1,
+            );
         }
         Stage::CT => {
             mix.push(things(Pass::Clean, AugParams::things(crop_size))?, 1);

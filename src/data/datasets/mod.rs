@@ -91,7 +91,10 @@ pub enum DatasetError {
     MissingFolder { what: String, path: PathBuf },
     /// Listing or reading a folder failed.
     #[error("{}: {source}", path.display())]
-    Os { path: PathBuf, source: std::io::Error },
+    Os {
+        path: PathBuf,
+        source: std::io::Error,
+    },
     /// The files present do not form the expected layout.
     #[error("{}: {problem}", path.display())]
     Layout { path: PathBuf, problem: String },
@@ -100,17 +103,33 @@ pub enum DatasetError {
     File(#[from] crate::data::io::IoError),
     /// The decoded pair is inconsistent (sizes differ) or could not be augmented.
     #[error("pair {index} ({}): {problem}", img1.display())]
-    Sample { index: usize, img1: PathBuf, problem: String },
+    Sample {
+        index: usize,
+        img1: PathBuf,
+        problem: String,
+    },
 }
 
 /// Files in `dir` whose name ends with `suffix`, sorted by name (Python's `sorted(glob(...))`).
-pub(crate) fn sorted_files(dir: &std::path::Path, suffix: &str) -> Result<Vec<PathBuf>, DatasetError> {
+pub(crate) fn sorted_files(
+    dir: &std::path::Path,
+    suffix: &str,
+) -> Result<Vec<PathBuf>, DatasetError> {
     let mut out = Vec::new();
-    let rd = std::fs::read_dir(dir).map_err(|source| DatasetError::Os { path: dir.to_path_buf(), source })?;
+    let rd = std::fs::read_dir(dir).map_err(|source| DatasetError::Os {
+        path: dir.to_path_buf(),
+        source,
+    })?;
     for e in rd {
-        let e = e.map_err(|source| DatasetError::Os { path: dir.to_path_buf(), source })?;
+        let e = e.map_err(|source| DatasetError::Os {
+            path: dir.to_path_buf(),
+            source,
+        })?;
         let p = e.path();
-        let name_ok = p.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.ends_with(suffix));
+        let name_ok = p
+            .file_name()
+            .and_then(|n| n.to_str())
+            .is_some_and(|n| n.ends_with(suffix));
         if name_ok && p.is_file() {
             out.push(p);
         }
@@ -121,10 +140,18 @@ pub(crate) fn sorted_files(dir: &std::path::Path, suffix: &str) -> Result<Vec<Pa
 
 /// Sub-folders of `dir`, sorted by name.
 pub(crate) fn sorted_dirs(dir: &std::path::Path) -> Result<Vec<PathBuf>, DatasetError> {
-    let rd = std::fs::read_dir(dir).map_err(|source| DatasetError::Os { path: dir.to_path_buf(), source })?;
+    let rd = std::fs::read_dir(dir).map_err(|source| DatasetError::Os {
+        path: dir.to_path_buf(),
+        source,
+    })?;
     let mut out = Vec::new();
     for e in rd {
-        let p = e.map_err(|source| DatasetError::Os { path: dir.to_path_buf(), source })?.path();
+        let p = e
+            .map_err(|source| DatasetError::Os {
+                path: dir.to_path_buf(),
+                source,
+            })?
+            .path();
         if p.is_dir() {
             out.push(p);
         }
@@ -138,7 +165,10 @@ pub(crate) fn require_dir(path: &std::path::Path, what: &str) -> Result<(), Data
     if path.is_dir() {
         Ok(())
     } else {
-        Err(DatasetError::MissingFolder { what: what.to_string(), path: path.to_path_buf() })
+        Err(DatasetError::MissingFolder {
+            what: what.to_string(),
+            path: path.to_path_buf(),
+        })
     }
 }
 

@@ -9,7 +9,9 @@
 
 use super::masks::MaskLayout;
 use super::splits::{SplitList, SINTEL_SPLIT};
-use super::{require_dir, sorted_dirs, sorted_files, DatasetError, FlowDataset, PairEntry, Pass, Split};
+use super::{
+    require_dir, sorted_dirs, sorted_files, DatasetError, FlowDataset, PairEntry, Pass, Split,
+};
 use std::path::Path;
 
 /// Lists Sintel pairs of one pass and split, with the paper's scene split.
@@ -41,7 +43,10 @@ pub fn mpi_sintel_with_split(
     let wanted = list.names(split);
     let mut entries = Vec::new();
     for scene_dir in sorted_dirs(&image_root)? {
-        let scene = scene_dir.file_name().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+        let scene = scene_dir
+            .file_name()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default();
         if !wanted.contains(&scene) {
             continue;
         }
@@ -52,11 +57,19 @@ pub fn mpi_sintel_with_split(
         if images.len() != flows.len() + 1 {
             return Err(DatasetError::Layout {
                 path: flow_dir,
-                problem: format!("{} frames but {} flows; expected one flow per consecutive pair", images.len(), flows.len()),
+                problem: format!(
+                    "{} frames but {} flows; expected one flow per consecutive pair",
+                    images.len(),
+                    flows.len()
+                ),
             });
         }
         for (i, flow) in flows.into_iter().enumerate() {
-            entries.push(PairEntry::new(images[i].clone(), images[i + 1].clone(), flow));
+            entries.push(PairEntry::new(
+                images[i].clone(),
+                images[i + 1].clone(),
+                flow,
+            ));
         }
     }
     Ok(FlowDataset {

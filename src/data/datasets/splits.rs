@@ -46,7 +46,12 @@ impl SplitList {
             let set = match section {
                 Some(Split::Train) => &mut out.train,
                 Some(Split::Val) => &mut out.val,
-                None => return Err(format!("line {}: {line:?} before any section header", no + 1)),
+                None => {
+                    return Err(format!(
+                        "line {}: {line:?} before any section header",
+                        no + 1
+                    ))
+                }
             };
             set.insert(line.to_string());
         }
@@ -72,7 +77,10 @@ pub fn parse_chairs_split(text: &str) -> Result<Vec<Split>, String> {
         .map(|(i, tok)| match tok {
             "1" => Ok(Split::Train),
             "2" => Ok(Split::Val),
-            _ => Err(format!("entry {}: expected 1 (train) or 2 (val), found {tok:?}", i + 1)),
+            _ => Err(format!(
+                "entry {}: expected 1 (train) or 2 (val), found {tok:?}",
+                i + 1
+            )),
         })
         .collect()
 }
@@ -97,7 +105,10 @@ mod tests {
         assert!(SplitList::parse("alley_1\n").is_err());
         assert!(SplitList::parse("test:\nx\n").is_err());
         assert!(SplitList::parse("training:\na\nval:\na\n").is_err());
-        assert_eq!(parse_chairs_split("1\n2\n1\n").unwrap(), vec![Split::Train, Split::Val, Split::Train]);
+        assert_eq!(
+            parse_chairs_split("1\n2\n1\n").unwrap(),
+            vec![Split::Train, Split::Val, Split::Train]
+        );
         assert!(parse_chairs_split("1\n3\n").is_err());
     }
 }

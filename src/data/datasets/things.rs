@@ -25,7 +25,10 @@ pub fn flying_things(root: &Path, pass: Pass) -> Result<FlowDataset, DatasetErro
     for direction in DIRECTIONS {
         for letter_dir in sorted_dirs(&image_train)? {
             for seq_dir in sorted_dirs(&letter_dir)? {
-                let rel = seq_dir.strip_prefix(&image_train).unwrap_or(&seq_dir).to_path_buf();
+                let rel = seq_dir
+                    .strip_prefix(&image_train)
+                    .unwrap_or(&seq_dir)
+                    .to_path_buf();
                 let images = sorted_files(&seq_dir.join("left"), ".png")?;
                 let fdir = flow_train.join(&rel).join(direction).join("left");
                 require_dir(&fdir, "FlyingThings3D flow of a sequence")?;
@@ -40,7 +43,11 @@ pub fn flying_things(root: &Path, pass: Pass) -> Result<FlowDataset, DatasetErro
                     entries.push(if direction == "into_future" {
                         PairEntry::new(images[i].clone(), images[i + 1].clone(), flows[i].clone())
                     } else {
-                        PairEntry::new(images[i + 1].clone(), images[i].clone(), flows[i + 1].clone())
+                        PairEntry::new(
+                            images[i + 1].clone(),
+                            images[i].clone(),
+                            flows[i + 1].clone(),
+                        )
                     });
                 }
             }
