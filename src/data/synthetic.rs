@@ -278,9 +278,9 @@ pub fn split_flags(cfg: &SynthConfig) -> Vec<u8> {
 pub fn write_chairs(out: &Path, cfg: &SynthConfig) -> Result<PathBuf, IoError> {
     let root = chairs_root(out);
     let data = root.join("data");
-    std::fs::create_dir_all(&data).map_err(|source| IoError::Io {
+    std::fs::create_dir_all(&data).map_err(|error| IoError::Io {
         path: data.clone(),
-        source,
+        error,
     })?;
     (0..cfg.pairs).into_par_iter().try_for_each(|i| {
         let (img1, img2, flow) = synth_pair(cfg.height, cfg.width, cfg.seed, i);
@@ -300,9 +300,9 @@ pub fn write_chairs(out: &Path, cfg: &SynthConfig) -> Result<PathBuf, IoError> {
     })?;
     let split: String = split_flags(cfg).iter().map(|f| format!("{f}\n")).collect();
     let split_path = root.join(super::datasets::chairs::SPLIT_FILE);
-    std::fs::write(&split_path, split).map_err(|source| IoError::Io {
+    std::fs::write(&split_path, split).map_err(|error| IoError::Io {
         path: split_path,
-        source,
+        error,
     })?;
     Ok(root)
 }
@@ -328,13 +328,13 @@ where
 {
     let data = chairs_root(out).join("data");
     let dir = out.join("mask").join("FlyingChairs_release").join(kind);
-    std::fs::create_dir_all(&dir).map_err(|source| IoError::Io {
+    std::fs::create_dir_all(&dir).map_err(|error| IoError::Io {
         path: dir.clone(),
-        source,
+        error,
     })?;
-    let rd = std::fs::read_dir(&data).map_err(|source| IoError::Io {
+    let rd = std::fs::read_dir(&data).map_err(|error| IoError::Io {
         path: data.clone(),
-        source,
+        error,
     })?;
     let frames: Vec<PathBuf> = rd
         .filter_map(|e| e.ok().map(|e| e.path()))

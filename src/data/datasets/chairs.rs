@@ -76,9 +76,9 @@ fn read_split_file(root: &Path) -> Result<(PathBuf, String), DatasetError> {
     let tried = [root.join(SPLIT_FILE), root.join("chairs_split.txt")];
     for p in &tried {
         if p.is_file() {
-            let text = std::fs::read_to_string(p).map_err(|source| DatasetError::Os {
+            let text = std::fs::read_to_string(p).map_err(|error| DatasetError::Os {
                 path: p.clone(),
-                source,
+                error,
             })?;
             return Ok((p.clone(), text));
         }

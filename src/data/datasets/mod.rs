@@ -89,11 +89,12 @@ pub enum DatasetError {
     /// A folder the layout requires does not exist.
     #[error("{what}: folder {} not found", path.display())]
     MissingFolder { what: String, path: PathBuf },
-    /// Listing or reading a folder failed.
-    #[error("{}: {source}", path.display())]
+    /// Listing or reading a folder failed (the OS error is in the message, not repeated as a
+    /// `source`).
+    #[error("{}: {error}", path.display())]
     Os {
         path: PathBuf,
-        source: std::io::Error,
+        error: std::io::Error,
     },
     /// The files present do not form the expected layout.
     #[error("{}: {problem}", path.display())]
@@ -116,14 +117,14 @@ pub(crate) fn sorted_files(
     suffix: &str,
 ) -> Result<Vec<PathBuf>, DatasetError> {
     let mut out = Vec::new();
-    let rd = std::fs::read_dir(dir).map_err(|source| DatasetError::Os {
+    let rd = std::fs::read_dir(dir).map_err(|error| DatasetError::Os {
         path: dir.to_path_buf(),
-        source,
+        error,
     })?;
     for e in rd {
-        let e = e.map_err(|source| DatasetError::Os {
+        let e = e.map_err(|error| DatasetError::Os {
             path: dir.to_path_buf(),
-            source,
+            error,
         })?;
         let p = e.path();
         let name_ok = p
@@ -140,16 +141,16 @@ pub(crate) fn sorted_files(
 
 /// Sub-folders of `dir`, sorted by name.
 pub(crate) fn sorted_dirs(dir: &std::path::Path) -> Result<Vec<PathBuf>, DatasetError> {
-    let rd = std::fs::read_dir(dir).map_err(|source| DatasetError::Os {
+    let rd = std::fs::read_dir(dir).map_err(|error| DatasetError::Os {
         path: dir.to_path_buf(),
-        source,
+        error,
     })?;
     let mut out = Vec::new();
     for e in rd {
         let p = e
-            .map_err(|source| DatasetError::Os {
+            .map_err(|error| DatasetError::Os {
                 path: dir.to_path_buf(),
-                source,
+                error,
             })?
             .path();
         if p.is_dir() {

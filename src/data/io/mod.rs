@@ -24,12 +24,12 @@ pub use self::pfm::{read_pfm, read_pfm_flow, write_pfm};
 #[derive(Debug, thiserror::Error)]
 pub enum IoError {
     /// The operating system refused (missing file, permissions, disk full).
-    #[error("{}: {source}", path.display())]
+    #[error("{}: {error}", path.display())]
     Io {
         /// The file.
         path: PathBuf,
-        /// The OS error.
-        source: std::io::Error,
+        /// The OS error (shown in the message, so not repeated as a `source`).
+        error: std::io::Error,
     },
     /// The bytes are not a valid file of the expected format, or the data to write is not
     /// representable in it.
@@ -58,17 +58,17 @@ pub(crate) fn format_err(path: &Path, problem: FormatError) -> IoError {
 
 /// Reads a whole file; the OS error names the path.
 pub(crate) fn read_bytes(path: &Path) -> Result<Vec<u8>> {
-    std::fs::read(path).map_err(|source| IoError::Io {
+    std::fs::read(path).map_err(|error| IoError::Io {
         path: path.to_path_buf(),
-        source,
+        error,
     })
 }
 
 /// Writes a whole file; the OS error names the path.
 pub(crate) fn write_bytes(path: &Path, bytes: &[u8]) -> Result<()> {
-    std::fs::write(path, bytes).map_err(|source| IoError::Io {
+    std::fs::write(path, bytes).map_err(|error| IoError::Io {
         path: path.to_path_buf(),
-        source,
+        error,
     })
 }
 
@@ -138,5 +138,92 @@ pub fn read_flow(path: &Path) -> Result<FlowFile> {
             path,
             "unknown flow file extension (expected .flo, .pfm or .png)".to_string(),
         )),
+    }
+}
+
+#[cfg(test)]
+pub(crate) mod test_util {
+    use std::path::PathBuf;
+
+    /// A fresh path in the system temp folder, unique per process and name.
+    pub fn temp_path(name: &str) -> PathBuf {
+        let dir = std::env::temp_dir().join(format!("focusflow-io-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("temp dir");
+        dir.join(name)
+    }
+
+    /// CRC-32 (ISO 3309, as PNG chunks use), bit by bit.
+    pub fn crc32(bytes: &[u8]) -> u32 {
+        let mut crc = !0u32;
+        for &b in bytes {
+            crc ^= u32::from(b);
+            for _ in 0..8 {
+                crc = if crc & 1 == 1 {
+                    (crc >> 1) ^ 0xEDB8_8320
+                } else {
+                    crc >> 1
+                };
+            }
+        }
+        !crc
+    }
+}
+
+#[cfg(test)]
+mod fuzz;
+
+#[cfg(test)]
+mod tests {
+    use super::test_util::temp_path;
+    use super::*;
+    use ndarray::array;
+
+    #[test]
+    fn read_flow_dispatches_on_extension_and_derives_dense_validity() {
+        let flow = array![[[1.0f32, -2.0], [1e10, 0.5]]];
+        let path = temp_path("dispatch.flo");
+        write_flo(&path, &flow.view()).unwrap();
+        let file = read_flow(&path).unwrap();
+        assert_eq!(file.flow, flow);
+        assert_eq!(file.valid, array![[true, false]]);
+
+        let path = temp_path("dispatch.pfm");
+        let pfm = array![[[1.0f32, 2.0, 0.0], [3.0, 4.0, 0.0]]];
+        write_pfm(&path, &pfm.view()).unwrap();
+        assert_eq!(
+            read_flow(&path).unwrap().flow,
+            array![[[1.0f32, 2.0], [3.0, 4.0]]]
+        );
+
+        let err = read_flow(&temp_path("flow.txt")).unwrap_err().to_string();
+        assert!(
+            err.contains("flow.txt") && err.contains("extension"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn missing_file_error_names_the_path() {
+        let err = read_flo(Path::new("/nonexistent/dir/x.flo")).unwrap_err();
+        assert!(matches!(err, IoError::Io { .. }));
+        assert!(
+            err.to_string().starts_with("/nonexistent/dir/x.flo: "),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn check_payload_reports_truncation_trailing_bytes_and_overflow() {
+        assert_eq!(check_payload(3, 2, 4, 24), Ok(6));
+        assert!(check_payload(3, 2, 4, 23)
+            .unwrap_err()
+            .contains("truncated"));
+        assert!(check_payload(3, 2, 4, 25)
+            .unwrap_err()
+            .contains("1 trailing"));
+        assert!(check_payload(0, 2, 4, 0).unwrap_err().contains("empty"));
+        assert!(check_payload(u64::MAX, 3, 4, 0)
+            .unwrap_err()
+            .contains("overflow"));
     }
 }
