@@ -60,10 +60,14 @@ impl ColorJitter {
     pub fn apply(&self, images: &mut [&mut Array3<u8>], rng: &mut impl Rng) {
         let mut order = [0usize, 1, 2, 3];
         order.shuffle(rng);
-        let b = rng.gen_range(1.0 - self.brightness..=1.0 + self.brightness) as f32;
-        let c = rng.gen_range(1.0 - self.contrast..=1.0 + self.contrast) as f32;
-        let s = rng.gen_range(1.0 - self.saturation..=1.0 + self.saturation) as f32;
-        let h = rng.gen_range(-self.hue..=self.hue);
+        // torchvision: factors from U(max(0, 1 - x), 1 + x), hue from U(-h, h).
+        let mut factor = |x: f64| super::uniform(rng, (1.0 - x).max(0.0), 1.0 + x) as f32;
+        let (b, c, s) = (
+            factor(self.brightness),
+            factor(self.contrast),
+            factor(self.saturation),
+        );
+        let h = super::uniform(rng, -self.hue, self.hue);
         // torchvision skips a transform whose strength is 0 (its parameter becomes None).
         for step in order {
             match step {

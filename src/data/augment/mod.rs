@@ -203,8 +203,8 @@ impl FlowAugmentor {
         for _ in 0..rng.gen_range(1..3) {
             let x0 = rng.gen_range(0..wd);
             let y0 = rng.gen_range(0..ht);
-            let dx = rng.gen_range(lo..hi.max(lo + 1));
-            let dy = rng.gen_range(lo..hi.max(lo + 1));
+            let dx = randint(rng, lo as i64, hi as i64) as usize;
+            let dy = randint(rng, lo as i64, hi as i64) as usize;
             for y in y0..(y0 + dy).min(ht) {
                 for x in x0..(x0 + dx).min(wd) {
                     for c in 0..3 {
@@ -220,13 +220,21 @@ impl FlowAugmentor {
     fn spatial_transform(&self, mut s: Sample, rng: &mut impl Rng) -> Result<Sample, AugmentError> {
         let (ch, cw) = self.params.crop_size;
         let (ht, wd, _) = s.img1.dim();
+        if ht == 0 || wd == 0 {
+            return Err(AugmentError::TooSmall {
+                h: ht,
+                w: wd,
+                crop_h: ch,
+                crop_w: cw,
+            });
+        }
         let pad = self.min_scale_pad as f64;
         let min_scale = ((ch as f64 + pad) / ht as f64).max((cw as f64 + pad) / wd as f64);
-        let scale = 2f64.powf(rng.gen_range(self.params.min_scale..=self.params.max_scale));
+        let scale = 2f64.powf(uniform(rng, self.params.min_scale, self.params.max_scale));
         let (mut sx, mut sy) = (scale, scale);
         if rng.gen::<f64>() < self.stretch_prob {
-            sx *= 2f64.powf(rng.gen_range(-self.max_stretch..=self.max_stretch));
-            sy *= 2f64.powf(rng.gen_range(-self.max_stretch..=self.max_stretch));
+            sx *= 2f64.powf(uniform(rng, -self.max_stretch, self.max_stretch));
+            sy *= 2f64.powf(uniform(rng, -self.max_stretch, self.max_stretch));
         }
         let (sx, sy) = (sx.max(min_scale), sy.max(min_scale));
 
@@ -282,26 +290,30 @@ impl FlowAugmentor {
         let (my, mx) = self.crop_margin;
         if my == 0 && mx == 0 {
             // RAFT: np.random.randint(0, size - crop), i.e. U[0, slack); 0 when there is no slack.
-            (below(slack_y, rng), below(slack_x, rng))
+            let y0 = randint(rng, 0, slack_y as i64);
+            (y0 as usize, randint(rng, 0, slack_x as i64) as usize)
         } else {
-            let y0 = rng
-                .gen_range(0..slack_y as i64 + my)
-                .clamp(0, slack_y as i64);
-            let x0 = rng
-                .gen_range(-mx..slack_x as i64 + mx)
-                .clamp(0, slack_x as i64);
+            // RAFT's sparse crop: y from [0, slack + my), x from [-mx, slack + mx), clipped.
+            let y0 = randint(rng, 0, slack_y as i64 + my).clamp(0, slack_y as i64);
+            let x0 = randint(rng, -mx, slack_x as i64 + mx).clamp(0, slack_x as i64);
             (y0 as usize, x0 as usize)
         }
     }
 }
 
-/// `np.random.randint(0, n)` for `n > 0`, else 0.
-fn below(n: usize, rng: &mut impl Rng) -> usize {
-    if n > 0 {
-        rng.gen_range(0..n)
+/// `np.random.randint(lo, hi)`, i.e. U{lo, ..., hi - 1}; `lo` when the range is empty (where
+/// numpy would raise).
+fn randint(rng: &mut impl Rng, lo: i64, hi: i64) -> i64 {
+    if hi > lo {
+        rng.gen_range(lo..hi)
     } else {
-        0
+        lo
     }
+}
+
+/// `np.random.uniform(lo, hi)`; never panics, whatever the bounds' order.
+pub(crate) fn uniform(rng: &mut impl Rng, lo: f64, hi: f64) -> f64 {
+    lo + (hi - lo) * rng.gen::<f64>()
 }
 
 /// Mirrors every field of a sample along `axis` (1 = horizontal flip, 0 = vertical).
