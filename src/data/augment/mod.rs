@@ -24,8 +24,9 @@ pub mod color;
 pub mod spatial;
 
 use crate::data::datasets::Sample;
+use crate::data::io::dense_valid;
 use color::ColorJitter;
-use ndarray::{Array2, Array3, Axis};
+use ndarray::{Array3, Axis};
 use rand::Rng;
 
 /// RAFT writes the hue strength as `0.5/3.14` with the literal `3.14`, not `math.pi`.
@@ -165,7 +166,7 @@ impl FlowAugmentor {
         self.eraser_transform(&mut s.img2, rng);
         let mut s = self.spatial_transform(s, rng)?;
         if !self.sparse {
-            s.valid = dense_valid(&s.flow);
+            s.valid = dense_valid(&s.flow.view());
         }
         Ok(s)
     }
@@ -250,7 +251,7 @@ impl FlowAugmentor {
                 flow.index_axis_mut(Axis(2), 1)
                     .mapv_inplace(|v| v * sy as f32);
                 s.flow = flow;
-                s.valid = dense_valid(&s.flow);
+                s.valid = dense_valid(&s.flow.view());
             }
             s.mask1 = s.mask1.map(|m| spatial::resize_point_mask(&m, sx, sy));
             s.mask2 = s.mask2.map(|m| spatial::resize_point_mask(&m, sx, sy));
@@ -326,14 +327,6 @@ fn flip(s: Sample, axis: usize) -> Sample {
         mask1: s.mask1.map(|m| spatial::flip2(&m, axis)),
         mask2: s.mask2.map(|m| spatial::flip2(&m, axis)),
     }
-}
-
-/// RAFT's dense validity: `(flow[0].abs() < 1000) & (flow[1].abs() < 1000)`.
-pub fn dense_valid(flow: &Array3<f32>) -> Array2<bool> {
-    let (h, w, _) = flow.dim();
-    Array2::from_shape_fn((h, w), |(y, x)| {
-        flow[[y, x, 0]].abs() < 1000.0 && flow[[y, x, 1]].abs() < 1000.0
-    })
 }
 
 #[cfg(test)]
