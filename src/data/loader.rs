@@ -314,4 +314,79 @@ mod tests {
         assert_eq!(last.flow[[0, 1, 2, 3]], s.flow[[2, 3, 1]]);
         assert_eq!(last.img2[[0, 2, 5, 7]], s.img2[[5, 7, 2]] as f32);
     }
+
+    #[test]
+    fn kitti_batches_keep_sparse_validity_and_binary_masks() {
+        use crate::data::datasets::kitti;
+        use crate::data::io;
+        let tmp = tempfile::tempdir().unwrap();
+        let (h, w) = (30, 44);
+        let (img_dir, flow_dir) = (
+            tmp.path().join("training/image_2"),
+            tmp.path().join("training/flow_occ"),
+        );
+        let mask_dir = tmp.path().join("mask/KITTI/orb/training");
+        for d in [&img_dir, &flow_dir, &mask_dir] {
+            std::fs::create_dir_all(d).unwrap();
+        }
+        for id in ["000000", "000001", "000002"] {
+            let (img1, img2, _) = synthetic::synth_pair(h, w, 1, id.len());
+            io::write_png_rgb(&img_dir.join(format!("{id}_10.png")), &img1.view()).unwrap();
+            io::write_png_rgb(&img_dir.join(format!("{id}_11.png")), &img2.view()).unwrap();
+            let flow = ndarray::Array3::from_elem((h, w, 2), 1.5f32);
+            let valid = ndarray::Array2::from_shape_fn((h, w), |(y, x)| (x + 2 * y) % 5 == 0);
+            io::write_kitti_flow(
+                &flow_dir.join(format!("{id}_10.png")),
+                &flow.view(),
+                &valid.view(),
+            )
+            .unwrap();
+            let mut mask = ndarray::Array2::<u8>::zeros((h, w));
+            mask[[10, 20]] = 255;
+            mask[[3, 40]] = 255;
+            for f in ["10", "11"] {
+                io::write_png_gray(&mask_dir.join(format!("{id}_{f}.png")), &mask.view()).unwrap();
+            }
+        }
+        let data = kitti::kitti_2015(tmp.path(), Split::Train)
+            .unwrap()
+            .with_augmentation(AugParams::kitti_in_mix((24, 32)))
+            .with_masks(&MaskSource::new(
+                tmp.path().join("mask/KITTI"),
+                MaskKind::Orb,
+            ))
+            .unwrap();
+        assert_eq!(data.len(), 3);
+        let cfg = LoaderConfig {
+            batch_size: 3,
+            seed: 2,
+            shuffle: true,
+            drop_last: true,
+        };
+        let b = Loader::new(&data, cfg).batch(0, 0).unwrap();
+        assert_eq!(b.valid.shape(), &[3, 1, 24, 32]);
+        for n in 0..3 {
+            for y in 0..24 {
+                for x in 0..32 {
+                    let v = b.valid[[n, 0, y, x]];
+                    assert!(v == 0.0 || v == 1.0);
+                    // Valid points carry (1.5, 1.5) times the common scale (sparse: no
+                    // stretch), possibly flipped; invalid ones keep whatever the file decodes to.
+                    let (u, fv) = (b.flow[[n, 0, y, x]], b.flow[[n, 1, y, x]]);
+                    if v == 1.0 {
+                        assert!(
+                            (u.abs() - fv).abs() < 1e-4 && fv > 1.0 && fv < 2.5,
+                            "({u}, {fv})"
+                        );
+                    }
+                }
+            }
+        }
+        let share = b.valid.sum() / b.valid.len() as f32;
+        assert!(
+            share > 0.05 && share < 0.35,
+            "sparse share {share} (one pixel in five before resizing)"
+        );
+        assert!(b.mask1.unwrap().iter().all(|&m| m == 0.0 || m == 255.0));
+    }
 }
