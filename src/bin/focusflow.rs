@@ -24,18 +24,10 @@ enum Command {
     Eval(cli::eval::EvalArgs),
     /// Speed benchmarks (JSON lines).
     Bench(cli::bench::BenchArgs),
-    /// Convert a PyTorch .pth checkpoint to safetensors.
-    Convert(cli::convert::ConvertArgs),
-    /// Colour a flow file (.flo, .pfm, KITTI .png) with the Middlebury wheel, as a PNG.
-    Viz(cli::viz::VizArgs),
     /// Write a synthetic dataset in a real dataset's layout.
     Synth(cli::synth::SynthArgs),
-    /// Detect key points as OpenCV 4.7 (ORB, SIFT, GFTT) and write FocusFlow's input masks.
-    Keypoints(cli::keypoints::KeypointsArgs),
-    /// Architecture summary and parameter count of a model.
-    Info(cli::info::InfoArgs),
-    /// Optical flow of one image pair with RAFT / RAFT-small / FocusRAFT.
-    Infer(cli::infer::InferArgs),
+    /// Colour a flow file (.flo, .pfm, KITTI .png) with the Middlebury wheel, as a PNG.
+    Viz(cli::viz::VizArgs),
 }
 
 fn main() {
@@ -45,12 +37,8 @@ fn main() {
         Command::Train(a) => cli::train::run(a),
         Command::Eval(a) => cli::eval::run(a),
         Command::Bench(a) => cli::bench::run(a),
-        Command::Convert(a) => cli::convert::run(a),
-        Command::Viz(a) => cli::viz::run(a),
         Command::Synth(a) => cli::synth::run(a),
-        Command::Keypoints(a) => cli::keypoints::run(a),
-        Command::Info(a) => cli::info::run(a),
-        Command::Infer(a) => cli::infer::run(a),
+        Command::Viz(a) => cli::viz::run(a),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");

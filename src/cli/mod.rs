@@ -4,10 +4,5 @@
 pub mod bench;
 pub mod convert;
 pub mod demo;
-pub mod eval;
-pub mod infer;
-pub mod info;
-pub mod keypoints;
 pub mod synth;
-pub mod train;
 pub mod viz;

@@ -165,37 +165,54 @@ impl Scene {
         }
     }
 
+    /// Frame 1 at point `p`: the visible layer (0 = background, `k + 1` = object `k`), its
+    /// colour, and where that layer's point is in frame 2.
+    pub fn frame1_at(&self, p: [f32; 2]) -> (usize, [f32; 3], [f32; 2]) {
+        match self
+            .objects
+            .iter()
+            .enumerate()
+            .rev()
+            .find(|(_, o)| o.covers(p))
+        {
+            Some((k, o)) => (k + 1, o.colour(p), o.motion.apply(p)),
+            None => (
+                0,
+                self.background.colour(p[0], p[1]),
+                self.bg_motion.apply(p),
+            ),
+        }
+    }
+
+    /// Frame 2 at point `p`: each layer is pulled back to its frame-1 pose; front-most wins.
+    pub fn frame2_at(&self, p: [f32; 2]) -> (usize, [f32; 3]) {
+        self.objects
+            .iter()
+            .enumerate()
+            .rev()
+            .map(|(k, o)| (k, o, o.inverse_motion.apply(p)))
+            .find(|(_, o, q)| o.covers(*q))
+            .map(|(k, o, q)| (k + 1, o.colour(q)))
+            .unwrap_or_else(|| {
+                let q = self.bg_inverse.apply(p);
+                (0, self.background.colour(q[0], q[1]))
+            })
+    }
+
     /// Renders frame 1, frame 2 and frame 1's flow.
     pub fn render(&self) -> (Array3<u8>, Array3<u8>, Array3<f32>) {
         let (h, w) = (self.height, self.width);
         let mut img1 = Array3::<u8>::zeros((h, w, 3));
         let mut img2 = Array3::<u8>::zeros((h, w, 3));
         let mut flow = Array3::<f32>::zeros((h, w, 2));
-        let byte = |c: [f32; 3]| c.map(|v| v.round().clamp(0.0, 255.0) as u8);
         for y in 0..h {
             for x in 0..w {
                 let p = [x as f32, y as f32];
-                // Frame 1: front-most object covering p, else background.
-                let (c1, moved) = match self.objects.iter().rev().find(|o| o.covers(p)) {
-                    Some(o) => (o.colour(p), o.motion.apply(p)),
-                    None => (self.background.colour(p[0], p[1]), self.bg_motion.apply(p)),
-                };
-                // Frame 2: pull each layer back to its frame-1 pose.
-                let c2 = self
-                    .objects
-                    .iter()
-                    .rev()
-                    .map(|o| (o, o.inverse_motion.apply(p)))
-                    .find(|(o, q)| o.covers(*q))
-                    .map(|(o, q)| o.colour(q))
-                    .unwrap_or_else(|| {
-                        let q = self.bg_inverse.apply(p);
-                        self.background.colour(q[0], q[1])
-                    });
-                let (b1, b2) = (byte(c1), byte(c2));
+                let (_, c1, moved) = self.frame1_at(p);
+                let (_, c2) = self.frame2_at(p);
                 for c in 0..3 {
-                    img1[[y, x, c]] = b1[c];
-                    img2[[y, x, c]] = b2[c];
+                    img1[[y, x, c]] = to_byte(c1[c]);
+                    img2[[y, x, c]] = to_byte(c2[c]);
                 }
                 flow[[y, x, 0]] = moved[0] - p[0];
                 flow[[y, x, 1]] = moved[1] - p[1];
@@ -203,6 +220,10 @@ impl Scene {
         }
         (img1, img2, flow)
     }
+}
+
+fn to_byte(v: f32) -> u8 {
+    v.round().clamp(0.0, 255.0) as u8
 }
 
 /// What to generate.
@@ -329,3 +350,7 @@ where
     })?;
     Ok(frames.len())
 }
+
+#[cfg(test)]
+#[path = "synthetic_tests.rs"]
+mod tests;

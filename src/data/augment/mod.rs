@@ -24,9 +24,14 @@ pub mod color;
 pub mod spatial;
 
 use crate::data::datasets::Sample;
+use crate::data::io::dense_valid;
 use color::ColorJitter;
-use ndarray::{Array2, Array3, Axis};
+use ndarray::{Array3, Axis};
 use rand::Rng;
+
+/// RAFT writes the hue strength as `0.5/3.14` with the literal `3.14`, not `math.pi`.
+#[allow(clippy::approx_constant)]
+pub const RAFT_PI: f64 = 3.14;
 
 /// A stage's augmentation settings (RAFT's `aug_params`). `crop_size` is `(height, width)`;
 /// scales are log2 bounds: the scale is `2^U(min_scale, max_scale)`.
@@ -126,7 +131,7 @@ impl FlowAugmentor {
         Self {
             params,
             sparse: false,
-            photo_aug: ColorJitter::new(0.4, 0.4, 0.4, 0.5 / 3.14),
+            photo_aug: ColorJitter::new(0.4, 0.4, 0.4, 0.5 / RAFT_PI),
             asymmetric_color_aug_prob: 0.2,
             eraser_aug_prob: 0.5,
             eraser_bounds: (50, 100),
@@ -144,7 +149,7 @@ impl FlowAugmentor {
     pub fn sparse(params: AugParams) -> Self {
         Self {
             sparse: true,
-            photo_aug: ColorJitter::new(0.3, 0.3, 0.3, 0.3 / 3.14),
+            photo_aug: ColorJitter::new(0.3, 0.3, 0.3, 0.3 / RAFT_PI),
             asymmetric_color_aug_prob: 0.0,
             stretch_prob: 0.0,
             v_flip_prob: 0.0,
@@ -161,7 +166,7 @@ impl FlowAugmentor {
         self.eraser_transform(&mut s.img2, rng);
         let mut s = self.spatial_transform(s, rng)?;
         if !self.sparse {
-            s.valid = dense_valid(&s.flow);
+            s.valid = dense_valid(&s.flow.view());
         }
         Ok(s)
     }
@@ -199,8 +204,8 @@ impl FlowAugmentor {
         for _ in 0..rng.gen_range(1..3) {
             let x0 = rng.gen_range(0..wd);
             let y0 = rng.gen_range(0..ht);
-            let dx = rng.gen_range(lo..hi.max(lo + 1));
-            let dy = rng.gen_range(lo..hi.max(lo + 1));
+            let dx = randint(rng, lo as i64, hi as i64) as usize;
+            let dy = randint(rng, lo as i64, hi as i64) as usize;
             for y in y0..(y0 + dy).min(ht) {
                 for x in x0..(x0 + dx).min(wd) {
                     for c in 0..3 {
@@ -216,13 +221,21 @@ impl FlowAugmentor {
     fn spatial_transform(&self, mut s: Sample, rng: &mut impl Rng) -> Result<Sample, AugmentError> {
         let (ch, cw) = self.params.crop_size;
         let (ht, wd, _) = s.img1.dim();
+        if ht == 0 || wd == 0 {
+            return Err(AugmentError::TooSmall {
+                h: ht,
+                w: wd,
+                crop_h: ch,
+                crop_w: cw,
+            });
+        }
         let pad = self.min_scale_pad as f64;
         let min_scale = ((ch as f64 + pad) / ht as f64).max((cw as f64 + pad) / wd as f64);
-        let scale = 2f64.powf(rng.gen_range(self.params.min_scale..=self.params.max_scale));
+        let scale = 2f64.powf(uniform(rng, self.params.min_scale, self.params.max_scale));
         let (mut sx, mut sy) = (scale, scale);
         if rng.gen::<f64>() < self.stretch_prob {
-            sx *= 2f64.powf(rng.gen_range(-self.max_stretch..=self.max_stretch));
-            sy *= 2f64.powf(rng.gen_range(-self.max_stretch..=self.max_stretch));
+            sx *= 2f64.powf(uniform(rng, -self.max_stretch, self.max_stretch));
+            sy *= 2f64.powf(uniform(rng, -self.max_stretch, self.max_stretch));
         }
         let (sx, sy) = (sx.max(min_scale), sy.max(min_scale));
 
@@ -238,7 +251,7 @@ impl FlowAugmentor {
                 flow.index_axis_mut(Axis(2), 1)
                     .mapv_inplace(|v| v * sy as f32);
                 s.flow = flow;
-                s.valid = dense_valid(&s.flow);
+                s.valid = dense_valid(&s.flow.view());
             }
             s.mask1 = s.mask1.map(|m| spatial::resize_point_mask(&m, sx, sy));
             s.mask2 = s.mask2.map(|m| spatial::resize_point_mask(&m, sx, sy));
@@ -278,26 +291,30 @@ impl FlowAugmentor {
         let (my, mx) = self.crop_margin;
         if my == 0 && mx == 0 {
             // RAFT: np.random.randint(0, size - crop), i.e. U[0, slack); 0 when there is no slack.
-            (below(slack_y, rng), below(slack_x, rng))
+            let y0 = randint(rng, 0, slack_y as i64);
+            (y0 as usize, randint(rng, 0, slack_x as i64) as usize)
         } else {
-            let y0 = rng
-                .gen_range(0..slack_y as i64 + my)
-                .clamp(0, slack_y as i64);
-            let x0 = rng
-                .gen_range(-mx..slack_x as i64 + mx)
-                .clamp(0, slack_x as i64);
+            // RAFT's sparse crop: y from [0, slack + my), x from [-mx, slack + mx), clipped.
+            let y0 = randint(rng, 0, slack_y as i64 + my).clamp(0, slack_y as i64);
+            let x0 = randint(rng, -mx, slack_x as i64 + mx).clamp(0, slack_x as i64);
             (y0 as usize, x0 as usize)
         }
     }
 }
 
-/// `np.random.randint(0, n)` for `n > 0`, else 0.
-fn below(n: usize, rng: &mut impl Rng) -> usize {
-    if n > 0 {
-        rng.gen_range(0..n)
+/// `np.random.randint(lo, hi)`, i.e. U{lo, ..., hi - 1}; `lo` when the range is empty (where
+/// numpy would raise).
+fn randint(rng: &mut impl Rng, lo: i64, hi: i64) -> i64 {
+    if hi > lo {
+        rng.gen_range(lo..hi)
     } else {
-        0
+        lo
     }
+}
+
+/// `np.random.uniform(lo, hi)`; never panics, whatever the bounds' order.
+pub(crate) fn uniform(rng: &mut impl Rng, lo: f64, hi: f64) -> f64 {
+    lo + (hi - lo) * rng.gen::<f64>()
 }
 
 /// Mirrors every field of a sample along `axis` (1 = horizontal flip, 0 = vertical).
@@ -310,14 +327,6 @@ fn flip(s: Sample, axis: usize) -> Sample {
         mask1: s.mask1.map(|m| spatial::flip2(&m, axis)),
         mask2: s.mask2.map(|m| spatial::flip2(&m, axis)),
     }
-}
-
-/// RAFT's dense validity: `(flow[0].abs() < 1000) & (flow[1].abs() < 1000)`.
-pub fn dense_valid(flow: &Array3<f32>) -> Array2<bool> {
-    let (h, w, _) = flow.dim();
-    Array2::from_shape_fn((h, w), |(y, x)| {
-        flow[[y, x, 0]].abs() < 1000.0 && flow[[y, x, 1]].abs() < 1000.0
-    })
 }
 
 #[cfg(test)]
