@@ -43,7 +43,10 @@ fn bad_inputs_are_clear_errors() {
     let junk = d.join("junk.png");
     std::fs::write(&junk, b"\x89PNG\r\n\x1a\nnot really").unwrap();
     let e = err_text(&args(&junk, &out, Detector::Gftt));
-    assert!(e.contains("cannot read image") && e.contains("junk.png"), "{e}");
+    assert!(
+        e.contains("cannot read image") && e.contains("junk.png"),
+        "{e}"
+    );
     // A 16-bit PNG.
     let deep = d.join("deep.png");
     image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_pixel(40, 30, image::Luma([1000]))
@@ -57,10 +60,13 @@ fn bad_inputs_are_clear_errors() {
 #[test]
 fn writes_mask_and_json() {
     let d = tmp("good");
-    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/keypoints/coffee_240x320.png");
+    let src =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/keypoints/coffee_240x320.png");
     let out = d.join("out");
     run(&args(&src, &out, Detector::Gftt)).unwrap();
-    let mask = image::open(out.join("coffee_240x320.png")).unwrap().to_luma8();
+    let mask = image::open(out.join("coffee_240x320.png"))
+        .unwrap()
+        .to_luma8();
     assert_eq!(mask.dimensions(), (320, 240));
     assert!(mask.pixels().all(|p| p.0[0] == 0 || p.0[0] == 255));
     let pts: Vec<[f32; 4]> =
@@ -69,6 +75,8 @@ fn writes_mask_and_json() {
     let on = mask.pixels().filter(|p| p.0[0] == 255).count();
     // GFTT points are integer and >= 10 px apart, so each gets its own mask pixel.
     assert_eq!(on, pts.len());
-    assert!(pts.iter().all(|p| mask.get_pixel(p[0] as u32, p[1] as u32).0[0] == 255));
+    assert!(pts
+        .iter()
+        .all(|p| mask.get_pixel(p[0] as u32, p[1] as u32).0[0] == 255));
     std::fs::remove_dir_all(&d).unwrap();
 }

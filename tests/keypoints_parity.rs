@@ -34,7 +34,10 @@ fn fixtures(detector: &str) -> Vec<(String, Fixture)> {
         .filter(|n| n.ends_with(&suffix))
         .collect();
     names.sort();
-    assert!(names.len() >= 3, "expected >= 3 {detector} fixtures, got {names:?}");
+    assert!(
+        names.len() >= 3,
+        "expected >= 3 {detector} fixtures, got {names:?}"
+    );
     names
         .into_iter()
         .map(|n| {
@@ -77,7 +80,12 @@ fn gray_of(fx: &Fixture) -> GrayImage {
     let cv = image::open(dir().join(format!("{stem}.imread_gray.png")))
         .unwrap()
         .to_luma8();
-    assert_eq!(gray.as_slice().unwrap(), cv.as_raw().as_slice(), "gray of {}", fx.image);
+    assert_eq!(
+        gray.as_slice().unwrap(),
+        cv.as_raw().as_slice(),
+        "gray of {}",
+        fx.image
+    );
     gray
 }
 
@@ -86,23 +94,40 @@ fn check(detector: &str, r: f64, target: f64, detect: impl Fn(&GrayImage) -> Vec
     for (name, fx) in fixtures(detector) {
         let gray = gray_of(&fx);
         let ours: Vec<(f32, f32)> = detect(&gray).iter().map(|p| (p.x, p.y)).collect();
-        let reference: Vec<(f32, f32)> = fx.points.iter().map(|p| (p[0] as f32, p[1] as f32)).collect();
+        let reference: Vec<(f32, f32)> = fx
+            .points
+            .iter()
+            .map(|p| (p[0] as f32, p[1] as f32))
+            .collect();
         let m = matches(&ours, &reference, r) as f64;
-        let (precision, recall) = (m / ours.len().max(1) as f64, m / reference.len().max(1) as f64);
+        let (precision, recall) = (
+            m / ours.len().max(1) as f64,
+            m / reference.len().max(1) as f64,
+        );
         let count_ratio = ours.len() as f64 / reference.len().max(1) as f64;
         println!(
             "{name}: ours {} opencv {} P@{r} {precision:.4} R@{r} {recall:.4}",
             ours.len(),
             reference.len()
         );
-        assert!((count_ratio - 1.0).abs() <= 0.02, "{name}: counts {} vs {}", ours.len(), reference.len());
-        assert!(precision >= target && recall >= target, "{name}: P {precision} R {recall}");
+        assert!(
+            (count_ratio - 1.0).abs() <= 0.02,
+            "{name}: counts {} vs {}",
+            ours.len(),
+            reference.len()
+        );
+        assert!(
+            precision >= target && recall >= target,
+            "{name}: P {precision} R {recall}"
+        );
     }
 }
 
 #[test]
 fn gftt_matches_opencv_at_r0() {
-    check("gftt", 0.0, 0.99, |g| detect_gftt(&g.view(), &GfttParams::default()).unwrap());
+    check("gftt", 0.0, 0.99, |g| {
+        detect_gftt(&g.view(), &GfttParams::default()).unwrap()
+    });
 }
 
 #[test]
@@ -116,17 +141,25 @@ fn gftt_responses_are_opencv_min_eigenvalues() {
             .zip(&fx.points)
             .filter(|(a, b)| a.x == b[0] as f32 && a.y == b[1] as f32 && a.response == b[2] as f32)
             .count();
-        assert!(same as f64 >= 0.99 * fx.points.len() as f64, "{name}: {same}/{}", fx.points.len());
+        assert!(
+            same as f64 >= 0.99 * fx.points.len() as f64,
+            "{name}: {same}/{}",
+            fx.points.len()
+        );
     }
 }
 
 #[test]
 fn orb_matches_opencv_at_r0() {
     // Stronger than the target (0.95 at r = 1): the ORB pipeline is integer-exact.
-    check("orb", 0.0, 0.99, |g| detect_orb(&g.view(), &OrbParams::default()));
+    check("orb", 0.0, 0.99, |g| {
+        detect_orb(&g.view(), &OrbParams::default())
+    });
 }
 
 #[test]
 fn orb_matches_opencv_at_r1() {
-    check("orb", 1.0, 0.95, |g| detect_orb(&g.view(), &OrbParams::default()));
+    check("orb", 1.0, 0.95, |g| {
+        detect_orb(&g.view(), &OrbParams::default())
+    });
 }

@@ -136,7 +136,10 @@ pub fn run(args: &KeypointsArgs) -> anyhow::Result<()> {
             let name = format!("{ds:?}").to_lowercase();
             let jobs = dataset_jobs(*ds, root, args.detector.mask_type());
             if jobs.is_empty() {
-                bail!("no {name} frames found under {} (official layout expected)", root.display());
+                bail!(
+                    "no {name} frames found under {} (official layout expected)",
+                    root.display()
+                );
             }
             (jobs, args.out.join(name))
         }
@@ -144,7 +147,10 @@ pub fn run(args: &KeypointsArgs) -> anyhow::Result<()> {
             let files = if input.is_dir() {
                 let v = images_in(input);
                 if v.is_empty() {
-                    bail!("no images (png, ppm, pgm, jpg) in folder {}", input.display());
+                    bail!(
+                        "no images (png, ppm, pgm, jpg) in folder {}",
+                        input.display()
+                    );
                 }
                 v
             } else if input.is_file() {

@@ -1,7 +1,8 @@
 //! Speed of the key-point detectors on a 384x512 image (the `focusflow bench keypoints` figures).
 //!
 //! The image is synthetic but corner-rich (seeded random rectangles over a gradient, plus noise),
-//! so every detector hits its budget. Times are single-threaded wall-clock medians.
+//! so every detector hits its budget. Times are single-threaded wall clock: the median and the
+//! minimum of 11 runs (on a shared machine the minimum is the run that was not preempted).
 
 use std::time::Instant;
 
@@ -32,7 +33,13 @@ pub fn bench_image() -> GrayImage {
 }
 
 /// Median of `runs` timings of `f`, in milliseconds.
-pub fn median_ms(runs: usize, mut f: impl FnMut()) -> f64 {
+pub fn median_ms(runs: usize, f: impl FnMut()) -> f64 {
+    let t = timings_ms(runs, f);
+    t[t.len() / 2]
+}
+
+/// `runs` (at least 1) timings of `f` in milliseconds, sorted.
+pub fn timings_ms(runs: usize, mut f: impl FnMut()) -> Vec<f64> {
     let mut t: Vec<f64> = (0..runs.max(1))
         .map(|_| {
             let s = Instant::now();
@@ -41,26 +48,32 @@ pub fn median_ms(runs: usize, mut f: impl FnMut()) -> f64 {
         })
         .collect();
     t.sort_by(f64::total_cmp);
-    t[t.len() / 2]
+    t
 }
 
-/// Prints one JSON line per detector: `{"bench":"keypoints","detector":..,"median_ms":..,"points":..}`.
+/// Prints one JSON line per detector:
+/// `{"bench":"keypoints","detector":..,"size":"384x512","median_ms":..,"min_ms":..,"points":..}`.
 pub fn bench_keypoints() {
     let img = bench_image();
     let v = img.view();
     let orb_n = detect_orb(&v, &OrbParams::default()).len();
-    let orb = median_ms(11, || {
+    let orb = timings_ms(11, || {
         std::hint::black_box(detect_orb(&v, &OrbParams::default()));
     });
-    println!(
-        "{{\"bench\":\"keypoints\",\"detector\":\"orb\",\"size\":\"384x512\",\"median_ms\":{orb:.2},\"points\":{orb_n}}}"
-    );
+    print_line("orb", &orb, orb_n);
     let gftt_n = detect_gftt(&v, &GfttParams::default()).map_or(0, |p| p.len());
-    let gftt = median_ms(11, || {
+    let gftt = timings_ms(11, || {
         let _ = std::hint::black_box(detect_gftt(&v, &GfttParams::default()));
     });
+    print_line("gftt", &gftt, gftt_n);
+}
+
+/// One JSON line of sorted timings.
+pub fn print_line(detector: &str, sorted_ms: &[f64], points: usize) {
     println!(
-        "{{\"bench\":\"keypoints\",\"detector\":\"gftt\",\"size\":\"384x512\",\"median_ms\":{gftt:.2},\"points\":{gftt_n}}}"
+        "{{\"bench\":\"keypoints\",\"detector\":\"{detector}\",\"size\":\"384x512\",\"median_ms\":{:.2},\"min_ms\":{:.2},\"points\":{points}}}",
+        sorted_ms[sorted_ms.len() / 2],
+        sorted_ms[0]
     );
 }
 
@@ -73,7 +86,9 @@ mod tests {
         let a = bench_image();
         assert_eq!(a, bench_image());
         assert_eq!(a.dim(), (384, 512));
-        let n = detect_gftt(&a.view(), &GfttParams::default()).unwrap().len();
+        let n = detect_gftt(&a.view(), &GfttParams::default())
+            .unwrap()
+            .len();
         assert!(n >= 400, "{n} GFTT corners");
         assert!(detect_orb(&a.view(), &OrbParams::default()).len() >= 490);
     }

@@ -80,26 +80,55 @@ pub fn corner_score(d: &[i32; 16], threshold: i32) -> i32 {
     best - 1
 }
 
-/// FAST-9 score of the pixel `(y, x)` (which must be >= 3 away from every border), or 0 when
-/// it is not a corner at `threshold`.
-fn score_at(img: &ArrayView2<u8>, y: usize, x: usize, threshold: i32) -> i32 {
-    let v = i32::from(img[[y, x]]);
+/// FAST-9 score of the pixel at flat index `i` of a row-major image (`ofs` = circle offsets,
+/// the pixel >= 3 away from every border), or 0 when it is not a corner at `threshold`.
+fn score_flat(px: &[u8], i: usize, ofs: &[isize; 16], threshold: i32) -> i32 {
+    let v = i32::from(px[i]);
+    let (hi, lo) = (v + threshold, v - threshold);
+    // Quick rejection (as OpenCV): an arc of 9 contains one pixel of every opposite pair
+    // (k, k + 8), so a corner needs a qualifying pixel in each of the four pairs tested here.
+    let w3 = ofs[0] as usize; // (0, 3) is 3 rows down
+    let (a, b) = (i32::from(px[i + w3]), i32::from(px[i - w3]));
+    if a <= hi && b <= hi && a >= lo && b >= lo {
+        return 0;
+    }
+    let at = |k: usize| i32::from(px[(i as isize + ofs[k]) as usize]);
+    let (mut any_bright, mut any_dark) = (a > hi || b > hi, a < lo || b < lo);
+    for k in [4usize, 2, 6] {
+        let (a, b) = (at(k), at(k + 8));
+        any_bright &= a > hi || b > hi;
+        any_dark &= a < lo || b < lo;
+        if !any_bright && !any_dark {
+            return 0;
+        }
+    }
     let mut d = [0i32; 16];
     let (mut bright, mut dark) = (0u32, 0u32);
-    for (k, &(dx, dy)) in CIRCLE.iter().enumerate() {
-        let p = i32::from(img[[(y as isize + dy) as usize, (x as isize + dx) as usize]]);
-        d[k] = v - p;
-        if p > v + threshold {
-            bright |= 1 << k;
-        } else if p < v - threshold {
-            dark |= 1 << k;
-        }
+    for (k, dk) in d.iter_mut().enumerate() {
+        let p = at(k);
+        *dk = v - p;
+        bright |= u32::from(p > hi) << k;
+        dark |= u32::from(p < lo) << k;
     }
     if has_arc_of_9(bright) || has_arc_of_9(dark) {
         corner_score(&d, threshold)
     } else {
         0
     }
+}
+
+/// FAST-9 score of the pixel `(y, x)` of `img` (>= 3 away from every border), 0 if no corner.
+#[cfg(test)]
+fn score_at(img: &ArrayView2<u8>, y: usize, x: usize, threshold: i32) -> i32 {
+    let (h, w) = img.dim();
+    let px = img.to_owned().into_raw_vec_and_offset().0;
+    debug_assert!(y >= 3 && x >= 3 && y + 3 < h && x + 3 < w);
+    score_flat(&px, y * w + x, &circle_offsets(w), threshold)
+}
+
+/// The circle as flat offsets in a row-major image of width `w`.
+fn circle_offsets(w: usize) -> [isize; 16] {
+    CIRCLE.map(|(dx, dy)| dy * w as isize + dx)
 }
 
 /// `cv::FAST` with `TYPE_9_16`. Images smaller than 7x7 have no candidates.
@@ -109,32 +138,50 @@ pub fn fast9(img: &ArrayView2<u8>, params: &FastParams) -> Vec<KeyPoint> {
     if h < 7 || w < 7 {
         return out;
     }
-    let mut scores = vec![0i32; h * w];
-    for y in 3..h - 3 {
-        for x in 3..w - 3 {
-            scores[y * w + x] = score_at(img, y, x, params.threshold);
+    let owned;
+    let px: &[u8] = match img.as_slice() {
+        Some(s) => s,
+        None => {
+            owned = img.to_owned().into_raw_vec_and_offset().0;
+            &owned
         }
-    }
-    for y in 3..h - 3 {
+    };
+    let ofs = circle_offsets(w);
+    // Scores of three consecutive rows (row r lives in rows[r % 3]), as OpenCV's ring buffer:
+    // row y is scored, then row y - 1 is suppressed against rows y - 2 and y.
+    let mut rows = [vec![0i32; w], vec![0i32; w], vec![0i32; w]];
+    for y in 3..h - 2 {
+        let cur = y % 3;
+        rows[cur].fill(0);
+        if y < h - 3 {
+            for (x, r) in rows[cur].iter_mut().enumerate().take(w - 3).skip(3) {
+                *r = score_flat(px, y * w + x, &ofs, params.threshold);
+            }
+        }
+        let yc = y - 1;
+        if yc < 3 {
+            continue;
+        }
+        let (up, mid, down) = (&rows[(yc - 1) % 3], &rows[yc % 3], &rows[cur]);
         for x in 3..w - 3 {
-            let s = scores[y * w + x];
+            let s = mid[x];
             if s == 0 {
                 continue;
             }
             if params.nonmax_suppression {
-                let beaten = (-1isize..=1).any(|dy| {
-                    (-1isize..=1).any(|dx| {
-                        let n = scores[(y as isize + dy) as usize * w + (x as isize + dx) as usize];
-                        (dy != 0 || dx != 0) && n >= s
-                    })
-                });
+                let beaten = up[x - 1..x + 2]
+                    .iter()
+                    .chain(&down[x - 1..x + 2])
+                    .any(|&n| n >= s)
+                    || mid[x - 1] >= s
+                    || mid[x + 1] >= s;
                 if beaten {
                     continue;
                 }
             }
             out.push(KeyPoint {
                 x: x as f32,
-                y: y as f32,
+                y: yc as f32,
                 response: s as f32,
                 size: 7.0,
             });

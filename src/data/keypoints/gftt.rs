@@ -82,54 +82,108 @@ fn reflect101(i: isize, n: usize) -> usize {
     i as usize
 }
 
+/// `fma(a, b, c)` in f32, correctly rounded: through f64 (the product is exact there), with the
+/// one double-rounding hazard (an f64 sum landing exactly between two f32 values) sent to
+/// `f32::mul_add`, which is a slow library call on CPUs built without FMA.
+#[inline]
+fn fma32(a: f32, b: f32, c: f32) -> f32 {
+    let r = f64::from(a) * f64::from(b) + f64::from(c);
+    if r.to_bits() & 0x1FFF_FFFF == 0x1000_0000 {
+        a.mul_add(b, c)
+    } else {
+        r as f32
+    }
+}
+
 /// `Sobel(img, CV_32F, 1, 0, 3, scale)` and `Sobel(img, CV_32F, 0, 1, 3, scale)` with
 /// `BORDER_REFLECT_101`, in OpenCV's FMA arithmetic (see the module doc).
 pub fn sobel3(img: &ArrayView2<u8>, scale: f32) -> (Array2<f32>, Array2<f32>) {
     let (h, w) = img.dim();
-    let px = |y: isize, x: isize| f32::from(img[[reflect101(y, h), reflect101(x, w)]]);
+    let (ph, pw) = (h + 2, w + 2);
+    // The image with a 1-pixel reflect-101 border, as f32.
+    let mut p = vec![0f32; ph * pw];
+    let (left, right) = (reflect101(-1, w), reflect101(w as isize, w));
+    for y in 0..ph {
+        let src = img.row(reflect101(y as isize - 1, h));
+        let dst = &mut p[y * pw..(y + 1) * pw];
+        for (d, &v) in dst[1..=w].iter_mut().zip(src.iter()) {
+            *d = f32::from(v);
+        }
+        dst[0] = f32::from(src[left]);
+        dst[w + 1] = f32::from(src[right]);
+    }
     let s2 = 2.0 * scale;
     // Dx: row differences, then the [s, 2s, s] column kernel.
-    let diff = Array2::from_shape_fn((h + 2, w), |(y, x)| {
-        let (y, x) = (y as isize - 1, x as isize);
-        px(y, x + 1) - px(y, x - 1)
-    });
-    let dx = Array2::from_shape_fn((h, w), |(y, x)| {
-        (diff[[y, x]] + diff[[y + 2, x]]).mul_add(scale, s2 * diff[[y + 1, x]])
-    });
+    let mut diff = vec![0f32; ph * w];
     // Dy: rows filtered with [s, 2s, s], then the [-1, 0, 1] column kernel.
-    let smooth = Array2::from_shape_fn((h + 2, w), |(y, x)| {
-        let (y, x) = (y as isize - 1, x as isize);
-        let acc = scale * px(y, x - 1);
-        let acc = px(y, x).mul_add(s2, acc);
-        px(y, x + 1).mul_add(scale, acc)
-    });
-    let dy = Array2::from_shape_fn((h, w), |(y, x)| smooth[[y + 2, x]] - smooth[[y, x]]);
-    (dx, dy)
+    let mut smooth = vec![0f32; ph * w];
+    for y in 0..ph {
+        let row = &p[y * pw..(y + 1) * pw];
+        for x in 0..w {
+            diff[y * w + x] = row[x + 2] - row[x];
+            let acc = scale * row[x];
+            let acc = fma32(row[x + 1], s2, acc);
+            smooth[y * w + x] = fma32(row[x + 2], scale, acc);
+        }
+    }
+    let mut dx = vec![0f32; h * w];
+    let mut dy = vec![0f32; h * w];
+    for y in 0..h {
+        for x in 0..w {
+            let (t, m, b) = (y * w + x, (y + 1) * w + x, (y + 2) * w + x);
+            dx[t] = fma32(diff[t] + diff[b], scale, s2 * diff[m]);
+            dy[t] = smooth[b] - smooth[t];
+        }
+    }
+    let shape = (h, w);
+    (
+        Array2::from_shape_vec(shape, dx).expect("h*w"),
+        Array2::from_shape_vec(shape, dy).expect("h*w"),
+    )
 }
 
-/// Unnormalised `block x block` box sum (`boxFilter(..., normalize=false, BORDER_REFLECT_101)`):
-/// row sums and a running column sum, both in double as OpenCV's `RowSum`/`ColumnSum`.
-pub fn box_sum(src: &Array2<f32>, block: usize) -> Array2<f32> {
-    let (h, w) = src.dim();
+/// Unnormalised `block x block` box sum (`boxFilter(..., normalize=false, BORDER_REFLECT_101)`)
+/// of a row-major `h x w` plane: row sums and a running column sum, both in double as OpenCV's
+/// `RowSum`/`ColumnSum`.
+pub fn box_sum(src: &[f32], h: usize, w: usize, block: usize) -> Vec<f32> {
     let before = (block / 2) as isize;
-    let rows = Array2::from_shape_fn((h + block - 1, w), |(y, x)| {
-        let yy = reflect101(y as isize - before, h);
-        (0..block).fold(0.0f64, |s, k| {
-            s + f64::from(src[[yy, reflect101(x as isize + k as isize - before, w)]])
-        })
-    });
-    let mut out = Array2::zeros((h, w));
+    let cols: Vec<usize> = (0..w + block - 1)
+        .map(|x| reflect101(x as isize - before, w))
+        .collect();
+    let nrows = h + block - 1;
+    let mut rows = vec![0f64; nrows * w];
+    for yy in 0..nrows {
+        let sy = reflect101(yy as isize - before, h);
+        let srow = &src[sy * w..(sy + 1) * w];
+        let out = &mut rows[yy * w..(yy + 1) * w];
+        for (x, o) in out.iter_mut().enumerate() {
+            let inside = x >= before as usize && x + block - (before as usize) <= w;
+            *o = if inside {
+                let start = x - before as usize;
+                srow[start..start + block]
+                    .iter()
+                    .fold(0.0f64, |s, &v| s + f64::from(v))
+            } else {
+                cols[x..x + block]
+                    .iter()
+                    .fold(0.0f64, |s, &c| s + f64::from(srow[c]))
+            };
+        }
+    }
+    let mut out = vec![0f32; h * w];
     let mut sum = vec![0.0f64; w];
     for r in 0..block - 1 {
-        for (s, v) in sum.iter_mut().zip(rows.row(r)) {
+        for (s, v) in sum.iter_mut().zip(&rows[r * w..(r + 1) * w]) {
             *s += v;
         }
     }
     for y in 0..h {
+        let add = &rows[(y + block - 1) * w..(y + block) * w];
+        let sub = &rows[y * w..(y + 1) * w];
         for x in 0..w {
-            sum[x] += rows[[y + block - 1, x]];
-            out[[y, x]] = sum[x] as f32;
-            sum[x] -= rows[[y, x]];
+            sum[x] += add[x];
+            out[y * w + x] = sum[x] as f32;
+            sum[x] -= sub[x];
         }
     }
     out
@@ -140,15 +194,25 @@ pub fn box_sum(src: &Array2<f32>, block: usize) -> Array2<f32> {
 /// sums; that variant is not parity-checked).
 pub fn corner_min_eigen_val(img: &ArrayView2<u8>, params: &GfttParams) -> Array2<f32> {
     let scale = (1.0 / (f64::from(1u32 << 2) * params.block_size as f64 * 255.0)) as f32;
+    let (h, w) = img.dim();
     let (dx, dy) = sobel3(img, scale);
-    let a = box_sum(&(&dx * &dx), params.block_size);
-    let b = box_sum(&(&dx * &dy), params.block_size);
-    let c = box_sum(&(&dy * &dy), params.block_size);
+    let (dx, dy) = (
+        dx.as_slice().expect("standard"),
+        dy.as_slice().expect("standard"),
+    );
+    let prod = |f: fn(f32, f32) -> f32| -> Vec<f32> {
+        dx.iter().zip(dy).map(|(&x, &y)| f(x, y)).collect()
+    };
+    let bs = params.block_size;
+    let a = box_sum(&prod(|x, _| x * x), h, w, bs);
+    let b = box_sum(&prod(|x, y| x * y), h, w, bs);
+    let c = box_sum(&prod(|_, y| y * y), h, w, bs);
     let k = params.k as f32;
-    ndarray::Zip::from(&a)
-        .and(&b)
-        .and(&c)
-        .map_collect(|&a, &b, &c| {
+    let eig: Vec<f32> = a
+        .iter()
+        .zip(&b)
+        .zip(&c)
+        .map(|((&a, &b), &c)| {
             if params.use_harris_detector {
                 a * c - b * b - k * (a + c) * (a + c)
             } else {
@@ -156,6 +220,8 @@ pub fn corner_min_eigen_val(img: &ArrayView2<u8>, params: &GfttParams) -> Array2
                 (a + c) - ((a - c) * (a - c) + b * b).sqrt()
             }
         })
+        .collect();
+    Array2::from_shape_vec((h, w), eig).expect("h*w")
 }
 
 /// Detects good features to track; `response` is the corner measure, coordinates are integers.
@@ -176,16 +242,22 @@ pub fn detect_gftt(img: &ArrayView2<u8>, params: &GfttParams) -> Result<Vec<KeyP
     let thresh = (f64::from(max_val) * params.quality_level) as f32;
     eig.mapv_inplace(|v| if v > thresh { v } else { 0.0 });
     // Candidates: non-zero local maxima of the 3x3 dilation (out-of-image ignored).
+    let e = eig.as_slice().expect("standard layout");
     let mut cand: Vec<(f32, usize)> = Vec::new();
     for y in 1..h - 1 {
         for x in 1..w - 1 {
-            let v = eig[[y, x]];
+            let i = y * w + x;
+            let v = e[i];
             if v == 0.0 {
                 continue;
             }
-            let is_max = (y - 1..=y + 1).all(|yy| (x - 1..=x + 1).all(|xx| eig[[yy, xx]] <= v));
-            if is_max {
-                cand.push((v, y * w + x));
+            let rows = [
+                &e[i - w - 1..i - w + 2],
+                &e[i - 1..i + 2],
+                &e[i + w - 1..i + w + 2],
+            ];
+            if rows.iter().all(|r| r.iter().all(|&n| n <= v)) {
+                cand.push((v, i));
             }
         }
     }
@@ -248,7 +320,6 @@ fn select_by_distance(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use ndarray::array;
 
     #[test]
     fn reflect101_indices() {
@@ -262,9 +333,8 @@ mod tests {
     fn box_sum_of_a_small_grid() {
         // Reflect-101 padding of [[1, 2], [3, 4]] is [[4,3,4,3],[2,1,2,1],[4,3,4,3],[2,1,2,1]];
         // the 3x3 sum at (0, 0) covers 4+3+4 + 2+1+2 + 4+3+4 = 27.
-        let m = array![[1.0f32, 2.0], [3.0, 4.0]];
-        let s = box_sum(&m, 3);
-        assert_eq!(s, array![[27.0f32, 24.0], [21.0, 18.0]]);
+        let s = box_sum(&[1.0f32, 2.0, 3.0, 4.0], 2, 2, 3);
+        assert_eq!(s, vec![27.0f32, 24.0, 21.0, 18.0]);
     }
 
     #[test]
@@ -288,6 +358,9 @@ mod tests {
             gradient_size: 5,
             ..GfttParams::default()
         };
-        assert_eq!(detect_gftt(&img.view(), &p), Err(GfttError::GradientSize(5)));
+        assert_eq!(
+            detect_gftt(&img.view(), &p),
+            Err(GfttError::GradientSize(5))
+        );
     }
 }

@@ -98,8 +98,8 @@ pub fn features_per_level(params: &OrbParams) -> Vec<usize> {
         return Vec::new();
     }
     let factor = (1.0 / f64::from(params.scale_factor)) as f32;
-    let mut desired = params.nfeatures as f32 * (1.0 - factor)
-        / (1.0 - f64::from(factor).powf(n as f64) as f32);
+    let mut desired =
+        params.nfeatures as f32 * (1.0 - factor) / (1.0 - f64::from(factor).powf(n as f64) as f32);
     let mut out = Vec::with_capacity(n);
     let mut sum = 0usize;
     for _ in 0..n - 1 {
@@ -206,8 +206,13 @@ pub fn detect_orb(img: &ArrayView2<u8>, params: &OrbParams) -> Vec<KeyPoint> {
                 retain_best(&mut pts, 2 * n);
                 let lv = level.view();
                 for p in pts.iter_mut() {
-                    p.response =
-                        harris_response(&lv, p.x as usize, p.y as usize, HARRIS_BLOCK_SIZE, HARRIS_K);
+                    p.response = harris_response(
+                        &lv,
+                        p.x as usize,
+                        p.y as usize,
+                        HARRIS_BLOCK_SIZE,
+                        HARRIS_K,
+                    );
                 }
                 retain_best(&mut pts, n);
             }
@@ -232,7 +237,10 @@ mod tests {
     #[test]
     fn budget_and_sizes_match_opencv() {
         let p = OrbParams::default();
-        assert_eq!(features_per_level(&p), vec![109, 90, 75, 63, 52, 44, 36, 31]);
+        assert_eq!(
+            features_per_level(&p),
+            vec![109, 90, 75, 63, 52, 44, 36, 31]
+        );
         let widths: Vec<usize> = level_sizes(384, 512, &p).iter().map(|s| s.1).collect();
         let heights: Vec<usize> = level_sizes(384, 512, &p).iter().map(|s| s.0).collect();
         assert_eq!(widths, vec![512, 427, 356, 296, 247, 206, 171, 143]);
@@ -247,7 +255,10 @@ mod tests {
             response: r,
             size: 7.0,
         };
-        let mut pts: Vec<KeyPoint> = [5.0, 1.0, 3.0, 3.0, 4.0, 3.0].iter().map(|&r| kp(r)).collect();
+        let mut pts: Vec<KeyPoint> = [5.0, 1.0, 3.0, 3.0, 4.0, 3.0]
+            .iter()
+            .map(|&r| kp(r))
+            .collect();
         retain_best(&mut pts, 3);
         let kept: Vec<f32> = pts.iter().map(|p| p.response).collect();
         assert_eq!(kept, vec![5.0, 3.0, 3.0, 4.0, 3.0]);
@@ -264,7 +275,10 @@ mod tests {
         let img = Array2::from_shape_fn((9, 9), |(_, x)| if x >= 4 { 100u8 } else { 0 });
         let r = harris_response(&img.view(), 4, 4, 7, 0.04);
         let expected = -0.04 * 2.24e6f64.powi(2) / 7140f64.powi(4);
-        assert!((f64::from(r) - expected).abs() < 1e-6 * expected.abs(), "{r} vs {expected}");
+        assert!(
+            (f64::from(r) - expected).abs() < 1e-6 * expected.abs(),
+            "{r} vs {expected}"
+        );
         // A corner (bright lower-right quadrant) has a positive response.
         let img = Array2::from_shape_fn((9, 9), |(y, x)| if x >= 4 && y >= 4 { 100u8 } else { 0 });
         assert!(harris_response(&img.view(), 4, 4, 7, 0.04) > 0.0);

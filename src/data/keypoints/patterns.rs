@@ -105,7 +105,11 @@ pub fn ellipse_kernel(d: usize) -> Array2<f32> {
 /// The official `get_kernel(kernel_size, sigma)`: a normalised Gaussian sampled on
 /// `linspace(-3σ, 3σ, kernel_size)` (unit spacing only when `kernel_size = 6σ + 1`).
 pub fn gaussian_kernel(size: usize, sigma: f64) -> Array2<f32> {
-    let step = if size > 1 { 6.0 * sigma / (size - 1) as f64 } else { 0.0 };
+    let step = if size > 1 {
+        6.0 * sigma / (size - 1) as f64
+    } else {
+        0.0
+    };
     let t = |i: usize| {
         if size > 1 && i == size - 1 {
             3.0 * sigma
@@ -115,7 +119,8 @@ pub fn gaussian_kernel(size: usize, sigma: f64) -> Array2<f32> {
     };
     let g = Array2::from_shape_fn((size, size), |(i, j)| {
         let (y, x) = (t(i), t(j));
-        (-(x * x + y * y) / (2.0 * sigma * sigma)).exp() / (2.0 * std::f64::consts::PI * sigma * sigma)
+        (-(x * x + y * y) / (2.0 * sigma * sigma)).exp()
+            / (2.0 * std::f64::consts::PI * sigma * sigma)
     });
     let z = g.sum();
     g.mapv(|v| (v / z) as f32)
@@ -160,7 +165,10 @@ pub fn init_mask(
     params: &PatternParams,
 ) -> Result<(Array4<f32>, Array4<f32>), PatternError> {
     let (fs, ms) = (image1.shape(), mask1.shape());
-    if fs.len() != 4 || fs[1] != 3 || ms[1] != 1 || image2.shape() != fs
+    if fs.len() != 4
+        || fs[1] != 3
+        || ms[1] != 1
+        || image2.shape() != fs
         || (fs[0], fs[2], fs[3]) != (ms[0], ms[2], ms[3])
     {
         return Err(PatternError::Shapes {
@@ -181,7 +189,7 @@ pub fn init_mask(
         out
     };
     let dilated = |d: usize| -> Result<Array4<f32>, PatternError> {
-        if d % 2 == 0 {
+        if d.is_multiple_of(2) {
             return Err(PatternError::KernelSize(d));
         }
         let k = ellipse_kernel(d);
@@ -198,13 +206,17 @@ pub fn init_mask(
             (repeat_channels(m, c), all_255(c))
         }
         MaskModal::NeighborG => {
-            if params.kernel_size % 2 == 0 {
+            if params.kernel_size.is_multiple_of(2) {
                 return Err(PatternError::KernelSize(params.kernel_size));
             }
             let k = gaussian_kernel(params.kernel_size, params.kernel_sigma);
             let g = per_plane(&|p| correlate_same(p, &k));
             let max = g.iter().fold(0.0f32, |m, &v| m.max(v));
-            let g = if max > 0.0 { g.mapv(|v| v * 255.0 / max) } else { g };
+            let g = if max > 0.0 {
+                g.mapv(|v| v * 255.0 / max)
+            } else {
+                g
+            };
             (repeat_channels(g, c), all_255(c))
         }
         MaskModal::Context => {

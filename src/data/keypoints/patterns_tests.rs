@@ -45,7 +45,10 @@ fn ellipse_kernels_match_opencv() {
     assert_eq!(ellipse_kernel(5), k5);
     // d = 3: a plus. d = 31: row 1 has dx = round(15 sqrt(29/225)) = round(5.385) = 5, so 11
     // ones; the whole element has 729 ones (cv.getStructuringElement(...).sum()).
-    assert_eq!(ellipse_kernel(3), array![[0., 1., 0.], [1., 1., 1.], [0., 1., 0.]]);
+    assert_eq!(
+        ellipse_kernel(3),
+        array![[0., 1., 0.], [1., 1., 1.], [0., 1., 0.]]
+    );
     let k31 = ellipse_kernel(31);
     assert_eq!(k31.row(1).sum(), 11.0);
     assert_eq!(k31.row(0).sum(), 1.0);
@@ -88,7 +91,10 @@ fn neighbor_e_is_the_binary_ellipse_dilation() {
     let (i1, i2, m) = inputs();
     let (m1, m2) = init_mask(&i1, &i2, &m, &params(MaskModal::NeighborE, 3)).unwrap();
     for c in 0..3 {
-        assert_eq!(m1.slice(s![0, c, .., ..]), plus_at_1_1().mapv(|v| v * 255.0));
+        assert_eq!(
+            m1.slice(s![0, c, .., ..]),
+            plus_at_1_1().mapv(|v| v * 255.0)
+        );
     }
     assert!(m2.iter().all(|&v| v == 255.0));
 }
@@ -155,5 +161,8 @@ fn bad_shapes_and_channels_are_errors() {
         mask_dilate: 4,
         ..params(MaskModal::NeighborE, 3)
     };
-    assert_eq!(init_mask(&i1, &i2, &m, &even), Err(PatternError::KernelSize(4)));
+    assert_eq!(
+        init_mask(&i1, &i2, &m, &even),
+        Err(PatternError::KernelSize(4))
+    );
 }

@@ -106,7 +106,12 @@ mod tests {
         // Upscaling 2 -> 4: f = -0.25 (clamps), 0.25, 0.75, 1.25 (clamps).
         assert_eq!(
             taps(2, 4),
-            vec![Tap::One(0), Tap::Two(0, 192, 64), Tap::Two(0, 64, 192), Tap::One(1)]
+            vec![
+                Tap::One(0),
+                Tap::Two(0, 192, 64),
+                Tap::Two(0, 64, 192),
+                Tap::One(1)
+            ]
         );
     }
 

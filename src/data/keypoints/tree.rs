@@ -88,7 +88,12 @@ pub fn dataset_jobs(dataset: Dataset, root: &Path, mask_type: &str) -> Vec<Job> 
                 for pass in ["clean", "final"] {
                     for scene in subdirs(&root.join(split).join(pass)) {
                         let name = scene.file_name().unwrap_or_default();
-                        add_dir(&mut jobs, &scene, "png", &t.join(split).join(pass).join(name));
+                        add_dir(
+                            &mut jobs,
+                            &scene,
+                            "png",
+                            &t.join(split).join(pass).join(name),
+                        );
                     }
                 }
             }
