@@ -150,13 +150,11 @@ pub fn box_sum(src: &[f32], h: usize, w: usize, block: usize) -> Vec<f32> {
     let cols: Vec<usize> = (0..w + block - 1)
         .map(|x| reflect101(x as isize - before, w))
         .collect();
-    let nrows = h + block - 1;
-    let mut rows = vec![0f64; nrows * w];
-    for yy in 0..nrows {
+    // Row sums of padded row `yy`, written into `dst`.
+    let row_sum = |yy: usize, dst: &mut [f64]| {
         let sy = reflect101(yy as isize - before, h);
         let srow = &src[sy * w..(sy + 1) * w];
-        let out = &mut rows[yy * w..(yy + 1) * w];
-        for (x, o) in out.iter_mut().enumerate() {
+        for (x, o) in dst.iter_mut().enumerate() {
             let inside = x >= before as usize && x + block - (before as usize) <= w;
             *o = if inside {
                 let start = x - before as usize;
@@ -169,20 +167,25 @@ pub fn box_sum(src: &[f32], h: usize, w: usize, block: usize) -> Vec<f32> {
                     .fold(0.0f64, |s, &c| s + f64::from(srow[c]))
             };
         }
-    }
+    };
+    // A ring of `block` row sums: padded row r lives in ring[r % block].
+    let mut ring = vec![vec![0.0f64; w]; block];
     let mut out = vec![0f32; h * w];
     let mut sum = vec![0.0f64; w];
-    for r in 0..block - 1 {
-        for (s, v) in sum.iter_mut().zip(&rows[r * w..(r + 1) * w]) {
+    for (r, row) in ring.iter_mut().enumerate().take(block - 1) {
+        row_sum(r, row);
+        for (s, v) in sum.iter_mut().zip(row.iter()) {
             *s += v;
         }
     }
     for y in 0..h {
-        let add = &rows[(y + block - 1) * w..(y + block) * w];
-        let sub = &rows[y * w..(y + 1) * w];
+        let add = y + block - 1;
+        row_sum(add, &mut ring[add % block]);
+        let (add, sub) = (&ring[add % block], &ring[y % block]);
+        let dst = &mut out[y * w..(y + 1) * w];
         for x in 0..w {
             sum[x] += add[x];
-            out[y * w + x] = sum[x] as f32;
+            dst[x] = sum[x] as f32;
             sum[x] -= sub[x];
         }
     }

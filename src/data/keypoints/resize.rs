@@ -53,32 +53,60 @@ fn taps(src: usize, dst: usize) -> Vec<Tap> {
         .collect()
 }
 
+/// Two horizontally resized source rows: `(source row index or usize::MAX, Q8 values)`.
+type RowCache = [(usize, Vec<u32>); 2];
+
+/// The cache slot holding the horizontal pass of source row `y`, computing it if needed by
+/// replacing an empty slot, else the older (smaller) row.
+fn fetch(cache: &mut RowCache, y: usize, hpass: &impl Fn(usize, &mut Vec<u32>)) -> usize {
+    if let Some(slot) = cache.iter().position(|c| c.0 == y) {
+        return slot;
+    }
+    let slot = match (cache[0].0, cache[1].0) {
+        (usize::MAX, _) => 0,
+        (_, usize::MAX) => 1,
+        (a, b) => usize::from(a > b),
+    };
+    hpass(y, &mut cache[slot].1);
+    cache[slot].0 = y;
+    slot
+}
+
 /// Resizes `src` to `dst_h x dst_w` (both >= 1) with OpenCV's `INTER_LINEAR_EXACT`.
 pub fn resize_linear_exact(src: &ArrayView2<u8>, dst_h: usize, dst_w: usize) -> GrayImage {
     let (sh, sw) = src.dim();
     let xt = taps(sw, dst_w);
     let yt = taps(sh, dst_h);
-    // Horizontal pass over every source row, kept in Q8.
-    let mut hrows = vec![0u32; sh * dst_w];
-    for y in 0..sh {
+    // Horizontal pass of one source row, kept in Q8.
+    let hpass = |y: usize, dst: &mut Vec<u32>| {
         let row = src.row(y);
-        for (dx, t) in xt.iter().enumerate() {
-            hrows[y * dst_w + dx] = match *t {
-                Tap::One(i) => u32::from(row[i]) << 8,
-                Tap::Two(i, w0, w1) => w0 * u32::from(row[i]) + w1 * u32::from(row[i + 1]),
-            };
-        }
-    }
+        dst.clear();
+        dst.extend(xt.iter().map(|t| match *t {
+            Tap::One(i) => u32::from(row[i]) << 8,
+            Tap::Two(i, w0, w1) => w0 * u32::from(row[i]) + w1 * u32::from(row[i + 1]),
+        }));
+    };
+    // Destination rows read source rows in non-decreasing order, so the horizontal results of
+    // the two most recent source rows are all that is kept.
+    let mut cache: RowCache = [(usize::MAX, Vec::new()), (usize::MAX, Vec::new())];
     let mut out = GrayImage::zeros((dst_h, dst_w));
     for (dy, t) in yt.iter().enumerate() {
-        for dx in 0..dst_w {
-            out[[dy, dx]] = match *t {
-                Tap::One(i) => ((hrows[i * dst_w + dx] + 128) >> 8) as u8,
-                Tap::Two(i, w0, w1) => {
-                    let v = w0 * hrows[i * dst_w + dx] + w1 * hrows[(i + 1) * dst_w + dx];
-                    ((v + (1 << 15)) >> 16).min(255) as u8
+        let mut orow = out.row_mut(dy);
+        match *t {
+            Tap::One(i) => {
+                let h0 = &cache[fetch(&mut cache, i, &hpass)].1;
+                for (o, &h) in orow.iter_mut().zip(h0) {
+                    *o = ((h + 128) >> 8) as u8;
                 }
-            };
+            }
+            Tap::Two(i, w0, w1) => {
+                let s0 = fetch(&mut cache, i, &hpass);
+                let s1 = fetch(&mut cache, i + 1, &hpass);
+                let (h0, h1) = (&cache[s0].1, &cache[s1].1);
+                for ((o, &a), &b) in orow.iter_mut().zip(h0).zip(h1) {
+                    *o = ((w0 * a + w1 * b + (1 << 15)) >> 16).min(255) as u8;
+                }
+            }
         }
     }
     out
