@@ -80,14 +80,17 @@ pub struct KeypointsArgs {
     pub root: Option<PathBuf>,
 }
 
+/// The error while `focusflow::data::keypoints::sift` is not part of this build.
+fn sift_unavailable() -> anyhow::Error {
+    anyhow::anyhow!("the SIFT detector is not available in this build yet (use orb or gftt)")
+}
+
 /// Runs `detector` with OpenCV's defaults.
 pub fn detect(detector: Detector, img: &GrayImage) -> anyhow::Result<Vec<KeyPoint>> {
     Ok(match detector {
         Detector::Orb => detect_orb(&img.view(), &OrbParams::default()),
         Detector::Gftt => detect_gftt(&img.view(), &GfttParams::default())?,
-        Detector::Sift => {
-            bail!("the SIFT detector is not available in this build yet (use orb or gftt)")
-        }
+        Detector::Sift => return Err(sift_unavailable()),
     })
 }
 
@@ -172,7 +175,7 @@ pub fn run(args: &KeypointsArgs) -> anyhow::Result<()> {
     };
     if args.detector == Detector::Sift {
         // Fail once, before creating any folder.
-        detect(Detector::Sift, &GrayImage::zeros((1, 1)))?;
+        return Err(sift_unavailable());
     }
     let bar = ProgressBar::new(jobs.len() as u64);
     bar.set_style(
