@@ -285,7 +285,8 @@ fn select_by_distance(
         })
     };
     let full = |out: &Vec<KeyPoint>| params.max_corners > 0 && out.len() == params.max_corners;
-    if params.min_distance < 1.0 {
+    // Below 1 (or NaN) OpenCV skips the distance test.
+    if params.min_distance.is_nan() || params.min_distance < 1.0 {
         for &(v, ofs) in cand {
             push(&mut out, v, ofs % w, ofs / w);
             if full(&out) {
@@ -352,6 +353,22 @@ mod tests {
         let kept = select_by_distance(&cand, 5, 40, &p);
         assert_eq!(kept.len(), 1);
         assert_eq!((kept[0].x, kept[0].y), (25.0, 2.0));
+    }
+
+    #[test]
+    fn min_distance_below_one_or_nan_skips_the_distance_test() {
+        let cand = [(1.0f32, 2 * 40 + 16), (0.5, 2 * 40 + 17)];
+        for d in [0.0, 0.5, f64::NAN] {
+            let p = GfttParams {
+                min_distance: d,
+                ..GfttParams::default()
+            };
+            assert_eq!(
+                select_by_distance(&cand, 5, 40, &p).len(),
+                2,
+                "minDistance {d}"
+            );
+        }
     }
 
     #[test]

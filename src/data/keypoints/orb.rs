@@ -113,9 +113,16 @@ pub fn features_per_level(params: &OrbParams) -> Vec<usize> {
 }
 
 /// Builds the pyramid, each level resized from the previous one. Stops early when a level
-/// would be empty.
+/// would be empty. OpenCV requires `scaleFactor > 1`; any other value keeps level 0 only.
 pub fn build_pyramid(img: &ArrayView2<u8>, params: &OrbParams) -> Vec<GrayImage> {
     let (h, w) = img.dim();
+    if !(params.scale_factor > 1.0 && params.scale_factor.is_finite()) {
+        return if params.nlevels > 0 {
+            vec![img.to_owned()]
+        } else {
+            Vec::new()
+        };
+    }
     let mut levels: Vec<GrayImage> = Vec::with_capacity(params.nlevels);
     for (l, &(lh, lw)) in level_sizes(h, w, params).iter().enumerate() {
         if lh == 0 || lw == 0 {
@@ -245,6 +252,18 @@ mod tests {
         let heights: Vec<usize> = level_sizes(384, 512, &p).iter().map(|s| s.0).collect();
         assert_eq!(widths, vec![512, 427, 356, 296, 247, 206, 171, 143]);
         assert_eq!(heights, vec![384, 320, 267, 222, 185, 154, 129, 107]);
+    }
+
+    #[test]
+    fn degenerate_scale_factors_keep_level_zero_only() {
+        let img = Array2::from_shape_fn((80, 90), |(y, x)| ((x * 7 + y * 13) % 251) as u8);
+        for s in [1.0f32, 0.5, 0.0, f32::NAN] {
+            let p = OrbParams {
+                scale_factor: s,
+                ..OrbParams::default()
+            };
+            assert_eq!(build_pyramid(&img.view(), &p).len(), 1, "scale {s}");
+        }
     }
 
     #[test]
