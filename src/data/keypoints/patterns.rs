@@ -189,7 +189,7 @@ pub fn init_mask(
         out
     };
     let dilated = |d: usize| -> Result<Array4<f32>, PatternError> {
-        if d % 2 == 0 {
+        if d.is_multiple_of(2) {
             return Err(PatternError::KernelSize(d));
         }
         let k = ellipse_kernel(d);
@@ -206,7 +206,7 @@ pub fn init_mask(
             (repeat_channels(m, c), all_255(c))
         }
         MaskModal::NeighborG => {
-            if params.kernel_size % 2 == 0 {
+            if params.kernel_size.is_multiple_of(2) {
                 return Err(PatternError::KernelSize(params.kernel_size));
             }
             let k = gaussian_kernel(params.kernel_size, params.kernel_sigma);
