@@ -4,7 +4,10 @@
 //!
 //! Per image: the point count within 2 % of OpenCV's, and recall and precision >= 0.95 with
 //! one-to-one greedy matching (closest pairs first) within 1 px. Matched points must also
-//! agree on size and response.
+//! agree on size and response, and the FocusFlow masks (`mask[int(y), int(x)] = 255`) must
+//! agree on 99 % of their pixels (intersection over union).
+
+use std::collections::HashSet;
 
 use std::path::{Path, PathBuf};
 
@@ -58,6 +61,12 @@ fn greedy_match(ours: &[KeyPoint], theirs: &[[f32; 4]], radius: f32) -> Vec<(usi
     matched
 }
 
+/// The mask pixels `(int(x), int(y))` of a point list (coordinates are >= 0, so `as` truncates
+/// like Python's `int`).
+fn mask_pixels(points: impl Iterator<Item = (f32, f32)>) -> HashSet<(i64, i64)> {
+    points.map(|(x, y)| (x as i64, y as i64)).collect()
+}
+
 #[test]
 fn sift_matches_opencv_on_natural_photos() {
     let mut failures = Vec::new();
@@ -80,15 +89,20 @@ fn sift_matches_opencv_on_natural_photos() {
             })
             .count() as f64
             / matched.len().max(1) as f64;
+        let ours_mask = mask_pixels(ours.iter().map(|k| (k.x, k.y)));
+        let their_mask = mask_pixels(theirs.iter().map(|k| (k[0], k[1])));
+        let inter = ours_mask.intersection(&their_mask).count();
+        let iou = inter as f64 / (ours_mask.len() + their_mask.len() - inter).max(1) as f64;
         println!(
             "{name}: ours {} opencv {} (count err {:.2} %), r=1: recall {recall:.4} precision \
-             {precision:.4}, r=0.001: {exact} matched, size/response agree on {:.2} %",
+             {precision:.4}, r=0.001: {exact} matched, size/response agree on {:.2} %, mask IoU \
+             {iou:.4}",
             ours.len(),
             theirs.len(),
             100.0 * count_err,
             100.0 * attr_ok
         );
-        if count_err > 0.02 || recall < 0.95 || precision < 0.95 || attr_ok < 0.95 {
+        if count_err > 0.02 || recall < 0.95 || precision < 0.95 || attr_ok < 0.95 || iou < 0.99 {
             failures.push(name);
         }
     }

@@ -10,14 +10,16 @@
 //! +0.25 px in x and y, exactly as OpenCV reports it.
 
 pub mod extrema;
+pub mod filter;
 pub mod orientation;
 pub mod pyramid;
 
 use std::cmp::Ordering;
 
 use self::extrema::{layer_extrema, ExtremaParams};
+use self::filter::gaussian_blur;
 use self::orientation::{dominant_angles, orientation_histogram, ORI_RADIUS, ORI_SIG_FCTR};
-use self::pyramid::{cv_round, dog_pyramid, gaussian_blur, gaussian_pyramid, ImageF32};
+use self::pyramid::{cv_round, dog_pyramid, gaussian_pyramid, ImageF32};
 use super::{GrayImage, KeyPoint};
 
 /// The blur the input image is assumed to have already (`SIFT_INIT_SIGMA`).
