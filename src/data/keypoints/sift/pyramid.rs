@@ -183,6 +183,29 @@ mod tests {
     use super::*;
 
     #[test]
+    fn precise_upsample_is_pixel_centred_with_reflected_edge() {
+        let img = GrayImage::from_shape_vec((2, 3), vec![0, 40, 80, 100, 140, 180]).unwrap();
+        let up = upsample2x_precise(&img);
+        assert_eq!((up.width, up.height), (6, 4));
+        // Even pixels copy the source, odd ones average; the last column reflects onto itself.
+        assert_eq!(up.row(0), &[0.0, 20.0, 40.0, 60.0, 80.0, 80.0]);
+        assert_eq!(up.row(1), &[50.0, 70.0, 90.0, 110.0, 130.0, 130.0]);
+        assert_eq!(up.row(3), up.row(2));
+    }
+
+    #[test]
+    fn nearest_downsample_takes_even_pixels_and_floors_the_size() {
+        let mut img = ImageF32::zeros(5, 3);
+        img.data
+            .iter_mut()
+            .enumerate()
+            .for_each(|(i, v)| *v = i as f32);
+        let d = downsample_nearest(&img);
+        assert_eq!((d.width, d.height), (2, 1));
+        assert_eq!(d.data, vec![0.0, 2.0]);
+    }
+
+    #[test]
     fn octave_sigmas_are_the_documented_increments() {
         let s = octave_sigmas(1.6, 3);
         let want = [1.6, 1.2262735, 1.5450077, 1.9465878, 2.452547, 3.0900155];
