@@ -87,7 +87,7 @@ fn gaussian_blur_impl(src: &ImageF32, sigma: f64) -> ImageF32 {
     let (rx, ry) = (kx.len() / 2, ky.len() / 2);
 
     // Horizontal pass over a row extended by reflected borders.
-    let mut tmp = ImageF32::zeros(w, h);
+    let mut tmp = Vec::with_capacity(w * h);
     let mut ext = vec![0.0f32; w + 2 * rx];
     for y in 0..h {
         let row = src.row(y);
@@ -95,11 +95,16 @@ fn gaussian_blur_impl(src: &ImageF32, sigma: f64) -> ImageF32 {
         for i in (0..rx).chain(rx + w..w + 2 * rx) {
             ext[i] = row[reflect101(i as isize - rx as isize, w)];
         }
-        row_filter(&mut tmp.data[y * w..(y + 1) * w], &ext, kx);
+        row_filter(&mut tmp, &ext, kx, w);
     }
+    let tmp = ImageF32 {
+        width: w,
+        height: h,
+        data: tmp,
+    };
 
     // Vertical pass with reflected row indices.
-    let mut dst = ImageF32::zeros(w, h);
+    let mut dst = Vec::with_capacity(w * h);
     let mut pairs: Vec<(&[f32], &[f32])> = Vec::with_capacity(ry);
     for y in 0..h {
         pairs.clear();
@@ -108,40 +113,39 @@ fn gaussian_blur_impl(src: &ImageF32, sigma: f64) -> ImageF32 {
             let down = reflect101(y as isize + k as isize, h);
             (tmp.row(up), tmp.row(down))
         }));
-        column_filter(
-            &mut dst.data[y * w..(y + 1) * w],
-            tmp.row(y),
-            &pairs,
-            &ky[ry..],
-        );
+        column_filter(&mut dst, tmp.row(y), &pairs, &ky[ry..]);
     }
-    dst
+    ImageF32 {
+        width: w,
+        height: h,
+        data: dst,
+    }
 }
 
-/// `out[x] = Σ_k kernel[k]·ext[x + k]`, fused and in tap order, starting from 0. One pass
-/// over the (L1-resident) row per tap, which the compiler vectorises.
+/// Appends `Σ_k kernel[k]·ext[x + k]` for `x < width` to `out`, fused and in tap order,
+/// starting from 0. One pass over the (L1-resident) row per tap, which the compiler
+/// vectorises.
 #[inline(always)]
-fn row_filter(out: &mut [f32], ext: &[f32], kernel: &[f32]) {
-    let w = out.len();
-    for (o, &e) in out.iter_mut().zip(ext) {
-        *o = e.mul_add(kernel[0], 0.0);
-    }
+fn row_filter(out: &mut Vec<f32>, ext: &[f32], kernel: &[f32], width: usize) {
+    let start = out.len();
+    out.extend(ext[..width].iter().map(|&e| e.mul_add(kernel[0], 0.0)));
+    let row = &mut out[start..];
     for (k, &c) in kernel.iter().enumerate().skip(1) {
-        for (o, &e) in out.iter_mut().zip(&ext[k..k + w]) {
+        for (o, &e) in row.iter_mut().zip(&ext[k..k + width]) {
             *o = e.mul_add(c, *o);
         }
     }
 }
 
-/// One row of the symmetric column filter:
+/// Appends one row of the symmetric column filter to `out`:
 /// `s = half[0]·centre; s = fma(lo_k + hi_k, half[k], s)` for `k = 1..`.
 #[inline(always)]
-fn column_filter(out: &mut [f32], centre: &[f32], pairs: &[(&[f32], &[f32])], half: &[f32]) {
-    for (o, &v) in out.iter_mut().zip(centre) {
-        *o = v * half[0];
-    }
+fn column_filter(out: &mut Vec<f32>, centre: &[f32], pairs: &[(&[f32], &[f32])], half: &[f32]) {
+    let start = out.len();
+    out.extend(centre.iter().map(|&v| v * half[0]));
+    let row = &mut out[start..];
     for (&(lo, hi), &c) in pairs.iter().zip(&half[1..]) {
-        for ((o, &a), &b) in out.iter_mut().zip(lo).zip(hi) {
+        for ((o, &a), &b) in row.iter_mut().zip(lo).zip(hi) {
             *o = (a + b).mul_add(c, *o);
         }
     }
