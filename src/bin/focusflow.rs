@@ -22,12 +22,20 @@ enum Command {
     Train(cli::train::TrainArgs),
     /// Evaluate weights on a validation split: Overall, key-point EPE per detector, L_c.
     Eval(cli::eval::EvalArgs),
+    /// Optical flow of one image pair.
+    Infer(cli::infer::InferArgs),
+    /// Architecture summary and parameter count of a model.
+    Info(cli::info::InfoArgs),
+    /// Detect key points as OpenCV 4.7 (ORB, SIFT, GFTT) and write FocusFlow's input masks.
+    Keypoints(cli::keypoints::KeypointsArgs),
+    /// Write a synthetic dataset in the real on-disk layout.
+    Synth(cli::synth::SynthArgs),
+    /// Colour-code a flow file (.flo, KITTI .png, .pfm), or draw key-point matches.
+    Viz(cli::viz::VizArgs),
+    /// Convert a PyTorch .pth checkpoint to safetensors.
+    Convert(cli::convert::ConvertArgs),
     /// Speed benchmarks (JSON lines).
     Bench(cli::bench::BenchArgs),
-    /// Write a synthetic dataset in a real dataset's layout.
-    Synth(cli::synth::SynthArgs),
-    /// Colour a flow file (.flo, .pfm, KITTI .png) with the Middlebury wheel, as a PNG.
-    Viz(cli::viz::VizArgs),
 }
 
 fn main() {
@@ -36,9 +44,13 @@ fn main() {
         Command::Demo(a) => cli::demo::run(a),
         Command::Train(a) => cli::train::run(a),
         Command::Eval(a) => cli::eval::run(a),
-        Command::Bench(a) => cli::bench::run(a),
+        Command::Infer(a) => cli::infer::run(a),
+        Command::Info(a) => cli::info::run(a),
+        Command::Keypoints(a) => cli::keypoints::run(a),
         Command::Synth(a) => cli::synth::run(a),
         Command::Viz(a) => cli::viz::run(a),
+        Command::Convert(a) => cli::convert::run(a),
+        Command::Bench(a) => cli::bench::run(a),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");

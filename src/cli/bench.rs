@@ -34,6 +34,8 @@ pub enum BenchWhat {
         #[arg(long, default_value_t = 7)]
         runs: usize,
     },
+    /// ORB, GFTT and SIFT on a 384x512 image (median and min milliseconds, one thread).
+    Keypoints,
 }
 
 /// Runs the benchmark.
@@ -42,6 +44,10 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
         BenchWhat::Ops { runs } => {
             anyhow::ensure!(runs >= 1, "bench ops: --runs must be at least 1");
             bench_ops(runs);
+            Ok(())
+        }
+        BenchWhat::Keypoints => {
+            crate::data::keypoints::bench::bench_keypoints();
             Ok(())
         }
     }

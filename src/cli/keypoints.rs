@@ -20,6 +20,7 @@ use crate::data::keypoints::gftt::{detect_gftt, GfttParams};
 use crate::data::keypoints::gray::{load_gray, GrayMode};
 use crate::data::keypoints::mask::points_to_mask;
 use crate::data::keypoints::orb::{detect_orb, OrbParams};
+use crate::data::keypoints::sift::{detect_sift, SiftParams};
 use crate::data::keypoints::tree::{dataset_jobs, Dataset, Job};
 use crate::data::keypoints::{GrayImage, KeyPoint};
 
@@ -80,17 +81,12 @@ pub struct KeypointsArgs {
     pub root: Option<PathBuf>,
 }
 
-/// The error while `focusflow::data::keypoints::sift` is not part of this build.
-fn sift_unavailable() -> anyhow::Error {
-    anyhow::anyhow!("the SIFT detector is not available in this build yet (use orb or gftt)")
-}
-
 /// Runs `detector` with OpenCV's defaults.
 pub fn detect(detector: Detector, img: &GrayImage) -> anyhow::Result<Vec<KeyPoint>> {
     Ok(match detector {
         Detector::Orb => detect_orb(&img.view(), &OrbParams::default()),
         Detector::Gftt => detect_gftt(&img.view(), &GfttParams::default())?,
-        Detector::Sift => return Err(sift_unavailable()),
+        Detector::Sift => detect_sift(img, &SiftParams::default()),
     })
 }
 
@@ -173,10 +169,6 @@ pub fn run(args: &KeypointsArgs) -> anyhow::Result<()> {
         }
         _ => bail!("give --input FILE|DIR, or --dataset with --root"),
     };
-    if args.detector == Detector::Sift {
-        // Fail once, before creating any folder.
-        return Err(sift_unavailable());
-    }
     let bar = ProgressBar::new(jobs.len() as u64);
     bar.set_style(
         ProgressStyle::with_template("{bar:40} {pos}/{len} {elapsed_precise} eta {eta} {msg}")

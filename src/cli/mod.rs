@@ -4,5 +4,10 @@
 pub mod bench;
 pub mod convert;
 pub mod demo;
+pub mod eval;
+pub mod infer;
+pub mod info;
+pub mod keypoints;
 pub mod synth;
+pub mod train;
 pub mod viz;

@@ -66,6 +66,15 @@ pub fn bench_keypoints() {
         let _ = std::hint::black_box(detect_gftt(&v, &GfttParams::default()));
     });
     print_line("gftt", &gftt, gftt_n);
+    let sift_params = crate::data::keypoints::sift::SiftParams::default();
+    let sift_n = crate::data::keypoints::sift::detect_sift(&img, &sift_params).len();
+    let sift = timings_ms(11, || {
+        std::hint::black_box(crate::data::keypoints::sift::detect_sift(
+            &img,
+            &sift_params,
+        ));
+    });
+    print_line("sift", &sift, sift_n);
 }
 
 /// One JSON line of sorted timings.

@@ -24,4 +24,5 @@ pub mod mask;
 pub mod orb;
 pub mod patterns;
 pub mod resize;
+pub mod sift;
 pub mod tree;
