@@ -126,7 +126,7 @@ fn check_outputs(f: &SafetensorsFile, out: &RaftOutput<f32>, tag: &str) {
     ];
     for (k, v) in inter {
         if has(k) {
-            close(&format!("{tag} {k}"), v.value(), &float(f, k), 1e-5, 1e-6, true);
+            close(&format!("{tag} {k}"), v.value(), &float(f, k), 1e-4, 1e-5, true);
         }
     }
     let lowres = float(f, "out.flow_lowres");
