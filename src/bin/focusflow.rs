@@ -24,6 +24,8 @@ enum Command {
     Info(cli::info::InfoArgs),
     /// Optical flow of one image pair with RAFT / RAFT-small / FocusRAFT.
     Infer(cli::infer::InferArgs),
+    /// Convert a PyTorch .pth checkpoint to safetensors.
+    Convert(cli::convert::ConvertArgs),
 }
 
 fn main() {
@@ -33,6 +35,7 @@ fn main() {
         Command::Bench(a) => cli::bench::run(a),
         Command::Info(a) => cli::info::run(a),
         Command::Infer(a) => cli::infer::run(a),
+        Command::Convert(a) => cli::convert::run(a),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");

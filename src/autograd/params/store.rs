@@ -306,10 +306,11 @@ impl<F: Float> ParamStore<F> {
             .collect()
     }
 
-    /// Loads a state_dict. `map` renames each source name to a store name (`None` drops
-    /// the tensor on purpose). Nothing is changed unless every matched tensor converts; in
-    /// `strict` mode nothing is changed unless the report is clean. `source` names the origin
-    /// (a file) in errors.
+    /// Loads a state_dict, as `load_state_dict`: `map` renames each source name to a store
+    /// name (`None` drops the tensor on purpose); tensors whose name, kind (float / integer)
+    /// and shape match are copied (floats converted to `F`), the rest are reported. In
+    /// `strict` mode a report that is not clean is an error and nothing is changed. `source`
+    /// names the origin (a file) in errors.
     pub fn load_tensors(
         &self,
         tensors: BTreeMap<String, StoredTensor>,
@@ -329,7 +330,8 @@ impl<F: Float> ParamStore<F> {
                 Slot::Buffer(b) => (b.shape().to_vec(), false),
                 Slot::IntBuffer(b) => (b.shape().to_vec(), true),
             });
-            let Some((shape, is_int)) = expected else {
+            // Unknown names, and a second source tensor mapped onto an already matched name.
+            let Some((shape, is_int)) = expected.filter(|_| !seen.contains(&name)) else {
                 report.unexpected.push(file_name);
                 continue;
             };
@@ -354,7 +356,7 @@ impl<F: Float> ParamStore<F> {
         if strict && !report.is_clean() {
             return Err(ParamError::Mismatch {
                 source_name: source.to_string(),
-                report,
+                report: Box::new(report),
             });
         }
         for (name, t) in accepted {

@@ -7,11 +7,20 @@
 //! and copies each tensor out of its storage honouring its offset and strides (transposed
 //! views, slices, several tensors sharing one storage).
 //!
+//! The legacy format of older PyTorch (a stream of pickles followed by the raw storages) is
+//! read too ([`legacy`]).
+//!
 //! The state_dict may be the whole object or nested one level in a checkpoint dict under
 //! `state_dict`, `model_state_dict`, `model`, `net` or `network`; when every name starts
 //! with `module.` (a `DataParallel` model) the prefix is stripped.
+//!
+//! By default any global outside the allowed list refuses the file, naming the global; the
+//! lenient mode ([`read_pth_tensors_with`]) keeps foreign objects as inert placeholders, for
+//! training checkpoints that pickle more than tensors (never constructed, never tensors).
 
+mod legacy;
 pub mod pickle;
+mod value;
 mod zip;
 
 use std::collections::BTreeMap;
@@ -38,7 +47,7 @@ pub enum PthError {
     },
     #[error("{path}: not a readable torch.save archive: {message}")]
     Archive { path: PathBuf, message: String },
-    #[error("{path}: the pickle uses the global `{global}`, which is not allowed (only tensor-rebuilding globals are; no code is run)")]
+    #[error("{path}: the pickle uses the global `{global}`, which is not allowed (only tensor-rebuilding globals are; nothing was run). The lenient mode reads the state_dict next to such objects without constructing them")]
     ForbiddenGlobal { path: PathBuf, global: String },
     #[error("{path}: bad pickle at byte {at}: {message}")]
     Pickle {
@@ -71,7 +80,18 @@ pub fn read_pth(path: &Path) -> Result<BTreeMap<String, ArrayD<f32>>, PthError> 
 }
 
 /// Reads the state_dict of a `.pth` checkpoint, keeping integer tensors as integers.
+/// A global outside the allowed list anywhere in the pickle is an error naming it.
 pub fn read_pth_tensors(path: &Path) -> Result<BTreeMap<String, StoredTensor>, PthError> {
+    read_pth_tensors_with(path, false)
+}
+
+/// As [`read_pth_tensors`]; with `lenient`, objects of foreign classes (a pickled scheduler
+/// next to the state_dict, say) are kept as inert placeholders instead of refusing the file.
+/// Nothing is constructed or run either way, and placeholders never become tensors.
+pub fn read_pth_tensors_with(
+    path: &Path,
+    lenient: bool,
+) -> Result<BTreeMap<String, StoredTensor>, PthError> {
     let data = std::fs::read(path).map_err(|source| PthError::Io {
         path: path.to_path_buf(),
         source,
@@ -80,15 +100,7 @@ pub fn read_pth_tensors(path: &Path) -> Result<BTreeMap<String, StoredTensor>, P
         path: path.to_path_buf(),
         message,
     };
-    let entries = zip::entries(&data).map_err(archive)?;
-    let pkl_name = entries
-        .keys()
-        .filter(|k| k.ends_with("data.pkl") && k.matches('/').count() == 1)
-        .min()
-        .ok_or_else(|| archive("no <name>/data.pkl entry (a legacy, pre-1.6 checkpoint?)".into()))?
-        .clone();
-    let prefix = &pkl_name[..pkl_name.len() - "data.pkl".len()];
-    let root = pickle::unpickle(&data[entries[&pkl_name].clone()]).map_err(|e| match e {
+    let pickle_error = |e| match e {
         PickleError::Forbidden(global) => PthError::ForbiddenGlobal {
             path: path.to_path_buf(),
             global,
@@ -98,7 +110,27 @@ pub fn read_pth_tensors(path: &Path) -> Result<BTreeMap<String, StoredTensor>, P
             at,
             message,
         },
-    })?;
+    };
+    // The pickled object, and each storage's bytes by key.
+    let (root, storages) = if legacy::is_legacy(&data) {
+        legacy::read(&data, lenient).map_err(pickle_error)?
+    } else {
+        let entries = zip::entries(&data).map_err(archive)?;
+        let pkl_name = entries
+            .keys()
+            .filter(|k| k.ends_with("/data.pkl") && k.matches('/').count() == 1)
+            .min()
+            .ok_or_else(|| archive("no <name>/data.pkl entry".into()))?
+            .clone();
+        let data_dir = format!("{}data/", &pkl_name[..pkl_name.len() - "data.pkl".len()]);
+        let root = pickle::unpickle_with(&data[entries[&pkl_name].clone()], lenient)
+            .map_err(pickle_error)?;
+        let storages = entries
+            .into_iter()
+            .filter_map(|(k, r)| Some((k.strip_prefix(&data_dir)?.to_string(), r)))
+            .collect();
+        (root, storages)
+    };
     let state = find_state_dict(&root).ok_or_else(|| PthError::NoStateDict {
         path: path.to_path_buf(),
         keys: top_keys(&root),
@@ -116,10 +148,10 @@ pub fn read_pth_tensors(path: &Path) -> Result<BTreeMap<String, StoredTensor>, P
             name: name.clone(),
             message,
         };
-        let key = format!("{prefix}data/{}", t.storage.key);
-        let range = entries
-            .get(&key)
-            .ok_or_else(|| bad(format!("storage entry `{key}` is missing")))?;
+        let key = &t.storage.key;
+        let range = storages
+            .get(key)
+            .ok_or_else(|| bad(format!("storage `{key}` is missing")))?;
         let tensor = gather(&t, &data[range.clone()]).map_err(bad)?;
         out.insert(name, tensor);
     }
@@ -209,7 +241,7 @@ fn gather(t: &TensorRef, bytes: &[u8]) -> Result<StoredTensor, String> {
             .try_fold(t.offset, |a, (&d, &st)| {
                 (d - 1).checked_mul(st).and_then(|x| x.checked_add(a))
             });
-        if !last.is_some_and(|l| l < s.numel) {
+        if last.is_none_or(|l| l >= s.numel) {
             return Err(format!(
                 "offset {} with shape {:?} and strides {:?} reads past its storage of {} elements",
                 t.offset, t.shape, t.stride, s.numel
@@ -267,3 +299,6 @@ fn strided_offsets(shape: &[usize], stride: &[usize], base: usize, out: &mut Vec
         }
     }
 }
+
+#[cfg(test)]
+mod tests;
