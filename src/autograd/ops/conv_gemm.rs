@@ -14,6 +14,7 @@
 
 use rayon::prelude::*;
 
+use super::conv_implicit as implicit;
 use super::im2col::ConvGeom;
 use crate::autograd::gemm::{gemm_strided, Par, Strided};
 use crate::autograd::Float;
@@ -23,26 +24,26 @@ const TILE_PIXELS: usize = 1024;
 
 /// A raw pointer that may cross threads; each use says why its writes are disjoint.
 #[derive(Clone, Copy)]
-struct SendPtr<F>(*mut F);
+pub(super) struct SendPtr<F>(pub *mut F);
 unsafe impl<F> Send for SendPtr<F> {}
 unsafe impl<F> Sync for SendPtr<F> {}
 
 impl<F> SendPtr<F> {
     /// The pointer (a method, so closures capture the whole `Send` wrapper).
-    fn get(&self) -> *mut F {
+    pub fn get(&self) -> *mut F {
         self.0
     }
 }
 
 /// One block of work: output rows `r0..r1` of image `n`, channel group `g`.
 #[derive(Clone, Copy, Debug)]
-struct Tile {
-    n: usize,
-    g: usize,
-    r0: usize,
-    r1: usize,
+pub(super) struct Tile {
+    pub n: usize,
+    pub g: usize,
+    pub r0: usize,
+    pub r1: usize,
     /// Index of the block within its image and group.
-    index: usize,
+    pub index: usize,
 }
 
 /// Output rows per block: about [`TILE_PIXELS`] pixels, but small enough that every thread
@@ -55,14 +56,20 @@ fn rows_per_tile(geom: &ConvGeom) -> usize {
     by_size.min(by_balance).min(geom.ho.max(1))
 }
 
-fn tiles(geom: &ConvGeom) -> Vec<Tile> {
+pub(super) fn tiles(geom: &ConvGeom) -> Vec<Tile> {
     let rows = rows_per_tile(geom);
     let mut out = Vec::new();
     for n in 0..geom.n {
         for g in 0..geom.groups {
             for (index, r0) in (0..geom.ho).step_by(rows).enumerate() {
                 let r1 = (r0 + rows).min(geom.ho);
-                out.push(Tile { n, g, r0, r1, index });
+                out.push(Tile {
+                    n,
+                    g,
+                    r0,
+                    r1,
+                    index,
+                });
             }
         }
     }
@@ -89,7 +96,10 @@ impl Tile {
     fn columns<F: Float>(&self, geom: &ConvGeom, x: &[F], buf: &mut Vec<F>) -> (*const F, isize) {
         let planes = &x[self.in_offset(geom)..][..geom.cin_g() * geom.h * geom.w];
         if geom.pointwise() {
-            return (planes[self.r0 * geom.w..].as_ptr(), (geom.h * geom.w) as isize);
+            return (
+                planes[self.r0 * geom.w..].as_ptr(),
+                (geom.h * geom.w) as isize,
+            );
         }
         let p = self.pixels(geom);
         buf.resize(geom.k() * p, F::zero());
@@ -99,7 +109,42 @@ impl Tile {
 }
 
 /// `y = conv2d(x, w) + b` for NCHW `x` and `[cout, cin/g, kh, kw]` `w`; returns NCHW `y`.
+/// Stride-1 convs take the implicit-GEMM path (no im2col), others im2col.
 pub(crate) fn forward<F: Float>(geom: &ConvGeom, x: &[F], w: &[F], bias: Option<&[F]>) -> Vec<F> {
+    if implicit::applies(geom) {
+        implicit::forward(geom, x, w, bias)
+    } else {
+        forward_im2col(geom, x, w, bias)
+    }
+}
+
+/// `dL/dx` of `conv2d` given `dL/dy` (`gy`, NCHW). For stride 1 it is a stride-1 conv of `gy`
+/// with flipped weights; otherwise `col2im(W^T dY)`.
+pub(crate) fn grad_input<F: Float>(geom: &ConvGeom, gy: &[F], w: &[F]) -> Vec<F> {
+    if implicit::applies(geom) {
+        if let Some((adj, wf)) = implicit::flipped(geom, w) {
+            return forward(&adj, gy, &wf, None);
+        }
+    }
+    grad_input_col2im(geom, gy, w)
+}
+
+/// `dL/dw` of `conv2d` given the input `x` and `dL/dy`.
+pub(crate) fn grad_weight<F: Float>(geom: &ConvGeom, x: &[F], gy: &[F]) -> Vec<F> {
+    if implicit::applies(geom) {
+        implicit::grad_weight(geom, x, gy)
+    } else {
+        grad_weight_im2col(geom, x, gy)
+    }
+}
+
+/// [`forward`] through im2col, for any geometry.
+pub(crate) fn forward_im2col<F: Float>(
+    geom: &ConvGeom,
+    x: &[F],
+    w: &[F],
+    bias: Option<&[F]>,
+) -> Vec<F> {
     let (cout_g, k, plane) = (geom.cout_g(), geom.k(), geom.ho * geom.wo);
     let mut y = vec![F::zero(); geom.n * geom.cout * plane];
     let yp = SendPtr(y.as_mut_ptr());
@@ -120,16 +165,37 @@ pub(crate) fn forward<F: Float>(geom: &ConvGeom, x: &[F], w: &[F], bias: Option<
             }
             None => F::zero(),
         };
-        let lhs = Strided { ptr: cols, rs: 1, cs: col_rs };
-        let rhs = Strided { ptr: w[t.g * cout_g * k..].as_ptr(), rs: 1, cs: k as isize };
+        let lhs = Strided {
+            ptr: cols,
+            rs: 1,
+            cs: col_rs,
+        };
+        let rhs = Strided {
+            ptr: w[t.g * cout_g * k..].as_ptr(),
+            rs: 1,
+            cs: k as isize,
+        };
         // SAFETY: dst is the block's p x cout_g pixels (row stride 1, column stride one plane).
-        unsafe { gemm_strided(p, cout_g, k, dst, 1, plane as isize, beta, lhs, rhs, Par::Seq) };
+        unsafe {
+            gemm_strided(
+                p,
+                cout_g,
+                k,
+                dst,
+                1,
+                plane as isize,
+                beta,
+                lhs,
+                rhs,
+                Par::Seq,
+            )
+        };
     });
     y
 }
 
-/// `dL/dx` of `conv2d` given `dL/dy` (`gy`, NCHW): `col2im(W^T dY)` per block.
-pub(crate) fn grad_input<F: Float>(geom: &ConvGeom, gy: &[F], w: &[F]) -> Vec<F> {
+/// [`grad_input`] as `col2im(W^T dY)` per block, for any geometry.
+pub(crate) fn grad_input_col2im<F: Float>(geom: &ConvGeom, gy: &[F], w: &[F]) -> Vec<F> {
     let (cout_g, k, plane) = (geom.cout_g(), geom.k(), geom.ho * geom.wo);
     let (h, wd) = (geom.h, geom.w);
     let mut dx = vec![F::zero(); geom.n * geom.cin * h * wd];
@@ -140,31 +206,71 @@ pub(crate) fn grad_input<F: Float>(geom: &ConvGeom, gy: &[F], w: &[F]) -> Vec<F>
     let halo = (geom.dilation.0 * (geom.kh - 1) + 1).saturating_sub(geom.stride.0);
     let colors = 1 + halo.div_ceil(rows * geom.stride.0);
     for color in 0..colors {
-        let round: Vec<Tile> = all.iter().copied().filter(|t| t.index % colors == color).collect();
-        round.par_iter().for_each_init(Vec::new, |buf: &mut Vec<F>, t| {
-            let p = t.pixels(geom);
-            let lhs = Strided { ptr: gy[t.out_offset(geom)..].as_ptr(), rs: 1, cs: plane as isize };
-            let rhs = Strided { ptr: w[t.g * cout_g * k..].as_ptr(), rs: k as isize, cs: 1 };
-            // SAFETY (both branches): this round's blocks of one image and group write input
-            // rows at least `halo` apart (see `colors`), other images and groups other planes.
-            let planes = unsafe { dxp.get().add(t.in_offset(geom)) };
-            if geom.pointwise() {
-                let dst = unsafe { planes.add(t.r0 * wd) };
-                unsafe { gemm_strided(p, k, cout_g, dst, 1, (h * wd) as isize, F::zero(), lhs, rhs, Par::Seq) };
-                return;
-            }
-            buf.resize(k * p, F::zero());
-            unsafe { gemm_strided(p, k, cout_g, buf.as_mut_ptr(), 1, p as isize, F::zero(), lhs, rhs, Par::Seq) };
-            geom.col2im(buf, t.r0, t.r1, |ci, iy| unsafe {
-                std::slice::from_raw_parts_mut(planes.add((ci * h + iy) * wd), wd)
+        let round: Vec<Tile> = all
+            .iter()
+            .copied()
+            .filter(|t| t.index % colors == color)
+            .collect();
+        round
+            .par_iter()
+            .for_each_init(Vec::new, |buf: &mut Vec<F>, t| {
+                let p = t.pixels(geom);
+                let lhs = Strided {
+                    ptr: gy[t.out_offset(geom)..].as_ptr(),
+                    rs: 1,
+                    cs: plane as isize,
+                };
+                let rhs = Strided {
+                    ptr: w[t.g * cout_g * k..].as_ptr(),
+                    rs: k as isize,
+                    cs: 1,
+                };
+                // SAFETY (both branches): this round's blocks of one image and group write input
+                // rows at least `halo` apart (see `colors`), other images and groups other planes.
+                let planes = unsafe { dxp.get().add(t.in_offset(geom)) };
+                if geom.pointwise() {
+                    let dst = unsafe { planes.add(t.r0 * wd) };
+                    unsafe {
+                        gemm_strided(
+                            p,
+                            k,
+                            cout_g,
+                            dst,
+                            1,
+                            (h * wd) as isize,
+                            F::zero(),
+                            lhs,
+                            rhs,
+                            Par::Seq,
+                        )
+                    };
+                    return;
+                }
+                buf.resize(k * p, F::zero());
+                unsafe {
+                    gemm_strided(
+                        p,
+                        k,
+                        cout_g,
+                        buf.as_mut_ptr(),
+                        1,
+                        p as isize,
+                        F::zero(),
+                        lhs,
+                        rhs,
+                        Par::Seq,
+                    )
+                };
+                geom.col2im(buf, t.r0, t.r1, |ci, iy| unsafe {
+                    std::slice::from_raw_parts_mut(planes.add((ci * h + iy) * wd), wd)
+                });
             });
-        });
     }
     dx
 }
 
-/// `dL/dw` of `conv2d` given the input `x` and `dL/dy`: `sum over blocks of dY X^T`.
-pub(crate) fn grad_weight<F: Float>(geom: &ConvGeom, x: &[F], gy: &[F]) -> Vec<F> {
+/// [`grad_weight`] as the sum over blocks of `dY X^T`, for any geometry.
+pub(crate) fn grad_weight_im2col<F: Float>(geom: &ConvGeom, x: &[F], gy: &[F]) -> Vec<F> {
     let (cout_g, k, plane) = (geom.cout_g(), geom.k(), geom.ho * geom.wo);
     let len = geom.cout * k;
     tiles(geom)
@@ -174,11 +280,32 @@ pub(crate) fn grad_weight<F: Float>(geom: &ConvGeom, x: &[F], gy: &[F]) -> Vec<F
             |(mut dw, mut buf), t| {
                 let (cols, col_rs) = t.columns(geom, x, &mut buf);
                 let p = t.pixels(geom);
-                let lhs = Strided { ptr: cols, rs: col_rs, cs: 1 };
-                let rhs = Strided { ptr: gy[t.out_offset(geom)..].as_ptr(), rs: 1, cs: plane as isize };
+                let lhs = Strided {
+                    ptr: cols,
+                    rs: col_rs,
+                    cs: 1,
+                };
+                let rhs = Strided {
+                    ptr: gy[t.out_offset(geom)..].as_ptr(),
+                    rs: 1,
+                    cs: plane as isize,
+                };
                 let dst = dw[t.g * cout_g * k..].as_mut_ptr();
                 // SAFETY: dst is this fold's own k x cout_g block of weights (`[co, k]` order).
-                unsafe { gemm_strided(k, cout_g, p, dst, 1, k as isize, F::one(), lhs, rhs, Par::Seq) };
+                unsafe {
+                    gemm_strided(
+                        k,
+                        cout_g,
+                        p,
+                        dst,
+                        1,
+                        k as isize,
+                        F::one(),
+                        lhs,
+                        rhs,
+                        Par::Seq,
+                    )
+                };
                 (dw, buf)
             },
         )

@@ -4,6 +4,7 @@
 
 mod conv;
 mod conv_gemm;
+mod conv_implicit;
 mod conv_transpose;
 mod dropout;
 mod elementwise;
@@ -12,6 +13,8 @@ mod norm;
 mod reduce;
 mod sample;
 mod shape;
+mod linalg;
+mod pool;
 
 pub use conv::Conv2dOpts;
 pub use conv_transpose::ConvTranspose2dOpts;
@@ -30,6 +33,8 @@ mod registry {
         ("norm.rs", include_str!("norm.rs")),
         ("sample.rs", include_str!("sample.rs")),
         ("dropout.rs", include_str!("dropout.rs")),
+        ("linalg.rs", include_str!("linalg.rs")),
+        ("pool.rs", include_str!("pool.rs")),
     ];
 
     /// Calls whose first argument is the name of an op being recorded.
