@@ -25,14 +25,18 @@ fn float(f: &SafetensorsFile, key: &str) -> ArrayD<f64> {
 /// max |a - b| / max |b|.
 fn rel(a: &ArrayD<f64>, b: &ArrayD<f64>) -> f64 {
     assert_eq!(a.shape(), b.shape());
-    let d = a.iter().zip(b).fold(0.0f64, |m, (&x, &y)| m.max((x - y).abs()));
+    let d = a
+        .iter()
+        .zip(b)
+        .fold(0.0f64, |m, (&x, &y)| m.max((x - y).abs()));
     let s = b.iter().fold(0.0f64, |m, &y| m.max(y.abs()));
     d / s.max(1e-30)
 }
 
 #[test]
 fn focusraft_training_step_gradients_match_pytorch() {
-    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/focusraft_grad.safetensors");
+    let p =
+        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/focusraft_grad.safetensors");
     let f = read_safetensors(&p).expect("fixture");
     let cfg = RaftConfig::focusraft(CceConfig::default());
     let store = ParamStore::<f64>::new(1);

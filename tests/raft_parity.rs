@@ -27,18 +27,27 @@ fn generated(f: &SafetensorsFile, store: &ParamStore<f32>) -> BTreeMap<String, S
 }
 
 fn fixture(name: &str) -> SafetensorsFile {
-    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures").join(name);
+    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures")
+        .join(name);
     read_safetensors(&p).unwrap_or_else(|e| panic!("{name}: {e}"))
 }
 
 fn float(f: &SafetensorsFile, key: &str) -> ArrayD<f32> {
-    match f.tensors.get(key).unwrap_or_else(|| panic!("fixture has no {key}")) {
+    match f
+        .tensors
+        .get(key)
+        .unwrap_or_else(|| panic!("fixture has no {key}"))
+    {
         StoredTensor::I64(a) => a.mapv(|v| v as f32),
         t => t.to_float::<f32>().expect("float"),
     }
 }
 
-fn build(cfg: RaftConfig, weights: impl FnOnce(&ParamStore<f32>) -> BTreeMap<String, StoredTensor>) -> (ParamStore<f32>, Raft) {
+fn build(
+    cfg: RaftConfig,
+    weights: impl FnOnce(&ParamStore<f32>) -> BTreeMap<String, StoredTensor>,
+) -> (ParamStore<f32>, Raft) {
     let store = ParamStore::<f32>::new(1);
     let raft = Raft::new(&store.root(), cfg.clone());
     let w = weights(&store);
@@ -47,7 +56,14 @@ fn build(cfg: RaftConfig, weights: impl FnOnce(&ParamStore<f32>) -> BTreeMap<Str
     (store, raft)
 }
 
-fn run(store: &ParamStore<f32>, raft: &Raft, f: &SafetensorsFile, mask: bool, iters: usize, flow_init: Option<ArrayD<f32>>) -> RaftOutput<f32> {
+fn run(
+    store: &ParamStore<f32>,
+    raft: &Raft,
+    f: &SafetensorsFile,
+    mask: bool,
+    iters: usize,
+    flow_init: Option<ArrayD<f32>>,
+) -> RaftOutput<f32> {
     let tape = Tape::no_grad();
     let ctx = store.ctx(&tape, false);
     let input = RaftInput {
@@ -62,9 +78,20 @@ fn run(store: &ParamStore<f32>, raft: &Raft, f: &SafetensorsFile, mask: bool, it
 
 /// Max |a - b| <= tol_max and mean |a - b| <= tol_mean, with tolerances scaled by the
 /// reference's magnitude for intermediate features (`scaled`).
-fn close(what: &str, got: &ArrayD<f32>, want: &ArrayD<f32>, tol_max: f64, tol_mean: f64, scaled: bool) {
+fn close(
+    what: &str,
+    got: &ArrayD<f32>,
+    want: &ArrayD<f32>,
+    tol_max: f64,
+    tol_mean: f64,
+    scaled: bool,
+) {
     assert_eq!(got.shape(), want.shape(), "{what}: shape");
-    let scale = if scaled { want.iter().fold(1.0f64, |m, &v| m.max(v.abs() as f64)) } else { 1.0 };
+    let scale = if scaled {
+        want.iter().fold(1.0f64, |m, &v| m.max(v.abs() as f64))
+    } else {
+        1.0
+    };
     let (mut max, mut sum) = (0.0f64, 0.0f64);
     for (&a, &b) in got.iter().zip(want) {
         let d = (a as f64 - b as f64).abs();
@@ -73,7 +100,10 @@ fn close(what: &str, got: &ArrayD<f32>, want: &ArrayD<f32>, tol_max: f64, tol_me
     }
     let mean = sum / want.len() as f64;
     eprintln!("{what}: max {max:.3e} mean {mean:.3e} (scale {scale:.1})");
-    assert!(max <= tol_max * scale && mean <= tol_mean * scale, "{what}: max {max:e}, mean {mean:e}");
+    assert!(
+        max <= tol_max * scale && mean <= tol_mean * scale,
+        "{what}: max {max:e}, mean {mean:e}"
+    );
 }
 
 fn check_outputs(f: &SafetensorsFile, out: &RaftOutput<f32>, tag: &str) {
@@ -87,28 +117,66 @@ fn check_outputs(f: &SafetensorsFile, out: &RaftOutput<f32>, tag: &str) {
     ];
     for (k, v) in inter {
         if has(k) {
-            close(&format!("{tag} {k}"), v.value(), &float(f, k), 1e-4, 1e-5, true);
+            close(
+                &format!("{tag} {k}"),
+                v.value(),
+                &float(f, k),
+                1e-4,
+                1e-5,
+                true,
+            );
         }
     }
     let lowres = float(f, "out.flow_lowres");
     assert_eq!(lowres.shape()[0], out.lowres.len());
     for (i, fl) in out.lowres.iter().enumerate() {
         let want = lowres.index_axis(ndarray::Axis(0), i).to_owned();
-        close(&format!("{tag} lowres flow {}", i + 1), fl.value(), &want, 1e-3, 1e-4, false);
+        close(
+            &format!("{tag} lowres flow {}", i + 1),
+            fl.value(),
+            &want,
+            1e-3,
+            1e-4,
+            false,
+        );
     }
     if has("out.flow_up_first") {
-        close(&format!("{tag} flow 1"), out.predictions[0].value(), &float(f, "out.flow_up_first"), 1e-3, 1e-4, false);
+        close(
+            &format!("{tag} flow 1"),
+            out.predictions[0].value(),
+            &float(f, "out.flow_up_first"),
+            1e-3,
+            1e-4,
+            false,
+        );
     }
     let last = out.predictions.last().expect("predictions");
-    close(&format!("{tag} final flow"), last.value(), &float(f, "out.flow_up_last"), 1e-3, 1e-4, false);
+    close(
+        &format!("{tag} final flow"),
+        last.value(),
+        &float(f, "out.flow_up_last"),
+        1e-3,
+        1e-4,
+        false,
+    );
 }
 
 #[test]
 fn torchvision_narrow_raft_stored_weights() {
     let f = fixture("raft_tv_narrow.safetensors");
     let cfg = RaftConfig {
-        feature: EncoderConfig { in_channels: 3, layers: [16, 16, 24, 32, 48], block: BlockKind::Residual, norm: NormKind::Instance },
-        context: EncoderConfig { in_channels: 3, layers: [16, 16, 24, 32, 48], block: BlockKind::Residual, norm: NormKind::Batch },
+        feature: EncoderConfig {
+            in_channels: 3,
+            layers: [16, 16, 24, 32, 48],
+            block: BlockKind::Residual,
+            norm: NormKind::Instance,
+        },
+        context: EncoderConfig {
+            in_channels: 3,
+            layers: [16, 16, 24, 32, 48],
+            block: BlockKind::Residual,
+            norm: NormKind::Batch,
+        },
         corr_levels: 4,
         corr_radius: 4,
         update: UpdateConfig {
@@ -128,7 +196,10 @@ fn torchvision_narrow_raft_stored_weights() {
     let weights = f
         .tensors
         .iter()
-        .filter_map(|(k, v)| k.strip_prefix("weights.").map(|n| (n.to_string(), v.clone())))
+        .filter_map(|(k, v)| {
+            k.strip_prefix("weights.")
+                .map(|n| (n.to_string(), v.clone()))
+        })
         .collect();
     let (store, raft) = build(cfg.clone(), |_| weights);
     assert_eq!(store.num_params(), meta::<usize>(&f, "num_params"));
@@ -138,7 +209,14 @@ fn torchvision_narrow_raft_stored_weights() {
     let (store2, raft2) = {
         let mut c = cfg;
         c.alternate_corr = true;
-        let w = f.tensors.iter().filter_map(|(k, v)| k.strip_prefix("weights.").map(|n| (n.to_string(), v.clone()))).collect();
+        let w = f
+            .tensors
+            .iter()
+            .filter_map(|(k, v)| {
+                k.strip_prefix("weights.")
+                    .map(|n| (n.to_string(), v.clone()))
+            })
+            .collect();
         build(c, |_| w)
     };
     let out2 = run(&store2, &raft2, &f, false, 12, None);
@@ -167,15 +245,32 @@ fn official_raft_and_warm_start() {
     let lowres = float(&f, "warm.flow_lowres");
     for (i, fl) in warm.lowres.iter().enumerate() {
         let want = lowres.index_axis(ndarray::Axis(0), i).to_owned();
-        close(&format!("warm lowres {}", i + 1), fl.value(), &want, 1e-3, 1e-4, false);
+        close(
+            &format!("warm lowres {}", i + 1),
+            fl.value(),
+            &want,
+            1e-3,
+            1e-4,
+            false,
+        );
     }
-    close("warm final", warm.predictions[2].value(), &float(&f, "warm.flow_up_last"), 1e-3, 1e-4, false);
+    close(
+        "warm final",
+        warm.predictions[2].value(),
+        &float(&f, "warm.flow_up_last"),
+        1e-3,
+        1e-4,
+        false,
+    );
 }
 
 fn focusraft(fusion: &str) {
     let f = fixture(&format!("focusraft_{fusion}.safetensors"));
     let ty: FusionType = fusion.parse().expect("fusion type");
-    let cfg = RaftConfig::focusraft(CceConfig { fusion: ty, ..CceConfig::default() });
+    let cfg = RaftConfig::focusraft(CceConfig {
+        fusion: ty,
+        ..CceConfig::default()
+    });
     let (store, raft) = build(cfg, |s| generated(&f, s));
     assert_eq!(store.num_params(), meta::<usize>(&f, "num_params"));
     let out = run(&store, &raft, &f, true, 12, None);
@@ -201,7 +296,13 @@ fn parameter_counts_of_the_issue() {
         Raft::new(&store.root(), cfg);
         store.num_params()
     };
-    let fr = |fusion, fuse_cnet| RaftConfig::focusraft(CceConfig { fusion, fuse_cnet, mask_channels: 3 });
+    let fr = |fusion, fuse_cnet| {
+        RaftConfig::focusraft(CceConfig {
+            fusion,
+            fuse_cnet,
+            mask_channels: 3,
+        })
+    };
     assert_eq!(count(RaftConfig::raft()), 5_257_536);
     assert_eq!(count(RaftConfig::raft_small()), 990_162);
     assert_eq!(count(fr(FusionType::Conv1x1, true)), 7_662_272);
@@ -219,15 +320,28 @@ fn invalid_inputs_are_errors() {
     let tape = Tape::no_grad();
     let ctx = store.ctx(&tape, false);
     let img = |h, w| ArrayD::<f32>::zeros(IxDyn(&[1, 3, h, w]));
-    let mk = |a: ArrayD<f32>, b: ArrayD<f32>, m: Option<ArrayD<f32>>| RaftInput { image1: a, image2: b, mask1: m, iters: 2, flow_init: None };
+    let mk = |a: ArrayD<f32>, b: ArrayD<f32>, m: Option<ArrayD<f32>>| RaftInput {
+        image1: a,
+        image2: b,
+        mask1: m,
+        iters: 2,
+        flow_init: None,
+    };
     let mask = |h, w| Some(ArrayD::<f32>::zeros(IxDyn(&[1, 1, h, w])));
     for (input, expect) in [
         (mk(img(60, 64), img(60, 64), mask(60, 64)), "multiples of 8"),
         (mk(img(64, 64), img(64, 72), mask(64, 64)), "differ"),
-        (mk(img(64, 64), img(64, 64), None), "needs the key-point mask"),
+        (
+            mk(img(64, 64), img(64, 64), None),
+            "needs the key-point mask",
+        ),
         (mk(img(64, 64), img(64, 64), mask(64, 56)), "mask1 must be"),
     ] {
-        let e = raft.forward(&ctx, &input).err().expect("must fail").to_string();
+        let e = raft
+            .forward(&ctx, &input)
+            .err()
+            .expect("must fail")
+            .to_string();
         assert!(e.contains(expect), "{e}");
     }
 }

@@ -70,12 +70,18 @@ fn to_nchw(img: &Array3<u8>, channels: usize, pad: (usize, usize, usize, usize))
 /// Runs the model and writes the flow.
 pub fn run(args: &InferArgs) -> anyhow::Result<()> {
     let fusion: FusionType = args.fusion.parse().map_err(anyhow::Error::msg)?;
-    let mut cfg = RaftConfig::by_name(&args.model, fusion, !args.fnet_only).map_err(anyhow::Error::msg)?;
+    let mut cfg =
+        RaftConfig::by_name(&args.model, fusion, !args.fnet_only).map_err(anyhow::Error::msg)?;
     cfg.alternate_corr = args.alternate_corr;
     let store = ParamStore::<f32>::new(0);
     let raft = Raft::new(&store.root(), cfg.clone());
-    let report = load_weights(&store, &cfg, &args.weights)
-        .with_context(|| format!("loading {} weights from {}", args.model, args.weights.display()))?;
+    let report = load_weights(&store, &cfg, &args.weights).with_context(|| {
+        format!(
+            "loading {} weights from {}",
+            args.model,
+            args.weights.display()
+        )
+    })?;
     eprintln!("{}: {report}", args.weights.display());
 
     let im1 = read_rgb(&args.img1)?;
@@ -96,7 +102,12 @@ pub fn run(args: &InferArgs) -> anyhow::Result<()> {
         Some(p) => {
             let m = read_rgb(p)?;
             if m.dim().0 != h || m.dim().1 != w {
-                anyhow::bail!("{}: mask is {}x{}, images are {w}x{h}", p.display(), m.dim().1, m.dim().0);
+                anyhow::bail!(
+                    "{}: mask is {}x{}, images are {w}x{h}",
+                    p.display(),
+                    m.dim().1,
+                    m.dim().0
+                );
             }
             Some(to_nchw(&m, 1, pad))
         }

@@ -23,7 +23,8 @@ pub struct InfoArgs {
 /// Builds the model (randomly initialised) and prints its summary and `params: N`.
 pub fn run(args: &InfoArgs) -> anyhow::Result<()> {
     let fusion: FusionType = args.fusion.parse().map_err(anyhow::Error::msg)?;
-    let cfg = RaftConfig::by_name(&args.model, fusion, !args.fnet_only).map_err(anyhow::Error::msg)?;
+    let cfg =
+        RaftConfig::by_name(&args.model, fusion, !args.fnet_only).map_err(anyhow::Error::msg)?;
     let store = ParamStore::<f32>::new(0);
     Raft::new(&store.root(), cfg.clone());
     println!("model: {}", args.model);

@@ -68,21 +68,40 @@ impl fmt::Display for FusionType {
 enum FusionOp {
     Conv1x1(Conv2d),
     Concat(Conv2d),
-    Sa { conv_q: Conv2d, conv_v: Conv2d, s_map: Conv2d },
-    Ca { conv_q: Conv2d, conv_v: Conv2d, c1: Conv2d, c2: Conv2d },
+    Sa {
+        conv_q: Conv2d,
+        conv_v: Conv2d,
+        s_map: Conv2d,
+    },
+    Ca {
+        conv_q: Conv2d,
+        conv_v: Conv2d,
+        c1: Conv2d,
+        c2: Conv2d,
+    },
 }
 
 impl FusionOp {
     fn new<F: Float>(vb: &VarBuilder<F>, ty: FusionType, c: usize) -> Self {
         let init = ConvInit::KaimingFanOut;
         let conv3 = |vb: &VarBuilder<F>, cin, cout, bias| {
-            Conv2d::new(vb, cin, cout, (3, 3), Conv2dOpts::new().padding(1), bias, init)
+            Conv2d::new(
+                vb,
+                cin,
+                cout,
+                (3, 3),
+                Conv2dOpts::new().padding(1),
+                bias,
+                init,
+            )
         };
         match ty {
             FusionType::Conv1x1 | FusionType::Conv1x1Unidirection => {
                 FusionOp::Conv1x1(Conv2d::square(&vb.pp("conv"), c, c, 1, 1, init))
             }
-            FusionType::Concat => FusionOp::Concat(Conv2d::square(&vb.pp("conv"), 2 * c, c, 1, 1, init)),
+            FusionType::Concat => {
+                FusionOp::Concat(Conv2d::square(&vb.pp("conv"), 2 * c, c, 1, 1, init))
+            }
             FusionType::Sa => FusionOp::Sa {
                 conv_q: conv3(&vb.pp("conv_q"), 2 * c, c, false),
                 conv_v: conv3(&vb.pp("conv_v").pp(0), c, c, false),
@@ -101,19 +120,31 @@ impl FusionOp {
         match self {
             FusionOp::Conv1x1(conv) => q.add(&conv.forward(ctx, v)),
             FusionOp::Concat(conv) => conv.forward(ctx, &Var::concat(&[q, v], 1)),
-            FusionOp::Sa { conv_q, conv_v, s_map } => {
+            FusionOp::Sa {
+                conv_q,
+                conv_v,
+                s_map,
+            } => {
                 let q1 = conv_q.forward(ctx, &Var::concat(&[q, v], 1));
                 let v = conv_v.forward(ctx, v);
                 let mean = q1.mean_axes(&[1], true);
                 let max = q1.max_axes(&[1], true);
-                let s = s_map.forward(ctx, &Var::concat(&[&mean, &max], 1)).sigmoid();
+                let s = s_map
+                    .forward(ctx, &Var::concat(&[&mean, &max], 1))
+                    .sigmoid();
                 s.mul(&v).add(q)
             }
-            FusionOp::Ca { conv_q, conv_v, c1, c2 } => {
+            FusionOp::Ca {
+                conv_q,
+                conv_v,
+                c1,
+                c2,
+            } => {
                 let q1 = conv_q.forward(ctx, &Var::concat(&[q, v], 1));
                 let v = conv_v.forward(ctx, v);
                 let c_map = |x: &Var<F>| c2.forward(ctx, &c1.forward(ctx, x).relu()).sigmoid();
-                let c = c_map(&q1.mean_axes(&[2, 3], true)).add(&c_map(&q1.max_axes(&[2, 3], true)));
+                let c =
+                    c_map(&q1.adaptive_avg_pool2d_1x1()).add(&c_map(&q1.adaptive_max_pool2d_1x1()));
                 c.mul(&v).add(q)
             }
         }
@@ -128,7 +159,12 @@ pub struct FusionUnit {
 }
 
 impl FusionUnit {
-    pub fn new<F: Float>(vb: &VarBuilder<F>, channels: usize, ty: FusionType, bidirectional: bool) -> Self {
+    pub fn new<F: Float>(
+        vb: &VarBuilder<F>,
+        channels: usize,
+        ty: FusionType,
+        bidirectional: bool,
+    ) -> Self {
         let both = bidirectional && ty != FusionType::Conv1x1Unidirection;
         FusionUnit {
             mask2img: FusionOp::new(&vb.pp("mask2img"), ty, channels),
@@ -160,12 +196,18 @@ impl<E: StagedEncoder> Cce<E> {
     /// Wraps two encoders with identical stage widths; registers `fusion{i}` under `vb`.
     pub fn new<F: Float>(vb: &VarBuilder<F>, ffe: E, cfe: E, fusion_type: FusionType) -> Self {
         let ch = ffe.stage_channels();
-        assert_eq!(ch, cfe.stage_channels(), "Cce: FFE and CFE stage widths differ");
+        assert_eq!(
+            ch,
+            cfe.stage_channels(),
+            "Cce: FFE and CFE stage widths differ"
+        );
         let last = ch.len() - 1;
         let fusions = ch
             .iter()
             .enumerate()
-            .map(|(i, &c)| FusionUnit::new(&vb.pp(format!("fusion{}", i + 1)), c, fusion_type, i < last))
+            .map(|(i, &c)| {
+                FusionUnit::new(&vb.pp(format!("fusion{}", i + 1)), c, fusion_type, i < last)
+            })
             .collect();
         Cce {
             ffe,

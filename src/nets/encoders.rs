@@ -86,9 +86,20 @@ impl FeatureEncoder {
             ]
         };
         FeatureEncoder {
-            conv1: Conv2d::square(&name("conv1"), cfg.in_channels, c0, 7, 2, ConvInit::KaimingFanOut),
+            conv1: Conv2d::square(
+                &name("conv1"),
+                cfg.in_channels,
+                c0,
+                7,
+                2,
+                ConvInit::KaimingFanOut,
+            ),
             norm1: Norm::new(&name("norm1"), stem_norm, c0),
-            layers: [layer(1, c0, c1, 1), layer(2, c1, c2, 2), layer(3, c2, c3, 2)],
+            layers: [
+                layer(1, c0, c1, 1),
+                layer(2, c1, c2, 2),
+                layer(3, c2, c3, 2),
+            ],
             conv2: Conv2d::square(&name("conv2"), c3, out, 1, 1, ConvInit::KaimingFanOut),
             channels: cfg.layers,
         }

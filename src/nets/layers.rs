@@ -6,7 +6,6 @@ use crate::autograd::init::Init;
 use crate::autograd::ops::Conv2dOpts;
 use crate::autograd::params::{Ctx, VarBuilder};
 use crate::autograd::{Float, Var};
-use crate::nets::fallback;
 
 /// How a fresh convolution's weight is initialised (only matters when training from scratch).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -151,7 +150,7 @@ impl Norm {
                 let w = ctx.param(weight);
                 let b = ctx.param(bias);
                 if ctx.is_training() {
-                    let (y, mean, var) = fallback::batch_norm_train(x, &w, &b, NORM_EPS);
+                    let (y, mean, var) = x.batch_norm_train(Some(&w), Some(&b), NORM_EPS);
                     let m = F::cast(BN_MOMENTUM);
                     let one_m = F::cast(1.0 - BN_MOMENTUM);
                     let rm = ctx.buffer(running_mean);
@@ -165,10 +164,10 @@ impl Norm {
                 } else {
                     let rm = ctx.buffer(running_mean);
                     let rv = ctx.buffer(running_var);
-                    fallback::batch_norm_eval(x, &rm, &rv, &w, &b, NORM_EPS)
+                    x.batch_norm_eval(&rm, &rv, Some(&w), Some(&b), NORM_EPS)
                 }
             }
-            Norm::Instance => fallback::instance_norm(x, NORM_EPS),
+            Norm::Instance => x.instance_norm(NORM_EPS),
             Norm::Group {
                 groups,
                 weight,
@@ -176,7 +175,7 @@ impl Norm {
             } => {
                 let w = ctx.param(weight);
                 let b = ctx.param(bias);
-                fallback::group_norm(x, *groups, &w, &b, NORM_EPS)
+                x.group_norm(*groups, Some(&w), Some(&b), NORM_EPS)
             }
             Norm::None => x.clone(),
         }
@@ -217,7 +216,15 @@ impl ResidualBlock {
         let init = ConvInit::KaimingFanOut;
         let downsample = (stride != 1).then(|| {
             let opts = Conv2dOpts::new().stride(stride);
-            let conv = Conv2d::new(&vb.pp("downsample").pp(0), cin, planes, (1, 1), opts, true, init);
+            let conv = Conv2d::new(
+                &vb.pp("downsample").pp(0),
+                cin,
+                planes,
+                (1, 1),
+                opts,
+                true,
+                init,
+            );
             (conv, Norm::new(&vb.pp("norm3"), kind, planes))
         });
         ResidualBlock {
@@ -262,7 +269,15 @@ impl BottleneckBlock {
         let kind = block_norm(norm, planes);
         let downsample = (stride != 1).then(|| {
             let opts = Conv2dOpts::new().stride(stride);
-            let conv = Conv2d::new(&vb.pp("downsample").pp(0), cin, planes, (1, 1), opts, true, init);
+            let conv = Conv2d::new(
+                &vb.pp("downsample").pp(0),
+                cin,
+                planes,
+                (1, 1),
+                opts,
+                true,
+                init,
+            );
             (conv, Norm::new(&vb.pp("norm4"), kind, planes))
         });
         BottleneckBlock {
@@ -321,7 +336,9 @@ impl Block {
         stride: usize,
     ) -> Self {
         match kind {
-            BlockKind::Residual => Block::Residual(ResidualBlock::new(vb, cin, planes, norm, stride)),
+            BlockKind::Residual => {
+                Block::Residual(ResidualBlock::new(vb, cin, planes, norm, stride))
+            }
             BlockKind::Bottleneck => {
                 Block::Bottleneck(BottleneckBlock::new(vb, cin, planes, norm, stride))
             }

@@ -4,4 +4,3 @@ pub mod cce;
 pub mod encoders;
 pub mod layers;
 pub mod raft;
-pub mod fallback;

@@ -11,7 +11,9 @@ pub fn meta<T: serde::de::DeserializeOwned>(f: &SafetensorsFile, key: &str) -> T
 }
 
 fn fnv1a64(s: &str) -> u64 {
-    s.bytes().fold(0xCBF2_9CE4_8422_2325, |h, b| (h ^ b as u64).wrapping_mul(0x100_0000_01B3))
+    s.bytes().fold(0xCBF2_9CE4_8422_2325, |h, b| {
+        (h ^ b as u64).wrapping_mul(0x100_0000_01B3)
+    })
 }
 
 fn splitmix64(z: u64) -> u64 {
@@ -45,11 +47,12 @@ pub fn gen_tensor(name: &str, shape: &[usize]) -> ArrayD<f32> {
 /// Generated weights (plus zero `num_batches_tracked` for the store's BatchNorms).
 pub fn generated_for(f: &SafetensorsFile, names: &[String]) -> BTreeMap<String, StoredTensor> {
     let list: Vec<(String, Vec<usize>)> = meta(f, "generated");
-    let mut m: BTreeMap<String, StoredTensor> =
-        list.iter().map(|(n, s)| (n.clone(), StoredTensor::F32(gen_tensor(n, s)))).collect();
+    let mut m: BTreeMap<String, StoredTensor> = list
+        .iter()
+        .map(|(n, s)| (n.clone(), StoredTensor::F32(gen_tensor(n, s))))
+        .collect();
     for n in names.iter().filter(|n| n.ends_with("num_batches_tracked")) {
         m.insert(n.clone(), StoredTensor::I64(ArrayD::zeros(IxDyn(&[]))));
     }
     m
 }
-

@@ -9,12 +9,12 @@ mod conv_transpose;
 mod dropout;
 mod elementwise;
 mod im2col;
+mod linalg;
 mod norm;
+mod pool;
 mod reduce;
 mod sample;
 mod shape;
-mod linalg;
-mod pool;
 
 pub use conv::Conv2dOpts;
 pub use conv_transpose::ConvTranspose2dOpts;

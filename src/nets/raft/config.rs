@@ -105,7 +105,9 @@ impl RaftConfig {
                 fuse_cnet,
                 ..CceConfig::default()
             })),
-            _ => Err(format!("unknown model `{name}` (expected raft, raft-small, focusraft)")),
+            _ => Err(format!(
+                "unknown model `{name}` (expected raft, raft-small, focusraft)"
+            )),
         }
     }
 
@@ -133,7 +135,11 @@ impl RaftConfig {
             "correlation: {} levels, radius {}, {}\n",
             self.corr_levels,
             self.corr_radius,
-            if self.alternate_corr { "on the fly" } else { "all pairs" }
+            if self.alternate_corr {
+                "on the fly"
+            } else {
+                "all pairs"
+            }
         );
         s += &format!(
             "update: motion encoder corr {:?} flow {:?} -> {}, {:?} GRU hidden {}, flow head {}, {}\n",

@@ -19,7 +19,6 @@ use ndarray::{ArrayD, IxDyn};
 use rayon::prelude::*;
 
 use crate::autograd::{Float, Var};
-use crate::nets::fallback;
 
 /// Four bilinear taps (flat index in the plane, weight); out-of-bounds taps have weight 0.
 fn taps<F: Float>(px: F, py: F, hl: usize, wl: usize) -> [(usize, F); 4] {
@@ -39,7 +38,10 @@ fn taps<F: Float>(px: F, py: F, hl: usize, wl: usize) -> [(usize, F); 4] {
     };
     let tap = |x: F, y: F, w: F| {
         if inside(x, y) {
-            (y.to_usize().unwrap_or(0) * wl + x.to_usize().unwrap_or(0), w)
+            (
+                y.to_usize().unwrap_or(0) * wl + x.to_usize().unwrap_or(0),
+                w,
+            )
         } else {
             (0, F::zero())
         }
@@ -101,7 +103,10 @@ impl Lookup {
 
 pub(super) fn coords_vec<F: Float>(coords: &ArrayD<F>, op: &str) -> (Vec<F>, usize, usize, usize) {
     let s = coords.shape();
-    assert!(s.len() == 4 && s[1] == 2, "{op}: coords must be [B, 2, H, W], got {s:?}");
+    assert!(
+        s.len() == 4 && s[1] == 2,
+        "{op}: coords must be [B, 2, H, W], got {s:?}"
+    );
     (coords.iter().copied().collect(), s[0], s[2], s[3])
 }
 
@@ -116,18 +121,35 @@ pub fn lookup_level<F: Float>(corr: &Var<F>, coords: &ArrayD<F>, level: usize, r
         "corr_lookup: volume {s:?} does not match coords {:?}",
         coords.shape()
     );
-    let g = Lookup { b, h, w, hl: s[1], wl: s[2], r, level };
+    let g = Lookup {
+        b,
+        h,
+        w,
+        hl: s[1],
+        wl: s[2],
+        r,
+        level,
+    };
     let plane = g.hl * g.wl;
     let vol = corr.value_rc();
-    let vs = vol.as_slice().expect("corr_lookup: volume must be standard layout");
+    let vs = vol
+        .as_slice()
+        .expect("corr_lookup: volume must be standard layout");
     let k = g.k();
     let mut rows = vec![F::zero(); b * h * w * k];
     rows.par_chunks_mut(k).enumerate().for_each(|(n, row)| {
         let pl = &vs[n * plane..(n + 1) * plane];
         for (kk, o) in row.iter_mut().enumerate() {
-            *o = g.taps_of(&cv, n, kk).iter().fold(F::zero(), |acc, &(i, wt)| {
-                if wt == F::zero() { acc } else { acc + pl[i] * wt }
-            });
+            *o = g
+                .taps_of(&cv, n, kk)
+                .iter()
+                .fold(F::zero(), |acc, &(i, wt)| {
+                    if wt == F::zero() {
+                        acc
+                    } else {
+                        acc + pl[i] * wt
+                    }
+                });
         }
     });
     let out = g.to_nchw(&rows);
@@ -147,7 +169,9 @@ pub fn lookup_level<F: Float>(corr: &Var<F>, coords: &ArrayD<F>, level: usize, r
                 }
             }
         });
-        vec![Some(ArrayD::from_shape_vec(IxDyn(&[g.b * hw, g.hl, g.wl]), grad).expect("shape"))]
+        vec![Some(
+            ArrayD::from_shape_vec(IxDyn(&[g.b * hw, g.hl, g.wl]), grad).expect("shape"),
+        )]
     })
 }
 
@@ -164,14 +188,15 @@ impl<F: Float> CorrPyramid<F> {
         assert_eq!(s, fmap2.shape(), "CorrPyramid: fmap shapes differ");
         let (b, c, h, w) = (s[0], s[1], s[2], s[3]);
         let f2 = fmap2.reshape(&[b, c, h * w]);
-        let corr = fallback::gram(&fmap1.reshape(&[b, c, h * w]), &f2).mul_scalar(1.0 / (c as f64).sqrt());
+        let f1 = fmap1.reshape(&[b, c, h * w]).transpose(1, 2);
+        let corr = f1.matmul(&f2).mul_scalar(1.0 / (c as f64).sqrt());
         let mut cur = corr.reshape(&[b * h * w, 1, h, w]);
         let mut out = Vec::with_capacity(levels);
         for l in 0..levels {
             if l > 0 {
                 let (hl, wl) = (cur.shape()[2], cur.shape()[3]);
                 cur = if hl >= 2 && wl >= 2 {
-                    fallback::avg_pool2x2(&cur)
+                    cur.avg_pool2d((2, 2), (2, 2))
                 } else {
                     Var::constant(ArrayD::zeros(IxDyn(&[b * h * w, 1, hl / 2, wl / 2])))
                 };
@@ -179,7 +204,10 @@ impl<F: Float> CorrPyramid<F> {
             let sh = cur.shape().to_vec();
             out.push(cur.reshape(&[sh[0], sh[2], sh[3]]));
         }
-        CorrPyramid { levels: out, radius }
+        CorrPyramid {
+            levels: out,
+            radius,
+        }
     }
 
     /// Level `l` as `[B*H*W, 1, hl, wl]` (as PyTorch's `corr_pyramid[l]`).

@@ -55,7 +55,15 @@ pub fn lookup_on_the_fly<F: Float>(
         coords.shape()
     );
     let c = s1[1];
-    let g = Lookup { b, h, w, hl: s2[2], wl: s2[3], r, level };
+    let g = Lookup {
+        b,
+        h,
+        w,
+        hl: s2[2],
+        wl: s2[3],
+        r,
+        level,
+    };
     let (hw, plane, k) = (h * w, g.hl * g.wl, g.k());
     let scale = F::cast(1.0 / (c as f64).sqrt());
     let a1 = channel_last(f1.value());
@@ -97,20 +105,22 @@ pub fn lookup_on_the_fly<F: Float>(
         });
         let g2 = need[1].then(|| {
             let mut d = vec![F::zero(); b * plane * c];
-            d.par_chunks_mut(plane * c).enumerate().for_each(|(bi, db)| {
-                for n in bi * hw..(bi + 1) * hw {
-                    let q = &a1[n * c..(n + 1) * c];
-                    for kk in 0..k {
-                        let gv = go(n, kk);
-                        for (i, wt) in g.taps_of(&cv, n, kk) {
-                            if wt != F::zero() {
-                                let dst = &mut db[i * c..(i + 1) * c];
-                                dst.iter_mut().zip(q).for_each(|(d, &x)| *d += gv * wt * x);
+            d.par_chunks_mut(plane * c)
+                .enumerate()
+                .for_each(|(bi, db)| {
+                    for n in bi * hw..(bi + 1) * hw {
+                        let q = &a1[n * c..(n + 1) * c];
+                        for kk in 0..k {
+                            let gv = go(n, kk);
+                            for (i, wt) in g.taps_of(&cv, n, kk) {
+                                if wt != F::zero() {
+                                    let dst = &mut db[i * c..(i + 1) * c];
+                                    dst.iter_mut().zip(q).for_each(|(d, &x)| *d += gv * wt * x);
+                                }
                             }
                         }
                     }
-                }
-            });
+                });
             channel_first(d, b, g.hl, g.wl, c)
         });
         vec![g1, g2]
@@ -131,12 +141,16 @@ impl<F: Float> OnTheFlyCorr<F> {
             let last = pooled.last().expect("level 0").clone();
             let s = last.shape().to_vec();
             pooled.push(if s[2] >= 2 && s[3] >= 2 {
-                crate::nets::fallback::avg_pool2x2(&last)
+                last.avg_pool2d((2, 2), (2, 2))
             } else {
                 Var::constant(ArrayD::zeros(IxDyn(&[s[0], s[1], s[2] / 2, s[3] / 2])))
             });
         }
-        OnTheFlyCorr { fmap1: fmap1.clone(), pooled, radius }
+        OnTheFlyCorr {
+            fmap1: fmap1.clone(),
+            pooled,
+            radius,
+        }
     }
 
     /// `corr_fn(coords)`: `[B, levels * (2r+1)^2, H, W]`.
@@ -169,7 +183,9 @@ mod tests {
         let c = coords(2, 3, 4);
         let f1 = random_input(&[2, 5, 3, 4], 1);
         let f2 = random_input(&[2, 5, 4, 3], 2);
-        gradcheck("corr_on_the_fly", &[f1, f2], |v| lookup_on_the_fly(&v[0], &v[1], &c, 1, 1));
+        gradcheck("corr_on_the_fly", &[f1, f2], |v| {
+            lookup_on_the_fly(&v[0], &v[1], &c, 1, 1)
+        });
     }
 
     #[test]
@@ -181,7 +197,12 @@ mod tests {
         let a = CorrPyramid::new(&f1, &f2, 4, 2).lookup(&c);
         let o = OnTheFlyCorr::new(&f1, &f2, 4, 2).lookup(&c);
         assert_eq!(a.shape(), o.shape());
-        let err = a.value().iter().zip(o.value()).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max);
+        let err = a
+            .value()
+            .iter()
+            .zip(o.value())
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0, f64::max);
         assert!(err < 1e-12, "max diff {err}");
         assert!(a.value().iter().any(|&v| v.abs() > 0.1));
     }

@@ -12,9 +12,9 @@ mod config;
 pub mod corr;
 mod corr_fly;
 pub mod torchvision_names;
-pub mod weights;
 pub mod update;
 pub mod upsample;
+pub mod weights;
 
 pub use config::{CceConfig, RaftConfig};
 pub use corr::CorrPyramid;
@@ -33,7 +33,11 @@ use update::UpdateBlock;
 #[derive(Debug, thiserror::Error, PartialEq, Eq)]
 pub enum RaftError {
     #[error("{what} must be [B, {channels}, H, W], got {shape:?}")]
-    BadShape { what: &'static str, channels: String, shape: Vec<usize> },
+    BadShape {
+        what: &'static str,
+        channels: String,
+        shape: Vec<usize>,
+    },
     #[error("image1 {a:?} and image2 {b:?} differ in shape")]
     PairMismatch { a: Vec<usize>, b: Vec<usize> },
     #[error("image height and width must be positive multiples of 8, got {h}x{w}")]
@@ -82,7 +86,11 @@ enum Encoder {
 }
 
 impl Encoder {
-    fn new<F: Float>(vb: &VarBuilder<F>, cfg: &crate::nets::encoders::EncoderConfig, cce: Option<&CceConfig>) -> Self {
+    fn new<F: Float>(
+        vb: &VarBuilder<F>,
+        cfg: &crate::nets::encoders::EncoderConfig,
+        cce: Option<&CceConfig>,
+    ) -> Self {
         let ffe = FeatureEncoder::new(vb, cfg, "");
         match cce {
             None => Encoder::Plain(ffe),
@@ -134,7 +142,12 @@ impl Raft {
         let cnet_cce = cce.filter(|c| c.fuse_cnet);
         let cnet = Encoder::new(&vb.pp("cnet"), &cfg.context, cnet_cce);
         let update_block = UpdateBlock::new(&vb.pp("update_block"), &cfg.update);
-        Raft { cfg, fnet, cnet, update_block }
+        Raft {
+            cfg,
+            fnet,
+            cnet,
+            update_block,
+        }
     }
 
     pub fn config(&self) -> &RaftConfig {
@@ -142,13 +155,23 @@ impl Raft {
     }
 
     /// Checks shapes; returns the masks `(query, reference)` normalised, if the net has a CCE.
-    fn validate<F: Float>(&self, input: &RaftInput<F>) -> Result<Option<(ArrayD<F>, ArrayD<F>)>, RaftError> {
+    fn validate<F: Float>(
+        &self,
+        input: &RaftInput<F>,
+    ) -> Result<Option<(ArrayD<F>, ArrayD<F>)>, RaftError> {
         let (a, b) = (input.image1.shape(), input.image2.shape());
         if a.len() != 4 || a[1] != 3 {
-            return Err(RaftError::BadShape { what: "image1", channels: "3".into(), shape: a.to_vec() });
+            return Err(RaftError::BadShape {
+                what: "image1",
+                channels: "3".into(),
+                shape: a.to_vec(),
+            });
         }
         if a != b {
-            return Err(RaftError::PairMismatch { a: a.to_vec(), b: b.to_vec() });
+            return Err(RaftError::PairMismatch {
+                a: a.to_vec(),
+                b: b.to_vec(),
+            });
         }
         let (n, h, w) = (a[0], a[2], a[3]);
         if h == 0 || w == 0 || h % 8 != 0 || w % 8 != 0 || n == 0 {
@@ -168,12 +191,16 @@ impl Raft {
         }
         let Some(cce) = &self.cfg.cce else {
             return match input.mask1 {
-                Some(_) => Err(RaftError::Mask("this model takes no mask (it has no CCE)".into())),
+                Some(_) => Err(RaftError::Mask(
+                    "this model takes no mask (it has no CCE)".into(),
+                )),
                 None => Ok(None),
             };
         };
         let Some(m) = &input.mask1 else {
-            return Err(RaftError::Mask("FocusRAFT needs the key-point mask of frame 1".into()));
+            return Err(RaftError::Mask(
+                "FocusRAFT needs the key-point mask of frame 1".into(),
+            ));
         };
         let s = m.shape();
         let c = cce.mask_channels;
@@ -182,7 +209,9 @@ impl Raft {
                 "mask1 must be [{n}, 1 or {c}, {h}, {w}], got {s:?}"
             )));
         }
-        let q = if s[1] == c { m.clone() } else {
+        let q = if s[1] == c {
+            m.clone()
+        } else {
             let views: Vec<_> = (0..c).map(|_| m.view()).collect();
             ndarray::concatenate(Axis(1), &views).expect("repeat mask channels")
         };
@@ -191,7 +220,11 @@ impl Raft {
     }
 
     /// Runs RAFT. Errors on invalid input shapes; never panics on them.
-    pub fn forward<F: Float>(&self, ctx: &Ctx<F>, input: &RaftInput<F>) -> Result<RaftOutput<F>, RaftError> {
+    pub fn forward<F: Float>(
+        &self,
+        ctx: &Ctx<F>,
+        input: &RaftInput<F>,
+    ) -> Result<RaftOutput<F>, RaftError> {
         let masks = self.validate(input)?;
         let s = input.image1.shape();
         let (n, h8, w8) = (s[0], s[2] / 8, s[3] / 8);
@@ -203,7 +236,15 @@ impl Raft {
         };
         let (fmap1, fmap2) = self.features(ctx, &im1, &im2, m1.as_ref(), m2.as_ref());
         let corr_fn = CorrFn::new(&fmap1, &fmap2, &self.cfg);
-        let context = self.cnet.forward(ctx, &im1, if self.cfg.fuses_cnet() { m1.as_ref() } else { None });
+        let context = self.cnet.forward(
+            ctx,
+            &im1,
+            if self.cfg.fuses_cnet() {
+                m1.as_ref()
+            } else {
+                None
+            },
+        );
         let (hdim, cdim) = (self.cfg.update.hidden, self.cfg.update.context_dim);
         let parts = context.split(1, &[hdim, cdim]);
         let mut net = parts[0].tanh();
@@ -256,9 +297,13 @@ impl Raft {
         m1: Option<&Var<F>>,
         m2: Option<&Var<F>>,
     ) -> (Var<F>, Var<F>) {
-        let separate = self.cfg.cce.is_some() && ctx.is_training() && self.cfg.feature.norm == NormKind::Batch;
+        let separate =
+            self.cfg.cce.is_some() && ctx.is_training() && self.cfg.feature.norm == NormKind::Batch;
         if separate {
-            return (self.fnet.forward(ctx, im1, m1), self.fnet.forward(ctx, im2, m2));
+            return (
+                self.fnet.forward(ctx, im1, m1),
+                self.fnet.forward(ctx, im2, m2),
+            );
         }
         let n = im1.shape()[0];
         let x = Var::concat(&[im1, im2], 0);

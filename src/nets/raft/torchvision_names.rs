@@ -17,7 +17,9 @@ use crate::nets::layers::BlockKind;
 pub fn is_torchvision<'a>(names: impl IntoIterator<Item = &'a str>) -> bool {
     names.into_iter().any(|n| {
         let n = strip_wrappers(n);
-        n.starts_with("feature_encoder.") || n.starts_with("context_encoder.") || n.starts_with("mask_predictor.")
+        n.starts_with("feature_encoder.")
+            || n.starts_with("context_encoder.")
+            || n.starts_with("mask_predictor.")
     })
 }
 
@@ -65,7 +67,12 @@ pub fn from_torchvision(cfg: &RaftConfig, name: &str) -> String {
     };
     match parts[0].as_str() {
         "feature_encoder" | "context_encoder" => {
-            parts[0] = if parts[0] == "feature_encoder" { "fnet" } else { "cnet" }.into();
+            parts[0] = if parts[0] == "feature_encoder" {
+                "fnet"
+            } else {
+                "cnet"
+            }
+            .into();
             match parts[1].as_str() {
                 // convnormrelu.0 -> conv1, convnormrelu.1 -> norm1
                 "convnormrelu" => {
@@ -76,7 +83,11 @@ pub fn from_torchvision(cfg: &RaftConfig, name: &str) -> String {
                 _ => {
                     // layerN.M.convnormreluK.{0,1} -> convK / normK
                     if let Some(k) = parts.get(3).and_then(|p| p.strip_prefix("convnormrelu")) {
-                        let new = if parts[4] == "0" { format!("conv{k}") } else { format!("norm{k}") };
+                        let new = if parts[4] == "0" {
+                            format!("conv{k}")
+                        } else {
+                            format!("norm{k}")
+                        };
                         rename(&mut parts, 3, 2, &new);
                     }
                 }
@@ -97,7 +108,11 @@ pub fn from_torchvision(cfg: &RaftConfig, name: &str) -> String {
             "recurrent_block" => {
                 // recurrent_block.convgruK.convz -> gru.convzK (separable) / gru.convz
                 let k = parts[2].trim_start_matches("convgru").to_string();
-                let new = if sep { format!("{}{k}", parts[3]) } else { parts[3].clone() };
+                let new = if sep {
+                    format!("{}{k}", parts[3])
+                } else {
+                    parts[3].clone()
+                };
                 parts.splice(1..4, ["gru".to_string(), new]);
             }
             _ => {}
@@ -105,7 +120,11 @@ pub fn from_torchvision(cfg: &RaftConfig, name: &str) -> String {
         "mask_predictor" => {
             let idx = if parts[1] == "convrelu" { "0" } else { "2" };
             let tail: Vec<String> = parts[if parts[1] == "convrelu" { 3 } else { 2 }..].to_vec();
-            parts = ["update_block", "mask", idx].iter().map(|s| s.to_string()).chain(tail).collect();
+            parts = ["update_block", "mask", idx]
+                .iter()
+                .map(|s| s.to_string())
+                .chain(tail)
+                .collect();
         }
         _ => {}
     }
@@ -115,7 +134,11 @@ pub fn from_torchvision(cfg: &RaftConfig, name: &str) -> String {
 /// The store name a file's tensor `name` loads into (official or torchvision naming).
 pub fn store_name(cfg: &RaftConfig, name: &str, torchvision: bool) -> String {
     let n = strip_wrappers(name);
-    let n = if torchvision { from_torchvision(cfg, n) } else { n.to_string() };
+    let n = if torchvision {
+        from_torchvision(cfg, n)
+    } else {
+        n.to_string()
+    };
     canonical_alias(cfg, n)
 }
 
@@ -124,7 +147,10 @@ pub fn store_name(cfg: &RaftConfig, name: &str, torchvision: bool) -> String {
 /// expects both).
 pub fn official_state_dict_names(cfg: &RaftConfig, name: &str) -> Vec<String> {
     let mut out = vec![name.to_string()];
-    for (norm, kind) in [("norm3", BlockKind::Residual), ("norm4", BlockKind::Bottleneck)] {
+    for (norm, kind) in [
+        ("norm3", BlockKind::Residual),
+        ("norm4", BlockKind::Bottleneck),
+    ] {
         let pat = format!(".{norm}.");
         let in_layer = name.contains(".layer") || name.contains(".mask_layer");
         if in_layer && name.contains(&pat) && block_of(cfg, name) == kind {
@@ -143,22 +169,78 @@ mod tests {
         let big = RaftConfig::raft();
         let small = RaftConfig::raft_small();
         let cases = [
-            (&big, "feature_encoder.convnormrelu.0.weight", "fnet.conv1.weight"),
-            (&big, "context_encoder.convnormrelu.1.running_var", "cnet.norm1.running_var"),
-            (&big, "context_encoder.layer2.0.convnormrelu2.1.bias", "cnet.layer2.0.norm2.bias"),
-            (&big, "context_encoder.layer2.0.downsample.1.weight", "cnet.layer2.0.norm3.weight"),
-            (&big, "feature_encoder.layer3.0.downsample.0.bias", "fnet.layer3.0.downsample.0.bias"),
+            (
+                &big,
+                "feature_encoder.convnormrelu.0.weight",
+                "fnet.conv1.weight",
+            ),
+            (
+                &big,
+                "context_encoder.convnormrelu.1.running_var",
+                "cnet.norm1.running_var",
+            ),
+            (
+                &big,
+                "context_encoder.layer2.0.convnormrelu2.1.bias",
+                "cnet.layer2.0.norm2.bias",
+            ),
+            (
+                &big,
+                "context_encoder.layer2.0.downsample.1.weight",
+                "cnet.layer2.0.norm3.weight",
+            ),
+            (
+                &big,
+                "feature_encoder.layer3.0.downsample.0.bias",
+                "fnet.layer3.0.downsample.0.bias",
+            ),
             (&big, "feature_encoder.conv.weight", "fnet.conv2.weight"),
-            (&big, "update_block.motion_encoder.convcorr2.0.weight", "update_block.encoder.convc2.weight"),
-            (&big, "update_block.motion_encoder.convflow1.0.bias", "update_block.encoder.convf1.bias"),
-            (&big, "update_block.motion_encoder.conv.0.weight", "update_block.encoder.conv.weight"),
-            (&big, "update_block.recurrent_block.convgru2.convq.weight", "update_block.gru.convq2.weight"),
-            (&small, "update_block.recurrent_block.convgru1.convr.bias", "update_block.gru.convr.bias"),
-            (&big, "update_block.flow_head.conv2.weight", "update_block.flow_head.conv2.weight"),
-            (&big, "mask_predictor.convrelu.0.weight", "update_block.mask.0.weight"),
+            (
+                &big,
+                "update_block.motion_encoder.convcorr2.0.weight",
+                "update_block.encoder.convc2.weight",
+            ),
+            (
+                &big,
+                "update_block.motion_encoder.convflow1.0.bias",
+                "update_block.encoder.convf1.bias",
+            ),
+            (
+                &big,
+                "update_block.motion_encoder.conv.0.weight",
+                "update_block.encoder.conv.weight",
+            ),
+            (
+                &big,
+                "update_block.recurrent_block.convgru2.convq.weight",
+                "update_block.gru.convq2.weight",
+            ),
+            (
+                &small,
+                "update_block.recurrent_block.convgru1.convr.bias",
+                "update_block.gru.convr.bias",
+            ),
+            (
+                &big,
+                "update_block.flow_head.conv2.weight",
+                "update_block.flow_head.conv2.weight",
+            ),
+            (
+                &big,
+                "mask_predictor.convrelu.0.weight",
+                "update_block.mask.0.weight",
+            ),
             (&big, "mask_predictor.conv.bias", "update_block.mask.2.bias"),
-            (&small, "context_encoder.layer2.0.downsample.1.weight", "cnet.layer2.0.norm4.weight"),
-            (&small, "feature_encoder.layer1.1.convnormrelu3.0.weight", "fnet.layer1.1.conv3.weight"),
+            (
+                &small,
+                "context_encoder.layer2.0.downsample.1.weight",
+                "cnet.layer2.0.norm4.weight",
+            ),
+            (
+                &small,
+                "feature_encoder.layer1.1.convnormrelu3.0.weight",
+                "fnet.layer1.1.conv3.weight",
+            ),
         ];
         for (cfg, tv, official) in cases {
             assert_eq!(store_name(cfg, tv, true), official, "{tv}");
@@ -171,13 +253,23 @@ mod tests {
     fn official_aliases_and_wrappers() {
         let big = RaftConfig::raft();
         assert_eq!(
-            store_name(&big, "module.flow_net.cnet.layer2.0.downsample.1.running_mean", false),
+            store_name(
+                &big,
+                "module.flow_net.cnet.layer2.0.downsample.1.running_mean",
+                false
+            ),
             "cnet.layer2.0.norm3.running_mean"
         );
         assert_eq!(
             official_state_dict_names(&big, "cnet.layer2.0.norm3.weight"),
-            ["cnet.layer2.0.norm3.weight", "cnet.layer2.0.downsample.1.weight"]
+            [
+                "cnet.layer2.0.norm3.weight",
+                "cnet.layer2.0.downsample.1.weight"
+            ]
         );
-        assert_eq!(official_state_dict_names(&big, "cnet.norm1.weight"), ["cnet.norm1.weight"]);
+        assert_eq!(
+            official_state_dict_names(&big, "cnet.norm1.weight"),
+            ["cnet.norm1.weight"]
+        );
     }
 }

@@ -75,7 +75,10 @@ impl MotionEncoder {
         }
         let flo = self.convf1.forward(ctx, flow).relu();
         let flo = self.convf2.forward(ctx, &flo).relu();
-        let out = self.conv.forward(ctx, &Var::concat(&[&cor, &flo], 1)).relu();
+        let out = self
+            .conv
+            .forward(ctx, &Var::concat(&[&cor, &flo], 1))
+            .relu();
         Var::concat(&[&out, flow], 1)
     }
 }
@@ -90,7 +93,13 @@ struct GruCell {
 }
 
 impl GruCell {
-    fn new<F: Float>(vb: &VarBuilder<F>, suffix: &str, hidden: usize, input: usize, k: (usize, usize)) -> Self {
+    fn new<F: Float>(
+        vb: &VarBuilder<F>,
+        suffix: &str,
+        hidden: usize,
+        input: usize,
+        k: (usize, usize),
+    ) -> Self {
         let c = |n: &str| conv(&vb.pp(format!("{n}{suffix}")), hidden + input, hidden, k);
         GruCell {
             convz: c("convz"),
@@ -103,7 +112,10 @@ impl GruCell {
         let hx = Var::concat(&[h, x], 1);
         let z = self.convz.forward(ctx, &hx).sigmoid();
         let r = self.convr.forward(ctx, &hx).sigmoid();
-        let q = self.convq.forward(ctx, &Var::concat(&[&r.mul(h), x], 1)).tanh();
+        let q = self
+            .convq
+            .forward(ctx, &Var::concat(&[&r.mul(h), x], 1))
+            .tanh();
         z.neg().add_scalar(1.0).mul(h).add(&z.mul(&q))
     }
 }
@@ -132,7 +144,10 @@ impl UpdateBlock {
         let fh = vb.pp("flow_head");
         let mask = cfg.mask_hidden.map(|mh| {
             let m = vb.pp("mask");
-            (conv(&m.pp(0), cfg.hidden, mh, (3, 3)), conv(&m.pp(2), mh, 64 * 9, (1, 1)))
+            (
+                conv(&m.pp(0), cfg.hidden, mh, (3, 3)),
+                conv(&m.pp(2), mh, 64 * 9, (1, 1)),
+            )
         });
         UpdateBlock {
             encoder: MotionEncoder::new(&vb.pp("encoder"), cfg),
@@ -162,10 +177,10 @@ impl UpdateBlock {
         }
         let (c1, c2) = &self.flow_head;
         let delta = c2.forward(ctx, &c1.forward(ctx, &h).relu());
-        let mask = self
-            .mask
-            .as_ref()
-            .map(|(m0, m2)| m2.forward(ctx, &m0.forward(ctx, &h).relu()).mul_scalar(0.25));
+        let mask = self.mask.as_ref().map(|(m0, m2)| {
+            m2.forward(ctx, &m0.forward(ctx, &h).relu())
+                .mul_scalar(0.25)
+        });
         (h, mask, delta)
     }
 }

@@ -2,7 +2,6 @@
 //! paper Sec. 3.3) and the bilinear `upflow8` used by raft-small.
 
 use crate::autograd::{Float, Var};
-use crate::nets::fallback;
 
 /// Convex upsampling: every full-resolution pixel is a convex combination (softmax over the 9
 /// taps of `mask` `[N, 9*64, H, W]`) of the 3x3 neighbourhood (`F.unfold`, zero padding) of
@@ -13,8 +12,8 @@ pub fn convex_upsample<F: Float>(flow: &Var<F>, mask: &Var<F>) -> Var<F> {
     let mask = mask.reshape(&[n, 1, 9, 8, 8, h, w]).softmax(2);
     let up = flow
         .mul_scalar(8.0)
-        ;
-    let up = fallback::unfold3x3(&up).reshape(&[n, 2, 9, 1, 1, h, w]);
+        .unfold((3, 3), (1, 1))
+        .reshape(&[n, 2, 9, 1, 1, h, w]);
     mask.mul(&up)
         .sum_axes(&[2], false)
         .permute(&[0, 1, 4, 2, 5, 3])
@@ -24,5 +23,6 @@ pub fn convex_upsample<F: Float>(flow: &Var<F>, mask: &Var<F>) -> Var<F> {
 /// `upflow8`: `8 * F.interpolate(flow, (8H, 8W), mode='bilinear', align_corners=True)`.
 pub fn upflow8<F: Float>(flow: &Var<F>) -> Var<F> {
     let s = flow.shape();
-    fallback::resize_bilinear_align_corners(flow, 8 * s[2], 8 * s[3]).mul_scalar(8.0)
+    flow.resize_bilinear(8 * s[2], 8 * s[3], true)
+        .mul_scalar(8.0)
 }

@@ -21,7 +21,28 @@ pub fn load_state_dict<F: Float>(
     source: &str,
 ) -> Result<LoadReport, ParamError> {
     let tv = is_torchvision(tensors.keys().map(String::as_str));
-    store.load_tensors(tensors, true, source, |n| Some(store_name(cfg, n, tv)))
+    // the official checkpoints hold each shortcut norm twice (`norm3` and `downsample.1`): keep
+    // one copy when both are equal; differing copies stay and are reported as unexpected
+    let duplicate = {
+        let mut first: BTreeMap<String, &StoredTensor> = BTreeMap::new();
+        let mut duplicate = std::collections::BTreeSet::new();
+        for (n, t) in &tensors {
+            let s = store_name(cfg, n, tv);
+            match first.get(&s) {
+                Some(&prev) if prev == t => {
+                    duplicate.insert(n.clone());
+                }
+                Some(_) => {}
+                None => {
+                    first.insert(s, t);
+                }
+            }
+        }
+        duplicate
+    };
+    store.load_tensors(tensors, true, source, |n| {
+        (!duplicate.contains(n)).then(|| store_name(cfg, n, tv))
+    })
 }
 
 /// Reads `path` (`.pth` / `.pt` as a PyTorch checkpoint, anything else as safetensors) and
@@ -42,7 +63,10 @@ pub fn load_weights<F: Float>(
 
 /// The store's tensors under every official state_dict name (shortcut norms twice), ready
 /// for `model.load_state_dict(..., strict=True)` in the official code.
-pub fn official_state_dict<F: Float>(store: &ParamStore<F>, cfg: &RaftConfig) -> BTreeMap<String, StoredTensor> {
+pub fn official_state_dict<F: Float>(
+    store: &ParamStore<F>,
+    cfg: &RaftConfig,
+) -> BTreeMap<String, StoredTensor> {
     let mut out = BTreeMap::new();
     for (name, t) in store.state_dict() {
         for alias in official_state_dict_names(cfg, &name) {
@@ -53,6 +77,10 @@ pub fn official_state_dict<F: Float>(store: &ParamStore<F>, cfg: &RaftConfig) ->
 }
 
 /// Writes [`official_state_dict`] as safetensors.
-pub fn save_official<F: Float>(store: &ParamStore<F>, cfg: &RaftConfig, path: &Path) -> Result<(), ParamError> {
+pub fn save_official<F: Float>(
+    store: &ParamStore<F>,
+    cfg: &RaftConfig,
+    path: &Path,
+) -> Result<(), ParamError> {
     write_safetensors(path, &official_state_dict(store, cfg), &BTreeMap::new())
 }
