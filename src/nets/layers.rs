@@ -322,8 +322,8 @@ pub enum BlockKind {
 /// One block of either kind.
 #[derive(Clone, Debug)]
 pub enum Block {
-    Residual(ResidualBlock),
-    Bottleneck(BottleneckBlock),
+    Residual(Box<ResidualBlock>),
+    Bottleneck(Box<BottleneckBlock>),
 }
 
 impl Block {
@@ -337,11 +337,11 @@ impl Block {
     ) -> Self {
         match kind {
             BlockKind::Residual => {
-                Block::Residual(ResidualBlock::new(vb, cin, planes, norm, stride))
+                Block::Residual(Box::new(ResidualBlock::new(vb, cin, planes, norm, stride)))
             }
-            BlockKind::Bottleneck => {
-                Block::Bottleneck(BottleneckBlock::new(vb, cin, planes, norm, stride))
-            }
+            BlockKind::Bottleneck => Block::Bottleneck(Box::new(BottleneckBlock::new(
+                vb, cin, planes, norm, stride,
+            ))),
         }
     }
 

@@ -88,7 +88,7 @@ impl Lookup {
         taps(cx + F::cast(a - r), cy + F::cast(c - r), self.hl, self.wl)
     }
     /// Scatters rows `[n][kk]` into the `[b, k, h, w]` layout.
-    pub(super) fn to_nchw<F: Float>(&self, rows: &[F]) -> ArrayD<F> {
+    pub(super) fn to_nchw<F: Float>(self, rows: &[F]) -> ArrayD<F> {
         let (hw, k) = (self.h * self.w, self.k());
         let mut out = vec![F::zero(); self.b * k * hw];
         out.par_chunks_mut(hw).enumerate().for_each(|(bk, plane)| {

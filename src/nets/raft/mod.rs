@@ -81,8 +81,8 @@ pub struct RaftOutput<F: Float> {
 /// An encoder, plain or conditioned.
 #[derive(Clone, Debug)]
 enum Encoder {
-    Plain(FeatureEncoder),
-    Cce(Cce<FeatureEncoder>),
+    Plain(Box<FeatureEncoder>),
+    Cce(Box<Cce<FeatureEncoder>>),
 }
 
 impl Encoder {
@@ -93,12 +93,12 @@ impl Encoder {
     ) -> Self {
         let ffe = FeatureEncoder::new(vb, cfg, "");
         match cce {
-            None => Encoder::Plain(ffe),
+            None => Encoder::Plain(Box::new(ffe)),
             Some(c) => {
                 let mut mcfg = cfg.clone();
                 mcfg.in_channels = c.mask_channels;
                 let cfe = FeatureEncoder::new(vb, &mcfg, "mask_");
-                Encoder::Cce(Cce::new(vb, ffe, cfe, c.fusion))
+                Encoder::Cce(Box::new(Cce::new(vb, ffe, cfe, c.fusion)))
             }
         }
     }
@@ -111,6 +111,9 @@ impl Encoder {
         }
     }
 }
+
+/// The normalised (query, reference) masks of FocusRAFT.
+type MaskPair<F> = (ArrayD<F>, ArrayD<F>);
 
 /// RAFT / RAFT-small / FocusRAFT.
 #[derive(Clone, Debug)]
@@ -155,10 +158,7 @@ impl Raft {
     }
 
     /// Checks shapes; returns the masks `(query, reference)` normalised, if the net has a CCE.
-    fn validate<F: Float>(
-        &self,
-        input: &RaftInput<F>,
-    ) -> Result<Option<(ArrayD<F>, ArrayD<F>)>, RaftError> {
+    fn validate<F: Float>(&self, input: &RaftInput<F>) -> Result<Option<MaskPair<F>>, RaftError> {
         let (a, b) = (input.image1.shape(), input.image2.shape());
         if a.len() != 4 || a[1] != 3 {
             return Err(RaftError::BadShape {
