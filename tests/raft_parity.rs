@@ -15,7 +15,7 @@ use focusflow::nets::encoders::EncoderConfig;
 use focusflow::nets::layers::{BlockKind, NormKind};
 use focusflow::nets::raft::update::{GruKind, UpdateConfig};
 use focusflow::nets::raft::weights::load_state_dict;
-use focusflow::nets::raft::{CceConfig, Raft, RaftConfig, RaftInput, RaftOutput};
+use focusflow::nets::raft::{CceConfig, CorrPyramid, Raft, RaftConfig, RaftInput, RaftOutput};
 use ndarray::{ArrayD, IxDyn};
 
 #[path = "raft_parity_common/gen.rs"]
@@ -106,7 +106,7 @@ fn close(
     );
 }
 
-fn check_outputs(f: &SafetensorsFile, out: &RaftOutput<f32>, tag: &str) {
+fn check_outputs(f: &SafetensorsFile, out: &RaftOutput<f32>, tag: &str, radius: usize) {
     let has = |k: &str| f.tensors.contains_key(k);
     let inter = [
         ("out.fmap1", &out.fmap1),
@@ -126,6 +126,29 @@ fn check_outputs(f: &SafetensorsFile, out: &RaftOutput<f32>, tag: &str) {
                 true,
             );
         }
+    }
+    // the correlation pyramid, rebuilt from focusflow's feature maps
+    let pyramid = CorrPyramid::new(&out.fmap1, &out.fmap2, 4, radius);
+    if has("out.corr_lvl0_rows64") {
+        let got = pyramid.level(0).narrow(0, 0, 64);
+        close(
+            &format!("{tag} corr level 0 (64 rows)"),
+            got.value(),
+            &float(f, "out.corr_lvl0_rows64"),
+            1e-4,
+            1e-5,
+            true,
+        );
+    }
+    if has("out.corr_lvl3") {
+        close(
+            &format!("{tag} corr level 3"),
+            pyramid.level(3).value(),
+            &float(f, "out.corr_lvl3"),
+            1e-4,
+            1e-5,
+            true,
+        );
     }
     let lowres = float(f, "out.flow_lowres");
     assert_eq!(lowres.shape()[0], out.lowres.len());
@@ -204,7 +227,7 @@ fn torchvision_narrow_raft_stored_weights() {
     let (store, raft) = build(cfg.clone(), |_| weights);
     assert_eq!(store.num_params(), meta::<usize>(&f, "num_params"));
     let out = run(&store, &raft, &f, false, 12, None);
-    check_outputs(&f, &out, "tv-narrow");
+    check_outputs(&f, &out, "tv-narrow", 4);
     // the memory-light correlation gives the same flow
     let (store2, raft2) = {
         let mut c = cfg;
@@ -220,7 +243,7 @@ fn torchvision_narrow_raft_stored_weights() {
         build(c, |_| w)
     };
     let out2 = run(&store2, &raft2, &f, false, 12, None);
-    check_outputs(&f, &out2, "tv-narrow on-the-fly");
+    check_outputs(&f, &out2, "tv-narrow on-the-fly", 4);
 }
 
 #[test]
@@ -229,7 +252,7 @@ fn torchvision_raft_small() {
     let (store, raft) = build(RaftConfig::raft_small(), |s| generated(&f, s));
     assert_eq!(store.num_params(), 990_162);
     let out = run(&store, &raft, &f, false, 12, None);
-    check_outputs(&f, &out, "tv-small");
+    check_outputs(&f, &out, "tv-small", 3);
 }
 
 #[test]
@@ -238,9 +261,8 @@ fn official_raft_and_warm_start() {
     let (store, raft) = build(RaftConfig::raft(), |s| generated(&f, s));
     assert_eq!(store.num_params(), 5_257_536);
     let out = run(&store, &raft, &f, false, 12, None);
-    check_outputs(&f, &out, "raft");
-    // a sample of the level-0 correlation volume is checked through the lookup at iteration 1
-    // (coords0 + integer offsets reads the volume itself); the warm start:
+    check_outputs(&f, &out, "raft", 4);
+    // the warm start (`flow_init`)
     let warm = run(&store, &raft, &f, false, 3, Some(float(&f, "flow_init")));
     let lowres = float(&f, "warm.flow_lowres");
     for (i, fl) in warm.lowres.iter().enumerate() {
@@ -274,7 +296,7 @@ fn focusraft(fusion: &str) {
     let (store, raft) = build(cfg, |s| generated(&f, s));
     assert_eq!(store.num_params(), meta::<usize>(&f, "num_params"));
     let out = run(&store, &raft, &f, true, 12, None);
-    check_outputs(&f, &out, &format!("focusraft {fusion}"));
+    check_outputs(&f, &out, &format!("focusraft {fusion}"), 4);
 }
 
 #[test]
