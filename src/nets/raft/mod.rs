@@ -12,6 +12,7 @@ mod config;
 pub mod corr;
 mod corr_fly;
 pub mod torchvision_names;
+pub mod training;
 pub mod update;
 pub mod upsample;
 pub mod weights;

@@ -84,3 +84,46 @@ pub fn save_official<F: Float>(
 ) -> Result<(), ParamError> {
     write_safetensors(path, &official_state_dict(store, cfg), &BTreeMap::new())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::nets::raft::Raft;
+    use ndarray::{ArrayD, IxDyn};
+
+    #[test]
+    fn mismatched_weights_name_the_key_and_aliases_load() {
+        let cfg = RaftConfig::raft();
+        let src = ParamStore::<f32>::new(4);
+        Raft::new(&src.root(), cfg.clone());
+        // official layout: shortcut norms twice, DataParallel prefix
+        let official: BTreeMap<String, StoredTensor> = official_state_dict(&src, &cfg)
+            .into_iter()
+            .map(|(k, v)| (format!("module.{k}"), v))
+            .collect();
+        assert!(official.contains_key("module.cnet.layer2.0.downsample.1.running_var"));
+        let dst = ParamStore::<f32>::new(5);
+        Raft::new(&dst.root(), cfg.clone());
+        let report = load_state_dict(&dst, &cfg, official.clone(), "ok.pth").expect("loads");
+        assert!(report.is_clean(), "{report}");
+        assert_eq!(
+            dst.get("cnet.layer2.0.norm3.weight"),
+            src.get("cnet.layer2.0.norm3.weight")
+        );
+
+        let mut bad = official;
+        bad.remove("module.update_block.gru.convz1.weight");
+        bad.insert(
+            "module.fnet.conv1.bias".into(),
+            StoredTensor::F32(ArrayD::zeros(IxDyn(&[63]))),
+        );
+        let e = load_state_dict(&dst, &cfg, bad, "bad.pth")
+            .expect_err("must fail")
+            .to_string();
+        assert!(
+            e.contains("bad.pth") && e.contains("update_block.gru.convz1.weight"),
+            "{e}"
+        );
+        assert!(e.contains("fnet.conv1.bias"), "{e}");
+    }
+}
