@@ -367,3 +367,61 @@ fn invalid_inputs_are_errors() {
         assert!(e.contains(expect), "{e}");
     }
 }
+
+/// `focusflow infer` end to end: torchvision-named weights in a file, PNG inputs, `.flo` out.
+#[test]
+fn infer_cli_reproduces_torchvision_raft_small() {
+    use focusflow::autograd::params::write_safetensors;
+    use focusflow::cli::infer::{run, InferArgs};
+    use focusflow::data::io::{flo::read_flo, image::write_png_rgb};
+
+    let f = fixture("raft_tv_small.safetensors");
+    let dir = std::env::temp_dir().join(format!("focusflow_infer_{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    let store = ParamStore::<f32>::new(1);
+    Raft::new(&store.root(), RaftConfig::raft_small());
+    let weights = dir.join("tv_small.safetensors");
+    write_safetensors(&weights, &generated(&f, &store), &BTreeMap::new()).expect("write weights");
+    let png = |key: &str| {
+        let a = float(&f, key);
+        let hwc = a
+            .index_axis(ndarray::Axis(0), 0)
+            .permuted_axes(IxDyn(&[1, 2, 0]))
+            .mapv(|v| v as u8)
+            .into_dimensionality::<ndarray::Ix3>()
+            .expect("3-D");
+        let p = dir.join(format!("{key}.png"));
+        write_png_rgb(&p, &hwc.view()).expect("write png");
+        p
+    };
+    let args = InferArgs {
+        model: "raft-small".into(),
+        fusion: "1x1conv".into(),
+        fnet_only: false,
+        weights,
+        img1: png("image1"),
+        img2: png("image2"),
+        mask1: None,
+        iters: 12,
+        alternate_corr: false,
+        out: dir.join("flow.flo"),
+        viz: Some(dir.join("flow.png")),
+    };
+    run(&args).expect("infer");
+    let flow = read_flo(&args.out).expect("read flo"); // [H, W, 2]
+    let want = float(&f, "out.flow_up_last"); // [1, 2, H, W]
+    let want = want
+        .index_axis(ndarray::Axis(0), 0)
+        .permuted_axes(IxDyn(&[1, 2, 0]))
+        .to_owned();
+    close(
+        "infer cli",
+        &flow.into_dyn(),
+        &want.into_dyn(),
+        1e-3,
+        1e-4,
+        false,
+    );
+    assert!(dir.join("flow.png").exists());
+    std::fs::remove_dir_all(&dir).ok();
+}
