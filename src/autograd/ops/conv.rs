@@ -2,7 +2,8 @@
 //! `[Cout, Cin/groups, kh, kw]` weights, zero padding, stride, dilation and channel groups;
 //! `y[n, co, oy, ox] = b[co] + sum_{ci, ki, kj} w[co, ci, ki, kj] x[n, g Cin_g + ci,
 //! oy s_h - p_h + ki d_h, ox s_w - p_w + kj d_w]` with `g = co / Cout_g`.
-//! The work is im2col + GEMM (see `conv_gemm`); gradients are GEMMs too.
+//! The work is GEMMs over blocks of output rows: implicit GEMM for stride 1 (`conv_implicit`),
+//! im2col + GEMM otherwise (`conv_gemm`); the gradients are GEMMs too.
 
 use ndarray::{ArrayD, IxDyn};
 
@@ -164,20 +165,15 @@ impl<F: Float> Var<F> {
         let mut inputs = vec![self, weight];
         inputs.extend(bias);
         Var::from_op("conv2d", y, &inputs, move |g, need| {
-            let gy = contiguous(g);
+            let (gy, xs, ws) = (contiguous(g), contiguous(&x), contiguous(&w));
+            // The two gradients are independent: run them side by side on the pool.
+            let (dx, dw) = rayon::join(
+                || need[0].then(|| conv_gemm::grad_input(&geom, &gy, &ws)),
+                || need[1].then(|| conv_gemm::grad_weight(&geom, &xs, &gy)),
+            );
             let mut grads = vec![
-                need[0].then(|| {
-                    array(
-                        x.shape(),
-                        conv_gemm::grad_input(&geom, &gy, &contiguous(&w)),
-                    )
-                }),
-                need[1].then(|| {
-                    array(
-                        w.shape(),
-                        conv_gemm::grad_weight(&geom, &contiguous(&x), &gy),
-                    )
-                }),
+                dx.map(|d| array(x.shape(), d)),
+                dw.map(|d| array(w.shape(), d)),
             ];
             if need.len() == 3 {
                 grads.push(need[2].then(|| array(&[geom.cout], conv_gemm::grad_bias(&geom, &gy))));
