@@ -26,6 +26,8 @@ enum Command {
     Infer(cli::infer::InferArgs),
     /// Convert a PyTorch .pth checkpoint to safetensors.
     Convert(cli::convert::ConvertArgs),
+    /// Colour a flow file (.flo, .pfm, KITTI .png) with the Middlebury wheel, as a PNG.
+    Viz(cli::viz::VizArgs),
 }
 
 fn main() {
@@ -36,6 +38,7 @@ fn main() {
         Command::Info(a) => cli::info::run(a),
         Command::Infer(a) => cli::infer::run(a),
         Command::Convert(a) => cli::convert::run(a),
+        Command::Viz(a) => cli::viz::run(a),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");

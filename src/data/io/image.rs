@@ -1,11 +1,12 @@
-//! 8-bit images: binary PPM/PGM (P6/P5, parsed here) and PNG/JPEG (through the `image` crate),
+//! 8-bit images: binary PPM/PGM (P6/P5, parsed in [`super::pnm`]) and PNG/JPEG (through the
+//! `image` crate),
 //! always returned as `[H, W, 3]` u8 RGB. Grayscale is promoted (R = G = B); an alpha channel
 //! is dropped, as `cv2.imread(path, cv2.IMREAD_COLOR)` does. 16-bit images are rejected: they
 //! are not frames (KITTI's 16-bit PNGs are flow, read by [`super::read_kitti_flow`]).
 //!
 //! The format is chosen from the file's first bytes, not its extension.
 
-use super::{check_payload, format_err, read_bytes, write_bytes, FormatError, Result};
+use super::{format_err, read_bytes, write_bytes, FormatError, Result};
 use ::image::codecs::jpeg::JpegDecoder;
 use ::image::codecs::png::{PngDecoder, PngEncoder};
 use ::image::{ColorType, ExtendedColorType, ImageDecoder, ImageEncoder, Limits};
@@ -72,7 +73,7 @@ pub(crate) fn decode_compressed(bytes: &[u8]) -> std::result::Result<Decoded, Fo
             .map_err(|e| format!("invalid JPEG: {e}"))?;
         read_decoder(decoder, budget, "JPEG")
     } else {
-        Err("not a PNG or JPEG file (unknown signature)".into())
+        Err("unknown signature: not a PPM (P6), PGM (P5), PNG or JPEG file".into())
     }
 }
 
@@ -126,83 +127,8 @@ fn read_decoder(
     })
 }
 
-/// Skips whitespace and `#` comments (to end of line) in a Netpbm header, then reads one
-/// unsigned decimal token. Returns the value and the bytes after it.
-fn pnm_number<'a>(
-    mut rest: &'a [u8],
-    what: &str,
-) -> std::result::Result<(u64, &'a [u8]), FormatError> {
-    loop {
-        match rest.first() {
-            Some(b) if b.is_ascii_whitespace() => rest = &rest[1..],
-            Some(b'#') => {
-                let end = rest.iter().position(|&b| b == b'\n').unwrap_or(rest.len());
-                rest = &rest[end..];
-            }
-            _ => break,
-        }
-    }
-    let digits = rest.iter().take_while(|b| b.is_ascii_digit()).count();
-    if digits == 0 {
-        return Err(format!("PPM header: missing {what}"));
-    }
-    if digits > 9 {
-        return Err(format!("PPM header: implausible {what} ({digits} digits)"));
-    }
-    let value = std::str::from_utf8(&rest[..digits])
-        .ok()
-        .and_then(|t| t.parse().ok())
-        .ok_or_else(|| format!("PPM header: bad {what}"))?;
-    Ok((value, &rest[digits..]))
-}
-
-/// Decodes binary PPM (P6, RGB) or PGM (P5, gray, promoted) with maxval <= 255 into `[H, W, 3]`.
-/// Samples are rescaled to 0..=255 when maxval < 255 (rounded to nearest).
-pub fn decode_pnm(bytes: &[u8]) -> std::result::Result<Array3<u8>, FormatError> {
-    let channels = match bytes.get(..2) {
-        Some(b"P6") => 3,
-        Some(b"P5") => 1,
-        _ => return Err("wrong tag (expected binary PPM \"P6\" or PGM \"P5\")".into()),
-    };
-    let rest = &bytes[2..];
-    if !rest
-        .first()
-        .is_some_and(|b| b.is_ascii_whitespace() || *b == b'#')
-    {
-        return Err("PPM header: no whitespace after the tag".into());
-    }
-    let (width, rest) = pnm_number(rest, "width")?;
-    let (height, rest) = pnm_number(rest, "height")?;
-    let (maxval, rest) = pnm_number(rest, "maxval")?;
-    if maxval > 255 {
-        return Err(format!(
-            "16-bit PPM (maxval {maxval}); only 8-bit images are supported"
-        ));
-    }
-    if maxval == 0 {
-        return Err("PPM header: maxval 0".into());
-    }
-    // Exactly one whitespace byte separates the header from the samples.
-    let data = match rest.split_first() {
-        Some((b, data)) if b.is_ascii_whitespace() => data,
-        _ => return Err("PPM header: no single whitespace before the samples".into()),
-    };
-    check_payload(width, height, channels, data.len())?;
-    if let Some(bad) = data.iter().find(|&&v| u64::from(v) > maxval) {
-        return Err(format!("sample {bad} exceeds maxval {maxval}"));
-    }
-    let scale = |v: u8| ((u64::from(v) * 255 + maxval / 2) / maxval) as u8;
-    let samples: Vec<u8> = if maxval == 255 {
-        data.to_vec()
-    } else {
-        data.iter().map(|&v| scale(v)).collect()
-    };
-    let (h, w) = (height as usize, width as usize);
-    to_rgb(h, w, channels as usize, samples)
-}
-
 /// `[H, W, channels]` u8 samples -> `[H, W, 3]` RGB (gray promoted, alpha dropped).
-fn to_rgb(
+pub(crate) fn to_rgb(
     h: usize,
     w: usize,
     channels: usize,
@@ -224,7 +150,7 @@ fn to_rgb(
 /// Decodes any supported 8-bit image (PPM/PGM, PNG, JPEG) into `[H, W, 3]` RGB.
 pub fn decode_rgb(bytes: &[u8]) -> std::result::Result<Array3<u8>, FormatError> {
     if bytes.starts_with(b"P5") || bytes.starts_with(b"P6") {
-        return decode_pnm(bytes);
+        return super::pnm::decode_pnm(bytes);
     }
     let d = decode_compressed(bytes)?;
     match d.samples {
@@ -284,21 +210,86 @@ pub fn write_png_gray(path: &Path, image: &ArrayView2<u8>) -> Result<()> {
     write_bytes(path, &bytes)
 }
 
-/// Encodes `[H, W, 3]` u8 as binary PPM (P6, maxval 255), the FlyingChairs frame format.
-pub fn encode_ppm(image: &ArrayView3<u8>) -> std::result::Result<Vec<u8>, FormatError> {
-    let (h, w, c) = image.dim();
-    if c != 3 || h == 0 || w == 0 {
-        return Err(format!(
-            "PPM image must be non-empty [H, W, 3], got [{h}, {w}, {c}]"
-        ));
-    }
-    let mut out = format!("P6\n{w} {h}\n255\n").into_bytes();
-    out.extend(image.iter().copied());
-    Ok(out)
-}
+#[cfg(test)]
+mod tests {
+    use super::super::test_util::{crc32, temp_path};
+    use super::*;
+    use ::image::codecs::jpeg::JpegEncoder;
+    use ndarray::{array, Array2};
 
-/// Writes `[H, W, 3]` u8 as a binary PPM (P6) file.
-pub fn write_ppm(path: &Path, image: &ArrayView3<u8>) -> Result<()> {
-    let bytes = encode_ppm(image).map_err(|p| format_err(path, p))?;
-    write_bytes(path, &bytes)
+    fn gradient(h: usize, w: usize) -> Array3<u8> {
+        Array3::from_shape_fn((h, w, 3), |(y, x, c)| (y * 40 + x * 7 + c * 90) as u8)
+    }
+
+    #[test]
+    fn png_round_trips_and_gray_png_is_promoted() {
+        let image = gradient(4, 6);
+        let path = temp_path("round_trip_rgb.png");
+        write_png_rgb(&path, &image.view()).unwrap();
+        assert_eq!(read_rgb(&path).unwrap(), image);
+        let gray = Array2::from_shape_fn((3, 2), |(y, x)| (y * 2 + x) as u8 * 50);
+        let path = temp_path("round_trip_gray.png");
+        write_png_gray(&path, &gray.view()).unwrap();
+        let rgb = read_rgb(&path).unwrap();
+        for c in 0..3 {
+            assert_eq!(rgb.index_axis(Axis(2), c), gray);
+        }
+    }
+
+    #[test]
+    fn png_rejects_16_bit_trailing_bytes_truncation_and_lying_dims() {
+        let samples: Vec<u8> = [1000u16, 2000, 3000]
+            .iter()
+            .flat_map(|s| s.to_ne_bytes())
+            .collect();
+        let png16 = encode_png(1, 1, &samples, ExtendedColorType::Rgb16).unwrap();
+        let path = temp_path("sixteen.png");
+        std::fs::write(&path, &png16).unwrap();
+        let err = read_rgb(&path).unwrap_err().to_string();
+        assert!(
+            err.contains("sixteen.png") && err.contains("16-bit image"),
+            "{err}"
+        );
+
+        let good = encode_png(2, 2, &[9; 12], ExtendedColorType::Rgb8).unwrap();
+        let mut trailing = good.clone();
+        trailing.push(0);
+        assert!(decode_rgb(&trailing).unwrap_err().contains("IEND"));
+        assert!(decode_rgb(&good[..good.len() - 13])
+            .unwrap_err()
+            .contains("IEND"));
+
+        // IHDR (bytes 8..33) rewritten to 60000 x 60000 with a correct CRC: a 10 GB image
+        // announced by a ~70-byte file is refused before anything is allocated.
+        let mut lying = good.clone();
+        lying[16..20].copy_from_slice(&60_000u32.to_be_bytes());
+        lying[20..24].copy_from_slice(&60_000u32.to_be_bytes());
+        let crc = crc32(&lying[12..29]);
+        lying[29..33].copy_from_slice(&crc.to_be_bytes());
+        let err = decode_rgb(&lying).unwrap_err();
+        assert!(
+            err.contains("implausible") || err.contains("limit"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn jpeg_decodes_and_rejects_trailing_bytes() {
+        let image = Array3::from_elem((16, 24, 3), 0u8) + array![200u8, 100, 50];
+        let samples: Vec<u8> = image.iter().copied().collect();
+        let mut jpeg = Vec::new();
+        JpegEncoder::new_with_quality(&mut jpeg, 95)
+            .write_image(&samples, 24, 16, ExtendedColorType::Rgb8)
+            .unwrap();
+        let back = decode_rgb(&jpeg).unwrap();
+        assert_eq!(back.dim(), (16, 24, 3));
+        let worst = back
+            .iter()
+            .zip(image.iter())
+            .map(|(&a, &b)| a.abs_diff(b))
+            .max();
+        assert!(worst.unwrap() <= 3, "flat colour off by {worst:?}");
+        jpeg.push(0);
+        assert!(decode_rgb(&jpeg).unwrap_err().contains("EOI"));
+    }
 }
