@@ -7,6 +7,13 @@
 //! every iteration, as the reference), each prediction upsampled (convex, or bilinear for
 //! raft-small). FocusRAFT replaces both encoders by Condition Control Encoders fed with the
 //! query mask (frame 1) and an all-255 reference mask (frame 2), both normalised to [-1, 1].
+//!
+//! Any image size that is a positive multiple of 8 is accepted (torchvision refuses sizes
+//! under 128x128): pyramid levels of side 1 or 0 contribute zero correlation features, which
+//! is what the official code computes for side 1 (see [`corr`]).
+//!
+//! Measured (1 x 368 x 496, 12 iterations, inference, peak RSS of `focusflow infer`): all-pairs
+//! 198 MB, on-the-fly 193 MB; at 736 x 992: all-pairs 1.84 GB, on-the-fly 0.65 GB.
 
 mod config;
 pub mod corr;
