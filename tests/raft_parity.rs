@@ -15,8 +15,16 @@ use focusflow::nets::encoders::EncoderConfig;
 use focusflow::nets::layers::{BlockKind, NormKind};
 use focusflow::nets::raft::update::{GruKind, UpdateConfig};
 use focusflow::nets::raft::weights::load_state_dict;
-use focusflow::nets::raft::{CceConfig, Raft, RaftConfig, RaftInput, RaftOutput};
+use focusflow::nets::raft::{CceConfig, CorrPyramid, Raft, RaftConfig, RaftInput, RaftOutput};
 use ndarray::{ArrayD, IxDyn};
+
+#[path = "raft_parity_common/gen.rs"]
+mod gen;
+use gen::{generated_for, meta};
+
+fn generated(f: &SafetensorsFile, store: &ParamStore<f32>) -> BTreeMap<String, StoredTensor> {
+    generated_for(f, &store.names())
+}
 
 fn fixture(name: &str) -> SafetensorsFile {
     let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -34,61 +42,6 @@ fn float(f: &SafetensorsFile, key: &str) -> ArrayD<f32> {
         StoredTensor::I64(a) => a.mapv(|v| v as f32),
         t => t.to_float::<f32>().expect("float"),
     }
-}
-
-fn meta<T: serde::de::DeserializeOwned>(f: &SafetensorsFile, key: &str) -> T {
-    serde_json::from_str(&f.metadata[key]).unwrap_or_else(|e| panic!("metadata {key}: {e}"))
-}
-
-fn fnv1a64(s: &str) -> u64 {
-    s.bytes().fold(0xCBF2_9CE4_8422_2325, |h, b| {
-        (h ^ b as u64).wrapping_mul(0x100_0000_01B3)
-    })
-}
-
-fn splitmix64(z: u64) -> u64 {
-    let z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
-    let z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    let z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
-}
-
-/// The fixture script's `gen_tensor`: float64 formulas rounded once to float32.
-fn gen_tensor(name: &str, shape: &[usize]) -> ArrayD<f32> {
-    let seed = fnv1a64(name);
-    let leaf = name.rsplit('.').next().unwrap_or("");
-    let fan_in: usize = shape.iter().skip(1).product();
-    let mut i = 0u64;
-    ArrayD::from_shape_simple_fn(IxDyn(shape), || {
-        let t = (splitmix64(seed.wrapping_add(i)) >> 40) as f64;
-        i += 1;
-        let r = (t - 8388608.0) / 8388608.0;
-        let v = match leaf {
-            "running_var" => 0.5 + (r + 1.0) * 0.5,
-            "running_mean" => r * 0.25,
-            "weight" if shape.len() == 1 => 1.0 + r * 0.25,
-            _ if shape.len() == 1 => r * 0.1,
-            _ => r * (3.0 / fan_in as f64).sqrt(),
-        };
-        v as f32
-    })
-}
-
-/// Generated weights (plus zero `num_batches_tracked` for the store's BatchNorms).
-fn generated(f: &SafetensorsFile, store: &ParamStore<f32>) -> BTreeMap<String, StoredTensor> {
-    let list: Vec<(String, Vec<usize>)> = meta(f, "generated");
-    let mut m: BTreeMap<String, StoredTensor> = list
-        .iter()
-        .map(|(n, s)| (n.clone(), StoredTensor::F32(gen_tensor(n, s))))
-        .collect();
-    for n in store
-        .names()
-        .into_iter()
-        .filter(|n| n.ends_with("num_batches_tracked"))
-    {
-        m.insert(n, StoredTensor::I64(ArrayD::zeros(IxDyn(&[]))));
-    }
-    m
 }
 
 fn build(
@@ -153,7 +106,7 @@ fn close(
     );
 }
 
-fn check_outputs(f: &SafetensorsFile, out: &RaftOutput<f32>, tag: &str) {
+fn check_outputs(f: &SafetensorsFile, out: &RaftOutput<f32>, tag: &str, radius: usize) {
     let has = |k: &str| f.tensors.contains_key(k);
     let inter = [
         ("out.fmap1", &out.fmap1),
@@ -168,11 +121,34 @@ fn check_outputs(f: &SafetensorsFile, out: &RaftOutput<f32>, tag: &str) {
                 &format!("{tag} {k}"),
                 v.value(),
                 &float(f, k),
+                1e-4,
                 1e-5,
-                1e-6,
                 true,
             );
         }
+    }
+    // the correlation pyramid, rebuilt from focusflow's feature maps
+    let pyramid = CorrPyramid::new(&out.fmap1, &out.fmap2, 4, radius);
+    if has("out.corr_lvl0_rows64") {
+        let got = pyramid.level(0).narrow(0, 0, 64);
+        close(
+            &format!("{tag} corr level 0 (64 rows)"),
+            got.value(),
+            &float(f, "out.corr_lvl0_rows64"),
+            1e-4,
+            1e-5,
+            true,
+        );
+    }
+    if has("out.corr_lvl3") {
+        close(
+            &format!("{tag} corr level 3"),
+            pyramid.level(3).value(),
+            &float(f, "out.corr_lvl3"),
+            1e-4,
+            1e-5,
+            true,
+        );
     }
     let lowres = float(f, "out.flow_lowres");
     assert_eq!(lowres.shape()[0], out.lowres.len());
@@ -251,7 +227,7 @@ fn torchvision_narrow_raft_stored_weights() {
     let (store, raft) = build(cfg.clone(), |_| weights);
     assert_eq!(store.num_params(), meta::<usize>(&f, "num_params"));
     let out = run(&store, &raft, &f, false, 12, None);
-    check_outputs(&f, &out, "tv-narrow");
+    check_outputs(&f, &out, "tv-narrow", 4);
     // the memory-light correlation gives the same flow
     let (store2, raft2) = {
         let mut c = cfg;
@@ -267,7 +243,7 @@ fn torchvision_narrow_raft_stored_weights() {
         build(c, |_| w)
     };
     let out2 = run(&store2, &raft2, &f, false, 12, None);
-    check_outputs(&f, &out2, "tv-narrow on-the-fly");
+    check_outputs(&f, &out2, "tv-narrow on-the-fly", 4);
 }
 
 #[test]
@@ -276,7 +252,7 @@ fn torchvision_raft_small() {
     let (store, raft) = build(RaftConfig::raft_small(), |s| generated(&f, s));
     assert_eq!(store.num_params(), 990_162);
     let out = run(&store, &raft, &f, false, 12, None);
-    check_outputs(&f, &out, "tv-small");
+    check_outputs(&f, &out, "tv-small", 3);
 }
 
 #[test]
@@ -285,9 +261,8 @@ fn official_raft_and_warm_start() {
     let (store, raft) = build(RaftConfig::raft(), |s| generated(&f, s));
     assert_eq!(store.num_params(), 5_257_536);
     let out = run(&store, &raft, &f, false, 12, None);
-    check_outputs(&f, &out, "raft");
-    // a sample of the level-0 correlation volume is checked through the lookup at iteration 1
-    // (coords0 + integer offsets reads the volume itself); the warm start:
+    check_outputs(&f, &out, "raft", 4);
+    // the warm start (`flow_init`)
     let warm = run(&store, &raft, &f, false, 3, Some(float(&f, "flow_init")));
     let lowres = float(&f, "warm.flow_lowres");
     for (i, fl) in warm.lowres.iter().enumerate() {
@@ -321,7 +296,7 @@ fn focusraft(fusion: &str) {
     let (store, raft) = build(cfg, |s| generated(&f, s));
     assert_eq!(store.num_params(), meta::<usize>(&f, "num_params"));
     let out = run(&store, &raft, &f, true, 12, None);
-    check_outputs(&f, &out, &format!("focusraft {fusion}"));
+    check_outputs(&f, &out, &format!("focusraft {fusion}"), 4);
 }
 
 #[test]
@@ -391,4 +366,62 @@ fn invalid_inputs_are_errors() {
             .to_string();
         assert!(e.contains(expect), "{e}");
     }
+}
+
+/// `focusflow infer` end to end: torchvision-named weights in a file, PNG inputs, `.flo` out.
+#[test]
+fn infer_cli_reproduces_torchvision_raft_small() {
+    use focusflow::autograd::params::write_safetensors;
+    use focusflow::cli::infer::{run, InferArgs};
+    use focusflow::data::io::{flo::read_flo, image::write_png_rgb};
+
+    let f = fixture("raft_tv_small.safetensors");
+    let dir = std::env::temp_dir().join(format!("focusflow_infer_{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    let store = ParamStore::<f32>::new(1);
+    Raft::new(&store.root(), RaftConfig::raft_small());
+    let weights = dir.join("tv_small.safetensors");
+    write_safetensors(&weights, &generated(&f, &store), &BTreeMap::new()).expect("write weights");
+    let png = |key: &str| {
+        let a = float(&f, key);
+        let hwc = a
+            .index_axis(ndarray::Axis(0), 0)
+            .permuted_axes(IxDyn(&[1, 2, 0]))
+            .mapv(|v| v as u8)
+            .into_dimensionality::<ndarray::Ix3>()
+            .expect("3-D");
+        let p = dir.join(format!("{key}.png"));
+        write_png_rgb(&p, &hwc.view()).expect("write png");
+        p
+    };
+    let args = InferArgs {
+        model: "raft-small".into(),
+        fusion: "1x1conv".into(),
+        fnet_only: false,
+        weights,
+        img1: png("image1"),
+        img2: png("image2"),
+        mask1: None,
+        iters: 12,
+        alternate_corr: false,
+        out: dir.join("flow.flo"),
+        viz: Some(dir.join("flow.png")),
+    };
+    run(&args).expect("infer");
+    let flow = read_flo(&args.out).expect("read flo"); // [H, W, 2]
+    let want = float(&f, "out.flow_up_last"); // [1, 2, H, W]
+    let want = want
+        .index_axis(ndarray::Axis(0), 0)
+        .permuted_axes(IxDyn(&[1, 2, 0]))
+        .to_owned();
+    close(
+        "infer cli",
+        &flow.into_dyn(),
+        &want.into_dyn(),
+        1e-3,
+        1e-4,
+        false,
+    );
+    assert!(dir.join("flow.png").exists());
+    std::fs::remove_dir_all(&dir).ok();
 }

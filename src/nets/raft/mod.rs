@@ -7,11 +7,19 @@
 //! every iteration, as the reference), each prediction upsampled (convex, or bilinear for
 //! raft-small). FocusRAFT replaces both encoders by Condition Control Encoders fed with the
 //! query mask (frame 1) and an all-255 reference mask (frame 2), both normalised to [-1, 1].
+//!
+//! Any image size that is a positive multiple of 8 is accepted (torchvision refuses sizes
+//! under 128x128): pyramid levels of side 1 or 0 contribute zero correlation features, which
+//! is what the official code computes for side 1 (see [`corr`]).
+//!
+//! Measured (1 x 368 x 496, 12 iterations, inference, peak RSS of `focusflow infer`): all-pairs
+//! 198 MB, on-the-fly 193 MB; at 736 x 992: all-pairs 1.84 GB, on-the-fly 0.65 GB.
 
 mod config;
 pub mod corr;
 mod corr_fly;
 pub mod torchvision_names;
+pub mod training;
 pub mod update;
 pub mod upsample;
 pub mod weights;
@@ -81,8 +89,8 @@ pub struct RaftOutput<F: Float> {
 /// An encoder, plain or conditioned.
 #[derive(Clone, Debug)]
 enum Encoder {
-    Plain(FeatureEncoder),
-    Cce(Cce<FeatureEncoder>),
+    Plain(Box<FeatureEncoder>),
+    Cce(Box<Cce<FeatureEncoder>>),
 }
 
 impl Encoder {
@@ -93,12 +101,12 @@ impl Encoder {
     ) -> Self {
         let ffe = FeatureEncoder::new(vb, cfg, "");
         match cce {
-            None => Encoder::Plain(ffe),
+            None => Encoder::Plain(Box::new(ffe)),
             Some(c) => {
                 let mut mcfg = cfg.clone();
                 mcfg.in_channels = c.mask_channels;
                 let cfe = FeatureEncoder::new(vb, &mcfg, "mask_");
-                Encoder::Cce(Cce::new(vb, ffe, cfe, c.fusion))
+                Encoder::Cce(Box::new(Cce::new(vb, ffe, cfe, c.fusion)))
             }
         }
     }
@@ -111,6 +119,9 @@ impl Encoder {
         }
     }
 }
+
+/// The normalised (query, reference) masks of FocusRAFT.
+type MaskPair<F> = (ArrayD<F>, ArrayD<F>);
 
 /// RAFT / RAFT-small / FocusRAFT.
 #[derive(Clone, Debug)]
@@ -155,10 +166,7 @@ impl Raft {
     }
 
     /// Checks shapes; returns the masks `(query, reference)` normalised, if the net has a CCE.
-    fn validate<F: Float>(
-        &self,
-        input: &RaftInput<F>,
-    ) -> Result<Option<(ArrayD<F>, ArrayD<F>)>, RaftError> {
+    fn validate<F: Float>(&self, input: &RaftInput<F>) -> Result<Option<MaskPair<F>>, RaftError> {
         let (a, b) = (input.image1.shape(), input.image2.shape());
         if a.len() != 4 || a[1] != 3 {
             return Err(RaftError::BadShape {

@@ -21,7 +21,28 @@ pub fn load_state_dict<F: Float>(
     source: &str,
 ) -> Result<LoadReport, ParamError> {
     let tv = is_torchvision(tensors.keys().map(String::as_str));
-    store.load_tensors(tensors, true, source, |n| Some(store_name(cfg, n, tv)))
+    // the official checkpoints hold each shortcut norm twice (`norm3` and `downsample.1`): keep
+    // one copy when both are equal; differing copies stay and are reported as unexpected
+    let duplicate = {
+        let mut first: BTreeMap<String, &StoredTensor> = BTreeMap::new();
+        let mut duplicate = std::collections::BTreeSet::new();
+        for (n, t) in &tensors {
+            let s = store_name(cfg, n, tv);
+            match first.get(&s) {
+                Some(&prev) if prev == t => {
+                    duplicate.insert(n.clone());
+                }
+                Some(_) => {}
+                None => {
+                    first.insert(s, t);
+                }
+            }
+        }
+        duplicate
+    };
+    store.load_tensors(tensors, true, source, |n| {
+        (!duplicate.contains(n)).then(|| store_name(cfg, n, tv))
+    })
 }
 
 /// Reads `path` (`.pth` / `.pt` as a PyTorch checkpoint, anything else as safetensors) and
@@ -62,4 +83,47 @@ pub fn save_official<F: Float>(
     path: &Path,
 ) -> Result<(), ParamError> {
     write_safetensors(path, &official_state_dict(store, cfg), &BTreeMap::new())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::nets::raft::Raft;
+    use ndarray::{ArrayD, IxDyn};
+
+    #[test]
+    fn mismatched_weights_name_the_key_and_aliases_load() {
+        let cfg = RaftConfig::raft();
+        let src = ParamStore::<f32>::new(4);
+        Raft::new(&src.root(), cfg.clone());
+        // official layout: shortcut norms twice, DataParallel prefix
+        let official: BTreeMap<String, StoredTensor> = official_state_dict(&src, &cfg)
+            .into_iter()
+            .map(|(k, v)| (format!("module.{k}"), v))
+            .collect();
+        assert!(official.contains_key("module.cnet.layer2.0.downsample.1.running_var"));
+        let dst = ParamStore::<f32>::new(5);
+        Raft::new(&dst.root(), cfg.clone());
+        let report = load_state_dict(&dst, &cfg, official.clone(), "ok.pth").expect("loads");
+        assert!(report.is_clean(), "{report}");
+        assert_eq!(
+            dst.get("cnet.layer2.0.norm3.weight"),
+            src.get("cnet.layer2.0.norm3.weight")
+        );
+
+        let mut bad = official;
+        bad.remove("module.update_block.gru.convz1.weight");
+        bad.insert(
+            "module.fnet.conv1.bias".into(),
+            StoredTensor::F32(ArrayD::zeros(IxDyn(&[63]))),
+        );
+        let e = load_state_dict(&dst, &cfg, bad, "bad.pth")
+            .expect_err("must fail")
+            .to_string();
+        assert!(
+            e.contains("bad.pth") && e.contains("update_block.gru.convz1.weight"),
+            "{e}"
+        );
+        assert!(e.contains("fnet.conv1.bias"), "{e}");
+    }
 }
