@@ -62,7 +62,7 @@ impl Cpcl {
     /// Checks the parameters (the official code needs an odd kernel: an even one changes the
     /// map's size).
     pub fn validate(&self) -> Result<(), String> {
-        if self.kernel_size % 2 == 0 {
+        if self.kernel_size.is_multiple_of(2) {
             return Err(format!(
                 "CPCL kernel size (mu) must be odd, got {}",
                 self.kernel_size

@@ -334,7 +334,7 @@ impl Config {
                 t.mask_channel
             ));
         }
-        if t.loss_kernel_size % 2 == 0 {
+        if t.loss_kernel_size.is_multiple_of(2) {
             return Err(format!(
                 "TRAIN.LOSS_KERNEL_SIZE must be odd, got {}",
                 t.loss_kernel_size

@@ -14,6 +14,9 @@ use super::model::FlowModel;
 use crate::autograd::Tape;
 use crate::data::datasets::Sample;
 
+/// 2-D PCA projections of key-point features and of random-point features.
+pub type PcaPoints = (Vec<[f64; 2]>, Vec<[f64; 2]>);
+
 /// The figures of one validation run.
 #[derive(Clone, Debug, Serialize)]
 pub struct EvalReport {
@@ -28,7 +31,7 @@ pub struct EvalReport {
     /// Mean `L_c` over the pairs (first detector's key points vs as many random points).
     pub lc: Option<f64>,
     /// PCA-2D of the first pair's key-point and random-point features (for a scatter plot).
-    pub pca: Option<(Vec<[f64; 2]>, Vec<[f64; 2]>)>,
+    pub pca: Option<PcaPoints>,
 }
 
 impl EvalReport {

@@ -340,8 +340,9 @@ fn add_noise(
 ) -> (Array4<f32>, Array4<f32>) {
     use rand::Rng;
     use rand_distr::{Distribution, StandardNormal};
-    let mut rng =
-        ChaCha8Rng::seed_from_u64(seed ^ 0x6e6f_6973_65 ^ (step as u64).wrapping_mul(0x9e37_79b9));
+    let mut rng = ChaCha8Rng::seed_from_u64(
+        seed ^ 0x006e_6f69_7365 ^ (step as u64).wrapping_mul(0x9e37_79b9),
+    );
     let std: f32 = rng.gen_range(0.0..5.0);
     let mut noisy = |img: Array4<f32>| {
         img.mapv(|v| {
