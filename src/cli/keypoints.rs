@@ -140,7 +140,7 @@ pub fn run(args: &KeypointsArgs) -> anyhow::Result<()> {
                     root.display()
                 );
             }
-            (jobs, args.out.join(name))
+            (jobs, args.out.join(ds.mask_folder()))
         }
         (_, _, Some(input)) => {
             let files = if input.is_dir() {

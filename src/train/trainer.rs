@@ -160,7 +160,7 @@ pub fn train(config: &Config, opts: &TrainOptions) -> Result<TrainSummary> {
     })
 }
 
-/// `LOAD_MODULE` in the paper's modes: fine-tune (load what matches), branch init
+/// `LOAD_MODULE` (a weights file, or a previous stage's run folder) in the paper's modes: fine-tune (load what matches), branch init
 /// (`LOAD_MODULE_TO_BRANCH`: also copy FFE into CFE), prompt-tune (`FREEZE_MODULE`: train only
 /// what was not loaded).
 fn init_weights(config: &Config, model: &FlowModel) -> Result<()> {
@@ -168,7 +168,13 @@ fn init_weights(config: &Config, model: &FlowModel) -> Result<()> {
     if m.load_module.is_empty() {
         return Ok(());
     }
-    let path = resolve(config, &m.load_module);
+    let mut path = resolve(config, &m.load_module);
+    if path.is_dir() {
+        // a previous stage's run folder: its last checkpoint (multi-stage training)
+        path = checkpoint::latest(&path)?
+            .with_context(|| format!("MODEL.LOAD_MODULE: {} has no checkpoint", path.display()))?
+            .join("weights.safetensors");
+    }
     let loaded = model.load(&path, false)?;
     anyhow::ensure!(
         !loaded.is_empty(),

@@ -77,6 +77,19 @@ fn add_dir(jobs: &mut Vec<Job>, dir: &Path, ext: &str, rel: &Path) {
     }
 }
 
+impl Dataset {
+    /// The folder of this dataset's masks under the mask root, as the official `train.py`
+    /// names them (`data/mask/FlyingChairs_release`, `data/mask/Sintel-custom`, ...).
+    pub fn mask_folder(self) -> &'static str {
+        match self {
+            Dataset::Chairs => "FlyingChairs_release",
+            Dataset::Sintel => "Sintel-custom",
+            Dataset::Kitti => "KITTI-custom",
+            Dataset::Things => "FlyingThings3D",
+        }
+    }
+}
+
 /// Every frame of `dataset` under `root`, with its mask path for mask type `mask_type`.
 pub fn dataset_jobs(dataset: Dataset, root: &Path, mask_type: &str) -> Vec<Job> {
     let t = Path::new(mask_type);
