@@ -50,13 +50,13 @@ impl DemoPlan {
     /// The default demo (about 15 minutes on 2 cores).
     pub fn full() -> Self {
         DemoPlan {
-            pairs: 440,
+            pairs: 400,
             height: 96,
             width: 128,
-            pretrain_steps: 500,
-            finetune_steps: 250,
-            batch_size: 4,
-            iters: 8,
+            pretrain_steps: 400,
+            finetune_steps: 200,
+            batch_size: 2,
+            iters: 6,
         }
     }
 
@@ -64,10 +64,10 @@ impl DemoPlan {
     pub fn quick() -> Self {
         DemoPlan {
             pairs: 60,
-            height: 64,
-            width: 96,
-            pretrain_steps: 40,
-            finetune_steps: 20,
+            height: 96,
+            width: 128,
+            pretrain_steps: 30,
+            finetune_steps: 15,
             batch_size: 2,
             iters: 4,
         }
