@@ -80,13 +80,13 @@ pub struct RaftOutput<F: Float> {
 
 /// An encoder, plain or conditioned.
 #[derive(Clone, Debug)]
-enum Encoder {
+pub(crate) enum Encoder {
     Plain(FeatureEncoder),
     Cce(Cce<FeatureEncoder>),
 }
 
 impl Encoder {
-    fn new<F: Float>(
+    pub(crate) fn new<F: Float>(
         vb: &VarBuilder<F>,
         cfg: &crate::nets::encoders::EncoderConfig,
         cce: Option<&CceConfig>,
@@ -103,7 +103,12 @@ impl Encoder {
         }
     }
 
-    fn forward<F: Float>(&self, ctx: &Ctx<F>, x: &Var<F>, mask: Option<&Var<F>>) -> Var<F> {
+    pub(crate) fn forward<F: Float>(
+        &self,
+        ctx: &Ctx<F>,
+        x: &Var<F>,
+        mask: Option<&Var<F>>,
+    ) -> Var<F> {
         match (self, mask) {
             (Encoder::Plain(e), _) => e.forward(ctx, x),
             (Encoder::Cce(c), Some(m)) => c.forward(ctx, x, m),
@@ -122,14 +127,14 @@ pub struct Raft {
 }
 
 /// `coords_grid`: `[B, 2, h, w]` with channel 0 = x, channel 1 = y.
-fn coords_grid<F: Float>(b: usize, h: usize, w: usize) -> ArrayD<F> {
+pub(crate) fn coords_grid<F: Float>(b: usize, h: usize, w: usize) -> ArrayD<F> {
     ArrayD::from_shape_fn(IxDyn(&[b, 2, h, w]), |ix| {
         F::cast(if ix[1] == 0 { ix[3] } else { ix[2] } as f64)
     })
 }
 
 /// `2 * (x / 255) - 1`, in that order (as the reference, for bit-equal inputs).
-fn normalize<F: Float>(x: &ArrayD<F>) -> ArrayD<F> {
+pub(crate) fn normalize<F: Float>(x: &ArrayD<F>) -> ArrayD<F> {
     let (c255, two, one) = (F::cast(255.0), F::cast(2.0), F::one());
     x.mapv(|v| two * (v / c255) - one)
 }
@@ -159,64 +164,7 @@ impl Raft {
         &self,
         input: &RaftInput<F>,
     ) -> Result<Option<(ArrayD<F>, ArrayD<F>)>, RaftError> {
-        let (a, b) = (input.image1.shape(), input.image2.shape());
-        if a.len() != 4 || a[1] != 3 {
-            return Err(RaftError::BadShape {
-                what: "image1",
-                channels: "3".into(),
-                shape: a.to_vec(),
-            });
-        }
-        if a != b {
-            return Err(RaftError::PairMismatch {
-                a: a.to_vec(),
-                b: b.to_vec(),
-            });
-        }
-        let (n, h, w) = (a[0], a[2], a[3]);
-        if h == 0 || w == 0 || h % 8 != 0 || w % 8 != 0 || n == 0 {
-            return Err(RaftError::NotDivisibleBy8 { h, w });
-        }
-        if input.iters == 0 {
-            return Err(RaftError::NoIterations);
-        }
-        if let Some(fi) = &input.flow_init {
-            if fi.shape() != [n, 2, h / 8, w / 8] {
-                return Err(RaftError::BadShape {
-                    what: "flow_init",
-                    channels: format!("2 (B={n}, H/8={}, W/8={})", h / 8, w / 8),
-                    shape: fi.shape().to_vec(),
-                });
-            }
-        }
-        let Some(cce) = &self.cfg.cce else {
-            return match input.mask1 {
-                Some(_) => Err(RaftError::Mask(
-                    "this model takes no mask (it has no CCE)".into(),
-                )),
-                None => Ok(None),
-            };
-        };
-        let Some(m) = &input.mask1 else {
-            return Err(RaftError::Mask(
-                "FocusRAFT needs the key-point mask of frame 1".into(),
-            ));
-        };
-        let s = m.shape();
-        let c = cce.mask_channels;
-        if s.len() != 4 || s[0] != n || s[2] != h || s[3] != w || (s[1] != 1 && s[1] != c) {
-            return Err(RaftError::Mask(format!(
-                "mask1 must be [{n}, 1 or {c}, {h}, {w}], got {s:?}"
-            )));
-        }
-        let q = if s[1] == c {
-            m.clone()
-        } else {
-            let views: Vec<_> = (0..c).map(|_| m.view()).collect();
-            ndarray::concatenate(Axis(1), &views).expect("repeat mask channels")
-        };
-        let reference = ArrayD::from_elem(IxDyn(&[n, c, h, w]), F::cast(255.0));
-        Ok(Some((normalize(&q), normalize(&reference))))
+        validate_input(input, self.cfg.cce.as_ref())
     }
 
     /// Runs RAFT. Errors on invalid input shapes; never panics on them.
@@ -338,4 +286,70 @@ impl<F: Float> CorrFn<F> {
             CorrFn::OnTheFly(c) => c.lookup(coords),
         }
     }
+}
+
+/// Checks the shapes of a forward pass's input (shared by every host net built on RAFT's
+/// encoders); returns the masks `(query, reference)` normalised when the net has a CCE.
+pub(crate) fn validate_input<F: Float>(
+    input: &RaftInput<F>,
+    cce: Option<&CceConfig>,
+) -> Result<Option<(ArrayD<F>, ArrayD<F>)>, RaftError> {
+    let (a, b) = (input.image1.shape(), input.image2.shape());
+    if a.len() != 4 || a[1] != 3 {
+        return Err(RaftError::BadShape {
+            what: "image1",
+            channels: "3".into(),
+            shape: a.to_vec(),
+        });
+    }
+    if a != b {
+        return Err(RaftError::PairMismatch {
+            a: a.to_vec(),
+            b: b.to_vec(),
+        });
+    }
+    let (n, h, w) = (a[0], a[2], a[3]);
+    if h == 0 || w == 0 || h % 8 != 0 || w % 8 != 0 || n == 0 {
+        return Err(RaftError::NotDivisibleBy8 { h, w });
+    }
+    if input.iters == 0 {
+        return Err(RaftError::NoIterations);
+    }
+    if let Some(fi) = &input.flow_init {
+        if fi.shape() != [n, 2, h / 8, w / 8] {
+            return Err(RaftError::BadShape {
+                what: "flow_init",
+                channels: format!("2 (B={n}, H/8={}, W/8={})", h / 8, w / 8),
+                shape: fi.shape().to_vec(),
+            });
+        }
+    }
+    let Some(cce) = cce else {
+        return match input.mask1 {
+            Some(_) => Err(RaftError::Mask(
+                "this model takes no mask (it has no CCE)".into(),
+            )),
+            None => Ok(None),
+        };
+    };
+    let Some(m) = &input.mask1 else {
+        return Err(RaftError::Mask(
+            "FocusRAFT needs the key-point mask of frame 1".into(),
+        ));
+    };
+    let s = m.shape();
+    let c = cce.mask_channels;
+    if s.len() != 4 || s[0] != n || s[2] != h || s[3] != w || (s[1] != 1 && s[1] != c) {
+        return Err(RaftError::Mask(format!(
+            "mask1 must be [{n}, 1 or {c}, {h}, {w}], got {s:?}"
+        )));
+    }
+    let q = if s[1] == c {
+        m.clone()
+    } else {
+        let views: Vec<_> = (0..c).map(|_| m.view()).collect();
+        ndarray::concatenate(Axis(1), &views).expect("repeat mask channels")
+    };
+    let reference = ArrayD::from_elem(IxDyn(&[n, c, h, w]), F::cast(255.0));
+    Ok(Some((normalize(&q), normalize(&reference))))
 }

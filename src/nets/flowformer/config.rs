@@ -1,0 +1,143 @@
+//! Configurations of FlowFormer (Huang et al. 2022): `flowformer` at the dimensions of
+//! drinkingcoder/FlowFormer-Official's `configs/things.py` (with `basicencoder` for both
+//! encoders instead of the ImageNet-pretrained Twins-SVT), the CPU-sized `flowformer-lite`,
+//! and FocusFlowFormer (both encoders Condition Control Encoders).
+
+use crate::nets::cce::FusionType;
+use crate::nets::encoders::EncoderConfig;
+use crate::nets::layers::NormKind;
+use crate::nets::raft::update::{GruKind, UpdateConfig};
+use crate::nets::raft::CceConfig;
+
+/// Every width of a FlowFormer (the official `cfg.latentcostformer` names).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct FlowFormerConfig {
+    /// `memory_encoder.feat_encoder` (`BasicEncoder(output_dim=256, norm_fn='instance')`).
+    pub feature: EncoderConfig,
+    /// `context_encoder` (the same, on frame 1).
+    pub context: EncoderConfig,
+    /// `patch_embed` output width `E` (its tokens have `2E` channels after the position code).
+    pub cost_latent_input_dim: usize,
+    /// `K`, the latent cost tokens per source pixel.
+    pub cost_latent_token_num: usize,
+    pub cost_latent_dim: usize,
+    pub query_latent_dim: usize,
+    /// Self-attention layers over the latent tokens.
+    pub encoder_depth: usize,
+    /// `cost_encoder_res`: add the cross-attention output back after the self-attention.
+    pub cost_encoder_res: bool,
+    /// Heads of every attention (the official code fixes 8).
+    pub num_heads: usize,
+    /// The GRU update block; `corr_planes` must be `81 + query_latent_dim`.
+    pub update: UpdateConfig,
+    /// FocusFlowFormer's CCE settings (`fuse_cnet` must be true: both encoders are CCEs).
+    pub cce: Option<CceConfig>,
+    /// `decoder_depth`: refinement iterations by default.
+    pub iters: usize,
+}
+
+/// FlowFormer's `BasicUpdateBlock` (`LatentCostFormer/gru.py`): RAFT's widths, correlation
+/// input `81 + query_latent_dim` (local cost window and the global cost feature).
+fn update(query_latent_dim: usize) -> UpdateConfig {
+    UpdateConfig {
+        corr_planes: 81 + query_latent_dim,
+        motion_corr_layers: vec![256, 192],
+        motion_flow_layers: [128, 64],
+        motion_out: 128,
+        context_dim: 128,
+        hidden: 128,
+        gru: GruKind::Separable,
+        flow_head_hidden: 256,
+        mask_hidden: Some(256),
+    }
+}
+
+impl FlowFormerConfig {
+    /// `flowformer`: the official things/sintel dimensions with basic encoders.
+    pub fn official() -> Self {
+        FlowFormerConfig {
+            feature: EncoderConfig::basic(3, 256, NormKind::Instance),
+            context: EncoderConfig::basic(3, 256, NormKind::Instance),
+            cost_latent_input_dim: 64,
+            cost_latent_token_num: 8,
+            cost_latent_dim: 128,
+            query_latent_dim: 64,
+            encoder_depth: 3,
+            cost_encoder_res: true,
+            num_heads: 8,
+            update: update(64),
+            cce: None,
+            iters: 12,
+        }
+    }
+
+    /// `flowformer-lite`: 4 latent tokens of 64, queries of 32, one encoder layer, 8 iterations.
+    pub fn lite() -> Self {
+        FlowFormerConfig {
+            cost_latent_input_dim: 32,
+            cost_latent_token_num: 4,
+            cost_latent_dim: 64,
+            query_latent_dim: 32,
+            encoder_depth: 1,
+            update: update(32),
+            iters: 8,
+            ..FlowFormerConfig::official()
+        }
+    }
+
+    /// The command-line names: `flowformer`, `flowformer-lite`, `focusflowformer-lite`,
+    /// `focusflowformer`.
+    pub fn by_name(name: &str, fusion: FusionType) -> Result<Self, String> {
+        let focus = |base: FlowFormerConfig| FlowFormerConfig {
+            cce: Some(CceConfig {
+                fusion,
+                ..CceConfig::default()
+            }),
+            ..base
+        };
+        match name {
+            "flowformer" => Ok(FlowFormerConfig::official()),
+            "flowformer-lite" => Ok(FlowFormerConfig::lite()),
+            "focusflowformer" => Ok(focus(FlowFormerConfig::official())),
+            "focusflowformer-lite" => Ok(focus(FlowFormerConfig::lite())),
+            _ => Err(format!(
+                "unknown model `{name}` (expected flowformer, flowformer-lite, \
+                 focusflowformer, focusflowformer-lite)"
+            )),
+        }
+    }
+
+    /// Whether `name` is one of [`FlowFormerConfig::by_name`]'s names.
+    pub fn is_flowformer(name: &str) -> bool {
+        name.contains("flowformer")
+    }
+
+    /// A one-paragraph architecture summary (for `focusflow info`).
+    pub fn summary(&self) -> String {
+        let mut s = format!(
+            "feature net / context net: basic encoders {:?}, {:?} norm\n",
+            self.feature.layers, self.feature.norm
+        );
+        s += &format!(
+            "cost encoder: patch 8 -> {} (+ position code), {} latent tokens of {}, \
+             {} self-attention layer(s), {} heads\n",
+            self.cost_latent_input_dim,
+            self.cost_latent_token_num,
+            self.cost_latent_dim,
+            self.encoder_depth,
+            self.num_heads
+        );
+        s += &format!(
+            "decoder: 9x9 cost window -> query {}, cross-attention to the cost memory, \
+             SepConvGRU hidden {}, convex upsampling, {} iterations\n",
+            self.query_latent_dim, self.update.hidden, self.iters
+        );
+        if let Some(c) = &self.cce {
+            s += &format!(
+                "CCE: fusion {}, mask channels {}, fnet + cnet\n",
+                c.fusion, c.mask_channels
+            );
+        }
+        s
+    }
+}

@@ -1,0 +1,110 @@
+//! FlowFormer (Huang et al. 2022, drinkingcoder/FlowFormer-Official
+//! `core/FlowFormer/LatentCostFormer/transformer.py`) and FocusFlowFormer, on RAFT's pieces.
+//!
+//! `forward`: images 0..255 -> `2 x / 255 - 1`; `context_encoder` on frame 1; the memory
+//! encoder (`feat_encoder` on both frames, all-pairs cost maps, latent cost tokens,
+//! [`cost_encoder`]); the memory decoder ([`decoder`]) refines `coords1` `iters` times.
+//! FocusFlowFormer makes both encoders Condition Control Encoders fed with frame 1's
+//! key-point mask and an all-255 reference mask, as FocusRAFT.
+//!
+//! Not reproduced: the Twins-SVT encoders (replaced by `basicencoder`, the official
+//! alternative), the "vertical" Twins attention across pixels inside the cost encoder
+//! (`vertical_encoder_layers`), and GMA in the update block.
+
+pub mod attention;
+mod config;
+pub mod cost_encoder;
+pub mod decoder;
+
+pub use config::FlowFormerConfig;
+
+use crate::autograd::params::{Ctx, VarBuilder};
+use crate::autograd::{Float, Var};
+use crate::nets::raft::{normalize, validate_input, Encoder, RaftError, RaftInput};
+use cost_encoder::CostEncoder;
+use decoder::MemoryDecoder;
+
+/// Everything a forward pass produces.
+pub struct FlowFormerOutput<F: Float> {
+    /// Upsampled flow after every iteration, `[B, 2, H, W]` (the sequence loss's input).
+    pub predictions: Vec<Var<F>>,
+    /// `coords1 - coords0` after every iteration, `[B, 2, H/8, W/8]`.
+    pub lowres: Vec<Var<F>>,
+    /// Frame 1's features as they enter the cost volume `[B, 256, H/8, W/8]`.
+    pub fmap1: Var<F>,
+    /// The latent cost memory `[B H/8 W/8, K, cost_latent_dim]`.
+    pub memory: Var<F>,
+}
+
+/// FlowFormer / FlowFormer-lite / FocusFlowFormer.
+#[derive(Clone, Debug)]
+pub struct FlowFormer {
+    cfg: FlowFormerConfig,
+    feat_encoder: Encoder,
+    context_encoder: Encoder,
+    cost_encoder: CostEncoder,
+    decoder: MemoryDecoder,
+}
+
+impl FlowFormer {
+    /// Registers every tensor under `vb` with the official names (`context_encoder.*`,
+    /// `memory_encoder.feat_encoder.*`, `memory_encoder.channel_convertor.weight`,
+    /// `memory_encoder.cost_perceiver_encoder.*`, `memory_decoder.*`).
+    pub fn new<F: Float>(vb: &VarBuilder<F>, cfg: FlowFormerConfig) -> Self {
+        let me = vb.pp("memory_encoder");
+        let cce = cfg.cce.as_ref();
+        FlowFormer {
+            feat_encoder: Encoder::new(&me.pp("feat_encoder"), &cfg.feature, cce),
+            context_encoder: Encoder::new(&vb.pp("context_encoder"), &cfg.context, cce),
+            cost_encoder: CostEncoder::new(&me, &cfg),
+            decoder: MemoryDecoder::new(&vb.pp("memory_decoder"), &cfg),
+            cfg,
+        }
+    }
+
+    pub fn config(&self) -> &FlowFormerConfig {
+        &self.cfg
+    }
+
+    /// Runs the network. Errors on invalid input shapes; never panics on them.
+    pub fn forward<F: Float>(
+        &self,
+        ctx: &Ctx<F>,
+        input: &RaftInput<F>,
+    ) -> Result<FlowFormerOutput<F>, RaftError> {
+        let masks = validate_input(input, self.cfg.cce.as_ref())?;
+        let n = input.image1.shape()[0];
+        let im1 = Var::constant(normalize(&input.image1));
+        let im2 = Var::constant(normalize(&input.image2));
+        let (m1, m2) = match masks {
+            Some((a, b)) => (Some(Var::constant(a)), Some(Var::constant(b))),
+            None => (None, None),
+        };
+        let context = self.context_encoder.forward(ctx, &im1, m1.as_ref());
+        // instance norm: encoding both frames in one batch equals two separate calls
+        let x = Var::concat(&[&im1, &im2], 0);
+        let m = match (&m1, &m2) {
+            (Some(a), Some(b)) => Some(Var::concat(&[a, b], 0)),
+            _ => None,
+        };
+        let feats = self.feat_encoder.forward(ctx, &x, m.as_ref()).split(0, &[n, n]);
+        let mem = self.cost_encoder.forward(ctx, &feats[0], &feats[1]);
+        let out = self.decoder.forward(
+            ctx,
+            &mem.cost_maps,
+            &mem.memory,
+            &context,
+            input.flow_init.as_ref(),
+            input.iters,
+        );
+        Ok(FlowFormerOutput {
+            predictions: out.predictions,
+            lowres: out.lowres,
+            fmap1: mem.fmap1,
+            memory: mem.memory,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests;
