@@ -3,6 +3,6 @@
 pub mod cce;
 pub mod encoders;
 pub mod fallback;
-pub mod layers;
 pub mod flowformer;
+pub mod layers;
 pub mod raft;

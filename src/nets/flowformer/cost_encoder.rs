@@ -34,7 +34,8 @@ impl PatchEmbed {
     fn new<F: Float>(vb: &VarBuilder<F>, e: usize) -> Self {
         let p = vb.pp("proj");
         let down = |i: usize, cin: usize, cout: usize| {
-            let opts = Conv2dOpts::new().stride(2).padding(2);
+            // padding 2 is applied explicitly in `forward` (see there)
+            let opts = Conv2dOpts::new().stride(2);
             Conv2d::new(&p.pp(i), cin, cout, (6, 6), opts, true, ConvInit::Default)
         };
         let f = vb.pp("ffn_with_coord");
@@ -51,10 +52,15 @@ impl PatchEmbed {
     /// tokens `[N, H3 W3, 2E]` and `(H3, W3)`.
     fn forward<F: Float>(&self, ctx: &Ctx<F>, x: &Var<F>) -> (Var<F>, (usize, usize)) {
         let s = x.shape().to_vec();
-        let (ph, pw) = ((PATCH - s[2] % PATCH) % PATCH, (PATCH - s[3] % PATCH) % PATCH);
+        let (ph, pw) = (
+            (PATCH - s[2] % PATCH) % PATCH,
+            (PATCH - s[3] % PATCH) % PATCH,
+        );
         let mut y = x.pad(&[(0, 0), (0, 0), (0, ph), (0, pw)], 0.0);
         for (i, c) in self.proj.iter().enumerate() {
-            y = c.forward(ctx, &y);
+            // `Conv2d(k=6, stride=2, padding=2)`: zero-padded first, so that the conv op never
+            // sees a window lying wholly in its padding (tiny cost maps)
+            y = c.forward(ctx, &y.pad(&[(0, 0), (0, 0), (2, 2), (2, 2)], 0.0));
             if i < 2 {
                 y = y.relu();
             }

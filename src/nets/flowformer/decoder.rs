@@ -62,12 +62,20 @@ impl CrossAttend {
         let points: Vec<(f64, f64)> = (0..b * h * w)
             .map(|n| {
                 let (bi, y, x) = (n / (h * w), (n / w) % h, n % w);
-                (coords1[[bi, 0, y, x]].as_f64(), coords1[[bi, 1, y, x]].as_f64())
+                (
+                    coords1[[bi, 0, y, x]].as_f64(),
+                    coords1[[bi, 1, y, x]].as_f64(),
+                )
             })
             .collect();
         let pe: ArrayD<F> = linear_position_embedding(&points, self.dim);
-        let pe = Var::constant(pe.into_shape_with_order(vec![b * h * w, 1, self.dim]).expect("pe"));
-        let q = self.q.forward(ctx, &self.norm1.forward(ctx, query).add(&pe));
+        let pe = Var::constant(
+            pe.into_shape_with_order(vec![b * h * w, 1, self.dim])
+                .expect("pe"),
+        );
+        let q = self
+            .q
+            .forward(ctx, &self.norm1.forward(ctx, query).add(&pe));
         let a = multi_head_attention(&q, &kv.0, &kv.1, self.heads);
         let x = query.add(&self.proj.forward(ctx, &Var::concat(&[&a, query], 2)));
         x.add(&self.ffn.forward(ctx, &self.norm2.forward(ctx, &x)))

@@ -87,7 +87,10 @@ impl FlowFormer {
             (Some(a), Some(b)) => Some(Var::concat(&[a, b], 0)),
             _ => None,
         };
-        let feats = self.feat_encoder.forward(ctx, &x, m.as_ref()).split(0, &[n, n]);
+        let feats = self
+            .feat_encoder
+            .forward(ctx, &x, m.as_ref())
+            .split(0, &[n, n]);
         let mem = self.cost_encoder.forward(ctx, &feats[0], &feats[1]);
         let out = self.decoder.forward(
             ctx,

@@ -79,22 +79,31 @@ fn flowformer_state_dict_names_and_counts() {
             cfg.query_latent_dim,
         );
         let conv = |i: usize, o: usize, kk: usize| i * o * kk * kk + o;
-        let patch = conv(1, e / 4, 6) + conv(e / 4, e / 2, 6) + conv(e / 2, e, 6)
+        let patch = conv(1, e / 4, 6)
+            + conv(e / 4, e / 2, 6)
+            + conv(e / 2, e, 6)
             + 2 * conv(2 * e, 2 * e, 1)
             + 2 * 2 * e;
         let cpe = patch
             + k * d
             + attention_params(d, 2 * e, d)
             + cfg.encoder_depth * attention_params(d, d, d);
-        assert_eq!(count(&store, "memory_encoder.cost_perceiver_encoder."), cpe, "{name}");
-        let dec = conv(81, q, 1) + conv(q, q, 1) + conv(256, 256, 1) + attention_params(q, d, 2 * q);
+        assert_eq!(
+            count(&store, "memory_encoder.cost_perceiver_encoder."),
+            cpe,
+            "{name}"
+        );
+        let dec =
+            conv(81, q, 1) + conv(q, q, 1) + conv(256, 256, 1) + attention_params(q, d, 2 * q);
         let upd = count(&store, "memory_decoder.update_block.");
         assert_eq!(count(&store, "memory_decoder.") - upd, dec, "{name}");
         let w = store
             .get("memory_decoder.update_block.encoder.convc1.weight")
             .expect("convc1");
         assert_eq!(w.shape(), [256, 81 + q, 1, 1]);
-        let c = store.get("memory_encoder.channel_convertor.weight").unwrap();
+        let c = store
+            .get("memory_encoder.channel_convertor.weight")
+            .unwrap();
         assert_eq!(c.shape(), [256, 256, 1, 1]);
         assert!(!store.contains("memory_encoder.channel_convertor.bias"));
         assert!(store.contains("context_encoder.layer3.1.conv2.weight"));
@@ -146,13 +155,25 @@ fn flowformer_shapes_and_input_errors() {
     ));
     let mut with_mask = input(1, 16, 16, 1);
     with_mask.mask1 = Some(ArrayD::zeros(IxDyn(&[1, 1, 16, 16])));
-    assert!(matches!(net.forward(&ctx, &with_mask), Err(RaftError::Mask(_))));
+    assert!(matches!(
+        net.forward(&ctx, &with_mask),
+        Err(RaftError::Mask(_))
+    ));
 
     let fstore = ParamStore::<f32>::new(2);
     let cce = FlowFormerConfig::by_name("focusflowformer-lite", FusionType::Conv1x1).unwrap();
-    let focus = FlowFormer::new(&fstore.root(), FlowFormerConfig { cce: cce.cce, ..tiny() });
+    let focus = FlowFormer::new(
+        &fstore.root(),
+        FlowFormerConfig {
+            cce: cce.cce,
+            ..tiny()
+        },
+    );
     let fctx = fstore.ctx(&tape, false);
-    assert!(matches!(focus.forward(&fctx, &input(1, 16, 16, 1)), Err(RaftError::Mask(_))));
+    assert!(matches!(
+        focus.forward(&fctx, &input(1, 16, 16, 1)),
+        Err(RaftError::Mask(_))
+    ));
     let out = focus.forward(&fctx, &with_mask).unwrap();
     assert_eq!(out.predictions[0].shape(), [1, 2, 16, 16]);
 }
