@@ -17,6 +17,7 @@ use crate::autograd::Tape;
 use crate::data::io::flo::write_flo;
 use crate::data::io::image::{read_rgb, write_png_rgb};
 use crate::nets::cce::FusionType;
+use crate::nets::flowformer::{self, FlowFormer, FlowFormerConfig};
 use crate::nets::raft::weights::load_weights;
 use crate::nets::raft::{Raft, RaftConfig, RaftInput};
 use crate::viz::flow_color::flow_to_color;
@@ -24,7 +25,7 @@ use crate::viz::flow_color::flow_to_color;
 /// Arguments of `focusflow infer`.
 #[derive(Args, Debug)]
 pub struct InferArgs {
-    /// raft, raft-small or focusraft.
+    /// raft, raft-small, focusraft, flowformer, flowformer-lite or focusflowformer-lite.
     #[arg(long)]
     pub model: String,
     /// FocusRAFT fusion type: 1x1conv, 1x1conv-unidirection, concat, SA, CA.
@@ -67,15 +68,30 @@ fn to_nchw(img: &Array3<u8>, channels: usize, pad: (usize, usize, usize, usize))
     })
 }
 
+/// The network being run.
+enum Net {
+    Raft(Box<Raft>),
+    FlowFormer(Box<FlowFormer>),
+}
+
 /// Runs the model and writes the flow.
 pub fn run(args: &InferArgs) -> anyhow::Result<()> {
     let fusion: FusionType = args.fusion.parse().map_err(anyhow::Error::msg)?;
-    let mut cfg =
-        RaftConfig::by_name(&args.model, fusion, !args.fnet_only).map_err(anyhow::Error::msg)?;
-    cfg.alternate_corr = args.alternate_corr;
     let store = ParamStore::<f32>::new(0);
-    let raft = Raft::new(&store.root(), cfg.clone());
-    let report = load_weights(&store, &cfg, &args.weights).with_context(|| {
+    let net = if FlowFormerConfig::is_flowformer(&args.model) {
+        let cfg = FlowFormerConfig::by_name(&args.model, fusion).map_err(anyhow::Error::msg)?;
+        Net::FlowFormer(Box::new(FlowFormer::new(&store.root(), cfg)))
+    } else {
+        let mut cfg = RaftConfig::by_name(&args.model, fusion, !args.fnet_only)
+            .map_err(anyhow::Error::msg)?;
+        cfg.alternate_corr = args.alternate_corr;
+        Net::Raft(Box::new(Raft::new(&store.root(), cfg)))
+    };
+    let report = match &net {
+        Net::Raft(r) => load_weights(&store, r.config(), &args.weights),
+        Net::FlowFormer(_) => flowformer::load_weights(&store, &args.weights),
+    }
+    .with_context(|| {
         format!(
             "loading {} weights from {}",
             args.model,
@@ -122,8 +138,11 @@ pub fn run(args: &InferArgs) -> anyhow::Result<()> {
     };
     let tape = Tape::no_grad();
     let ctx = store.ctx(&tape, false);
-    let out = raft.forward(&ctx, &input)?;
-    let flow = out.predictions.last().expect("iters >= 1").value();
+    let predictions = match &net {
+        Net::Raft(r) => r.forward(&ctx, &input)?.predictions,
+        Net::FlowFormer(f) => f.forward(&ctx, &input)?.predictions,
+    };
+    let flow = predictions.last().expect("iters >= 1").value();
     // [1, 2, H', W'] -> crop -> [H, W, 2]
     let flow = flow
         .index_axis(Axis(0), 0)

@@ -4,12 +4,13 @@ use clap::Args;
 
 use crate::autograd::params::ParamStore;
 use crate::nets::cce::FusionType;
+use crate::nets::flowformer::{FlowFormer, FlowFormerConfig};
 use crate::nets::raft::{Raft, RaftConfig};
 
 /// Arguments of `focusflow info`.
 #[derive(Args, Debug)]
 pub struct InfoArgs {
-    /// raft, raft-small or focusraft.
+    /// raft, raft-small, focusraft, flowformer, flowformer-lite or focusflowformer-lite.
     #[arg(long)]
     pub model: String,
     /// FocusRAFT fusion type: 1x1conv, 1x1conv-unidirection, concat, SA, CA.
@@ -23,13 +24,31 @@ pub struct InfoArgs {
 /// Builds the model (randomly initialised) and prints its summary and `params: N`.
 pub fn run(args: &InfoArgs) -> anyhow::Result<()> {
     let fusion: FusionType = args.fusion.parse().map_err(anyhow::Error::msg)?;
+    if FlowFormerConfig::is_flowformer(&args.model) {
+        let cfg = FlowFormerConfig::by_name(&args.model, fusion).map_err(anyhow::Error::msg)?;
+        let store = ParamStore::<f32>::new(0);
+        FlowFormer::new(&store.root(), cfg.clone());
+        println!("model: {}", args.model);
+        print!("{}", cfg.summary());
+        print_parts(
+            &store,
+            &["context_encoder", "memory_encoder", "memory_decoder"],
+        );
+        return Ok(());
+    }
     let cfg =
         RaftConfig::by_name(&args.model, fusion, !args.fnet_only).map_err(anyhow::Error::msg)?;
     let store = ParamStore::<f32>::new(0);
     Raft::new(&store.root(), cfg.clone());
     println!("model: {}", args.model);
     print!("{}", cfg.summary());
-    for part in ["fnet", "cnet", "update_block"] {
+    print_parts(&store, &["fnet", "cnet", "update_block"]);
+    Ok(())
+}
+
+/// Prints the parameter count of every top-level module in `parts`, then the total.
+fn print_parts(store: &ParamStore<f32>, parts: &[&str]) {
+    for part in parts {
         let n: usize = store
             .param_names()
             .iter()
@@ -39,5 +58,4 @@ pub fn run(args: &InfoArgs) -> anyhow::Result<()> {
         println!("  {part}: {n}");
     }
     println!("params: {}", store.num_params());
-    Ok(())
 }

@@ -11,6 +11,7 @@ use crate::autograd::params::{Ctx, ParamStore};
 use crate::autograd::Var;
 use crate::data::keypoints::patterns::{init_mask, MaskModal, PatternParams};
 use crate::nets::cce::FusionType;
+use crate::nets::flowformer::{self, FlowFormer, FlowFormerConfig};
 use crate::nets::raft::weights::load_weights;
 use crate::nets::raft::{Raft, RaftConfig, RaftInput};
 
@@ -25,7 +26,8 @@ pub struct FlowModel {
 }
 
 enum Net {
-    Raft(Raft),
+    Raft(Box<Raft>),
+    FlowFormer(Box<FlowFormer>),
 }
 
 /// What a forward pass gives the training loop and the evaluation.
@@ -59,9 +61,16 @@ impl FlowModel {
                 if let Some(cce) = cfg.cce.as_mut() {
                     cce.mask_channels = config.train.mask_channel;
                 }
-                Net::Raft(Raft::new(&store.root(), cfg))
+                Net::Raft(Box::new(Raft::new(&store.root(), cfg)))
             }
-            other => bail!("MODEL.NAME: unknown or not yet trainable model `{other}` (raft, raft-small, focusraft)"),
+            n if FlowFormerConfig::is_flowformer(n) => {
+                let mut cfg = FlowFormerConfig::by_name(n, fusion).map_err(anyhow::Error::msg)?;
+                if let Some(cce) = cfg.cce.as_mut() {
+                    cce.mask_channels = config.train.mask_channel;
+                }
+                Net::FlowFormer(Box::new(FlowFormer::new(&store.root(), cfg)))
+            }
+            other => bail!("MODEL.NAME: unknown model `{other}` (raft, raft-small, focusraft, flowformer, flowformer-lite, focusflowformer-lite)"),
         };
         let pattern = PatternParams {
             modal: parse_modal(&config.train.mask_modal)?,
@@ -82,6 +91,7 @@ impl FlowModel {
     pub fn uses_mask(&self) -> bool {
         match &self.net {
             Net::Raft(r) => r.config().cce.is_some(),
+            Net::FlowFormer(f) => f.config().cce.is_some(),
         }
     }
 
@@ -90,36 +100,33 @@ impl FlowModel {
     /// FocusRAFT's FFE, context FFE and updater), the CFE and fusion keep their
     /// initialization, and the names loaded are returned.
     pub fn load(&self, path: &Path, strict: bool) -> Result<Vec<String>> {
-        match &self.net {
-            Net::Raft(r) => {
-                if strict {
-                    load_weights(&self.store, r.config(), path).with_context(|| {
-                        format!("loading {} into {}", path.display(), self.name)
-                    })?;
-                    return Ok(self.store.names());
-                }
-                let report = self
-                    .store
-                    .load_safetensors(path, false)
-                    .with_context(|| format!("loading {} into {}", path.display(), self.name))?;
-                if !report.shape_mismatch.is_empty() {
-                    bail!(
-                        "{}: shapes differ from {}: {:?}",
-                        path.display(),
-                        self.name,
-                        report.shape_mismatch
-                    );
-                }
-                let missing: std::collections::BTreeSet<_> =
-                    report.missing.iter().cloned().collect();
-                Ok(self
-                    .store
-                    .names()
-                    .into_iter()
-                    .filter(|n| !missing.contains(n))
-                    .collect())
+        if strict {
+            match &self.net {
+                Net::Raft(r) => load_weights(&self.store, r.config(), path),
+                Net::FlowFormer(_) => flowformer::load_weights(&self.store, path),
             }
+            .with_context(|| format!("loading {} into {}", path.display(), self.name))?;
+            return Ok(self.store.names());
         }
+        let report = self
+            .store
+            .load_safetensors(path, false)
+            .with_context(|| format!("loading {} into {}", path.display(), self.name))?;
+        if !report.shape_mismatch.is_empty() {
+            bail!(
+                "{}: shapes differ from {}: {:?}",
+                path.display(),
+                self.name,
+                report.shape_mismatch
+            );
+        }
+        let missing: std::collections::BTreeSet<_> = report.missing.iter().cloned().collect();
+        Ok(self
+            .store
+            .names()
+            .into_iter()
+            .filter(|n| !missing.contains(n))
+            .collect())
     }
 
     /// Copies every loaded FFE tensor `X.<rest>` to the CFE's `X.mask_<rest>` (the official
@@ -160,15 +167,22 @@ impl FlowModel {
         } else {
             None
         };
+        let input = RaftInput {
+            image1: img1.clone().into_dyn(),
+            image2: img2.clone().into_dyn(),
+            mask1: mask,
+            iters,
+            flow_init: None,
+        };
         match &self.net {
+            Net::FlowFormer(f) => {
+                let out = f.forward(ctx, &input)?;
+                Ok(Prediction {
+                    flows: out.predictions,
+                    features: out.fmap1,
+                })
+            }
             Net::Raft(r) => {
-                let input = RaftInput {
-                    image1: img1.clone().into_dyn(),
-                    image2: img2.clone().into_dyn(),
-                    mask1: mask,
-                    iters,
-                    flow_init: None,
-                };
                 let out = r.forward(ctx, &input)?;
                 Ok(Prediction {
                     flows: out.predictions,

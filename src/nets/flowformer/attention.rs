@@ -103,6 +103,10 @@ pub fn multi_head_attention<F: Float>(q: &Var<F>, k: &Var<F>, v: &Var<F>, heads:
     out.permute(&[0, 2, 1, 3]).reshape(&[b, n, dv])
 }
 
+/// The official code's rounded pi.
+#[allow(clippy::approx_constant)]
+const OFFICIAL_PI: f64 = 3.14;
+
 /// `LinearPositionEmbeddingSine(x, dim)` for points `[N, 2]` (x, y): per point
 /// `[sin(3.14 x f / 200), cos(3.14 x f / 200), sin(3.14 y f / 200), cos(3.14 y f / 200)]`
 /// with `f = 0..dim/4`; result `[N, 4 (dim / 4)]`. (3.14, not pi, as the official code.)
@@ -112,7 +116,7 @@ pub fn linear_position_embedding<F: Float>(points: &[(f64, f64)], dim: usize) ->
         let (x, y) = points[ix[0]];
         let (part, f) = (ix[1] / q, (ix[1] % q) as f64);
         let coord = if part < 2 { x } else { y };
-        let a = 3.14 * coord * f / 200.0;
+        let a = OFFICIAL_PI * coord * f / 200.0;
         F::cast(if part % 2 == 0 { a.sin() } else { a.cos() })
     })
 }
@@ -217,7 +221,7 @@ mod tests {
     #[test]
     fn flowformer_position_embedding_values() {
         let e = linear_position_embedding::<f64>(&[(4.0, 12.0)], 8);
-        let a = |c: f64, f: f64| 3.14 * c * f / 200.0;
+        let a = |c: f64, f: f64| OFFICIAL_PI * c * f / 200.0;
         let want = [
             0.0,
             a(4.0, 1.0).sin(),

@@ -18,7 +18,9 @@ pub mod decoder;
 
 pub use config::FlowFormerConfig;
 
-use crate::autograd::params::{Ctx, VarBuilder};
+use std::path::Path;
+
+use crate::autograd::params::{Ctx, LoadReport, ParamError, ParamStore, VarBuilder};
 use crate::autograd::{Float, Var};
 use crate::nets::raft::{normalize, validate_input, Encoder, RaftError, RaftInput};
 use cost_encoder::CostEncoder;
@@ -106,6 +108,19 @@ impl FlowFormer {
             fmap1: mem.fmap1,
             memory: mem.memory,
         })
+    }
+}
+
+/// Loads a FlowFormer checkpoint strictly: `.pth` / `.pt` as PyTorch, anything else as
+/// safetensors; the `module.` prefix of the official (DataParallel) checkpoints is dropped.
+pub fn load_weights<F: Float>(
+    store: &ParamStore<F>,
+    path: &Path,
+) -> Result<LoadReport, ParamError> {
+    let strip = |n: &str| Some(n.strip_prefix("module.").unwrap_or(n).to_string());
+    match path.extension().and_then(|e| e.to_str()) {
+        Some("pth" | "pt") => store.load_pth_mapped(path, true, strip),
+        _ => store.load_safetensors_mapped(path, true, strip),
     }
 }
 

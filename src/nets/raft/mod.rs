@@ -78,11 +78,14 @@ pub struct RaftOutput<F: Float> {
     pub net_first: Var<F>,
 }
 
+/// The normalised masks `(query, reference)` of a net with a CCE (`None` without one).
+pub(crate) type Masks<F> = Option<(ArrayD<F>, ArrayD<F>)>;
+
 /// An encoder, plain or conditioned.
 #[derive(Clone, Debug)]
 pub(crate) enum Encoder {
     Plain(FeatureEncoder),
-    Cce(Cce<FeatureEncoder>),
+    Cce(Box<Cce<FeatureEncoder>>),
 }
 
 impl Encoder {
@@ -98,7 +101,7 @@ impl Encoder {
                 let mut mcfg = cfg.clone();
                 mcfg.in_channels = c.mask_channels;
                 let cfe = FeatureEncoder::new(vb, &mcfg, "mask_");
-                Encoder::Cce(Cce::new(vb, ffe, cfe, c.fusion))
+                Encoder::Cce(Box::new(Cce::new(vb, ffe, cfe, c.fusion)))
             }
         }
     }
@@ -160,10 +163,7 @@ impl Raft {
     }
 
     /// Checks shapes; returns the masks `(query, reference)` normalised, if the net has a CCE.
-    fn validate<F: Float>(
-        &self,
-        input: &RaftInput<F>,
-    ) -> Result<Option<(ArrayD<F>, ArrayD<F>)>, RaftError> {
+    fn validate<F: Float>(&self, input: &RaftInput<F>) -> Result<Masks<F>, RaftError> {
         validate_input(input, self.cfg.cce.as_ref())
     }
 
@@ -293,7 +293,7 @@ impl<F: Float> CorrFn<F> {
 pub(crate) fn validate_input<F: Float>(
     input: &RaftInput<F>,
     cce: Option<&CceConfig>,
-) -> Result<Option<(ArrayD<F>, ArrayD<F>)>, RaftError> {
+) -> Result<Masks<F>, RaftError> {
     let (a, b) = (input.image1.shape(), input.image2.shape());
     if a.len() != 4 || a[1] != 3 {
         return Err(RaftError::BadShape {
