@@ -84,7 +84,7 @@ pub(crate) type Masks<F> = Option<(ArrayD<F>, ArrayD<F>)>;
 /// An encoder, plain or conditioned.
 #[derive(Clone, Debug)]
 pub(crate) enum Encoder {
-    Plain(FeatureEncoder),
+    Plain(Box<FeatureEncoder>),
     Cce(Box<Cce<FeatureEncoder>>),
 }
 
@@ -96,7 +96,7 @@ impl Encoder {
     ) -> Self {
         let ffe = FeatureEncoder::new(vb, cfg, "");
         match cce {
-            None => Encoder::Plain(ffe),
+            None => Encoder::Plain(Box::new(ffe)),
             Some(c) => {
                 let mut mcfg = cfg.clone();
                 mcfg.in_channels = c.mask_channels;
