@@ -2,5 +2,6 @@
 
 pub mod cce;
 pub mod encoders;
+pub mod flowformer;
 pub mod layers;
 pub mod raft;
