@@ -4,4 +4,5 @@ pub mod cce;
 pub mod encoders;
 pub mod fallback;
 pub mod layers;
+pub mod pwcnet;
 pub mod raft;

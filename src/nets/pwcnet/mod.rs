@@ -1,0 +1,186 @@
+//! PWC-Net (Sun et al. 2018) as sniklaus/pytorch-pwc `run.py`, and FocusPWC-Net as the
+//! official FocusFlow `core/models/ff-pwcnet/PWCNet_Core/ff_pwcnet.py`, with their state_dict
+//! names (`netExtractor.netOne.0.weight`, `netSix.netOne.0.weight`, ...,
+//! `netRefiner.netMain.0.weight`), so `network-default.pytorch` and FocusPWC checkpoints load.
+//!
+//! The network sees images as the reference's `estimate` prepares them: BGR, values in
+//! [0, 1], height and width multiples of 64. It predicts flow in units of 20 px at level two
+//! (1/4 resolution); [`estimate`] multiplies by 20 and resizes to the input size.
+
+pub mod backwarp;
+pub mod correlation;
+pub mod decoder;
+pub mod extractor;
+pub mod refiner;
+
+use ndarray::{Array4, ArrayD, Axis};
+
+use crate::autograd::params::{Ctx, VarBuilder};
+use crate::autograd::{Float, Var};
+use crate::nets::cce::FusionType;
+use decoder::{Decoder, Estimate};
+use extractor::Extractor;
+use refiner::Refiner;
+
+/// Invalid input to [`PwcNet::forward`].
+#[derive(Debug, thiserror::Error, PartialEq, Eq)]
+pub enum PwcError {
+    #[error("{what} must be [B, 3, H, W] with H, W positive multiples of 64, got {shape:?}")]
+    BadShape {
+        what: &'static str,
+        shape: Vec<usize>,
+    },
+    #[error("FocusPWC-Net needs both masks; PWC-Net takes none")]
+    MaskMismatch,
+}
+
+/// All five flows, finest first (as `flow_list` of `ff_pwcnet.py`): level two (refined),
+/// three, four, five, six; units of 20 px.
+pub struct PwcOutput<F: Float> {
+    pub flows: Vec<Var<F>>,
+}
+
+#[derive(Clone, Debug)]
+pub struct PwcNet {
+    extractor: Extractor,
+    decoders: Vec<Decoder>,
+    refiner: Refiner,
+}
+
+impl PwcNet {
+    /// Registers PWC-Net at the root of `vb`; `fusion` makes it FocusPWC-Net.
+    pub fn new<F: Float>(vb: &VarBuilder<F>, fusion: Option<FusionType>) -> Self {
+        let names = ["netTwo", "netThr", "netFou", "netFiv", "netSix"];
+        PwcNet {
+            extractor: Extractor::new(&vb.pp("netExtractor"), fusion),
+            decoders: (2..=6)
+                .map(|l| Decoder::new(&vb.pp(names[l - 2]), l))
+                .collect(),
+            refiner: Refiner::new(&vb.pp("netRefiner")),
+        }
+    }
+
+    pub fn is_focus(&self) -> bool {
+        self.extractor.is_focus()
+    }
+
+    /// `Network.forward(tenOne, tenTwo)` (FocusPWC: with `mask1`, `mask2` `[B, 3, H, W]`
+    /// already through `init_mask`, e.g. the key-point mask 0..255 and an all-255 mask).
+    pub fn forward<F: Float>(
+        &self,
+        ctx: &Ctx<F>,
+        image1: &Var<F>,
+        image2: &Var<F>,
+        masks: Option<(&Var<F>, &Var<F>)>,
+    ) -> Result<PwcOutput<F>, PwcError> {
+        for (what, v) in [("image1", image1), ("image2", image2)] {
+            let s = v.shape();
+            let ok = s.len() == 4 && s[1] == 3 && s[2] > 0 && s[3] > 0;
+            if !ok || s[2] % 64 != 0 || s[3] % 64 != 0 || s != image1.shape() {
+                return Err(PwcError::BadShape {
+                    what,
+                    shape: s.to_vec(),
+                });
+            }
+        }
+        if masks.is_some() != self.is_focus() {
+            return Err(PwcError::MaskMismatch);
+        }
+        if let Some((m1, m2)) = masks {
+            for (what, m) in [("mask1", m1), ("mask2", m2)] {
+                if m.shape() != image1.shape() {
+                    return Err(PwcError::BadShape {
+                        what,
+                        shape: m.shape().to_vec(),
+                    });
+                }
+            }
+        }
+        let f1 = self.extractor.forward(ctx, image1, masks.map(|m| m.0));
+        let f2 = self.extractor.forward(ctx, image2, masks.map(|m| m.1));
+        let mut estimate: Option<Estimate<F>> = None;
+        let mut flows = Vec::with_capacity(5);
+        for dec in self.decoders.iter().rev() {
+            let l = dec.level();
+            let e = dec.forward(ctx, &f1[l - 1], &f2[l - 1], estimate.as_ref());
+            flows.insert(0, e.flow.clone());
+            estimate = Some(e);
+        }
+        let last = estimate.expect("five decoders ran");
+        flows[0] = last.flow.add(&self.refiner.forward(ctx, &last.feat));
+        Ok(PwcOutput { flows })
+    }
+}
+
+/// The reference's input convention from RGB images 0..255 `[B, 3, H, W]`: BGR (`[:, :, ::-1]`
+/// of the PIL image) times 1/255.
+pub fn prepare_image<F: Float>(rgb: &ArrayD<F>) -> ArrayD<F> {
+    let mut bgr = rgb.clone();
+    bgr.invert_axis(Axis(1));
+    bgr.mapv(|v| v * F::cast(1.0 / 255.0))
+        .as_standard_layout()
+        .to_owned()
+}
+
+/// `F.interpolate(x, (oh, ow), mode='bilinear', align_corners=False)` on an array
+/// `[B, C, H, W]` (inference-time resizing of inputs and outputs; no gradient).
+pub fn resize_bilinear<F: Float>(x: &ArrayD<F>, oh: usize, ow: usize) -> ArrayD<F> {
+    let s = x.shape();
+    let (b, c, h, w) = (s[0], s[1], s[2], s[3]);
+    let src = |o: usize, out: usize, len: usize| -> (usize, usize, F) {
+        let scale = len as f64 / out as f64;
+        let p = ((o as f64 + 0.5) * scale - 0.5).max(0.0);
+        let i0 = (p.floor() as usize).min(len - 1);
+        let i1 = (i0 + 1).min(len - 1);
+        (i0, i1, F::cast(p - i0 as f64))
+    };
+    let ys: Vec<_> = (0..oh).map(|o| src(o, oh, h)).collect();
+    let xs: Vec<_> = (0..ow).map(|o| src(o, ow, w)).collect();
+    let one = F::one();
+    Array4::from_shape_fn((b, c, oh, ow), |(n, ch, oy, ox)| {
+        let ((y0, y1, fy), (x0, x1, fx)) = (ys[oy], xs[ox]);
+        let v = |y: usize, xx: usize| x[[n, ch, y, xx]];
+        (one - fy) * ((one - fx) * v(y0, x0) + fx * v(y0, x1))
+            + fy * ((one - fx) * v(y1, x0) + fx * v(y1, x1))
+    })
+    .into_dyn()
+}
+
+/// The reference's `estimate`: resize the prepared images (and masks) to multiples of 64,
+/// run the network, then `20 * interpolate(flow, (H, W))` with each component rescaled by
+/// `W / W64`, `H / H64`. Returns pixels `[B, 2, H, W]`.
+pub fn estimate<F: Float>(
+    net: &PwcNet,
+    ctx: &Ctx<F>,
+    image1: &ArrayD<F>,
+    image2: &ArrayD<F>,
+    masks: Option<(&ArrayD<F>, &ArrayD<F>)>,
+) -> Result<ArrayD<F>, PwcError> {
+    let s = image1.shape();
+    if s.len() != 4 || s[2] == 0 || s[3] == 0 {
+        return Err(PwcError::BadShape {
+            what: "image1",
+            shape: s.to_vec(),
+        });
+    }
+    let (h, w) = (s[2], s[3]);
+    let (h64, w64) = (h.div_ceil(64) * 64, w.div_ceil(64) * 64);
+    let prep = |a: &ArrayD<F>| Var::constant(resize_bilinear(a, h64, w64));
+    let masks = masks.map(|(a, b)| (prep(a), prep(b)));
+    let out = net.forward(
+        ctx,
+        &prep(image1),
+        &prep(image2),
+        masks.as_ref().map(|(a, b)| (a, b)),
+    )?;
+    let mut flow = resize_bilinear(out.flows[0].value(), h, w);
+    let (sx, sy) = (20.0 * w as f64 / w64 as f64, 20.0 * h as f64 / h64 as f64);
+    flow.index_axis_mut(Axis(1), 0)
+        .mapv_inplace(|v| v * F::cast(sx));
+    flow.index_axis_mut(Axis(1), 1)
+        .mapv_inplace(|v| v * F::cast(sy));
+    Ok(flow)
+}
+
+#[cfg(test)]
+mod tests;

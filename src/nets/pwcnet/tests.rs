@@ -1,0 +1,71 @@
+//! Structure tests: exact parameter counts of the reference modules and a forward pass.
+
+use super::*;
+use crate::autograd::params::ParamStore;
+use crate::autograd::Tape;
+
+/// `sum(p.numel() for p in Network().parameters())` of sniklaus/pytorch-pwc `run.py`.
+const PWC_PARAMS: usize = 9_374_274;
+
+#[test]
+fn pwc_parameter_count_and_names_match_reference() {
+    let store = ParamStore::<f32>::new(0);
+    PwcNet::new(&store.root(), None);
+    assert_eq!(store.num_params(), PWC_PARAMS);
+    let names = store.names();
+    assert_eq!(names.len(), 126);
+    for n in [
+        "netExtractor.netOne.0.weight",
+        "netExtractor.netSix.4.bias",
+        "netSix.netOne.0.weight",
+        "netFiv.netUpfeat.weight",
+        "netTwo.netSix.0.weight",
+        "netRefiner.netMain.12.weight",
+    ] {
+        assert!(names.iter().any(|x| x == n), "missing {n}");
+    }
+    assert_eq!(
+        store.get("netFiv.netUpfeat.weight").unwrap().shape(),
+        &[529, 2, 4, 4]
+    );
+}
+
+#[test]
+fn pwc_forward_64x64_runs_with_five_levels() {
+    let store = ParamStore::<f32>::new(1);
+    let net = PwcNet::new(&store.root(), None);
+    let tape = Tape::no_grad();
+    let ctx = store.ctx(&tape, false);
+    let img = |seed| {
+        Var::constant(
+            crate::autograd::gradcheck::random_input(&[1, 3, 64, 64], seed).mapv(|v| v as f32),
+        )
+    };
+    let out = net.forward(&ctx, &img(2), &img(3), None).unwrap();
+    let sizes: Vec<usize> = out.flows.iter().map(|f| f.shape()[2]).collect();
+    assert_eq!(sizes, [16, 8, 4, 2, 1]);
+    assert!(out
+        .flows
+        .iter()
+        .all(|f| f.value().iter().all(|v| v.is_finite())));
+    assert!(matches!(
+        net.forward(
+            &ctx,
+            &img(2),
+            &Var::constant(ArrayD::zeros(ndarray::IxDyn(&[1, 3, 60, 64]))),
+            None
+        ),
+        Err(PwcError::BadShape { .. })
+    ));
+}
+
+#[test]
+fn pwc_resize_bilinear_matches_pytorch_half_pixel_rule() {
+    // F.interpolate(arange(4).view(1,1,1,4), (1, 8), bilinear, align_corners=False).
+    let x = ndarray::Array4::from_shape_fn((1, 1, 1, 4), |(_, _, _, i)| i as f64).into_dyn();
+    let y = resize_bilinear(&x, 1, 8);
+    let want = [0.0, 0.25, 0.75, 1.25, 1.75, 2.25, 2.75, 3.0];
+    for (a, b) in y.iter().zip(want) {
+        assert!((a - b).abs() < 1e-12);
+    }
+}
