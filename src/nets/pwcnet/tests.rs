@@ -3,6 +3,7 @@
 use super::*;
 use crate::autograd::params::ParamStore;
 use crate::autograd::Tape;
+use crate::nets::cce::FusionType;
 
 /// `sum(p.numel() for p in Network().parameters())` of sniklaus/pytorch-pwc `run.py`.
 const PWC_PARAMS: usize = 9_374_274;
@@ -68,4 +69,48 @@ fn pwc_resize_bilinear_matches_pytorch_half_pixel_rule() {
     for (a, b) in y.iter().zip(want) {
         assert!((a - b).abs() < 1e-12);
     }
+}
+
+/// PWC-Net + the mirrored `mask_netOne..Six` + the
+/// 1x1-conv FusionUnits (bidirectional x 5, one-way at level six), counted from the official
+/// `ff_pwcnet.py` / `parallel_fusion.py` module structure (paper: 11.14M).
+const FOCUS_PWC_PARAMS: usize = 11_141_314;
+
+#[test]
+fn focuspwc_parameter_count_and_fusion_names() {
+    let store = ParamStore::<f32>::new(0);
+    PwcNet::new(&store.root(), Some(FusionType::Conv1x1));
+    assert_eq!(store.num_params(), FOCUS_PWC_PARAMS);
+    for n in [
+        "netExtractor.mask_netOne.0.weight",
+        "netExtractor.mask_netSix.4.bias",
+        "netExtractor.fusion1.img2mask.conv.weight",
+        "netExtractor.fusion6.mask2img.conv.weight",
+    ] {
+        assert!(store.contains(n), "missing {n}");
+    }
+    assert!(!store.contains("netExtractor.fusion6.img2mask.conv.weight"));
+}
+
+#[test]
+fn focuspwc_forward_uses_the_mask() {
+    let store = ParamStore::<f32>::new(4);
+    let net = PwcNet::new(&store.root(), Some(FusionType::Conv1x1));
+    let tape = Tape::no_grad();
+    let ctx = store.ctx(&tape, false);
+    let arr =
+        |seed| crate::autograd::gradcheck::random_input(&[1, 3, 64, 64], seed).mapv(|v| v as f32);
+    let (i1, i2) = (Var::constant(arr(5)), Var::constant(arr(6)));
+    let full = Var::constant(ArrayD::from_elem(ndarray::IxDyn(&[1, 3, 64, 64]), 255.0f32));
+    let m1 = Var::constant(arr(7).mapv(|v| if v > 0.5 { 255.0 } else { 0.0 }));
+    let a = net.forward(&ctx, &i1, &i2, Some((&m1, &full))).unwrap();
+    let b = net.forward(&ctx, &i1, &i2, Some((&full, &full))).unwrap();
+    let diff = (a.flows[0].value() - b.flows[0].value())
+        .mapv(f32::abs)
+        .sum();
+    assert!(diff > 0.0, "the mask must change the flow");
+    assert_eq!(
+        net.forward(&ctx, &i1, &i2, None).err(),
+        Some(PwcError::MaskMismatch)
+    );
 }
