@@ -6,6 +6,7 @@
 
 pub mod cpcl;
 pub mod mix;
+pub mod multiscale;
 pub mod sequence;
 
 pub use cpcl::{Cpcl, CpclMode};

@@ -38,6 +38,8 @@ pub enum PwcError {
 /// three, four, five, six; units of 20 px.
 pub struct PwcOutput<F: Float> {
     pub flows: Vec<Var<F>>,
+    /// Frame one's level-three features (1/8 resolution, 64 channels).
+    pub features: Var<F>,
 }
 
 #[derive(Clone, Debug)]
@@ -108,7 +110,10 @@ impl PwcNet {
         }
         let last = estimate.expect("five decoders ran");
         flows[0] = last.flow.add(&self.refiner.forward(ctx, &last.feat));
-        Ok(PwcOutput { flows })
+        Ok(PwcOutput {
+            flows,
+            features: f1[2].clone(),
+        })
     }
 }
 
