@@ -17,6 +17,7 @@ use crate::autograd::Tape;
 use crate::data::io::flo::write_flo;
 use crate::data::io::image::{read_rgb, write_png_rgb};
 use crate::nets::cce::FusionType;
+use crate::nets::pwcnet::{estimate, prepare_image, PwcNet};
 use crate::nets::raft::weights::load_weights;
 use crate::nets::raft::{Raft, RaftConfig, RaftInput};
 use crate::viz::flow_color::flow_to_color;
@@ -24,7 +25,7 @@ use crate::viz::flow_color::flow_to_color;
 /// Arguments of `focusflow infer`.
 #[derive(Args, Debug)]
 pub struct InferArgs {
-    /// raft, raft-small or focusraft.
+    /// raft, raft-small, focusraft, pwcnet or focuspwc.
     #[arg(long)]
     pub model: String,
     /// FocusRAFT fusion type: 1x1conv, 1x1conv-unidirection, concat, SA, CA.
@@ -70,6 +71,11 @@ fn to_nchw(img: &Array3<u8>, channels: usize, pad: (usize, usize, usize, usize))
 /// Runs the model and writes the flow.
 pub fn run(args: &InferArgs) -> anyhow::Result<()> {
     let fusion: FusionType = args.fusion.parse().map_err(anyhow::Error::msg)?;
+    match args.model.as_str() {
+        "pwcnet" => return run_pwc(args, None),
+        "focuspwc" => return run_pwc(args, Some(fusion)),
+        _ => {}
+    }
     let mut cfg =
         RaftConfig::by_name(&args.model, fusion, !args.fnet_only).map_err(anyhow::Error::msg)?;
     cfg.alternate_corr = args.alternate_corr;
@@ -128,6 +134,83 @@ pub fn run(args: &InferArgs) -> anyhow::Result<()> {
     let flow = flow
         .index_axis(Axis(0), 0)
         .slice(s![.., pad.0..pad.0 + h, pad.2..pad.2 + w])
+        .permuted_axes([1, 2, 0])
+        .to_owned();
+    write_flo(&args.out, &flow.view())?;
+    if let Some(v) = &args.viz {
+        write_png_rgb(v, &flow_to_color(&flow.view(), None, None).view())?;
+    }
+    Ok(())
+}
+
+/// PWC-Net / FocusPWC-Net: the reference's `estimate` (BGR / 255, resized to multiples of 64,
+/// `20 x` the upsampled flow). Checkpoint names: `module` -> `net` as the reference's loader
+/// (and a DataParallel `module.` prefix dropped). FocusPWC's masks follow the official `point`
+/// pattern: frame 1's mask (first channel, 0..255) repeated to 3 channels, an all-255 mask
+/// for frame 2.
+fn run_pwc(args: &InferArgs, fusion: Option<FusionType>) -> anyhow::Result<()> {
+    let store = ParamStore::<f32>::new(0);
+    let net = PwcNet::new(&store.root(), fusion);
+    let map = |n: &str| {
+        Some(
+            n.strip_prefix("module.")
+                .unwrap_or(n)
+                .replace("module", "net"),
+        )
+    };
+    let is_pth = args.weights.extension().is_some_and(|e| e != "safetensors");
+    let report = if is_pth {
+        store.load_pth_mapped(&args.weights, true, map)
+    } else {
+        store.load_safetensors_mapped(&args.weights, true, map)
+    }
+    .with_context(|| {
+        format!(
+            "loading {} weights from {}",
+            args.model,
+            args.weights.display()
+        )
+    })?;
+    eprintln!("{}: {report}", args.weights.display());
+    let im1 = read_rgb(&args.img1)?;
+    let im2 = read_rgb(&args.img2)?;
+    if im1.dim() != im2.dim() {
+        anyhow::bail!(
+            "{} is {:?} but {} is {:?} (H, W, C): the pair must have one size",
+            args.img1.display(),
+            im1.dim(),
+            args.img2.display(),
+            im2.dim()
+        );
+    }
+    let (h, w, _) = im1.dim();
+    let masks = match (fusion, &args.mask1) {
+        (None, _) => None,
+        (Some(_), None) => anyhow::bail!("focuspwc needs --mask1 (the key-point mask of frame 1)"),
+        (Some(_), Some(p)) => {
+            let m = read_rgb(p)?;
+            if m.dim().0 != h || m.dim().1 != w {
+                anyhow::bail!(
+                    "{}: mask is {}x{}, images are {w}x{h}",
+                    p.display(),
+                    m.dim().1,
+                    m.dim().0
+                );
+            }
+            let m1 = to_nchw(&m, 1, (0, 0, 0, 0));
+            let m1 = ndarray::concatenate(Axis(1), &[m1.view(), m1.view(), m1.view()])?;
+            let m2 = ArrayD::from_elem(m1.raw_dim(), 255.0f32);
+            Some((m1, m2))
+        }
+    };
+    let i1 = prepare_image(&to_nchw(&im1, 3, (0, 0, 0, 0)));
+    let i2 = prepare_image(&to_nchw(&im2, 3, (0, 0, 0, 0)));
+    let tape = Tape::no_grad();
+    let ctx = store.ctx(&tape, false);
+    let flow = estimate(&net, &ctx, &i1, &i2, masks.as_ref().map(|(a, b)| (a, b)))?;
+    let flow = flow
+        .index_axis_move(Axis(0), 0)
+        .into_dimensionality::<ndarray::Ix3>()?
         .permuted_axes([1, 2, 0])
         .to_owned();
     write_flo(&args.out, &flow.view())?;

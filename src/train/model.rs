@@ -11,6 +11,7 @@ use crate::autograd::params::{Ctx, ParamStore};
 use crate::autograd::Var;
 use crate::data::keypoints::patterns::{init_mask, MaskModal, PatternParams};
 use crate::nets::cce::FusionType;
+use crate::nets::pwcnet::{prepare_image, resize_bilinear, PwcNet};
 use crate::nets::raft::weights::load_weights;
 use crate::nets::raft::{Raft, RaftConfig, RaftInput};
 
@@ -26,6 +27,8 @@ pub struct FlowModel {
 
 enum Net {
     Raft(Raft),
+    /// PWC-Net / FocusPWC-Net (`sniklaus/pytorch-pwc`, official `ff_pwcnet.py`).
+    Pwc(PwcNet),
 }
 
 /// What a forward pass gives the training loop and the evaluation.
@@ -34,6 +37,9 @@ pub struct Prediction {
     pub flows: Vec<Var<f32>>,
     /// Frame 1's encoder features at 1/8 resolution (for `L_c`).
     pub features: Var<f32>,
+    /// PWC-Net's five outputs (finest first, units of 20 px) for its multi-scale loss; empty
+    /// for RAFT. PWC's `flows` then holds one untracked full-resolution flow in pixels.
+    pub multiscale: Vec<Var<f32>>,
 }
 
 impl FlowModel {
@@ -61,7 +67,9 @@ impl FlowModel {
                 }
                 Net::Raft(Raft::new(&store.root(), cfg))
             }
-            other => bail!("MODEL.NAME: unknown or not yet trainable model `{other}` (raft, raft-small, focusraft)"),
+            "pwcnet" => Net::Pwc(PwcNet::new(&store.root(), None)),
+            "focuspwc" => Net::Pwc(PwcNet::new(&store.root(), Some(fusion))),
+            other => bail!("MODEL.NAME: unknown or not yet trainable model `{other}` (raft, raft-small, focusraft, pwcnet, focuspwc)"),
         };
         let pattern = PatternParams {
             modal: parse_modal(&config.train.mask_modal)?,
@@ -82,6 +90,7 @@ impl FlowModel {
     pub fn uses_mask(&self) -> bool {
         match &self.net {
             Net::Raft(r) => r.config().cce.is_some(),
+            Net::Pwc(p) => p.is_focus(),
         }
     }
 
@@ -91,8 +100,14 @@ impl FlowModel {
     /// initialization, and the names loaded are returned.
     pub fn load(&self, path: &Path, strict: bool) -> Result<Vec<String>> {
         match &self.net {
-            Net::Raft(r) => {
-                if strict {
+            Net::Pwc(_) if strict => {
+                self.store
+                    .load_safetensors(path, true)
+                    .with_context(|| format!("loading {} into {}", path.display(), self.name))?;
+                Ok(self.store.names())
+            }
+            Net::Raft(_) | Net::Pwc(_) => {
+                if let (Net::Raft(r), true) = (&self.net, strict) {
                     load_weights(&self.store, r.config(), path).with_context(|| {
                         format!("loading {} into {}", path.display(), self.name)
                     })?;
@@ -153,13 +168,14 @@ impl FlowModel {
         mask1: Option<&Array4<f32>>,
         iters: usize,
     ) -> Result<Prediction> {
-        let mask = if self.uses_mask() {
+        let masks = if self.uses_mask() {
             let m = mask1.context("this model needs key-point masks (TRAIN.MASK_TYPE)")?;
-            let (pattern, _reference) = init_mask(img1, img2, m, &self.pattern)?;
-            Some(pattern.into_dyn())
+            let (pattern, reference) = init_mask(img1, img2, m, &self.pattern)?;
+            Some((pattern.into_dyn(), reference.into_dyn()))
         } else {
             None
         };
+        let mask = masks.as_ref().map(|m| m.0.clone());
         match &self.net {
             Net::Raft(r) => {
                 let input = RaftInput {
@@ -173,6 +189,21 @@ impl FlowModel {
                 Ok(Prediction {
                     flows: out.predictions,
                     features: out.fmap1,
+                    multiscale: Vec::new(),
+                })
+            }
+            Net::Pwc(p) => {
+                // The reference's input convention; sides must be multiples of 64 (crop sizes).
+                let i1 = Var::constant(prepare_image(&img1.clone().into_dyn()));
+                let i2 = Var::constant(prepare_image(&img2.clone().into_dyn()));
+                let mv = masks.map(|(a, b)| (Var::constant(a), Var::constant(b)));
+                let out = p.forward(ctx, &i1, &i2, mv.as_ref().map(|(a, b)| (a, b)))?;
+                let (h, w) = (img1.dim().2, img1.dim().3);
+                let full = resize_bilinear(out.flows[0].value(), h, w).mapv(|v| 20.0 * v);
+                Ok(Prediction {
+                    flows: vec![Var::constant(full)],
+                    features: out.features,
+                    multiscale: out.flows,
                 })
             }
         }
