@@ -1,4 +1,4 @@
-//! PWC-Net against the PyTorch reference layout (`scripts/fixtures/make_pwc_fixtures.py`):
+//! PWC-Net and FocusPWC-Net (1x1conv fusion) against the PyTorch reference layout (`scripts/fixtures/make_pwc_fixtures.py`):
 //! every level's flow and the final estimate within 1e-3 px. The weights are not stored in the
 //! fixture (37 MB); both sides fill them from the same formula (see the script).
 
@@ -6,11 +6,14 @@ use std::path::PathBuf;
 
 use focusflow::autograd::params::{read_safetensors, ParamStore, SafetensorsFile};
 use focusflow::autograd::{Tape, Var};
+use focusflow::nets::cce::FusionType;
 use focusflow::nets::pwcnet::{estimate, PwcNet};
 use ndarray::{ArrayD, IxDyn};
 
-fn fixture() -> SafetensorsFile {
-    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/pwc_small.safetensors");
+fn fixture(name: &str) -> SafetensorsFile {
+    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures")
+        .join(name);
     read_safetensors(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
 }
 
@@ -46,11 +49,11 @@ fn max_abs(a: &ArrayD<f32>, b: &ArrayD<f32>) -> f32 {
         .fold(0.0, f32::max)
 }
 
-#[test]
-fn pwc_parity_every_level_and_estimate() {
-    let fx = fixture();
+/// Checks a fixture; `fusion` selects FocusPWC-Net (masks read from the fixture).
+fn check(name: &str, fusion: Option<FusionType>) {
+    let fx = fixture(name);
     let store = ParamStore::<f32>::new(0);
-    let net = PwcNet::new(&store.root(), None);
+    let net = PwcNet::new(&store.root(), fusion);
     for name in store.param_names() {
         let shape = store.get(&name).expect("registered").shape().to_vec();
         store
@@ -60,22 +63,37 @@ fn pwc_parity_every_level_and_estimate() {
     let tape = Tape::no_grad();
     let ctx = store.ctx(&tape, false);
     let (i1, i2) = (float(&fx, "image1"), float(&fx, "image2"));
+    let masks = fusion.map(|_| (float(&fx, "mask1"), float(&fx, "mask2")));
+    let mv = masks
+        .as_ref()
+        .map(|(a, b)| (Var::constant(a.clone()), Var::constant(b.clone())));
     let out = net
         .forward(
             &ctx,
             &Var::constant(i1.clone()),
             &Var::constant(i2.clone()),
-            None,
+            mv.as_ref().map(|(a, b)| (a, b)),
         )
         .expect("valid input");
     for (k, flow) in out.flows.iter().enumerate() {
         // Units of 20 px: compare in pixels.
         let err = 20.0 * max_abs(flow.value(), &float(&fx, &format!("flow{k}")));
-        eprintln!("level {}: max abs error {err:.3e} px", k + 2);
+        eprintln!("{name} level {}: max abs error {err:.3e} px", k + 2);
         assert!(err <= 1e-3, "level {} flow differs by {err} px", k + 2);
     }
-    let est = estimate(&net, &ctx, &i1, &i2, None).expect("valid input");
+    let est =
+        estimate(&net, &ctx, &i1, &i2, masks.as_ref().map(|(a, b)| (a, b))).expect("valid input");
     let err = max_abs(&est, &float(&fx, "estimate"));
-    eprintln!("estimate: max abs error {err:.3e} px");
+    eprintln!("{name} estimate: max abs error {err:.3e} px");
     assert!(err <= 1e-3, "estimate differs by {err} px");
+}
+
+#[test]
+fn pwc_parity_every_level_and_estimate() {
+    check("pwc_small.safetensors", None);
+}
+
+#[test]
+fn focuspwc_parity_every_level_and_estimate() {
+    check("focuspwc_small.safetensors", Some(FusionType::Conv1x1));
 }
