@@ -26,7 +26,7 @@ pub struct FlowModel {
 }
 
 enum Net {
-    Raft(Raft),
+    Raft(Box<Raft>),
     /// PWC-Net / FocusPWC-Net (`sniklaus/pytorch-pwc`, official `ff_pwcnet.py`).
     Pwc(PwcNet),
 }
@@ -65,7 +65,7 @@ impl FlowModel {
                 if let Some(cce) = cfg.cce.as_mut() {
                     cce.mask_channels = config.train.mask_channel;
                 }
-                Net::Raft(Raft::new(&store.root(), cfg))
+                Net::Raft(Box::new(Raft::new(&store.root(), cfg)))
             }
             "pwcnet" => Net::Pwc(PwcNet::new(&store.root(), None)),
             "focuspwc" => Net::Pwc(PwcNet::new(&store.root(), Some(fusion))),
