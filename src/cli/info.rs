@@ -5,12 +5,14 @@ use clap::Args;
 use crate::autograd::params::ParamStore;
 use crate::nets::cce::FusionType;
 use crate::nets::flowformer::{FlowFormer, FlowFormerConfig};
+use crate::nets::pwcnet::PwcNet;
 use crate::nets::raft::{Raft, RaftConfig};
 
 /// Arguments of `focusflow info`.
 #[derive(Args, Debug)]
 pub struct InfoArgs {
-    /// raft, raft-small, focusraft, flowformer, flowformer-lite or focusflowformer-lite.
+    /// raft, raft-small, focusraft, pwcnet, focuspwc, flowformer, flowformer-lite or
+    /// focusflowformer-lite.
     #[arg(long)]
     pub model: String,
     /// FocusRAFT fusion type: 1x1conv, 1x1conv-unidirection, concat, SA, CA.
@@ -34,6 +36,29 @@ pub fn run(args: &InfoArgs) -> anyhow::Result<()> {
             &store,
             &["context_encoder", "memory_encoder", "memory_decoder"],
         );
+        return Ok(());
+    }
+    if let Some(focus) = match args.model.as_str() {
+        "pwcnet" => Some(None),
+        "focuspwc" => Some(Some(fusion)),
+        _ => None,
+    } {
+        let store = ParamStore::<f32>::new(0);
+        PwcNet::new(&store.root(), focus);
+        println!("model: {}", args.model);
+        if let Some(f) = focus {
+            println!("  fusion: {f}");
+        }
+        let parts = [
+            "netExtractor",
+            "netSix",
+            "netFiv",
+            "netFou",
+            "netThr",
+            "netTwo",
+            "netRefiner",
+        ];
+        print_parts(&store, &parts);
         return Ok(());
     }
     let cfg =

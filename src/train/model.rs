@@ -12,6 +12,7 @@ use crate::autograd::Var;
 use crate::data::keypoints::patterns::{init_mask, MaskModal, PatternParams};
 use crate::nets::cce::FusionType;
 use crate::nets::flowformer::{self, FlowFormer, FlowFormerConfig};
+use crate::nets::pwcnet::{prepare_image, resize_bilinear, PwcNet};
 use crate::nets::raft::weights::load_weights;
 use crate::nets::raft::{Raft, RaftConfig, RaftInput};
 
@@ -28,6 +29,8 @@ pub struct FlowModel {
 enum Net {
     Raft(Box<Raft>),
     FlowFormer(Box<FlowFormer>),
+    /// PWC-Net / FocusPWC-Net (`sniklaus/pytorch-pwc`, official `ff_pwcnet.py`).
+    Pwc(Box<PwcNet>),
 }
 
 /// What a forward pass gives the training loop and the evaluation.
@@ -36,6 +39,9 @@ pub struct Prediction {
     pub flows: Vec<Var<f32>>,
     /// Frame 1's encoder features at 1/8 resolution (for `L_c`).
     pub features: Var<f32>,
+    /// PWC-Net's five outputs (finest first, units of 20 px) for its multi-scale loss; empty
+    /// for RAFT and FlowFormer. PWC's `flows` then holds one untracked full-resolution flow.
+    pub multiscale: Vec<Var<f32>>,
 }
 
 impl FlowModel {
@@ -70,7 +76,9 @@ impl FlowModel {
                 }
                 Net::FlowFormer(Box::new(FlowFormer::new(&store.root(), cfg)))
             }
-            other => bail!("MODEL.NAME: unknown model `{other}` (raft, raft-small, focusraft, flowformer, flowformer-lite, focusflowformer-lite)"),
+            "pwcnet" => Net::Pwc(Box::new(PwcNet::new(&store.root(), None))),
+            "focuspwc" => Net::Pwc(Box::new(PwcNet::new(&store.root(), Some(fusion)))),
+            other => bail!("MODEL.NAME: unknown model `{other}` (raft, raft-small, focusraft, pwcnet, focuspwc, flowformer, flowformer-lite, focusflowformer-lite)"),
         };
         let pattern = PatternParams {
             modal: parse_modal(&config.train.mask_modal)?,
@@ -92,6 +100,7 @@ impl FlowModel {
         match &self.net {
             Net::Raft(r) => r.config().cce.is_some(),
             Net::FlowFormer(f) => f.config().cce.is_some(),
+            Net::Pwc(p) => p.is_focus(),
         }
     }
 
@@ -104,6 +113,7 @@ impl FlowModel {
             match &self.net {
                 Net::Raft(r) => load_weights(&self.store, r.config(), path),
                 Net::FlowFormer(_) => flowformer::load_weights(&self.store, path),
+                Net::Pwc(_) => self.store.load_safetensors(path, true),
             }
             .with_context(|| format!("loading {} into {}", path.display(), self.name))?;
             return Ok(self.store.names());
@@ -160,13 +170,14 @@ impl FlowModel {
         mask1: Option<&Array4<f32>>,
         iters: usize,
     ) -> Result<Prediction> {
-        let mask = if self.uses_mask() {
+        let masks = if self.uses_mask() {
             let m = mask1.context("this model needs key-point masks (TRAIN.MASK_TYPE)")?;
-            let (pattern, _reference) = init_mask(img1, img2, m, &self.pattern)?;
-            Some(pattern.into_dyn())
+            let (pattern, reference) = init_mask(img1, img2, m, &self.pattern)?;
+            Some((pattern.into_dyn(), reference.into_dyn()))
         } else {
             None
         };
+        let mask = masks.as_ref().map(|m| m.0.clone());
         let input = RaftInput {
             image1: img1.clone().into_dyn(),
             image2: img2.clone().into_dyn(),
@@ -180,6 +191,21 @@ impl FlowModel {
                 Ok(Prediction {
                     flows: out.predictions,
                     features: out.fmap1,
+                    multiscale: Vec::new(),
+                })
+            }
+            Net::Pwc(p) => {
+                // The reference's input convention; sides must be multiples of 64 (crop sizes).
+                let i1 = Var::constant(prepare_image(&input.image1));
+                let i2 = Var::constant(prepare_image(&input.image2));
+                let mv = masks.map(|(a, b)| (Var::constant(a), Var::constant(b)));
+                let out = p.forward(ctx, &i1, &i2, mv.as_ref().map(|(a, b)| (a, b)))?;
+                let (h, w) = (img1.dim().2, img1.dim().3);
+                let full = resize_bilinear(out.flows[0].value(), h, w).mapv(|v| 20.0 * v);
+                Ok(Prediction {
+                    flows: vec![Var::constant(full)],
+                    features: out.features,
+                    multiscale: out.flows,
                 })
             }
             Net::Raft(r) => {
@@ -187,6 +213,7 @@ impl FlowModel {
                 Ok(Prediction {
                     flows: out.predictions,
                     features: out.fmap1,
+                    multiscale: Vec::new(),
                 })
             }
         }
