@@ -36,16 +36,19 @@ pub enum BenchWhat {
     },
     /// ORB, GFTT and SIFT on a 384x512 image (median and min milliseconds, one thread).
     Keypoints,
+    /// A whole network: seconds per forward (infer) or forward + loss + backward (train).
+    Model(super::bench_model::ModelBenchArgs),
 }
 
 /// Runs the benchmark.
 pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
-    match args.what {
+    match &args.what {
         BenchWhat::Ops { runs } => {
-            anyhow::ensure!(runs >= 1, "bench ops: --runs must be at least 1");
-            bench_ops(runs);
+            anyhow::ensure!(*runs >= 1, "bench ops: --runs must be at least 1");
+            bench_ops(*runs);
             Ok(())
         }
+        BenchWhat::Model(m) => super::bench_model::run(m),
         BenchWhat::Keypoints => {
             crate::data::keypoints::bench::bench_keypoints();
             Ok(())

@@ -2,6 +2,7 @@
 //! `run` function returning `anyhow::Result` (the binary prints the error chain and exits 1).
 
 pub mod bench;
+pub mod bench_model;
 pub mod convert;
 pub mod demo;
 pub mod eval;

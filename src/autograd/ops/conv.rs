@@ -210,6 +210,14 @@ mod tests {
     }
 
     #[test]
+    fn kernel_columns_entirely_in_the_padding() {
+        // k = 6, stride 2, padding 2 on a 2x2 input: some kernel columns only ever see padding
+        // (this once sliced out of range in im2col).
+        let o = Conv2dOpts::new().stride(2).padding(2);
+        check(&[1, 2, 2, 2], &[3, 2, 6, 6], o, true, 9);
+    }
+
+    #[test]
     fn conv2d_gradients_stride_dilation_groups() {
         let o = Conv2dOpts::new()
             .stride2((2, 1))

@@ -98,6 +98,10 @@ impl ConvGeom {
             .map(|kj| {
                 let off = self.col_offset(kj);
                 let (lo, hi) = Self::valid(wo, w, sw, off);
+                if lo >= hi {
+                    // the whole kernel column lies in the padding: nothing to copy
+                    return (lo, lo, 0);
+                }
                 let first = (lo as isize * sw as isize + off) as usize;
                 let start = if sw == 1 {
                     first
@@ -155,6 +159,9 @@ impl ConvGeom {
                     let src_row = rows.next().expect("K rows");
                     let off = self.col_offset(kj);
                     let (lo, hi) = Self::valid(wo, w, sw, off);
+                    if lo >= hi {
+                        continue; // this kernel column only ever reads padding
+                    }
                     for (oy, src) in (r0..r1).zip(src_row.chunks_exact(wo)) {
                         let Some(iy) = self.in_row(oy, ki) else {
                             continue;

@@ -1,0 +1,136 @@
+//! `focusflow bench model`: seconds per forward pass (infer) or per forward + loss + backward
+//! (train) of a whole network, and the process's peak resident memory.
+
+use std::time::Instant;
+
+use anyhow::Result;
+use clap::{Args, ValueEnum};
+use ndarray::Array4;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use crate::autograd::Tape;
+use crate::losses::FlowTarget;
+use crate::train::config::Config;
+use crate::train::model::FlowModel;
+use crate::train::trainer::training_loss;
+
+/// What is timed.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum Mode {
+    /// One forward pass without a tape.
+    Infer,
+    /// Forward, the sequence (or mix) loss, backward.
+    Train,
+}
+
+/// Arguments of `focusflow bench model`.
+#[derive(Args, Debug)]
+pub struct ModelBenchArgs {
+    /// Model name (raft, raft-small, focusraft, pwcnet, focuspwc, flowformer-lite, ...).
+    #[arg(long)]
+    pub model: String,
+    /// infer or train.
+    #[arg(long, value_enum, default_value = "infer")]
+    pub mode: Mode,
+    /// Batch size.
+    #[arg(long, default_value_t = 1)]
+    pub batch: usize,
+    /// Image height (a multiple of 8; 64 for PWC-Net).
+    #[arg(long, default_value_t = 368)]
+    pub height: usize,
+    /// Image width.
+    #[arg(long, default_value_t = 496)]
+    pub width: usize,
+    /// Refinement iterations.
+    #[arg(long, default_value_t = 12)]
+    pub iters: usize,
+    /// Timed runs after one warm-up (the median is reported).
+    #[arg(long, default_value_t = 5)]
+    pub runs: usize,
+}
+
+/// Peak resident set size of this process in MB (Linux `VmHWM`), if known.
+fn peak_rss_mb() -> Option<f64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kb: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb / 1024.0)
+}
+
+/// Runs the benchmark and prints one JSON line.
+pub fn run(a: &ModelBenchArgs) -> Result<()> {
+    anyhow::ensure!(
+        a.runs >= 1 && a.batch >= 1,
+        "--runs and --batch must be at least 1"
+    );
+    let mut config = Config::default();
+    let (name, small) = match a.model.as_str() {
+        "raft-small" => ("raft", true),
+        "focusraft-small" => ("focusraft", true),
+        n => (n, false),
+    };
+    config.model.name = name.into();
+    config.model.small = small;
+    config.model.iters = a.iters;
+    let model = FlowModel::from_config(&config)?;
+    let mut rng = ChaCha8Rng::seed_from_u64(0);
+    let (n, h, w) = (a.batch, a.height, a.width);
+    let img = |rng: &mut ChaCha8Rng| {
+        Array4::from_shape_simple_fn((n, 3, h, w), || rng.gen_range(0.0..255.0f32))
+    };
+    let (img1, img2) = (img(&mut rng), img(&mut rng));
+    let mask = Array4::from_shape_simple_fn((n, 1, h, w), || {
+        if rng.gen_bool(0.01) {
+            255.0f32
+        } else {
+            0.0
+        }
+    });
+    let flow = Array4::from_shape_simple_fn((n, 2, h, w), || rng.gen_range(-5.0..5.0f32));
+    let target = FlowTarget::new(
+        flow.into_dyn(),
+        ndarray::ArrayD::ones(ndarray::IxDyn(&[n, h, w])),
+    )
+    .map_err(anyhow::Error::msg)?;
+    if model.uses_mask() {
+        config.train.loss_type = "MixLoss".into();
+    }
+    let once = || -> Result<f64> {
+        let start = Instant::now();
+        match a.mode {
+            Mode::Infer => {
+                let tape = Tape::no_grad();
+                let ctx = model.store.ctx(&tape, false);
+                model.predict(&ctx, &img1, &img2, Some(&mask), a.iters)?;
+            }
+            Mode::Train => {
+                let tape = Tape::new();
+                let ctx = model.store.ctx(&tape, true);
+                let pred = model.predict(&ctx, &img1, &img2, Some(&mask), a.iters)?;
+                let loss = training_loss(&config, &pred.flows, &target, Some(&mask))?;
+                drop(pred);
+                std::hint::black_box(loss.backward());
+            }
+        }
+        Ok(start.elapsed().as_secs_f64())
+    };
+    once()?;
+    let mut t: Vec<f64> = (0..a.runs).map(|_| once()).collect::<Result<_>>()?;
+    t.sort_by(f64::total_cmp);
+    let mode = if a.mode == Mode::Infer {
+        "infer"
+    } else {
+        "train"
+    };
+    println!(
+        "{{\"model\":\"{}\",\"mode\":\"{mode}\",\"batch\":{n},\"height\":{h},\"width\":{w},\"iters\":{},\"median_s\":{:.4},\"min_s\":{:.4},\"max_s\":{:.4},\"peak_rss_mb\":{:.0}}}",
+        a.model,
+        a.iters,
+        t[t.len() / 2],
+        t[0],
+        t[t.len() - 1],
+        peak_rss_mb().unwrap_or(f64::NAN)
+    );
+    Ok(())
+}
