@@ -13,7 +13,7 @@
 use super::io::{self, IoError};
 use super::keypoints::KeyPoint;
 use super::synthetic_texture::Texture;
-use ndarray::{Array2, Array3};
+use ndarray::Array3;
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -307,18 +307,6 @@ pub fn write_chairs(out: &Path, cfg: &SynthConfig) -> Result<PathBuf, IoError> {
     Ok(root)
 }
 
-/// A key-point mask as FocusFlow's `maskGenerate.py` draws it: 255 at `(int(x), int(y))`.
-pub fn points_to_mask(height: usize, width: usize, points: &[KeyPoint]) -> Array2<u8> {
-    let mut mask = Array2::<u8>::zeros((height, width));
-    for kp in points {
-        let (x, y) = (kp.x.trunc(), kp.y.trunc());
-        if x >= 0.0 && y >= 0.0 && (x as usize) < width && (y as usize) < height {
-            mask[[y as usize, x as usize]] = 255;
-        }
-    }
-    mask
-}
-
 /// The hook for key-point masks: runs `detector` on every frame of the chairs tree at `out`
 /// and writes `DIR/mask/FlyingChairs_release/<kind>/NNNNN_img{1,2}.png`, the official layout.
 /// `detector` receives the RGB frame as decoded from the `.ppm`. Returns the number of masks.
@@ -343,7 +331,7 @@ where
     frames.par_iter().try_for_each(|p| {
         let img = io::read_rgb(p)?;
         let (h, w, _) = img.dim();
-        let mask = points_to_mask(h, w, &detector(&img));
+        let mask = crate::data::keypoints::mask::points_to_mask(&detector(&img), h, w);
         let name = p.with_extension("png");
         let name = name.file_name().map(PathBuf::from).unwrap_or_default();
         io::write_png_gray(&dir.join(name), &mask.view())

@@ -183,6 +183,13 @@ fn init_weights(config: &Config, model: &FlowModel) -> Result<()> {
         path.display(),
         model.name
     );
+    println!(
+        "      loaded {} of {} tensors of {} from {}",
+        loaded.len(),
+        model.store.names().len(),
+        model.name,
+        path.display()
+    );
     if m.load_module_to_branch {
         model.copy_ffe_to_cfe(&loaded);
     }

@@ -1,0 +1,67 @@
+//! Tests of [`super`]: official keys, unknown keys, bad values, overrides.
+
+use super::*;
+
+fn parse(text: &str, overrides: &[&str]) -> Result<Config, ConfigError> {
+    let o: Vec<String> = overrides.iter().map(|s| s.to_string()).collect();
+    Config::parse(text, Path::new("test.toml"), &o)
+}
+
+#[test]
+fn reads_official_keys() {
+    let c = parse(
+        "[TRAIN]\nLOSS_TYPE = \"MixLoss\"\nNUM_STEPS = 250000\nIMAGE_SIZE = [368, 496]\n\
+         [MODEL]\nFUSION_TYPE = \"SA\"\nFUSE_CNET = true\n[OPTIMIZER]\nLR = 0.0004\n",
+        &[],
+    )
+    .unwrap();
+    assert_eq!(c.train.loss_type, "MixLoss");
+    assert_eq!(c.train.num_steps, 250000);
+    assert_eq!(c.train.image_size, [368, 496]);
+    assert_eq!(c.model.fusion_type, "SA");
+    assert_eq!(c.optimizer.lr, 4e-4);
+}
+
+#[test]
+fn unknown_keys_name_the_key_and_file() {
+    let e = parse("[TRAIN]\nNUM_STEP = 5\n", &[])
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("test.toml") && e.contains("NUM_STEP"), "{e}");
+}
+
+#[test]
+fn bad_values_are_rejected() {
+    let e = parse("[TRAIN]\nLOSS_TYPE = \"L2\"\n", &[])
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("TRAIN.LOSS_TYPE"), "{e}");
+    let e = parse("[TRAIN]\nNUM_STEPS = \"many\"\n", &[])
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("NUM_STEPS"), "{e}");
+    let e = parse("[TRAIN]\nIMAGE_SIZE = [100, 128]\n", &[])
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("multiples of 8"), "{e}");
+}
+
+#[test]
+fn overrides_replace_values() {
+    let c = parse(
+        "[TRAIN]\nNUM_STEPS = 5\n",
+        &[
+            "TRAIN.NUM_STEPS=200",
+            "MODEL.FUSION_TYPE=concat",
+            "TRAIN.IMAGE_SIZE=[64, 64]",
+        ],
+    )
+    .unwrap();
+    assert_eq!(c.train.num_steps, 200);
+    assert_eq!(c.model.fusion_type, "concat");
+    assert_eq!(c.train.image_size, [64, 64]);
+    let e = parse("", &["TRAIN.NUM_STEPS"]).unwrap_err().to_string();
+    assert!(e.contains("--set"), "{e}");
+    let e = parse("", &["TRAIN.NOPE=1"]).unwrap_err().to_string();
+    assert!(e.contains("NOPE"), "{e}");
+}
