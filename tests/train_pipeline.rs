@@ -84,6 +84,7 @@ fn resume_reproduces_the_uninterrupted_run() {
         losses, expect,
         "a resumed run must repeat the uninterrupted losses exactly"
     );
+    assert!(run.join("loss_curve.png").is_file() && run.join("metrics.jsonl").is_file());
     std::fs::remove_dir_all(&root).unwrap();
 }
 

@@ -143,6 +143,7 @@ pub fn train(config: &Config, opts: &TrainOptions) -> Result<TrainSummary> {
         }
     }
     bar.finish_and_clear();
+    draw_loss_curve(opts.run)?;
     let validation = if last == t.num_steps {
         validate(config, &model)?
     } else {
@@ -421,4 +422,23 @@ fn validate(config: &Config, model: &FlowModel) -> Result<Option<EvalReport>> {
         Some(set) => Ok(Some(evaluate(model, &set, config.model.iters, false)?)),
         None => Ok(None),
     }
+}
+
+/// `RUN/loss_curve.png`: the training loss of every step in `RUN/metrics.jsonl` (all
+/// invocations of a resumed run).
+fn draw_loss_curve(run: &Path) -> Result<()> {
+    let path = run.join("metrics.jsonl");
+    let text =
+        std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
+    let points: Vec<(f64, f64)> = text
+        .lines()
+        .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
+        .filter_map(|v| Some((v["step"].as_f64()?, v["loss"].as_f64()?)))
+        .collect();
+    let series = [crate::viz::plot::Series {
+        points: &points,
+        color: [40, 90, 200],
+    }];
+    crate::viz::plot::line_plot(&run.join("loss_curve.png"), &series)
+        .with_context(|| format!("drawing {}", run.join("loss_curve.png").display()))
 }
