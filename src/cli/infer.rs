@@ -107,17 +107,7 @@ pub fn run(args: &InferArgs) -> anyhow::Result<()> {
     })?;
     eprintln!("{}: {report}", args.weights.display());
 
-    let im1 = read_rgb(&args.img1)?;
-    let im2 = read_rgb(&args.img2)?;
-    if im1.dim() != im2.dim() {
-        anyhow::bail!(
-            "{} is {:?} but {} is {:?} (H, W, C): the pair must have one size",
-            args.img1.display(),
-            im1.dim(),
-            args.img2.display(),
-            im2.dim()
-        );
-    }
+    let (im1, im2) = read_pair(args)?;
     let (h, w, _) = im1.dim();
     let (ph, pw) = ((8 - h % 8) % 8, (8 - w % 8) % 8);
     let pad = (ph / 2, ph - ph / 2, pw / 2, pw - pw / 2);
@@ -192,17 +182,7 @@ fn run_pwc(args: &InferArgs, fusion: Option<FusionType>) -> anyhow::Result<()> {
         )
     })?;
     eprintln!("{}: {report}", args.weights.display());
-    let im1 = read_rgb(&args.img1)?;
-    let im2 = read_rgb(&args.img2)?;
-    if im1.dim() != im2.dim() {
-        anyhow::bail!(
-            "{} is {:?} but {} is {:?} (H, W, C): the pair must have one size",
-            args.img1.display(),
-            im1.dim(),
-            args.img2.display(),
-            im2.dim()
-        );
-    }
+    let (im1, im2) = read_pair(args)?;
     let (h, w, _) = im1.dim();
     let masks = match (fusion, &args.mask1) {
         (None, _) => None,
@@ -238,4 +218,20 @@ fn run_pwc(args: &InferArgs, fusion: Option<FusionType>) -> anyhow::Result<()> {
         write_png_rgb(v, &flow_to_color(&flow.view(), None, None).view())?;
     }
     Ok(())
+}
+
+/// Reads `--img1` and `--img2`, which must have one size.
+fn read_pair(args: &InferArgs) -> anyhow::Result<(Array3<u8>, Array3<u8>)> {
+    let im1 = read_rgb(&args.img1)?;
+    let im2 = read_rgb(&args.img2)?;
+    if im1.dim() != im2.dim() {
+        anyhow::bail!(
+            "{} is {:?} but {} is {:?} (H, W, C): the pair must have one size",
+            args.img1.display(),
+            im1.dim(),
+            args.img2.display(),
+            im2.dim()
+        );
+    }
+    Ok((im1, im2))
 }
