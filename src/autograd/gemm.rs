@@ -1,7 +1,7 @@
 //! The one matrix-product kernel every op calls: `C = beta * C + A B`.
 //!
 //! It hides the [`gemm`](https://docs.rs/gemm) crate (0.19, AVX-512 micro-kernels through
-//! `gemm-common/x86-v4`), which was measured faster on this machine than `matrixmultiply`
+//! `gemm/x86-v4`), which was measured faster on this machine than `matrixmultiply`
 //! (see `focusflow bench ops`). Operands are strided views, so a transposed operand (`a.t()`)
 //! or a channel-major image (im2col's `[K, pixels]` layout read as `[pixels, K]`) costs no copy.
 //!

@@ -126,8 +126,8 @@ pub(crate) fn forward<F: Float>(geom: &ConvGeom, x: &[F], w: &[F], bias: Option<
 /// with flipped weights; otherwise `col2im(W^T dY)`.
 pub(crate) fn grad_input<F: Float>(geom: &ConvGeom, gy: &[F], w: &[F]) -> Vec<F> {
     if implicit::applies(geom) {
-        if let Some((adj, wf)) = implicit::flipped(geom, w) {
-            return forward(&adj, gy, &wf, None);
+        if let Some(dx) = implicit::grad_input(geom, gy, w) {
+            return dx;
         }
     }
     grad_input_col2im(geom, gy, w)

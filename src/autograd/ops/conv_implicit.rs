@@ -10,7 +10,7 @@
 //! `1 / (kh kw)` of the data im2col moves, and its column-major left operand was measured
 //! faster with the `gemm` crate than a channels-last one (fewer, longer GEMMs).
 //! The input gradient of a stride-1 conv is the stride-1 conv of the output gradient with
-//! flipped, transposed weights ([`flipped`]), so it runs here too.
+//! flipped, transposed weights ([`grad_input`]), so it runs here too.
 
 use rayon::prelude::*;
 
@@ -57,34 +57,59 @@ fn fill_padded<F: Float>(geom: &ConvGeom, x: &[F], t: &Tile, buf: &mut Vec<F>) {
     }
 }
 
-/// Weights reordered to `[groups, kh, kw, cin_g, cout_g]`: for each tap, the GEMM's right
-/// operand `[ci, co]` is one contiguous row-major block.
-fn reorder<F: Float>(geom: &ConvGeom, w: &[F]) -> Vec<F> {
-    let (kh, kw, ci_n, co_n) = (geom.kh, geom.kw, geom.cin_g(), geom.cout_g());
-    let mut r = vec![F::zero(); w.len()];
-    for (i, &v) in w.iter().enumerate() {
-        let (kj, ki, ci, co) = (
-            i % kw,
-            i / kw % kh,
-            i / (kw * kh) % ci_n,
-            i / (kw * kh * ci_n),
-        );
-        let (g, co) = (co / co_n, co % co_n);
-        r[(((g * kh + ki) * kw + kj) * ci_n + ci) * co_n + co] = v;
-    }
-    r
+/// Where weight `(group g, output channel co, input channel ci, tap ki, kj)` lives in a
+/// PyTorch `[cout, cin_g, kh, kw]` buffer: `base + g group + co co_s + ci ci_s + ki ki_s + kj kj_s`.
+/// The tap GEMMs read the weights through these strides (the `gemm` crate packs its right
+/// operand whenever its row stride is not 1, so a reordered copy would only add a pass over
+/// the weights: measured, that pass cost more than the GEMMs on RAFT's 1/8-resolution maps).
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct WeightView {
+    base: isize,
+    group: isize,
+    co_s: isize,
+    ci_s: isize,
+    ki_s: isize,
+    kj_s: isize,
 }
 
-/// The GEMMs of one block, one per kernel tap: `(lhs offset in its padded rows, rhs offset
-/// in reordered weights)`; each has `K = cin_g`.
-fn taps(geom: &ConvGeom, t: &Tile) -> Vec<(usize, usize)> {
+impl WeightView {
+    /// The weights of `geom` as stored.
+    fn plain(geom: &ConvGeom) -> Self {
+        let tap = (geom.kh * geom.kw) as isize;
+        let co_s = geom.cin_g() as isize * tap;
+        WeightView {
+            base: 0,
+            group: geom.cout_g() as isize * co_s,
+            co_s,
+            ci_s: tap,
+            ki_s: geom.kw as isize,
+            kj_s: 1,
+        }
+    }
+
+    /// Offset of element `(g, co 0, ci 0, ki, kj)`.
+    fn offset(&self, g: usize, ki: usize, kj: usize) -> isize {
+        self.base + g as isize * self.group + ki as isize * self.ki_s + kj as isize * self.kj_s
+    }
+
+    /// The GEMM right operand `[ci, co]` of tap `(ki, kj)` of group `g`.
+    fn tap<F>(&self, w: &[F], g: usize, ki: usize, kj: usize) -> Strided<F> {
+        Strided {
+            // SAFETY: every (g, ki, kj) of the view's geometry addresses an element of `w`.
+            ptr: unsafe { w.as_ptr().offset(self.offset(g, ki, kj)) },
+            rs: self.ci_s,
+            cs: self.co_s,
+        }
+    }
+}
+
+/// Offsets of one block's kernel taps in its padded rows (see the module doc), with the tap.
+fn taps(geom: &ConvGeom) -> Vec<(usize, usize, usize)> {
     let wp = padded_width(geom);
-    let (c, co_n, kh, kw) = (geom.cin_g(), geom.cout_g(), geom.kh, geom.kw);
-    let mut out = Vec::with_capacity(kh * kw);
-    for ki in 0..kh {
-        for kj in 0..kw {
-            let lhs = ki * geom.dilation.0 * wp + kj * geom.dilation.1;
-            out.push((lhs, (((t.g * kh + ki) * kw + kj) * c) * co_n));
+    let mut out = Vec::with_capacity(geom.kh * geom.kw);
+    for ki in 0..geom.kh {
+        for kj in 0..geom.kw {
+            out.push((ki * geom.dilation.0 * wp + kj * geom.dilation.1, ki, kj));
         }
     }
     out
@@ -97,13 +122,23 @@ fn block_rows(geom: &ConvGeom, t: &Tile) -> usize {
 
 /// `conv2d` forward for a stride-1 geometry (see the module doc).
 pub(crate) fn forward<F: Float>(geom: &ConvGeom, x: &[F], w: &[F], bias: Option<&[F]>) -> Vec<F> {
+    forward_view(geom, x, w, WeightView::plain(geom), bias)
+}
+
+/// [`forward`] with the weights read through `view`.
+fn forward_view<F: Float>(
+    geom: &ConvGeom,
+    x: &[F],
+    w: &[F],
+    view: WeightView,
+    bias: Option<&[F]>,
+) -> Vec<F> {
     let (co_n, plane, wp, c) = (
         geom.cout_g(),
         geom.ho * geom.wo,
         padded_width(geom),
         geom.cin_g(),
     );
-    let wr = reorder(geom, w);
     let mut y = vec![F::zero(); geom.n * geom.cout * plane];
     let yp = SendPtr(y.as_mut_ptr());
     let init = || (Vec::new(), Vec::new());
@@ -114,17 +149,13 @@ pub(crate) fn forward<F: Float>(geom: &ConvGeom, x: &[F], w: &[F], bias: Option<
             let m = block_rows(geom, t);
             tmp.resize(co_n * m, F::zero());
             let chan = (block_in_rows(geom, t) * wp) as isize;
-            for (i, (xo, wo)) in taps(geom, t).into_iter().enumerate() {
+            for (i, (xo, ki, kj)) in taps(geom).into_iter().enumerate() {
                 let lhs = Strided {
                     ptr: xp[xo..].as_ptr(),
                     rs: 1,
                     cs: chan,
                 };
-                let rhs = Strided {
-                    ptr: wr[wo..].as_ptr(),
-                    rs: co_n as isize,
-                    cs: 1,
-                };
+                let rhs = view.tap(w, t.g, ki, kj);
                 let beta = if i == 0 { F::zero() } else { F::one() };
                 // SAFETY: tmp is m x co_n column-major; lhs reads at most up to the last pixel of
                 // each channel's padded rows (see `block_rows`), rhs stays in this group's weights.
@@ -159,11 +190,12 @@ pub(crate) fn forward<F: Float>(geom: &ConvGeom, x: &[F], w: &[F], bias: Option<
     y
 }
 
-/// The conv whose forward is the input gradient of `geom` (stride 1): it maps the output
-/// `[n, cout, ho, wo]` back to `[n, cin, h, w]` with padding `d (k - 1) - p` and weights
-/// `w'[ci, co, ki, kj] = w[co, ci, kh - 1 - ki, kw - 1 - kj]` per group. `None` when that
-/// padding would be negative (padding larger than the dilated kernel).
-pub(crate) fn flipped<F: Float>(geom: &ConvGeom, w: &[F]) -> Option<(ConvGeom, Vec<F>)> {
+/// `dL/dx` for a stride-1 geometry: the stride-1 conv of the output gradient `gy`
+/// (`[n, cout, ho, wo]` -> `[n, cin, h, w]`) with padding `d (k - 1) - p` and the weights
+/// flipped and transposed per group, `w'[ci, co, ki, kj] = w[co, ci, kh - 1 - ki, kw - 1 - kj]`
+/// (read through negative strides, never copied). `None` when that padding would be
+/// negative (padding larger than the dilated kernel).
+pub(crate) fn grad_input<F: Float>(geom: &ConvGeom, gy: &[F], w: &[F]) -> Option<Vec<F>> {
     let (dh, dw) = geom.dilation;
     let ph = (dh * (geom.kh - 1)).checked_sub(geom.padding.0)?;
     let pw = (dw * (geom.kw - 1)).checked_sub(geom.padding.1)?;
@@ -178,19 +210,16 @@ pub(crate) fn flipped<F: Float>(geom: &ConvGeom, w: &[F]) -> Option<(ConvGeom, V
         wo: geom.w,
         ..*geom
     };
-    let (kh, kw, ci_n, co_n) = (geom.kh, geom.kw, geom.cin_g(), geom.cout_g());
-    let mut wf = vec![F::zero(); w.len()];
-    for (i, &v) in w.iter().enumerate() {
-        let (kj, ki, ci, co) = (
-            i % kw,
-            i / kw % kh,
-            i / (kw * kh) % ci_n,
-            i / (kw * kh * ci_n),
-        );
-        let (g, co) = (co / co_n, co % co_n);
-        wf[(((g * ci_n + ci) * co_n + co) * kh + kh - 1 - ki) * kw + kw - 1 - kj] = v;
-    }
-    Some((adj, wf))
+    let plain = WeightView::plain(geom);
+    let flipped = WeightView {
+        base: (geom.kh as isize - 1) * plain.ki_s + (geom.kw as isize - 1),
+        group: plain.group,
+        co_s: plain.ci_s,
+        ci_s: plain.co_s,
+        ki_s: -plain.ki_s,
+        kj_s: -1,
+    };
+    Some(forward_view(&adj, gy, w, flipped, None))
 }
 
 /// `dL/dw` for a stride-1 geometry: per block and kernel tap, `dW_tap += xp^T dY'`, where `dY'`
@@ -198,7 +227,8 @@ pub(crate) fn flipped<F: Float>(geom: &ConvGeom, w: &[F]) -> Option<(ConvGeom, V
 pub(crate) fn grad_weight<F: Float>(geom: &ConvGeom, x: &[F], gy: &[F]) -> Vec<F> {
     let (co_n, wp, c) = (geom.cout_g(), padded_width(geom), geom.cin_g());
     let len = geom.cout * geom.k();
-    let wr = tiles(geom)
+    let view = WeightView::plain(geom);
+    tiles(geom)
         .par_iter()
         .fold(
             || (vec![F::zero(); len], Vec::new(), Vec::new()),
@@ -215,7 +245,7 @@ pub(crate) fn grad_weight<F: Float>(geom: &ConvGeom, x: &[F], gy: &[F]) -> Vec<F
                     }
                 }
                 let chan = (block_in_rows(geom, t) * wp) as isize;
-                for (xo, wo) in taps(geom, t) {
+                for (xo, ki, kj) in taps(geom) {
                     let lhs = Strided {
                         ptr: xp[xo..].as_ptr(),
                         rs: chan,
@@ -226,16 +256,17 @@ pub(crate) fn grad_weight<F: Float>(geom: &ConvGeom, x: &[F], gy: &[F]) -> Vec<F
                         rs: 1,
                         cs: m as isize,
                     };
-                    // SAFETY: dst is this fold's own c x co_n block of reordered weights.
-                    let dst = acc[wo..].as_mut_ptr();
+                    // SAFETY: dst is tap (ki, kj) of group g in this fold's own weight
+                    // gradient, `[ci, co]` through the strides of `view`.
                     unsafe {
+                        let dst = acc.as_mut_ptr().offset(view.offset(t.g, ki, kj));
                         gemm_strided(
                             c,
                             co_n,
                             m,
                             dst,
-                            co_n as isize,
-                            1,
+                            view.ci_s,
+                            view.co_s,
                             F::one(),
                             lhs,
                             rhs,
@@ -253,16 +284,7 @@ pub(crate) fn grad_weight<F: Float>(geom: &ConvGeom, x: &[F], gy: &[F]) -> Vec<F
                 a.iter_mut().zip(&b).for_each(|(x, y)| *x += *y);
                 a
             },
-        );
-    // Back from [groups, kh, kw, cin_g, cout_g] to PyTorch's [cout, cin_g, kh, kw].
-    let (kh, kw) = (geom.kh, geom.kw);
-    let mut dw = vec![F::zero(); len];
-    for (i, d) in dw.iter_mut().enumerate() {
-        let (kj, ki, ci, co) = (i % kw, i / kw % kh, i / (kw * kh) % c, i / (kw * kh * c));
-        let (g, co) = (co / co_n, co % co_n);
-        *d = wr[(((g * kh + ki) * kw + kj) * c + ci) * co_n + co];
-    }
-    dw
+        )
 }
 
 #[cfg(test)]
@@ -325,9 +347,8 @@ mod tests {
                 .0;
             let y = forward(&geom, &x, &w, Some(&b));
             close(&y, &conv_gemm::forward_im2col(&geom, &x, &w, Some(&b)));
-            let (adj, wf) = flipped(&geom, &w).unwrap();
             close(
-                &forward(&adj, &y, &wf, None),
+                &grad_input(&geom, &y, &w).unwrap(),
                 &conv_gemm::grad_input_col2im(&geom, &y, &w),
             );
             close(
