@@ -192,6 +192,7 @@ impl<F: Float> Var<F> {
         inputs: &[&Var<F>],
         backward: impl FnOnce(&ArrayD<F>, &[bool]) -> Vec<Option<ArrayD<F>>> + 'static,
     ) -> Var<F> {
+        super::profile::forward_done(name);
         let tape = inputs.iter().find_map(|v| v.tape()).cloned();
         let Some(tape) = tape else {
             return Var { value, node: None };
@@ -268,7 +269,7 @@ impl<F: Float> Var<F> {
                         panic!("backward: op `{name}` (node {id}) was already backpropagated")
                     });
                     let needs: Vec<bool> = inputs.iter().map(Option::is_some).collect();
-                    let input_grads = backward(&grad, &needs);
+                    let input_grads = super::profile::backward(name, || backward(&grad, &needs));
                     assert_eq!(input_grads.len(), inputs.len(), "{name}: backward arity");
                     for (input, g) in inputs.iter().zip(input_grads) {
                         if let (Some(input), Some(g)) = (input, g) {

@@ -181,6 +181,17 @@ fn bench_ops(runs: usize) {
     let s = &mut sgemm;
     conv_case("conv3x3_64_64_96x128_fwd", shapes, opts, false, s, runs);
     conv_case("conv3x3_64_64_96x128_fwd_bwd", shapes, opts, true, s, runs);
+    // RAFT's SepConvGRU 1x5 conv at 1/8 of a 2x96x128 batch: small maps, wide channels.
+    let shapes = ([2, 384, 12, 16], [128, 384, 1, 5]);
+    let opts = Conv2dOpts::new().padding2((0, 2));
+    conv_case(
+        "conv1x5_384_128_2x12x16_fwd_bwd",
+        shapes,
+        opts,
+        true,
+        s,
+        runs,
+    );
     let shapes = ([2, 3, 368, 496], [64, 3, 7, 7]);
     let opts = Conv2dOpts::new().stride(2).padding(3);
     conv_case("conv7x7s2_3_64_368x496_fwd", shapes, opts, false, s, runs);

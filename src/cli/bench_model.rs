@@ -98,6 +98,7 @@ pub fn run(a: &ModelBenchArgs) -> Result<()> {
     }
     let once = || -> Result<f64> {
         let start = Instant::now();
+        crate::autograd::profile::mark();
         match a.mode {
             Mode::Infer => {
                 let tape = Tape::no_grad();
@@ -132,5 +133,8 @@ pub fn run(a: &ModelBenchArgs) -> Result<()> {
         t[t.len() - 1],
         peak_rss_mb().unwrap_or(f64::NAN)
     );
+    if let Some(table) = crate::autograd::profile::report() {
+        eprintln!("time by op over all runs (FOCUSFLOW_PROFILE):\n{table}");
+    }
     Ok(())
 }

@@ -136,7 +136,7 @@ pub fn run(args: &InferArgs) -> anyhow::Result<()> {
     let tape = Tape::no_grad();
     let ctx = store.ctx(&tape, false);
     let predictions = match &net {
-        Net::Raft(r) => r.forward(&ctx, &input)?.predictions,
+        Net::Raft(r) => r.forward_final(&ctx, &input)?.predictions,
         Net::FlowFormer(f) => f.forward(&ctx, &input)?.predictions,
     };
     let flow = predictions.last().expect("iters >= 1").value();

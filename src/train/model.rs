@@ -209,7 +209,12 @@ impl FlowModel {
                 })
             }
             Net::Raft(r) => {
-                let out = r.forward(ctx, &input)?;
+                // Outside training only the final flow is used: skip upsampling the others.
+                let out = if ctx.is_training() {
+                    r.forward(ctx, &input)?
+                } else {
+                    r.forward_final(ctx, &input)?
+                };
                 Ok(Prediction {
                     flows: out.predictions,
                     features: out.fmap1,

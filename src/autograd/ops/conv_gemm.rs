@@ -50,14 +50,32 @@ pub(super) struct Tile {
     pub index: usize,
 }
 
-/// Output rows per block: about [`TILE_PIXELS`] pixels, but small enough that every thread
-/// gets several blocks.
+/// Fewest pixels per block when the map allows: a block's GEMM has this many rows, and the
+/// AVX-512 micro-kernel works on 64 at a time, so thinner blocks waste most of it.
+const MIN_TILE_PIXELS: usize = 256;
+
+/// Output rows per block: about [`TILE_PIXELS`] pixels, small enough that every thread
+/// gets several blocks, but at least [`MIN_TILE_PIXELS`] (RAFT's 1/8-resolution maps of a
+/// 96x128 image have only 192 pixels: better one block per image than four thin ones).
 fn rows_per_tile(geom: &ConvGeom) -> usize {
-    let by_size = (TILE_PIXELS / geom.wo.max(1)).max(1);
+    let wo = geom.wo.max(1);
+    let by_size = (TILE_PIXELS / wo).max(1);
     let threads = rayon::current_num_threads();
     let images = geom.n * geom.groups;
-    let by_balance = (geom.ho * images).div_ceil(4 * threads).max(1);
+    let by_balance = (geom.ho * images).div_ceil(4 * threads);
+    let by_balance = by_balance.max(MIN_TILE_PIXELS.div_ceil(wo));
     by_size.min(by_balance).min(geom.ho.max(1))
+}
+
+/// How each block's GEMM may thread: on its own when there are enough blocks to keep every
+/// thread busy, else through the GEMM's own threads (a batch-1 1/8-resolution map is a
+/// single block: without this it would run on one core).
+pub(super) fn block_par(tiles: &[Tile]) -> Par {
+    if tiles.len() < rayon::current_num_threads() {
+        Par::Auto
+    } else {
+        Par::Seq
+    }
 }
 
 pub(super) fn tiles(geom: &ConvGeom) -> Vec<Tile> {
@@ -152,7 +170,9 @@ pub(crate) fn forward_im2col<F: Float>(
     let (cout_g, k, plane) = (geom.cout_g(), geom.k(), geom.ho * geom.wo);
     let mut y = vec![F::zero(); geom.n * geom.cout * plane];
     let yp = SendPtr(y.as_mut_ptr());
-    tiles(geom).par_iter().for_each_init(Vec::new, |buf, t| {
+    let all = tiles(geom);
+    let par = block_par(&all);
+    all.par_iter().for_each_init(Vec::new, |buf, t| {
         let (cols, col_rs) = t.columns(geom, x, buf);
         let p = t.pixels(geom);
         // SAFETY: the block owns output pixels r0..r1 of its image's channels of group g;
@@ -180,20 +200,7 @@ pub(crate) fn forward_im2col<F: Float>(
             cs: k as isize,
         };
         // SAFETY: dst is the block's p x cout_g pixels (row stride 1, column stride one plane).
-        unsafe {
-            gemm_strided(
-                p,
-                cout_g,
-                k,
-                dst,
-                1,
-                plane as isize,
-                beta,
-                lhs,
-                rhs,
-                Par::Seq,
-            )
-        };
+        unsafe { gemm_strided(p, cout_g, k, dst, 1, plane as isize, beta, lhs, rhs, par) };
     });
     y
 }
@@ -215,6 +222,7 @@ pub(crate) fn grad_input_col2im<F: Float>(geom: &ConvGeom, gy: &[F], w: &[F]) ->
             .copied()
             .filter(|t| t.index % colors == color)
             .collect();
+        let par = block_par(&round);
         round
             .par_iter()
             .for_each_init(Vec::new, |buf: &mut Vec<F>, t| {
@@ -245,7 +253,7 @@ pub(crate) fn grad_input_col2im<F: Float>(geom: &ConvGeom, gy: &[F], w: &[F]) ->
                             F::zero(),
                             lhs,
                             rhs,
-                            Par::Seq,
+                            par,
                         )
                     };
                     return;
@@ -262,7 +270,7 @@ pub(crate) fn grad_input_col2im<F: Float>(geom: &ConvGeom, gy: &[F], w: &[F]) ->
                         F::zero(),
                         lhs,
                         rhs,
-                        Par::Seq,
+                        par,
                     )
                 };
                 geom.col2im(buf, t.r0, t.r1, |ci, iy| unsafe {
@@ -277,8 +285,9 @@ pub(crate) fn grad_input_col2im<F: Float>(geom: &ConvGeom, gy: &[F], w: &[F]) ->
 pub(crate) fn grad_weight_im2col<F: Float>(geom: &ConvGeom, x: &[F], gy: &[F]) -> Vec<F> {
     let (cout_g, k, plane) = (geom.cout_g(), geom.k(), geom.ho * geom.wo);
     let len = geom.cout * k;
-    tiles(geom)
-        .par_iter()
+    let all = tiles(geom);
+    let par = block_par(&all);
+    all.par_iter()
         .fold(
             || (vec![F::zero(); len], Vec::new()),
             |(mut dw, mut buf), t| {
@@ -296,20 +305,7 @@ pub(crate) fn grad_weight_im2col<F: Float>(geom: &ConvGeom, x: &[F], gy: &[F]) -
                 };
                 let dst = dw[t.g * cout_g * k..].as_mut_ptr();
                 // SAFETY: dst is this fold's own k x cout_g block of weights (`[co, k]` order).
-                unsafe {
-                    gemm_strided(
-                        k,
-                        cout_g,
-                        p,
-                        dst,
-                        1,
-                        k as isize,
-                        F::one(),
-                        lhs,
-                        rhs,
-                        Par::Seq,
-                    )
-                };
+                unsafe { gemm_strided(k, cout_g, p, dst, 1, k as isize, F::one(), lhs, rhs, par) };
                 (dw, buf)
             },
         )

@@ -14,9 +14,9 @@
 
 use rayon::prelude::*;
 
-use super::conv_gemm::{tiles, SendPtr, Tile};
+use super::conv_gemm::{block_par, tiles, SendPtr, Tile};
 use super::im2col::ConvGeom;
-use crate::autograd::gemm::{gemm_strided, Par, Strided};
+use crate::autograd::gemm::{gemm_strided, Strided};
 use crate::autograd::Float;
 
 /// Whether the implicit formulation applies: stride 1, not the cheaper 1x1 case, and the
@@ -142,8 +142,9 @@ fn forward_view<F: Float>(
     let mut y = vec![F::zero(); geom.n * geom.cout * plane];
     let yp = SendPtr(y.as_mut_ptr());
     let init = || (Vec::new(), Vec::new());
-    tiles(geom)
-        .par_iter()
+    let all = tiles(geom);
+    let par = block_par(&all);
+    all.par_iter()
         .for_each_init(init, |(xp, tmp): &mut (Vec<F>, Vec<F>), t| {
             fill_padded(geom, x, t, xp);
             let m = block_rows(geom, t);
@@ -170,7 +171,7 @@ fn forward_view<F: Float>(
                         beta,
                         lhs,
                         rhs,
-                        Par::Seq,
+                        par,
                     )
                 };
             }
@@ -228,8 +229,9 @@ pub(crate) fn grad_weight<F: Float>(geom: &ConvGeom, x: &[F], gy: &[F]) -> Vec<F
     let (co_n, wp, c) = (geom.cout_g(), padded_width(geom), geom.cin_g());
     let len = geom.cout * geom.k();
     let view = WeightView::plain(geom);
-    tiles(geom)
-        .par_iter()
+    let all = tiles(geom);
+    let par = block_par(&all);
+    all.par_iter()
         .fold(
             || (vec![F::zero(); len], Vec::new(), Vec::new()),
             |(mut acc, mut xp, mut tmp): (Vec<F>, Vec<F>, Vec<F>), t| {
@@ -270,7 +272,7 @@ pub(crate) fn grad_weight<F: Float>(geom: &ConvGeom, x: &[F], gy: &[F]) -> Vec<F
                             F::one(),
                             lhs,
                             rhs,
-                            Par::Seq,
+                            par,
                         )
                     };
                 }

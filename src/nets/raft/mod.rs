@@ -72,7 +72,8 @@ pub struct RaftInput<F: Float> {
 /// Everything a forward pass produces: every prediction plus the intermediates the parity
 /// tests check.
 pub struct RaftOutput<F: Float> {
-    /// Upsampled flow after every iteration, `[B, 2, H, W]` (the sequence loss's input).
+    /// Upsampled flow after every iteration, `[B, 2, H, W]` (the sequence loss's input);
+    /// only the last one from [`Raft::forward_final`].
     pub predictions: Vec<Var<F>>,
     /// `coords1 - coords0` after every iteration, `[B, 2, H/8, W/8]`.
     pub lowres: Vec<Var<F>>,
@@ -175,11 +176,33 @@ impl Raft {
         validate_input(input, self.cfg.cce.as_ref())
     }
 
-    /// Runs RAFT. Errors on invalid input shapes; never panics on them.
+    /// Runs RAFT, upsampling every iteration's flow (the sequence loss needs them all).
+    /// Errors on invalid input shapes; never panics on them.
     pub fn forward<F: Float>(
         &self,
         ctx: &Ctx<F>,
         input: &RaftInput<F>,
+    ) -> Result<RaftOutput<F>, RaftError> {
+        self.run(ctx, input, true)
+    }
+
+    /// As [`Raft::forward`], but only the last iteration's flow is upsampled, so
+    /// `predictions` has one entry (inference: the reference computes the mask head and
+    /// convex upsampling every iteration and throws all but the last away; the last is the
+    /// same either way).
+    pub fn forward_final<F: Float>(
+        &self,
+        ctx: &Ctx<F>,
+        input: &RaftInput<F>,
+    ) -> Result<RaftOutput<F>, RaftError> {
+        self.run(ctx, input, false)
+    }
+
+    fn run<F: Float>(
+        &self,
+        ctx: &Ctx<F>,
+        input: &RaftInput<F>,
+        upsample_all: bool,
     ) -> Result<RaftOutput<F>, RaftError> {
         let masks = self.validate(input)?;
         let s = input.image1.shape();
@@ -214,21 +237,25 @@ impl Raft {
         let c0 = Var::constant(coords0.clone());
         let (mut predictions, mut lowres) = (Vec::new(), Vec::new());
         let (mut corr_first, mut net_first) = (None, None);
-        for _ in 0..input.iters {
+        for it in 0..input.iters {
+            let upsample = upsample_all || it + 1 == input.iters;
             let corr = corr_fn.lookup(&coords1);
             let flow = Var::constant(&coords1 - &coords0);
-            let (next, up_mask, delta) = self.update_block.forward(ctx, &net, &inp, &corr, &flow);
+            let (next, up_mask, delta) =
+                self.update_block
+                    .forward_with(ctx, (&net, &inp), &corr, &flow, upsample);
             net = next;
             let c1 = Var::constant(coords1).add(&delta);
             let flow_lr = c1.sub(&c0);
-            let up = match &up_mask {
-                Some(m) => upsample::convex_upsample(&flow_lr, m),
-                None => upsample::upflow8(&flow_lr),
-            };
+            if upsample {
+                predictions.push(match &up_mask {
+                    Some(m) => upsample::convex_upsample(&flow_lr, m),
+                    None => upsample::upflow8(&flow_lr),
+                });
+            }
             corr_first.get_or_insert(corr);
             net_first.get_or_insert_with(|| net.clone());
             coords1 = c1.value().clone();
-            predictions.push(up);
             lowres.push(flow_lr);
         }
         Ok(RaftOutput {

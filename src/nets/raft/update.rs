@@ -169,6 +169,19 @@ impl UpdateBlock {
         corr: &Var<F>,
         flow: &Var<F>,
     ) -> (Var<F>, Option<Var<F>>, Var<F>) {
+        self.forward_with(ctx, (net, inp), corr, flow, true)
+    }
+
+    /// As [`UpdateBlock::forward`]; the mask head runs only when `want_mask` (its output
+    /// feeds nothing but the upsampling).
+    pub fn forward_with<F: Float>(
+        &self,
+        ctx: &Ctx<F>,
+        (net, inp): (&Var<F>, &Var<F>),
+        corr: &Var<F>,
+        flow: &Var<F>,
+        want_mask: bool,
+    ) -> (Var<F>, Option<Var<F>>, Var<F>) {
         let motion = self.encoder.forward(ctx, flow, corr);
         let x = Var::concat(&[inp, &motion], 1);
         let mut h = net.clone();
@@ -177,7 +190,7 @@ impl UpdateBlock {
         }
         let (c1, c2) = &self.flow_head;
         let delta = c2.forward(ctx, &c1.forward(ctx, &h).relu());
-        let mask = self.mask.as_ref().map(|(m0, m2)| {
+        let mask = self.mask.as_ref().filter(|_| want_mask).map(|(m0, m2)| {
             m2.forward(ctx, &m0.forward(ctx, &h).relu())
                 .mul_scalar(0.25)
         });

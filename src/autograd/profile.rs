@@ -1,0 +1,104 @@
+//! An op-level profiler: with `FOCUSFLOW_PROFILE=1` in the environment, every op's forward
+//! and backward time is summed by op name, and [`report`] prints the table (used by
+//! `focusflow bench model`).
+//!
+//! Ops compute their value eagerly and then call `Var::from_op`, so the forward time charged
+//! to an op is the time since the previous op was recorded on this thread: the op's own
+//! work plus any network glue between the two (cheap in the nets here). Backward times are
+//! exact: each backward closure is timed as it runs. Off by default; when off it costs one
+//! relaxed atomic load per op.
+
+use std::cell::RefCell;
+use std::collections::HashMap;
+use std::sync::atomic::{AtomicU8, Ordering};
+use std::time::{Duration, Instant};
+
+/// 0: not yet read from the environment, 1: off, 2: on.
+static STATE: AtomicU8 = AtomicU8::new(0);
+
+#[derive(Default)]
+struct Profile {
+    last_mark: Option<Instant>,
+    /// `name -> (forward time, forward calls, backward time)`.
+    by_op: HashMap<&'static str, (Duration, u64, Duration)>,
+}
+
+thread_local! {
+    static PROFILE: RefCell<Profile> = RefCell::default();
+}
+
+/// Whether `FOCUSFLOW_PROFILE` is set to something other than `0`.
+pub fn enabled() -> bool {
+    match STATE.load(Ordering::Relaxed) {
+        0 => {
+            let on = std::env::var("FOCUSFLOW_PROFILE").is_ok_and(|v| v != "0" && !v.is_empty());
+            STATE.store(if on { 2 } else { 1 }, Ordering::Relaxed);
+            on
+        }
+        s => s == 2,
+    }
+}
+
+/// Starts (or restarts) the forward clock, e.g. before a timed pass.
+pub fn mark() {
+    if enabled() {
+        PROFILE.with(|p| p.borrow_mut().last_mark = Some(Instant::now()));
+    }
+}
+
+/// Charges the time since the previous mark to op `name`'s forward.
+pub(crate) fn forward_done(name: &'static str) {
+    if !enabled() {
+        return;
+    }
+    let now = Instant::now();
+    PROFILE.with(|p| {
+        let mut p = p.borrow_mut();
+        let since = p.last_mark.map_or(Duration::ZERO, |t| now - t);
+        let entry = p.by_op.entry(name).or_default();
+        entry.0 += since;
+        entry.1 += 1;
+        p.last_mark = Some(now);
+    });
+}
+
+/// Runs one op's backward closure, charging its time to `name`.
+pub(crate) fn backward<R>(name: &'static str, f: impl FnOnce() -> R) -> R {
+    if !enabled() {
+        return f();
+    }
+    let start = Instant::now();
+    let r = f();
+    let took = start.elapsed();
+    PROFILE.with(|p| p.borrow_mut().by_op.entry(name).or_default().2 += took);
+    r
+}
+
+/// The table so far (ops by total time, descending), or `None` when profiling is off.
+pub fn report() -> Option<String> {
+    if !enabled() {
+        return None;
+    }
+    PROFILE.with(|p| {
+        let p = p.borrow();
+        let mut rows: Vec<_> = p.by_op.iter().collect();
+        rows.sort_by_key(|(_, (f, _, b))| std::cmp::Reverse(*f + *b));
+        let total: f64 = rows
+            .iter()
+            .map(|(_, (f, _, b))| (*f + *b).as_secs_f64())
+            .sum();
+        let mut out = format!(
+            "{:<24} {:>8} {:>10} {:>10} {:>6}\n",
+            "op", "calls", "fwd_s", "bwd_s", "share"
+        );
+        for (name, (f, calls, b)) in rows {
+            let share = 100.0 * (*f + *b).as_secs_f64() / total.max(1e-12);
+            out += &format!(
+                "{name:<24} {calls:>8} {:>10.4} {:>10.4} {share:>5.1}%\n",
+                f.as_secs_f64(),
+                b.as_secs_f64()
+            );
+        }
+        Some(out)
+    })
+}
