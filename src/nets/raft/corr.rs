@@ -73,19 +73,46 @@ impl Lookup {
     pub(super) fn k(&self) -> usize {
         self.side() * self.side()
     }
-    /// The taps of window element `kk` for query `n = (bi * h + y) * w + x`.
-    pub(super) fn taps_of<F: Float>(&self, coords: &[F], n: usize, kk: usize) -> [(usize, F); 4] {
+    /// Query `n = (bi * h + y) * w + x`'s position at this level, `coords / 2^level`.
+    fn query<F: Float>(&self, coords: &[F], n: usize) -> (F, F) {
         let hw = self.h * self.w;
         let (bi, p) = (n / hw, n % hw);
         let scale = F::cast(0.5f64.powi(self.level as i32));
         let cx = coords[(bi * 2) * hw + p] * scale;
         let cy = coords[(bi * 2 + 1) * hw + p] * scale;
-        let r = self.r as f64;
-        let (a, c) = ((kk / self.side()) as f64, (kk % self.side()) as f64);
+        (cx, cy)
+    }
+    /// The taps of window element `kk` for query `n`.
+    pub(super) fn taps_of<F: Float>(&self, coords: &[F], n: usize, kk: usize) -> [(usize, F); 4] {
         if self.hl == 0 || self.wl == 0 {
             return [(0, F::zero()); 4];
         }
+        let (cx, cy) = self.query(coords, n);
+        let r = self.r as f64;
+        let (a, c) = ((kk / self.side()) as f64, (kk % self.side()) as f64);
         taps(cx + F::cast(a - r), cy + F::cast(c - r), self.hl, self.wl)
+    }
+    /// The taps of every window element of query `n`, in channel order `kk = a (2r+1) + c`
+    /// (the same values as [`Lookup::taps_of`], with the per-query work done once).
+    pub(super) fn window_taps<F: Float>(
+        &self,
+        coords: &[F],
+        n: usize,
+        out: &mut Vec<[(usize, F); 4]>,
+    ) {
+        out.clear();
+        if self.hl == 0 || self.wl == 0 {
+            out.resize(self.k(), [(0, F::zero()); 4]);
+            return;
+        }
+        let (cx, cy) = self.query(coords, n);
+        let r = self.r as f64;
+        for a in 0..self.side() {
+            let x = cx + F::cast(a as f64 - r);
+            for c in 0..self.side() {
+                out.push(taps(x, cy + F::cast(c as f64 - r), self.hl, self.wl));
+            }
+        }
     }
     /// Scatters rows `[n][kk]` into the `[b, k, h, w]` layout.
     pub(super) fn to_nchw<F: Float>(self, rows: &[F]) -> ArrayD<F> {
@@ -137,38 +164,41 @@ pub fn lookup_level<F: Float>(corr: &Var<F>, coords: &ArrayD<F>, level: usize, r
         .expect("corr_lookup: volume must be standard layout");
     let k = g.k();
     let mut rows = vec![F::zero(); b * h * w * k];
-    rows.par_chunks_mut(k).enumerate().for_each(|(n, row)| {
-        let pl = &vs[n * plane..(n + 1) * plane];
-        for (kk, o) in row.iter_mut().enumerate() {
-            *o = g
-                .taps_of(&cv, n, kk)
-                .iter()
-                .fold(F::zero(), |acc, &(i, wt)| {
+    rows.par_chunks_mut(k)
+        .enumerate()
+        .for_each_init(Vec::new, |window, (n, row)| {
+            let pl = &vs[n * plane..(n + 1) * plane];
+            g.window_taps(&cv, n, window);
+            for (o, taps) in row.iter_mut().zip(window.iter()) {
+                *o = taps.iter().fold(F::zero(), |acc, &(i, wt)| {
                     if wt == F::zero() {
                         acc
                     } else {
                         acc + pl[i] * wt
                     }
                 });
-        }
-    });
+            }
+        });
     let out = g.to_nchw(&rows);
     Var::from_op("corr_lookup", out, &[corr], move |gout, _| {
         let gs = gout.as_standard_layout();
         let gs = gs.as_slice().expect("standard layout");
         let hw = g.h * g.w;
         let mut grad = vec![F::zero(); g.b * hw * plane];
-        grad.par_chunks_mut(plane).enumerate().for_each(|(n, gp)| {
-            let (bi, p) = (n / hw, n % hw);
-            for kk in 0..k {
-                let go = gs[(bi * k + kk) * hw + p];
-                for (i, wt) in g.taps_of(&cv, n, kk) {
-                    if wt != F::zero() {
-                        gp[i] += go * wt;
+        grad.par_chunks_mut(plane)
+            .enumerate()
+            .for_each_init(Vec::new, |window, (n, gp)| {
+                let (bi, p) = (n / hw, n % hw);
+                g.window_taps(&cv, n, window);
+                for (kk, taps) in window.iter().enumerate() {
+                    let go = gs[(bi * k + kk) * hw + p];
+                    for &(i, wt) in taps {
+                        if wt != F::zero() {
+                            gp[i] += go * wt;
+                        }
                     }
                 }
-            }
-        });
+            });
         vec![Some(
             ArrayD::from_shape_vec(IxDyn(&[g.b * hw, g.hl, g.wl]), grad).expect("shape"),
         )]
