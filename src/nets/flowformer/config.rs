@@ -22,8 +22,10 @@ pub struct FlowFormerConfig {
     pub cost_latent_token_num: usize,
     pub cost_latent_dim: usize,
     pub query_latent_dim: usize,
-    /// Self-attention layers over the latent tokens.
+    /// Self-attention layers over the latent tokens (each followed by a vertical layer).
     pub encoder_depth: usize,
+    /// `vert_c_dim`: width of the context code in the vertical layers' queries and keys.
+    pub vert_c_dim: usize,
     /// `cost_encoder_res`: add the cross-attention output back after the self-attention.
     pub cost_encoder_res: bool,
     /// Heads of every attention (the official code fixes 8).
@@ -63,6 +65,7 @@ impl FlowFormerConfig {
             cost_latent_dim: 128,
             query_latent_dim: 64,
             encoder_depth: 3,
+            vert_c_dim: 64,
             cost_encoder_res: true,
             num_heads: 8,
             update: update(64),
@@ -79,6 +82,7 @@ impl FlowFormerConfig {
             cost_latent_dim: 64,
             query_latent_dim: 32,
             encoder_depth: 1,
+            vert_c_dim: 32,
             update: update(32),
             iters: 8,
             ..FlowFormerConfig::official()

@@ -3,7 +3,8 @@
 //! `fmap1^T fmap2` (no scaling, one cost head), and the `CostPerceiverEncoder` that turns each
 //! source pixel's cost map into `K` latent tokens: `PatchEmbed` (three 6x6 stride-2 convs =
 //! patch 8, plus a sine code of the patch centres, a 1x1 FFN and LayerNorm), cross-attention
-//! from learned latent tokens, `encoder_depth` self-attention layers, and the residual.
+//! from learned latent tokens, `encoder_depth` self-attention layers over each pixel's latents,
+//! each followed by a [`VerticalLayer`] across pixels, and the residual.
 
 use ndarray::{ArrayD, IxDyn};
 
@@ -12,6 +13,7 @@ use super::attention::{
     SelfAttentionLayer,
 };
 use super::config::FlowFormerConfig;
+use super::vertical::VerticalLayer;
 use crate::autograd::init::Init;
 use crate::autograd::ops::Conv2dOpts;
 use crate::autograd::params::{Ctx, VarBuilder};
@@ -142,6 +144,7 @@ pub struct CostEncoder {
     latent_tokens: String,
     input_layer: LatentCrossAttention,
     encoder_layers: Vec<SelfAttentionLayer>,
+    vertical_encoder_layers: Vec<VerticalLayer>,
     residual: bool,
 }
 
@@ -174,12 +177,25 @@ impl CostEncoder {
             encoder_layers: (0..cfg.encoder_depth)
                 .map(|i| SelfAttentionLayer::new(&p.pp("encoder_layers").pp(i), d, cfg.num_heads))
                 .collect(),
+            vertical_encoder_layers: (0..cfg.encoder_depth)
+                .map(|i| {
+                    let dims = (d, cfg.vert_c_dim, cfg.context.layers[4]);
+                    VerticalLayer::new(&p.pp("vertical_encoder_layers").pp(i), dims, cfg.num_heads)
+                })
+                .collect(),
             residual: cfg.cost_encoder_res,
         }
     }
 
-    /// Features `[B, C, H1, W1]` of both frames -> cost maps and latent memory.
-    pub fn forward<F: Float>(&self, ctx: &Ctx<F>, feat1: &Var<F>, feat2: &Var<F>) -> CostMemory<F> {
+    /// Features `[B, C, H1, W1]` of both frames and frame 1's context features (for the
+    /// vertical layers) -> cost maps and latent memory.
+    pub fn forward<F: Float>(
+        &self,
+        ctx: &Ctx<F>,
+        feat1: &Var<F>,
+        feat2: &Var<F>,
+        context: &Var<F>,
+    ) -> CostMemory<F> {
         let f1 = self.channel_convertor.forward(ctx, feat1);
         let f2 = self.channel_convertor.forward(ctx, feat2);
         let s = f1.shape().to_vec();
@@ -193,8 +209,24 @@ impl CostEncoder {
         let latents = ctx.param(&self.latent_tokens);
         let mut x = self.input_layer.forward(ctx, &latents, &tokens);
         let short_cut = x.clone();
-        for layer in &self.encoder_layers {
+        let k = x.shape()[1];
+        for (layer, vertical) in self
+            .encoder_layers
+            .iter()
+            .zip(&self.vertical_encoder_layers)
+        {
             x = layer.forward(ctx, &x);
+            // [B H1 W1, K, D] -> [B K, H1 W1, D] and back
+            let dd = x.shape()[2];
+            let xv = x
+                .reshape(&[b, h * w, k, dd])
+                .permute(&[0, 2, 1, 3])
+                .reshape(&[b * k, h * w, dd]);
+            x = vertical
+                .forward(ctx, &xv, context)
+                .reshape(&[b, k, h * w, dd])
+                .permute(&[0, 2, 1, 3])
+                .reshape(&[b * h * w, k, dd]);
         }
         if self.residual {
             x = x.add(&short_cut);

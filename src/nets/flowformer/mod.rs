@@ -8,13 +8,13 @@
 //! key-point mask and an all-255 reference mask, as FocusRAFT.
 //!
 //! Not reproduced: the Twins-SVT encoders (replaced by `basicencoder`, the official
-//! alternative), the "vertical" Twins attention across pixels inside the cost encoder
-//! (`vertical_encoder_layers`), and GMA in the update block.
+//! alternative) and GMA in the update block.
 
 pub mod attention;
 mod config;
 pub mod cost_encoder;
 pub mod decoder;
+pub mod vertical;
 
 pub use config::FlowFormerConfig;
 
@@ -32,6 +32,8 @@ pub struct FlowFormerOutput<F: Float> {
     pub predictions: Vec<Var<F>>,
     /// `coords1 - coords0` after every iteration, `[B, 2, H/8, W/8]`.
     pub lowres: Vec<Var<F>>,
+    /// The context encoder's output on frame 1 `[B, 256, H/8, W/8]`.
+    pub context: Var<F>,
     /// Frame 1's features as they enter the cost volume `[B, 256, H/8, W/8]`.
     pub fmap1: Var<F>,
     /// The latent cost memory `[B H/8 W/8, K, cost_latent_dim]`.
@@ -93,7 +95,9 @@ impl FlowFormer {
             .feat_encoder
             .forward(ctx, &x, m.as_ref())
             .split(0, &[n, n]);
-        let mem = self.cost_encoder.forward(ctx, &feats[0], &feats[1]);
+        let mem = self
+            .cost_encoder
+            .forward(ctx, &feats[0], &feats[1], &context);
         let out = self.decoder.forward(
             ctx,
             &mem.cost_maps,
@@ -105,6 +109,7 @@ impl FlowFormer {
         Ok(FlowFormerOutput {
             predictions: out.predictions,
             lowres: out.lowres,
+            context,
             fmap1: mem.fmap1,
             memory: mem.memory,
         })

@@ -31,6 +31,7 @@ fn tiny() -> FlowFormerConfig {
         cost_latent_dim: 16,
         query_latent_dim: 8,
         encoder_depth: 1,
+        vert_c_dim: 8,
         cost_encoder_res: true,
         num_heads: 2,
         update: UpdateConfig {
@@ -84,10 +85,23 @@ fn flowformer_state_dict_names_and_counts() {
             + conv(e / 2, e, 6)
             + 2 * conv(2 * e, 2 * e, 1)
             + 2 * 2 * e;
+        let (vc, cw) = (cfg.vert_c_dim, cfg.context.layers[4]);
+        let lin = |i: usize, o: usize| i * o + o;
+        // twins blocks: two LayerNorms, the 4x MLP, context / q / k / v / proj projections
+        let block = |k_in: usize| {
+            2 * 2 * d
+                + lin(d, 4 * d)
+                + lin(4 * d, d)
+                + lin(cw, vc)
+                + lin(d + vc, d)
+                + lin(k_in, d)
+                + 2 * lin(d, d)
+        };
+        let vertical = block(d + vc) + block(d) + conv(d + vc, d, 4) + conv(d, d, 4) + 2 * d;
         let cpe = patch
             + k * d
             + attention_params(d, 2 * e, d)
-            + cfg.encoder_depth * attention_params(d, d, d);
+            + cfg.encoder_depth * (attention_params(d, d, d) + vertical);
         assert_eq!(
             count(&store, "memory_encoder.cost_perceiver_encoder."),
             cpe,

@@ -1,0 +1,138 @@
+//! Parity of focusflow's FlowFormer with the official code (drinkingcoder/FlowFormer-Official,
+//! `cnet = fnet = basicencoder`, small transformer dims, batch 2 at 80x72) on the fixture made
+//! by `scripts/fixtures/make_flowformer_fixtures.py`; and the parameter counts of `flowformer`
+//! and `flowformer-lite` against the official code's counts of the same configurations.
+//!
+//! The official weights are not stored: the script fills them with `gen_tensor` (reproduced
+//! by `raft_parity_common/gen.rs`), by official state-dict name; loading them strictly into
+//! our store checks that every name and shape matches.
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+
+use focusflow::autograd::params::{read_safetensors, ParamStore, SafetensorsFile, StoredTensor};
+use focusflow::autograd::{Float, Tape};
+use focusflow::nets::flowformer::{FlowFormer, FlowFormerConfig, FlowFormerOutput};
+use focusflow::nets::raft::update::UpdateConfig;
+use focusflow::nets::raft::RaftInput;
+use ndarray::{ArrayD, Axis};
+
+#[path = "raft_parity_common/gen.rs"]
+mod gen;
+use gen::{generated_for, meta};
+
+fn fixture() -> SafetensorsFile {
+    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures/flowformer_official.safetensors");
+    read_safetensors(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+}
+
+fn float<F: Float>(f: &SafetensorsFile, key: &str) -> ArrayD<F> {
+    let t = f
+        .tensors
+        .get(key)
+        .unwrap_or_else(|| panic!("fixture has no {key}"));
+    match t {
+        StoredTensor::I64(a) => a.mapv(|v| F::cast(v as f64)),
+        t => t.to_float::<F>().expect("float tensor"),
+    }
+}
+
+/// The fixture's `FIXTURE` dims: E 16, K 4, D 32, query 16, vert_c_dim 16, one encoder layer.
+fn fixture_config() -> FlowFormerConfig {
+    let base = FlowFormerConfig::official();
+    FlowFormerConfig {
+        cost_latent_input_dim: 16,
+        cost_latent_token_num: 4,
+        cost_latent_dim: 32,
+        query_latent_dim: 16,
+        encoder_depth: 1,
+        vert_c_dim: 16,
+        update: UpdateConfig {
+            corr_planes: 81 + 16,
+            ..base.update.clone()
+        },
+        iters: 3,
+        ..base
+    }
+}
+
+fn run<F: Float>(f: &SafetensorsFile) -> FlowFormerOutput<F> {
+    let store = ParamStore::<F>::new(0);
+    let net = FlowFormer::new(&store.root(), fixture_config());
+    let report = store
+        .load_tensors(generated_for(f, &store.names()), true, "fixture", |n| {
+            Some(n.to_string())
+        })
+        .unwrap_or_else(|e| panic!("official names: {e}"));
+    assert!(report.is_clean(), "{report}");
+    let tape = Tape::no_grad();
+    let ctx = store.ctx(&tape, true);
+    let input = RaftInput {
+        image1: float(f, "image1"),
+        image2: float(f, "image2"),
+        mask1: None,
+        iters: meta(f, "iters"),
+        flow_init: None,
+    };
+    net.forward(&ctx, &input).expect("valid input")
+}
+
+/// Max |a - b| over all elements.
+fn max_diff<F: Float>(got: &ArrayD<F>, want: &ArrayD<f64>) -> f64 {
+    assert_eq!(got.shape(), want.shape());
+    got.iter()
+        .zip(want)
+        .fold(0.0, |m, (a, b)| m.max((a.as_f64() - b).abs()))
+}
+
+fn check<F: Float>(f: &SafetensorsFile, tol_feat: f64, tol_flow: f64) {
+    let out = run::<F>(f);
+    let context = float::<f64>(f, "out.context");
+    let d = max_diff(out.context.value(), &context);
+    eprintln!("context: max {d:.2e}");
+    assert!(d <= tol_feat, "context: {d}");
+    let memory = float::<f64>(f, "out.memory");
+    let d = max_diff(out.memory.value(), &memory);
+    eprintln!("cost memory: max {d:.2e}");
+    assert!(d <= tol_feat, "cost memory: {d}");
+    let flows = float::<f64>(f, "out.flow_up");
+    assert_eq!(out.predictions.len(), flows.shape()[0]);
+    for (i, p) in out.predictions.iter().enumerate() {
+        let want = flows.index_axis(Axis(0), i).to_owned();
+        let d = max_diff(p.value(), &want);
+        eprintln!("flow after iteration {}: max {d:.2e} px", i + 1);
+        assert!(d <= tol_flow, "iteration {}: {d} px", i + 1);
+    }
+}
+
+/// Float64 (the fixture's precision, float32 weights exact in it): agreement to rounding.
+#[test]
+fn flowformer_matches_official_f64() {
+    check::<f64>(&fixture(), 1e-9, 1e-9);
+}
+
+/// Float32: features within 1e-4, every iteration's flow within 1e-3 px.
+#[test]
+fn flowformer_matches_official_f32() {
+    check::<f32>(&fixture(), 1e-4, 1e-3);
+}
+
+/// Parameter counts equal the official code's for the same configuration (counted by the
+/// fixture script): `flowformer` (things.py dims, basicencoder, GMA off) 9,242,224 and
+/// `flowformer-lite` 5,714,360.
+#[test]
+fn flowformer_parameter_counts_match_official() {
+    let f = fixture();
+    let counts: BTreeMap<String, usize> = meta(&f, "counts");
+    for (name, cfg, want) in [
+        ("fixture", fixture_config(), 5_429_340),
+        ("flowformer", FlowFormerConfig::official(), 9_242_224),
+        ("flowformer-lite", FlowFormerConfig::lite(), 5_714_360),
+    ] {
+        let store = ParamStore::<f32>::new(0);
+        FlowFormer::new(&store.root(), cfg);
+        assert_eq!(counts[name], want, "{name}: the official count");
+        assert_eq!(store.num_params(), want, "{name}");
+    }
+}
