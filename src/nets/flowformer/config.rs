@@ -74,7 +74,8 @@ impl FlowFormerConfig {
         }
     }
 
-    /// `flowformer-lite`: 4 latent tokens of 64, queries of 32, one encoder layer, 8 iterations.
+    /// `flowformer-lite`: 4 latent tokens of 64, queries of 32, one encoder layer (with its
+    /// vertical layer, context code 32), 8 iterations; the update block keeps the official widths.
     pub fn lite() -> Self {
         FlowFormerConfig {
             cost_latent_input_dim: 32,
@@ -124,11 +125,13 @@ impl FlowFormerConfig {
         );
         s += &format!(
             "cost encoder: patch 8 -> {} (+ position code), {} latent tokens of {}, \
-             {} self-attention layer(s), {} heads\n",
+             {} self-attention layer(s) each with a vertical (7x7 window + 4x4 sub-sampled) \
+             layer across pixels (context code {}), {} heads\n",
             self.cost_latent_input_dim,
             self.cost_latent_token_num,
             self.cost_latent_dim,
             self.encoder_depth,
+            self.vert_c_dim,
             self.num_heads
         );
         s += &format!(

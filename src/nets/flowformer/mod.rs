@@ -7,8 +7,23 @@
 //! FocusFlowFormer makes both encoders Condition Control Encoders fed with frame 1's
 //! key-point mask and an all-255 reference mask, as FocusRAFT.
 //!
+//! Parameter names are the official state-dict names (`module.` dropped on load), so official
+//! checkpoints trained with `cnet = fnet = basicencoder` and `gma = False` load strictly.
+//!
+//! Parity (tests/flowformer_parity.rs, fixture by scripts/fixtures/make_flowformer_fixtures.py
+//! from the official code with small dims, batch 2 at 80x72): context features, cost memory
+//! and all iterations' flow agree to 3e-13 in float64 and 1.2e-4 px in float32.
+//!
+//! Parameters (equal to the official code's count for the same config, asserted there):
+//! `flowformer` (things.py dims, basicencoder, GMA off) 9,242,224; `flowformer-lite`
+//! 5,714,360; `focusflowformer-lite` (both encoders CCEs, 1x1-conv fusion) 8,116,216;
+//! `focusflowformer` 11,644,080. (The paper's 16.16M / 24.80M use Twins-SVT encoders.)
+//!
 //! Not reproduced: the Twins-SVT encoders (replaced by `basicencoder`, the official
-//! alternative) and GMA in the update block.
+//! alternative) and GMA in the update block (the official default, `gma = "GMA"`, 9,864,561
+//! parameters with basicencoder; it needs the RAFT update block's motion encoder output
+//! before the GRU, which `raft::update::UpdateBlock` does not expose). `cost_heads_num` is 1,
+//! `pe = linear`, `use_mlp` and `vertical_conv` off, as every official config.
 
 pub mod attention;
 mod config;

@@ -1,0 +1,78 @@
+#!/usr/bin/env python3
+"""Times the official FlowFormer (drinkingcoder/FlowFormer-Official, basicencoder) at the
+configurations of focusflow's `flowformer` / `flowformer-lite`, on CPU, and prints the JSON
+line of `focusflow bench model` (median / min / max seconds of `--runs` runs after one
+warm-up; peak RSS of the process in MB).
+
+Usage:
+    python3 scripts/bench_torch_flowformer.py --official /path/to/FlowFormer-Official \
+        --model flowformer-lite --mode infer --batch 1 --height 96 --width 128 --iters 12
+
+infer: one forward pass under `torch.no_grad()` in eval mode. train: train mode, forward,
+RAFT's sequence loss (gamma 0.8, L1, all pixels valid) and backward. Inputs: uniform random
+images in 0..255 and a uniform random flow target in -5..5 (as `focusflow bench model`).
+Threads: `--threads` (default 2, this machine's cores).
+"""
+import argparse
+import json
+import os
+import resource
+import sys
+import time
+
+import torch
+
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), "fixtures"))
+from make_flowformer_fixtures import LITE, import_official, make_cfg  # noqa: E402
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--official", required=True)
+    ap.add_argument("--model", choices=["flowformer", "flowformer-lite"], required=True)
+    ap.add_argument("--mode", choices=["infer", "train"], default="infer")
+    ap.add_argument("--batch", type=int, default=1)
+    ap.add_argument("--height", type=int, default=368)
+    ap.add_argument("--width", type=int, default=496)
+    ap.add_argument("--iters", type=int, default=12)
+    ap.add_argument("--runs", type=int, default=5)
+    ap.add_argument("--threads", type=int, default=2)
+    a = ap.parse_args()
+    torch.set_num_threads(a.threads)
+    FlowFormer = import_official(os.path.abspath(a.official))
+    dims = dict(LITE) if a.model == "flowformer-lite" else dict(gma=False)
+    dims["decoder_depth"] = a.iters
+    torch.manual_seed(0)
+    model = FlowFormer(make_cfg(**dims))
+    n, h, w = a.batch, a.height, a.width
+    img1 = torch.rand(n, 3, h, w) * 255.0
+    img2 = torch.rand(n, 3, h, w) * 255.0
+    gt = torch.rand(n, 2, h, w) * 10.0 - 5.0
+
+    def once():
+        start = time.perf_counter()
+        if a.mode == "infer":
+            model.eval()
+            with torch.no_grad():
+                model(img1, img2)
+        else:
+            model.train()
+            preds = model(img1, img2)
+            k = len(preds)
+            loss = sum(0.8 ** (k - i - 1) * (p - gt).abs().mean() for i, p in enumerate(preds))
+            model.zero_grad(set_to_none=True)
+            loss.backward()
+        return time.perf_counter() - start
+
+    once()
+    t = sorted(once() for _ in range(a.runs))
+    peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    print(json.dumps({
+        "model": f"torch-official-{a.model}", "mode": a.mode, "batch": n, "height": h,
+        "width": w, "iters": a.iters, "median_s": round(t[len(t) // 2], 4),
+        "min_s": round(t[0], 4), "max_s": round(t[-1], 4), "peak_rss_mb": round(peak_mb),
+    }, separators=(",", ":")))
+
+
+if __name__ == "__main__":
+    main()
