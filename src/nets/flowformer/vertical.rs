@@ -226,8 +226,8 @@ impl Mlp {
 /// The attention of a twins `Block`.
 #[derive(Clone, Debug)]
 enum BlockAttention {
-    Local(LocalAttention),
-    Global(GlobalAttention),
+    Local(Box<LocalAttention>),
+    Global(Box<GlobalAttention>),
 }
 
 /// twins `Block`: `x + attn(norm1(x))`, then `x + mlp(norm2(x))`.
@@ -249,12 +249,12 @@ impl Block {
         let (dim, vc, _) = dims;
         let a = vb.pp("attn");
         let attn = if local {
-            BlockAttention::Local(LocalAttention {
+            BlockAttention::Local(Box::new(LocalAttention {
                 p: Projections::new(&a, dims, dim + vc),
                 heads,
-            })
+            }))
         } else {
-            BlockAttention::Global(GlobalAttention::new(&a, dims, heads))
+            BlockAttention::Global(Box::new(GlobalAttention::new(&a, dims, heads)))
         };
         Block {
             norm1: LayerNorm::new(&vb.pp("norm1"), dim),
