@@ -12,6 +12,8 @@ use std::path::PathBuf;
 
 use focusflow::autograd::params::{read_safetensors, ParamStore, SafetensorsFile, StoredTensor};
 use focusflow::autograd::{Float, Tape};
+use focusflow::losses::sequence::SequenceLoss;
+use focusflow::losses::FlowTarget;
 use focusflow::nets::flowformer::{FlowFormer, FlowFormerConfig, FlowFormerOutput};
 use focusflow::nets::raft::update::UpdateConfig;
 use focusflow::nets::raft::RaftInput;
@@ -116,6 +118,63 @@ fn flowformer_matches_official_f64() {
 #[test]
 fn flowformer_matches_official_f32() {
     check::<f32>(&fixture(), 1e-4, 1e-3);
+}
+
+/// One training step in float64: RAFT's sequence loss (gamma 0.8, every pixel valid) and the
+/// gradients of parameters from every part of the network (`grad.*` in the fixture) agree
+/// with the official code's backward to 1e-9 relative to each gradient's largest entry.
+#[test]
+fn flowformer_gradients_match_official_f64() {
+    let f = fixture();
+    let store = ParamStore::<f64>::new(0);
+    let net = FlowFormer::new(&store.root(), fixture_config());
+    store
+        .load_tensors(generated_for(&f, &store.names()), true, "fixture", |n| {
+            Some(n.to_string())
+        })
+        .expect("official names");
+    let tape = Tape::new();
+    let ctx = store.ctx(&tape, true);
+    let input = RaftInput {
+        image1: float(&f, "image1"),
+        image2: float(&f, "image2"),
+        mask1: None,
+        iters: meta(&f, "iters"),
+        flow_init: None,
+    };
+    let out = net.forward(&ctx, &input).expect("valid input");
+    let gt = float::<f64>(&f, "flow_gt");
+    let valid = ArrayD::ones(
+        gt.shape()[..1]
+            .iter()
+            .chain(&gt.shape()[2..])
+            .copied()
+            .collect::<Vec<_>>(),
+    );
+    let target = FlowTarget::new(gt, valid).expect("target");
+    let loss = SequenceLoss::default().loss(&out.predictions, &target);
+    let want_loss = float::<f64>(&f, "loss")[[0]];
+    let got_loss = loss.value().iter().next().copied().expect("scalar");
+    eprintln!("loss {got_loss} vs {want_loss}");
+    assert!((got_loss - want_loss).abs() <= 1e-10 * want_loss.abs());
+    let grads = ctx.into_gradients(loss.backward());
+    let mut checked = 0;
+    for (key, _) in f.tensors.iter().filter(|(k, _)| k.starts_with("grad.")) {
+        let name = &key["grad.".len()..];
+        let want = float::<f64>(&f, key);
+        let got = grads
+            .get(name)
+            .unwrap_or_else(|| panic!("no gradient for {name}"));
+        let scale = want.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        let d = max_diff(got, &want);
+        eprintln!("grad {name}: max {d:.2e} (scale {scale:.2e})");
+        assert!(
+            scale > 0.0 && d <= 1e-9 * scale,
+            "{name}: {d} vs scale {scale}"
+        );
+        checked += 1;
+    }
+    assert!(checked >= 10, "{checked} gradients in the fixture");
 }
 
 /// Parameter counts equal the official code's for the same configuration (counted by the
