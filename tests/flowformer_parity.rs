@@ -1,6 +1,7 @@
 //! Parity of focusflow's FlowFormer with the official code (drinkingcoder/FlowFormer-Official,
 //! `cnet = fnet = basicencoder`, small transformer dims, batch 2 at 80x72) on the fixture made
-//! by `scripts/fixtures/make_flowformer_fixtures.py`; and the parameter counts of `flowformer`
+//! by `scripts/fixtures/make_flowformer_fixtures.py` (forward and one training step's
+//! gradients); and the parameter counts of `flowformer`
 //! and `flowformer-lite` against the official code's counts of the same configurations.
 //!
 //! The official weights are not stored: the script fills them with `gen_tensor` (reproduced

@@ -12,7 +12,8 @@
 //!
 //! Parity (tests/flowformer_parity.rs, fixture by scripts/fixtures/make_flowformer_fixtures.py
 //! from the official code with small dims, batch 2 at 80x72): context features, cost memory
-//! and all iterations' flow agree to 3e-13 in float64 and 1.2e-4 px in float32.
+//! and all iterations' flow agree to 3e-13 in float64 and 1.2e-4 px in float32; one training
+//! step's loss and gradients (encoders, cost encoder, vertical layers, decoder) to 1e-13.
 //!
 //! Parameters (equal to the official code's count for the same config, asserted there):
 //! `flowformer` (things.py dims, basicencoder, GMA off) 9,242,224; `flowformer-lite`
