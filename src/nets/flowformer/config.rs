@@ -22,8 +22,10 @@ pub struct FlowFormerConfig {
     pub cost_latent_token_num: usize,
     pub cost_latent_dim: usize,
     pub query_latent_dim: usize,
-    /// Self-attention layers over the latent tokens.
+    /// Self-attention layers over the latent tokens (each followed by a vertical layer).
     pub encoder_depth: usize,
+    /// `vert_c_dim`: width of the context code in the vertical layers' queries and keys.
+    pub vert_c_dim: usize,
     /// `cost_encoder_res`: add the cross-attention output back after the self-attention.
     pub cost_encoder_res: bool,
     /// Heads of every attention (the official code fixes 8).
@@ -63,6 +65,7 @@ impl FlowFormerConfig {
             cost_latent_dim: 128,
             query_latent_dim: 64,
             encoder_depth: 3,
+            vert_c_dim: 64,
             cost_encoder_res: true,
             num_heads: 8,
             update: update(64),
@@ -71,7 +74,8 @@ impl FlowFormerConfig {
         }
     }
 
-    /// `flowformer-lite`: 4 latent tokens of 64, queries of 32, one encoder layer, 8 iterations.
+    /// `flowformer-lite`: 4 latent tokens of 64, queries of 32, one encoder layer (with its
+    /// vertical layer, context code 32), 8 iterations; the update block keeps the official widths.
     pub fn lite() -> Self {
         FlowFormerConfig {
             cost_latent_input_dim: 32,
@@ -79,6 +83,7 @@ impl FlowFormerConfig {
             cost_latent_dim: 64,
             query_latent_dim: 32,
             encoder_depth: 1,
+            vert_c_dim: 32,
             update: update(32),
             iters: 8,
             ..FlowFormerConfig::official()
@@ -120,11 +125,13 @@ impl FlowFormerConfig {
         );
         s += &format!(
             "cost encoder: patch 8 -> {} (+ position code), {} latent tokens of {}, \
-             {} self-attention layer(s), {} heads\n",
+             {} self-attention layer(s) each with a vertical (7x7 window + 4x4 sub-sampled) \
+             layer across pixels (context code {}), {} heads\n",
             self.cost_latent_input_dim,
             self.cost_latent_token_num,
             self.cost_latent_dim,
             self.encoder_depth,
+            self.vert_c_dim,
             self.num_heads
         );
         s += &format!(

@@ -7,14 +7,30 @@
 //! FocusFlowFormer makes both encoders Condition Control Encoders fed with frame 1's
 //! key-point mask and an all-255 reference mask, as FocusRAFT.
 //!
+//! Parameter names are the official state-dict names (`module.` dropped on load), so official
+//! checkpoints trained with `cnet = fnet = basicencoder` and `gma = False` load strictly.
+//!
+//! Parity (tests/flowformer_parity.rs, fixture by scripts/fixtures/make_flowformer_fixtures.py
+//! from the official code with small dims, batch 2 at 80x72): context features, cost memory
+//! and all iterations' flow agree to 3e-13 in float64 and 1.2e-4 px in float32; one training
+//! step's loss and gradients (encoders, cost encoder, vertical layers, decoder) to 1e-13.
+//!
+//! Parameters (equal to the official code's count for the same config, asserted there):
+//! `flowformer` (things.py dims, basicencoder, GMA off) 9,242,224; `flowformer-lite`
+//! 5,714,360; `focusflowformer-lite` (both encoders CCEs, 1x1-conv fusion) 8,116,216;
+//! `focusflowformer` 11,644,080. (The paper's 16.16M / 24.80M use Twins-SVT encoders.)
+//!
 //! Not reproduced: the Twins-SVT encoders (replaced by `basicencoder`, the official
-//! alternative), the "vertical" Twins attention across pixels inside the cost encoder
-//! (`vertical_encoder_layers`), and GMA in the update block.
+//! alternative) and GMA in the update block (the official default, `gma = "GMA"`, 9,864,561
+//! parameters with basicencoder; it needs the RAFT update block's motion encoder output
+//! before the GRU, which `raft::update::UpdateBlock` does not expose). `cost_heads_num` is 1,
+//! `pe = linear`, `use_mlp` and `vertical_conv` off, as every official config.
 
 pub mod attention;
 mod config;
 pub mod cost_encoder;
 pub mod decoder;
+pub mod vertical;
 
 pub use config::FlowFormerConfig;
 
@@ -32,6 +48,8 @@ pub struct FlowFormerOutput<F: Float> {
     pub predictions: Vec<Var<F>>,
     /// `coords1 - coords0` after every iteration, `[B, 2, H/8, W/8]`.
     pub lowres: Vec<Var<F>>,
+    /// The context encoder's output on frame 1 `[B, 256, H/8, W/8]`.
+    pub context: Var<F>,
     /// Frame 1's features as they enter the cost volume `[B, 256, H/8, W/8]`.
     pub fmap1: Var<F>,
     /// The latent cost memory `[B H/8 W/8, K, cost_latent_dim]`.
@@ -93,7 +111,9 @@ impl FlowFormer {
             .feat_encoder
             .forward(ctx, &x, m.as_ref())
             .split(0, &[n, n]);
-        let mem = self.cost_encoder.forward(ctx, &feats[0], &feats[1]);
+        let mem = self
+            .cost_encoder
+            .forward(ctx, &feats[0], &feats[1], &context);
         let out = self.decoder.forward(
             ctx,
             &mem.cost_maps,
@@ -105,6 +125,7 @@ impl FlowFormer {
         Ok(FlowFormerOutput {
             predictions: out.predictions,
             lowres: out.lowres,
+            context,
             fmap1: mem.fmap1,
             memory: mem.memory,
         })
