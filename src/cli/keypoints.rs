@@ -16,35 +16,12 @@ use clap::{Args, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 
-use crate::data::keypoints::gftt::{detect_gftt, GfttParams};
+use crate::data::keypoints::detect::detect;
 use crate::data::keypoints::gray::{load_gray, GrayMode};
 use crate::data::keypoints::mask::points_to_mask;
-use crate::data::keypoints::orb::{detect_orb, OrbParams};
-use crate::data::keypoints::sift::{detect_sift, SiftParams};
 use crate::data::keypoints::tree::{dataset_jobs, Dataset, Job};
-use crate::data::keypoints::{GrayImage, KeyPoint};
 
-/// The detectors of the paper.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
-pub enum Detector {
-    /// `cv.ORB_create()`.
-    Orb,
-    /// `cv.SIFT_create()`.
-    Sift,
-    /// `cv.goodFeaturesToTrack(img, 500, 0.01, 10)`.
-    Gftt,
-}
-
-impl Detector {
-    /// The official `MASK_TYPE` folder name.
-    pub fn mask_type(self) -> &'static str {
-        match self {
-            Detector::Orb => "orb",
-            Detector::Sift => "sift",
-            Detector::Gftt => "goodfeature",
-        }
-    }
-}
+pub use crate::data::keypoints::detect::Detector;
 
 /// How the gray image is obtained (see `focusflow::data::keypoints::gray`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -79,15 +56,6 @@ pub struct KeypointsArgs {
     /// Dataset root for `--dataset`.
     #[arg(long)]
     pub root: Option<PathBuf>,
-}
-
-/// Runs `detector` with OpenCV's defaults.
-pub fn detect(detector: Detector, img: &GrayImage) -> anyhow::Result<Vec<KeyPoint>> {
-    Ok(match detector {
-        Detector::Orb => detect_orb(&img.view(), &OrbParams::default()),
-        Detector::Gftt => detect_gftt(&img.view(), &GfttParams::default())?,
-        Detector::Sift => detect_sift(img, &SiftParams::default()),
-    })
 }
 
 /// Image files of a folder, sorted.

@@ -1,9 +1,8 @@
 //! `focusflow synth chairs`: writes a synthetic FlyingChairs in the real dataset's layout
 //! (see [`crate::data::synthetic`]).
 
-use crate::cli::keypoints::{detect, Detector};
-use crate::data::keypoints::gray::{rgb_to_gray, GrayFormula, GrayMode};
-use crate::data::synthetic::{write_chairs, write_chairs_masks, SynthConfig};
+use crate::data::keypoints::detect::Detector;
+use crate::data::synthetic::{write_chairs, write_chairs_detector_masks, SynthConfig};
 use anyhow::Context;
 use clap::{Args, Subcommand};
 use std::path::PathBuf;
@@ -83,15 +82,8 @@ pub fn run(args: &SynthArgs) -> anyhow::Result<()> {
                 root.display(),
                 start.elapsed().as_secs_f64()
             );
-            // the paper's script reads frames with cv.imread(ppm, 0): the 14-bit PNM formula
-            let formula = GrayFormula::for_path(GrayMode::Imread, std::path::Path::new("f.ppm"));
             for &det in &a.masks {
-                let n = write_chairs_masks(&a.out, det.mask_type(), |img| {
-                    let (h, w, _) = img.dim();
-                    let rgb = img.as_standard_layout();
-                    let gray = rgb_to_gray(rgb.as_slice().expect("contiguous"), w, h, formula);
-                    detect(det, &gray).unwrap_or_default()
-                })?;
+                let n = write_chairs_detector_masks(&a.out, det)?;
                 println!("wrote {n} {} masks", det.mask_type());
             }
             Ok(())

@@ -11,7 +11,9 @@
 //! dataset's flow. Pixel `(x, y)` samples the scene at the point `(x, y)`.
 
 use super::io::{self, IoError};
-use super::keypoints::KeyPoint;
+use super::keypoints::detect::{detect_mask, Detector};
+use super::keypoints::gray::{GrayFormula, GrayMode};
+use super::keypoints::{GrayImage, KeyPoint};
 use super::synthetic_texture::Texture;
 use ndarray::Array3;
 use rand::seq::SliceRandom;
@@ -314,6 +316,33 @@ pub fn write_chairs_masks<D>(out: &Path, kind: &str, detector: D) -> Result<usiz
 where
     D: Fn(&Array3<u8>) -> Vec<KeyPoint> + Sync,
 {
+    write_masks_with(out, kind, |_, img| {
+        let (h, w, _) = img.dim();
+        Ok(crate::data::keypoints::mask::points_to_mask(
+            &detector(img),
+            h,
+            w,
+        ))
+    })
+}
+
+/// [`write_chairs_masks`] with one of the paper's detectors, on the gray image the official
+/// `scripts/maskGenerate.py` sees (`cv.imread(ppm, 0)`, the PNM formula).
+pub fn write_chairs_detector_masks(out: &Path, detector: Detector) -> Result<usize, IoError> {
+    let formula = GrayFormula::for_path(GrayMode::Imread, Path::new("frame.ppm"));
+    write_masks_with(out, detector.mask_type(), |path, img| {
+        detect_mask(img, detector, formula).map_err(|e| IoError::Format {
+            path: path.to_path_buf(),
+            problem: format!("{} detection failed: {e}", detector.mask_type()),
+        })
+    })
+}
+
+/// Writes `mask(frame path, RGB frame)` for every `.ppm` of the chairs tree at `out`.
+fn write_masks_with<M>(out: &Path, kind: &str, mask: M) -> Result<usize, IoError>
+where
+    M: Fn(&Path, &Array3<u8>) -> Result<GrayImage, IoError> + Sync,
+{
     let data = chairs_root(out).join("data");
     let dir = out.join("mask").join("FlyingChairs_release").join(kind);
     std::fs::create_dir_all(&dir).map_err(|error| IoError::Io {
@@ -329,12 +358,10 @@ where
         .filter(|p| p.extension().is_some_and(|e| e == "ppm"))
         .collect();
     frames.par_iter().try_for_each(|p| {
-        let img = io::read_rgb(p)?;
-        let (h, w, _) = img.dim();
-        let mask = crate::data::keypoints::mask::points_to_mask(&detector(&img), h, w);
+        let m = mask(p, &io::read_rgb(p)?)?;
         let name = p.with_extension("png");
         let name = name.file_name().map(PathBuf::from).unwrap_or_default();
-        io::write_png_gray(&dir.join(name), &mask.view())
+        io::write_png_gray(&dir.join(name), &m.view())
     })?;
     Ok(frames.len())
 }

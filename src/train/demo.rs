@@ -22,9 +22,8 @@ use super::data::validation_set;
 use super::eval::{markdown_table, predict_sample, EvalReport};
 use super::model::FlowModel;
 use super::trainer::{train, StepRecord, TrainOptions};
-use crate::data::keypoints::gray::{rgb_to_gray, GrayFormula, GrayMode};
-use crate::data::keypoints::orb::{detect_orb, OrbParams};
-use crate::data::synthetic::{write_chairs, write_chairs_masks, SynthConfig};
+use crate::data::keypoints::detect::Detector;
+use crate::data::synthetic::{write_chairs, write_chairs_detector_masks, SynthConfig};
 use crate::viz::plot::{line_plot, scatter_plot, Series};
 
 /// The sizes of one demo run.
@@ -119,14 +118,7 @@ pub fn run_demo(out: &Path, plan: &DemoPlan) -> Result<PathBuf> {
         val_fraction: 0.1,
     };
     write_chairs(&data, &synth).with_context(|| format!("writing {}", data.display()))?;
-    let formula = GrayFormula::for_path(GrayMode::Imread, Path::new("frame.ppm"));
-    let orb = OrbParams::default();
-    let masks = write_chairs_masks(&data, "orb", |img| {
-        let (h, w, _) = img.dim();
-        let rgb = img.as_standard_layout();
-        let gray = rgb_to_gray(rgb.as_slice().expect("standard layout"), w, h, formula);
-        detect_orb(&gray.view(), &orb)
-    })?;
+    let masks = write_chairs_detector_masks(&data, Detector::Orb)?;
     println!("      ORB masks for {masks} frames");
 
     let pre = stage_config(

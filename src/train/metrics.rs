@@ -3,9 +3,11 @@
 //! Fl-all, and `L_c`, the distance between the feature centroids of key points and of random
 //! points.
 //!
-//! Aggregation follows the reference evaluation: a per-pixel mean over the whole split (every
-//! valid pixel of every pair weighs the same), not a mean of per-image means. Key-point EPE is
-//! taken at the mask's positive pixels of frame 1, valid pixels only.
+//! Both aggregations of the official `evaluate.py` are kept: a per-pixel mean over the whole
+//! split (every valid pixel of every pair weighs the same: Overall EPE of Chairs and Sintel,
+//! KITTI's Fl-all) and a mean of per-image means (images with no selected pixel skipped:
+//! key-point EPE everywhere, Overall EPE of KITTI). Key-point EPE is taken at the mask's
+//! positive pixels of frame 1, valid pixels only.
 
 use ndarray::{Array2, ArrayView2, ArrayView3, Axis};
 use rand::seq::index::sample;
@@ -24,13 +26,21 @@ pub struct EpeStats {
     pub within: [u64; 3],
     /// KITTI outliers: EPE > 3 px and > 5% of |gt|.
     pub outliers: u64,
+    /// Images that had at least one selected pixel.
+    pub images: u64,
+    /// Sum over those images of their mean EPE.
+    pub image_mean_sum: f64,
 }
 
 /// The finished figures of an [`EpeStats`].
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub struct EpeSummary {
-    /// Average end-point error (px).
+    /// Average end-point error (px), per pixel over the split.
     pub epe: f64,
+    /// Mean over images of each image's average EPE (the official key-point and KITTI figure).
+    pub epe_image_mean: f64,
+    /// Images counted in `epe_image_mean`.
+    pub images: u64,
     /// Fraction of pixels with EPE < 1, 3, 5 px.
     pub px1: f64,
     /// See `px1`.
@@ -56,6 +66,7 @@ impl EpeStats {
             select.shape(),
             "EPE: selection differs in shape"
         );
+        let (mut count, mut sum) = (0u64, 0.0f64);
         for ((y, x), &on) in select.indexed_iter() {
             if !on {
                 continue;
@@ -66,12 +77,18 @@ impl EpeStats {
             );
             let epe = ((du * du + dv * dv) as f64).sqrt();
             let mag = ((gt[[0, y, x]].powi(2) + gt[[1, y, x]].powi(2)) as f64).sqrt();
-            self.count += 1;
-            self.sum += epe;
+            count += 1;
+            sum += epe;
             for (slot, limit) in self.within.iter_mut().zip([1.0, 3.0, 5.0]) {
                 *slot += (epe < limit) as u64;
             }
             self.outliers += (epe > 3.0 && epe / mag.max(1e-12) > 0.05) as u64;
+        }
+        self.count += count;
+        self.sum += sum;
+        if count > 0 {
+            self.images += 1;
+            self.image_mean_sum += sum / count as f64;
         }
     }
 
@@ -83,6 +100,8 @@ impl EpeStats {
             *a += b;
         }
         self.outliers += other.outliers;
+        self.images += other.images;
+        self.image_mean_sum += other.image_mean_sum;
     }
 
     /// The averages; `None` if no pixel was counted.
@@ -91,6 +110,8 @@ impl EpeStats {
             let n = self.count as f64;
             EpeSummary {
                 epe: self.sum / n,
+                epe_image_mean: self.image_mean_sum / self.images as f64,
+                images: self.images,
                 px1: self.within[0] as f64 / n,
                 px3: self.within[1] as f64 / n,
                 px5: self.within[2] as f64 / n,
@@ -227,7 +248,7 @@ mod tests {
     }
 
     #[test]
-    fn aggregation_is_per_pixel_over_the_split() {
+    fn aggregation_per_pixel_and_per_image() {
         let gt = Array3::<f32>::zeros((2, 1, 2));
         let a = Array3::<f32>::from_shape_vec((2, 1, 2), vec![1.0, 1.0, 0.0, 0.0]).unwrap();
         let b = Array3::<f32>::from_shape_vec((2, 1, 2), vec![4.0, 0.0, 0.0, 0.0]).unwrap();
@@ -236,8 +257,14 @@ mod tests {
         let mut one = Array2::from_elem((1, 2), false);
         one[[0, 0]] = true;
         s.add(b.view(), gt.view(), one.view());
-        // (1 + 1 + 4) / 3 pixels, not the mean of the per-image means (1 + 4) / 2
-        assert!((s.summary().unwrap().epe - 2.0).abs() < 1e-12);
+        // (1 + 1 + 4) / 3 pixels; the mean of the per-image means is (1 + 4) / 2
+        let r = s.summary().unwrap();
+        assert!((r.epe - 2.0).abs() < 1e-12);
+        assert!((r.epe_image_mean - 2.5).abs() < 1e-12);
+        assert_eq!(r.images, 2);
+        // an image with no selected pixel does not count as an image
+        s.add(b.view(), gt.view(), Array2::from_elem((1, 2), false).view());
+        assert_eq!(s.summary().unwrap().images, 2);
     }
 
     #[test]

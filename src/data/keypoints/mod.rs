@@ -17,6 +17,7 @@ pub struct KeyPoint {
 pub type GrayImage = ndarray::Array2<u8>;
 
 pub mod bench;
+pub mod detect;
 pub mod fast;
 pub mod gftt;
 pub mod gray;
