@@ -4,12 +4,16 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result};
+use anyhow::{anyhow, bail, Context, Result};
 
 use super::config::Config;
+use super::eval_checks::{check_masks, check_pairs};
+use crate::data::datasets::kitti::kitti_2015;
 use crate::data::datasets::masks::{MaskKind, MaskSource};
 use crate::data::datasets::mixed::{stage_dataset, DataRoots};
-use crate::data::datasets::{chairs::flying_chairs, FlowDataset, MixedDataset, Split, Stage};
+use crate::data::datasets::sintel::mpi_sintel;
+use crate::data::datasets::{chairs::flying_chairs, FlowDataset, MixedDataset, Pass, Split, Stage};
+use crate::data::keypoints::tree::Dataset;
 
 /// The first of `names` that exists under `root`, else the first name.
 fn pick(root: &Path, names: &[&str]) -> PathBuf {
@@ -64,10 +68,38 @@ pub fn training_set(config: &Config, with_masks: bool) -> Result<MixedDataset> {
 
 /// A validation split with one mask set per detector of `CRITERION.VAL_MASKS`.
 pub struct ValidationSet {
-    /// Dataset name for reports.
+    /// Dataset name for reports (`chairs`, `sintel-clean`, `kitti`; `-train` for the train split).
     pub name: String,
     /// The pairs, each copy carrying the masks of one detector.
     pub by_detector: Vec<(String, FlowDataset)>,
+    /// KITTI: sparse ground truth, evaluated with KITTI's protocol (padding at the bottom,
+    /// Overall EPE as a mean of per-image means, Fl-all).
+    pub sparse: bool,
+}
+
+/// The datasets `focusflow eval` knows.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum EvalDataset {
+    /// FlyingChairs (`FlyingChairs_train_val.txt`).
+    Chairs,
+    /// MPI-Sintel with the paper's `Sintel_split.txt`.
+    Sintel,
+    /// KITTI 2015 with the paper's `KITTI_split.txt`.
+    Kitti,
+}
+
+impl EvalDataset {
+    /// The `focusflow keypoints --dataset` name and the official layout, for error messages.
+    fn describe(self) -> (Dataset, &'static str) {
+        match self {
+            EvalDataset::Chairs => (Dataset::Chairs, "FlyingChairs_release/data/*.ppm, *.flo"),
+            EvalDataset::Sintel => (
+                Dataset::Sintel,
+                "Sintel/training/{clean,final,flow}/<scene>/",
+            ),
+            EvalDataset::Kitti => (Dataset::Kitti, "KITTI/training/{image_2,flow_occ}/"),
+        }
+    }
 }
 
 /// The FlyingChairs validation split of `TRAIN.DATA_ROOT` (the paper's main table), or `None`
@@ -76,23 +108,97 @@ pub fn validation_set(config: &Config) -> Result<Option<ValidationSet>> {
     if !config.criterion.val_dataset.iter().any(|d| d == "chairs") {
         return Ok(None);
     }
-    let roots = data_roots(&config.train.data_root);
-    let chairs = roots.chairs.expect("chairs root is always set");
-    let base = flying_chairs(&chairs, Split::Val)?;
+    evaluation_set(config, EvalDataset::Chairs, Split::Val, Pass::Clean).map(Some)
+}
+
+/// One split of `dataset` under `TRAIN.DATA_ROOT` (`pass` matters for Sintel only), with one
+/// copy per detector of `CRITERION.VAL_MASKS`, checked before any pair is evaluated: frames of
+/// a pair of one size, one mask per frame of its frame's size, as many masks as frames.
+/// Errors end with the fix.
+pub fn evaluation_set(
+    config: &Config,
+    dataset: EvalDataset,
+    split: Split,
+    pass: Pass,
+) -> Result<ValidationSet> {
+    let data_root = &config.train.data_root;
+    let roots = data_roots(data_root);
+    let (tree, layout) = dataset.describe();
+    let (root, mask_root, listed, mut name) = match dataset {
+        EvalDataset::Chairs => {
+            let root = roots.chairs.clone().expect("chairs root is always set");
+            let listed = flying_chairs(&root, split);
+            (root, roots.chairs_masks, listed, "chairs".to_string())
+        }
+        EvalDataset::Sintel => {
+            let root = roots.sintel.clone().expect("sintel root is always set");
+            let listed = mpi_sintel(&root, pass, split);
+            let name = format!("sintel-{}", pass.sintel_folder());
+            (root, roots.sintel_masks, listed, name)
+        }
+        EvalDataset::Kitti => {
+            let root = roots.kitti.clone().expect("kitti root is always set");
+            let listed = kitti_2015(&root, split);
+            (root, roots.kitti_masks, listed, "kitti".to_string())
+        }
+    };
+    let base = listed.map_err(|e| {
+        anyhow!(
+            "{e}; fix: put the dataset under TRAIN.DATA_ROOT = {} in its official layout \
+             ({layout}), or pass --set TRAIN.DATA_ROOT=DIR",
+            data_root.display()
+        )
+    })?;
+    if split == Split::Train {
+        name += "-train";
+    }
+    if base.is_empty() {
+        bail!(
+            "{}: no pair of the {} split found (the paper's split files name the pairs); \
+             fix: use the full dataset in its official layout ({layout})",
+            root.display(),
+            split.folder()
+        );
+    }
+    check_pairs(&base)?;
+    let mask_root = mask_root.expect("mask roots are always set");
     let mut by_detector = Vec::new();
-    for name in &config.criterion.val_masks {
-        let kind = mask_kind(name)?;
-        let source = MaskSource::new(roots.chairs_masks.clone().expect("mask root is set"), kind);
-        by_detector.push((
-            kind.folder_name().to_string(),
-            base.clone().with_masks(&source)?,
-        ));
+    for det in &config.criterion.val_masks {
+        let kind = mask_kind(det)?;
+        let fix = mask_fix(kind, tree, &root, data_root);
+        let with = base
+            .clone()
+            .with_masks(&MaskSource::new(mask_root.clone(), kind))
+            .map_err(|e| anyhow!("{e}; fix: {fix}"))?;
+        check_masks(&with, &fix)?;
+        by_detector.push((kind.folder_name().to_string(), with));
     }
     if by_detector.is_empty() {
-        by_detector.push(("none".to_string(), base));
+        by_detector.push(("none".to_string(), base.clone()));
     }
-    Ok(Some(ValidationSet {
-        name: "chairs".into(),
+    Ok(ValidationSet {
+        name,
         by_detector,
-    }))
+        sparse: base.sparse,
+    })
+}
+
+/// How to (re)write the masks of `kind` for a dataset tree.
+fn mask_fix(kind: MaskKind, tree: Dataset, root: &Path, data_root: &Path) -> String {
+    let detector = match kind {
+        MaskKind::Orb => "orb",
+        MaskKind::Sift => "sift",
+        MaskKind::GoodFeature => "gftt",
+        MaskKind::Silk => {
+            return "SiLK masks come with the authors' release (data/mask/...); \
+                    drop `silk` from CRITERION.VAL_MASKS to evaluate without them"
+                .into()
+        }
+    };
+    format!(
+        "write them with `focusflow keypoints --detector {detector} --dataset {} --root {} --out {}`",
+        format!("{tree:?}").to_lowercase(),
+        root.display(),
+        data_root.join("mask").display()
+    )
 }

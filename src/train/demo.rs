@@ -20,6 +20,7 @@ use anyhow::{Context, Result};
 use super::config::Config;
 use super::data::validation_set;
 use super::eval::{markdown_table, predict_sample, EvalReport};
+use super::eval_viz::{gt_radius, write_flow_png, write_matches};
 use super::model::FlowModel;
 use super::trainer::{train, StepRecord, TrainOptions};
 use crate::data::keypoints::detect::Detector;
@@ -280,10 +281,13 @@ fn draw_pictures(
     }
     let set = validation_set(base)?.context("no validation set")?;
     let sample = set.by_detector[0].1.load(0)?;
-    let gt = sample.flow.view();
-    crate::data::io::write_png_rgb(
+    let scale = gt_radius(&sample);
+    let valid = sample.valid.view();
+    write_flow_png(
         &out.join("flow_gt.png"),
-        &crate::viz::flow_color::flow_to_color(&gt, Some(&sample.valid.view()), None).view(),
+        &sample.flow.view(),
+        Some(&valid),
+        scale,
     )?;
     pics.push((
         "flow_gt.png".into(),
@@ -297,32 +301,15 @@ fn draw_pictures(
         model.load(&weights, true)?;
         let pred = predict_sample(&model, &sample, cfg.model.iters)?;
         let hw2 = pred.flow.view().permuted_axes([1, 2, 0]);
-        crate::data::io::write_png_rgb(
-            &out.join(format!("flow_{run}.png")),
-            &crate::viz::flow_color::flow_to_color(&hw2, None, None).view(),
-        )?;
-        pics.push((format!("flow_{run}.png"), format!("{run}: predicted flow")));
-        let points: Vec<[f32; 2]> = sample
-            .mask1
-            .as_ref()
-            .map(|m| {
-                m.indexed_iter()
-                    .filter(|(_, &v)| v > 0)
-                    .map(|((y, x), _)| [x as f32, y as f32])
-                    .collect()
-            })
-            .unwrap_or_default();
-        let matches = crate::viz::matches::matches_from_flow(
-            &points,
-            &hw2,
-            Some(&gt),
-            Some(&sample.valid.view()),
-        );
-        crate::viz::matches::write_matches_png(
+        write_flow_png(&out.join(format!("flow_{run}.png")), &hw2, None, scale)?;
+        pics.push((
+            format!("flow_{run}.png"),
+            format!("{run}: predicted flow (colour scale of the ground truth)"),
+        ));
+        write_matches(
             &out.join(format!("matches_{run}.png")),
-            &sample.img1.view(),
-            &sample.img2.view(),
-            &matches,
+            &sample,
+            &pred.flow.view(),
         )?;
         pics.push((
             format!("matches_{run}.png"),
@@ -342,7 +329,7 @@ fn write_report(
     pictures: &[(String, String)],
     seconds: f64,
 ) -> Result<PathBuf> {
-    let orb = |r: &EvalReport| r.keypoints.get("orb").map(|s| s.epe);
+    let orb = |r: &EvalReport| r.keypoint_epe.get("orb").copied();
     let mut md = String::from("# FocusFlow demo: RAFT vs FocusRAFT on synthetic FlyingChairs\n\n");
     md += &format!(
         "{} pairs of {}x{}; RAFT-small pre-trained {} steps, then each model fine-tuned {} steps \
@@ -360,7 +347,7 @@ fn write_report(
     if let (Some(a), Some(b)) = (orb(raft), orb(focus)) {
         let gain = 100.0 * (a - b) / a;
         md += &format!("\nRelative ORB EPE improvement of FocusRAFT over RAFT: {gain:+.1}% (positive = better).\n\n");
-        let overall = 100.0 * (focus.overall.epe - raft.overall.epe) / raft.overall.epe;
+        let overall = 100.0 * (focus.overall_epe - raft.overall_epe) / raft.overall_epe;
         md += &if gain > 0.0 && overall < 10.0 {
             format!("The paper's claim held in this run: key-point EPE improved and Overall EPE changed by {overall:+.1}%.\n")
         } else {

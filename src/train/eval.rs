@@ -20,13 +20,23 @@ pub type PcaPoints = (Vec<[f64; 2]>, Vec<[f64; 2]>);
 /// The figures of one validation run.
 #[derive(Clone, Debug, Serialize)]
 pub struct EvalReport {
-    /// Dataset name.
+    /// Dataset name (`chairs`, `sintel-clean`, `kitti`, ...).
     pub dataset: String,
     /// Model name.
     pub model: String,
-    /// EPE over all valid pixels.
+    /// Pairs evaluated.
+    pub pairs: usize,
+    /// The paper's Overall EPE: per pixel over the split (Chairs, Sintel) or the mean of
+    /// per-image means (KITTI), as the official `evaluate.py`.
+    pub overall_epe: f64,
+    /// The paper's key-point EPE per detector: the mean of per-image means over the images
+    /// with at least one key point (official `mepe_list`).
+    pub keypoint_epe: BTreeMap<String, f64>,
+    /// KITTI's Fl-all (%), over all valid pixels of the split; `None` for dense datasets.
+    pub fl_all: Option<f64>,
+    /// Every statistic over all valid pixels (both aggregations, 1/3/5-px accuracy).
     pub overall: EpeSummary,
-    /// EPE at each detector's key points.
+    /// Every statistic at each detector's key points.
     pub keypoints: BTreeMap<String, EpeSummary>,
     /// Mean `L_c` over the pairs (first detector's key points vs as many random points).
     pub lc: Option<f64>,
@@ -35,11 +45,14 @@ pub struct EvalReport {
 }
 
 impl EvalReport {
-    /// `overall 1.234  orb 0.987  L_c 0.42`.
+    /// `overall EPE 1.234  orb EPE 0.987  L_c 0.42`.
     pub fn one_line(&self) -> String {
-        let mut s = format!("overall EPE {:.3}", self.overall.epe);
-        for (k, v) in &self.keypoints {
-            s += &format!("  {k} EPE {:.3}", v.epe);
+        let mut s = format!("overall EPE {:.3}", self.overall_epe);
+        if let Some(f) = self.fl_all {
+            s += &format!("  Fl-all {f:.2}%");
+        }
+        for (k, v) in &self.keypoint_epe {
+            s += &format!("  {k} EPE {v:.3}");
         }
         if let Some(lc) = self.lc {
             s += &format!("  L_c {lc:.3}");
@@ -56,12 +69,35 @@ pub struct PairOutput {
     pub features: Array3<f32>,
 }
 
+/// Where RAFT's `InputPadder` puts the padding up to a multiple of 8.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PadMode {
+    /// Split evenly top/bottom and left/right (`mode='sintel'`, also used for Chairs).
+    Centered,
+    /// Left/right evenly, all of the height at the bottom (`mode='kitti'`).
+    Kitti,
+}
+
 /// Runs `model` on one sample (no gradient), padding to a multiple of 8 by edge replication
-/// and cropping back, as RAFT's `InputPadder`.
+/// and cropping back, as RAFT's `InputPadder` in its Sintel mode.
 pub fn predict_sample(model: &FlowModel, sample: &Sample, iters: usize) -> Result<PairOutput> {
+    predict_padded(model, sample, iters, PadMode::Centered)
+}
+
+/// [`predict_sample`] with a choice of [`PadMode`].
+pub fn predict_padded(
+    model: &FlowModel,
+    sample: &Sample,
+    iters: usize,
+    pad: PadMode,
+) -> Result<PairOutput> {
     let (h, w, _) = sample.img1.dim();
     let (ph, pw) = (h.div_ceil(8) * 8, w.div_ceil(8) * 8);
-    let (top, left) = ((ph - h) / 2, (pw - w) / 2);
+    let top = match pad {
+        PadMode::Centered => (ph - h) / 2,
+        PadMode::Kitti => 0,
+    };
+    let left = (pw - w) / 2;
     let to_nchw = |img: &Array3<u8>| {
         let c = img.dim().2;
         Array4::from_shape_fn((1, c, ph, pw), |(_, k, y, x)| {
@@ -95,15 +131,55 @@ pub fn predict_sample(model: &FlowModel, sample: &Sample, iters: usize) -> Resul
     Ok(PairOutput { flow, features })
 }
 
-/// Evaluates `model` on every pair of `set`. A FocusFlow model is run once per detector (its
-/// input mask changes the prediction; Overall EPE comes from the first detector's run); a plain
-/// model is run once per pair.
+/// Evaluates `model` on every pair of `set` (see [`evaluate_with`]).
 pub fn evaluate(
     model: &FlowModel,
     set: &ValidationSet,
     iters: usize,
     progress: bool,
 ) -> Result<EvalReport> {
+    let pad = if set.sparse {
+        PadMode::Kitti
+    } else {
+        PadMode::Centered
+    };
+    let net = Predictor {
+        name: &model.name,
+        uses_mask: model.uses_mask(),
+    };
+    evaluate_with(
+        set,
+        net,
+        progress,
+        |s| predict_padded(model, s, iters, pad),
+        |_, _, _, _| Ok(()),
+    )
+}
+
+/// What [`evaluate_with`] needs to know of the network besides its predictions.
+#[derive(Clone, Copy, Debug)]
+pub struct Predictor<'a> {
+    /// Model name for the report.
+    pub name: &'a str,
+    /// A FocusFlow model: its prediction depends on the mask, so it runs once per detector.
+    pub uses_mask: bool,
+}
+
+/// Evaluates `predict` on every pair of `set`. A FocusFlow model is run once per detector (its
+/// input mask changes the prediction; Overall EPE and `L_c` come from the first detector's
+/// run); a plain model is run once per pair. `visit(pair, detector, sample, output)` sees every
+/// prediction (to draw pictures).
+pub fn evaluate_with<P, V>(
+    set: &ValidationSet,
+    net: Predictor,
+    progress: bool,
+    mut predict: P,
+    mut visit: V,
+) -> Result<EvalReport>
+where
+    P: FnMut(&Sample) -> Result<PairOutput>,
+    V: FnMut(usize, &str, &Sample, &PairOutput) -> Result<()>,
+{
     let mut overall = EpeStats::default();
     let mut keypoints: BTreeMap<String, EpeStats> = BTreeMap::new();
     let (mut lc_sum, mut lc_n) = (0.0, 0usize);
@@ -118,13 +194,14 @@ pub fn evaluate(
         let mut shared: Option<PairOutput> = None;
         for (k, (detector, data)) in set.by_detector.iter().enumerate() {
             let sample = data.load(i)?;
-            let out = match (&shared, model.uses_mask()) {
+            let out = match (&shared, net.uses_mask) {
                 (Some(o), false) => PairOutput {
                     flow: o.flow.clone(),
                     features: o.features.clone(),
                 },
-                _ => predict_sample(model, &sample, iters)?,
+                _ => predict(&sample)?,
             };
+            visit(i, detector, &sample, &out)?;
             let gt = sample.flow.view().permuted_axes([2, 0, 1]);
             if k == 0 {
                 overall.add(out.flow.view(), gt, sample.valid.view());
@@ -152,46 +229,65 @@ pub fn evaluate(
     let overall = overall
         .summary()
         .ok_or_else(|| anyhow::anyhow!("{}: no valid pixel to evaluate", set.name))?;
+    let keypoints: BTreeMap<String, EpeSummary> = keypoints
+        .into_iter()
+        .filter_map(|(k, v)| v.summary().map(|s| (k, s)))
+        .collect();
     Ok(EvalReport {
         dataset: set.name.clone(),
-        model: model.name.clone(),
-        overall,
-        keypoints: keypoints
-            .into_iter()
-            .filter_map(|(k, v)| v.summary().map(|s| (k, s)))
+        model: net.name.to_string(),
+        pairs,
+        overall_epe: if set.sparse {
+            overall.epe_image_mean
+        } else {
+            overall.epe
+        },
+        keypoint_epe: keypoints
+            .iter()
+            .map(|(k, v)| (k.clone(), v.epe_image_mean))
             .collect(),
+        fl_all: set.sparse.then_some(overall.fl_all),
+        overall,
+        keypoints,
         lc: (lc_n > 0).then(|| lc_sum / lc_n as f64),
         pca,
     })
 }
 
-/// A markdown table of reports: one row per model, Overall then each detector, then `L_c`.
+/// A markdown table of reports: one row per model and dataset, Overall (and Fl-all when a
+/// report has it), each detector's key-point EPE, then `L_c`.
 pub fn markdown_table(reports: &[EvalReport]) -> String {
     let detectors: Vec<String> = reports
         .iter()
-        .flat_map(|r| r.keypoints.keys().cloned())
+        .flat_map(|r| r.keypoint_epe.keys().cloned())
         .collect::<std::collections::BTreeSet<_>>()
         .into_iter()
         .collect();
-    let mut s = String::from("| model | Overall EPE |");
+    let with_fl = reports.iter().any(|r| r.fl_all.is_some());
+    let mut s = String::from("| model | dataset | Overall EPE |");
+    if with_fl {
+        s += " Fl-all (%) |";
+    }
     for d in &detectors {
         s += &format!(" {} EPE |", d.to_uppercase());
     }
-    s += " L_c |\n|---|---|";
-    s += &"---|".repeat(detectors.len() + 1);
+    s += " L_c |\n|---|---|---|";
+    s += &"---|".repeat(detectors.len() + 1 + usize::from(with_fl));
     s.push('\n');
+    let cell = |v: Option<f64>, digits: usize| match v {
+        Some(v) => format!(" {v:.digits$} |"),
+        None => " - |".to_string(),
+    };
     for r in reports {
-        s += &format!("| {} | {:.3} |", r.model, r.overall.epe);
+        s += &format!("| {} | {} | {:.3} |", r.model, r.dataset, r.overall_epe);
+        if with_fl {
+            s += &cell(r.fl_all, 2);
+        }
         for d in &detectors {
-            match r.keypoints.get(d) {
-                Some(v) => s += &format!(" {:.3} |", v.epe),
-                None => s += " - |",
-            }
+            s += &cell(r.keypoint_epe.get(d).copied(), 3);
         }
-        match r.lc {
-            Some(lc) => s += &format!(" {lc:.3} |\n"),
-            None => s += " - |\n",
-        }
+        s += &cell(r.lc, 3);
+        s.push('\n');
     }
     s
 }

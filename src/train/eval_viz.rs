@@ -1,0 +1,92 @@
+//! Pictures of evaluated pairs: flow colours (prediction and ground truth on one colour scale)
+//! and the paper's key-point match picture (frame 1's key points, their predicted matches in
+//! green and their true matches in blue).
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use ndarray::{Array2, ArrayView2, ArrayView3};
+
+use super::eval::PairOutput;
+use crate::data::datasets::Sample;
+use crate::data::io::write_png_rgb;
+use crate::viz::flow_color::flow_to_color;
+use crate::viz::matches::{matches_from_flow, write_matches_png};
+
+/// `(x, y)` of every positive pixel of a key-point mask, row by row.
+pub fn mask_points(mask: &Array2<u8>) -> Vec<[f32; 2]> {
+    mask.indexed_iter()
+        .filter(|(_, &v)| v > 0)
+        .map(|((y, x), _)| [x as f32, y as f32])
+        .collect()
+}
+
+/// The largest ground-truth flow radius over valid pixels (a shared colour scale), `None` for
+/// an all-zero or all-invalid flow.
+pub fn gt_radius(sample: &Sample) -> Option<f32> {
+    let r = sample
+        .flow
+        .outer_iter()
+        .zip(sample.valid.outer_iter())
+        .flat_map(|(row, valid)| {
+            row.outer_iter()
+                .zip(valid)
+                .filter(|(_, &ok)| ok)
+                .map(|(uv, _)| uv[0].hypot(uv[1]))
+                .collect::<Vec<_>>()
+        })
+        .fold(0.0f32, f32::max);
+    (r > 0.0).then_some(r)
+}
+
+/// Writes a `[H, W, 2]` flow as a colour PNG (`valid` blacks out unknown pixels).
+pub fn write_flow_png(
+    path: &Path,
+    flow: &ArrayView3<f32>,
+    valid: Option<&ArrayView2<bool>>,
+    max_flow: Option<f32>,
+) -> Result<()> {
+    write_png_rgb(path, &flow_to_color(flow, valid, max_flow).view())
+        .with_context(|| format!("writing {}", path.display()))
+}
+
+/// Writes the match picture of `sample`'s frame-1 key points under the predicted flow
+/// `[2, H, W]`.
+pub fn write_matches(path: &Path, sample: &Sample, flow_chw: &ArrayView3<f32>) -> Result<()> {
+    let points = sample.mask1.as_ref().map(mask_points).unwrap_or_default();
+    let pred = flow_chw.view().permuted_axes([1, 2, 0]);
+    let matches = matches_from_flow(
+        &points,
+        &pred,
+        Some(&sample.flow.view()),
+        Some(&sample.valid.view()),
+    );
+    write_matches_png(path, &sample.img1.view(), &sample.img2.view(), &matches)
+        .with_context(|| format!("writing {}", path.display()))
+}
+
+/// For pair `index` and one detector: `dir/NNNN_flow_gt.png`, `dir/NNNN_flow_pred_<det>.png`
+/// (both on the ground truth's colour scale) and `dir/NNNN_matches_<det>.png`. Returns the
+/// files.
+pub fn write_pair_viz(
+    dir: &Path,
+    index: usize,
+    detector: &str,
+    sample: &Sample,
+    out: &PairOutput,
+) -> Result<Vec<PathBuf>> {
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    let scale = gt_radius(sample);
+    let mut files = Vec::new();
+    let gt = dir.join(format!("{index:04}_flow_gt.png"));
+    write_flow_png(&gt, &sample.flow.view(), Some(&sample.valid.view()), scale)?;
+    files.push(gt);
+    let pred = dir.join(format!("{index:04}_flow_pred_{detector}.png"));
+    let hw2 = out.flow.view().permuted_axes([1, 2, 0]);
+    write_flow_png(&pred, &hw2, None, scale)?;
+    files.push(pred);
+    let matches = dir.join(format!("{index:04}_matches_{detector}.png"));
+    write_matches(&matches, sample, &out.flow.view())?;
+    files.push(matches);
+    Ok(files)
+}

@@ -1,0 +1,97 @@
+//! Strict loading of a model's weights with a one-line explanation when they belong to another
+//! model: how many tensors are missing or unexpected, one name of each, and which config the
+//! weights look like (a plain network's weights lack the FocusFlow condition branch `mask_*`
+//! and fusion units; FocusFlow weights carry them).
+
+use std::path::Path;
+
+use anyhow::{anyhow, Result};
+
+use super::model::FlowModel;
+use crate::autograd::params::{LoadReport, ParamError};
+
+/// Names only a FocusFlow model (CCE: condition encoder and fusion units) has.
+fn is_focus_only(name: &str) -> bool {
+    name.split('.')
+        .any(|part| part.starts_with("mask_") || part.starts_with("fusion"))
+}
+
+/// Loads `path` into `model` strictly; a state-dict mismatch becomes one line naming the file,
+/// a missing and an unexpected key, and the fix.
+pub fn load_strict(model: &FlowModel, path: &Path) -> Result<()> {
+    let err = match model.load(path, true) {
+        Ok(_) => return Ok(()),
+        Err(e) => e,
+    };
+    let report = err
+        .chain()
+        .find_map(|c| match c.downcast_ref::<ParamError>() {
+            Some(ParamError::Mismatch { report, .. }) => Some(report.as_ref().clone()),
+            _ => None,
+        });
+    match report {
+        Some(r) => Err(anyhow!("{}", explain(&r, &model.name, path))),
+        None => Err(err),
+    }
+}
+
+/// The `MODEL.NAME` of the plain network of a FocusFlow model and vice versa
+/// (`focusraft-small` <-> `raft`, `focuspwc` <-> `pwcnet`).
+fn counterpart(model: &str) -> String {
+    let base = model.trim_end_matches("-small");
+    match base {
+        "pwcnet" => "focuspwc".into(),
+        "focuspwc" => "pwcnet".into(),
+        b => match b.strip_prefix("focus") {
+            Some(plain) => plain.into(),
+            None => format!("focus{b}"),
+        },
+    }
+}
+
+/// The one-line explanation of a strict-load mismatch.
+pub fn explain(r: &LoadReport, model: &str, path: &Path) -> String {
+    let first = |v: &[String]| {
+        v.first()
+            .map(|n| format!(" (e.g. `{n}`)"))
+            .unwrap_or_default()
+    };
+    let mut s = format!(
+        "{}: weights do not fit `{model}`: {} tensors missing{}, {} unexpected{}",
+        path.display(),
+        r.missing.len(),
+        first(&r.missing),
+        r.unexpected.len(),
+        first(&r.unexpected)
+    );
+    if let Some(m) = r.shape_mismatch.first() {
+        s += &format!(
+            ", {} of another shape (e.g. `{}`: model {:?}, file {:?})",
+            r.shape_mismatch.len(),
+            m.name,
+            m.expected,
+            m.found
+        );
+    }
+    let focus_model = model.starts_with("focus");
+    let lacks_branch = !r.missing.is_empty() && r.missing.iter().all(|n| is_focus_only(n));
+    let has_branch = !r.unexpected.is_empty() && r.unexpected.iter().all(|n| is_focus_only(n));
+    s += &if focus_model && lacks_branch && r.unexpected.is_empty() {
+        format!(
+            "; these are weights of the plain network (no key-point branch): fix: evaluate them \
+             with MODEL.NAME = \"{}\", or give weights trained as `{model}`",
+            counterpart(model)
+        )
+    } else if !focus_model && has_branch && r.missing.is_empty() {
+        format!(
+            "; these are FocusFlow weights (they carry the key-point branch): fix: evaluate them \
+             with MODEL.NAME = \"{}\", or give weights trained as `{model}`",
+            counterpart(model)
+        )
+    } else {
+        "; fix: use the config the weights were trained with (MODEL.NAME, MODEL.SMALL, \
+         MODEL.FUSION_TYPE, TRAIN.MASK_CHANNEL)"
+            .to_string()
+    };
+    s
+}
