@@ -291,3 +291,7 @@ pub fn markdown_table(reports: &[EvalReport]) -> String {
     }
     s
 }
+
+#[cfg(test)]
+#[path = "eval_tests.rs"]
+mod tests;

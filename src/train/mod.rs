@@ -7,6 +7,8 @@ pub mod data;
 pub mod demo;
 pub mod eval;
 pub mod eval_checks;
+#[cfg(test)]
+pub mod eval_fixtures;
 pub mod eval_viz;
 pub mod metrics;
 pub mod model;

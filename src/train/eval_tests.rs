@@ -1,0 +1,192 @@
+//! `focusflow eval` on tiny Sintel and KITTI trees written in the official layouts: exact
+//! figures through the metric path with a model-independent predictor (ground truth plus a
+//! known offset), and every bad input as a one-line error naming the file and the fix.
+
+use std::path::Path;
+
+use anyhow::Result;
+use ndarray::Array3;
+
+use super::*;
+use crate::data::datasets::{Pass, Split};
+use crate::train::config::Config;
+use crate::train::data::{evaluation_set, EvalDataset};
+use crate::train::eval_fixtures::{config_text, kitti, kitti_valid, sintel, temp_root};
+
+/// Predicts ground truth plus `offsets[k]` on the `k`-th call (1000 px off where the ground
+/// truth is unknown, which must not count), with all-zero features.
+fn oracle(offsets: Vec<[f32; 2]>) -> impl FnMut(&Sample) -> Result<PairOutput> {
+    let mut calls = 0;
+    move |s: &Sample| {
+        let o = offsets[calls];
+        calls += 1;
+        let (h, w, _) = s.img1.dim();
+        let flow = Array3::from_shape_fn((2, h, w), |(c, y, x)| {
+            if s.valid[[y, x]] {
+                s.flow[[y, x, c]] + o[c]
+            } else {
+                1000.0
+            }
+        });
+        let features = Array3::zeros((4, h.div_ceil(8), w.div_ceil(8)));
+        Ok(PairOutput { flow, features })
+    }
+}
+
+fn config(root: &Path, model: &str) -> Config {
+    Config::parse(&config_text(root, model), Path::new("test.toml"), &[]).unwrap()
+}
+
+const ORACLE: Predictor = Predictor {
+    name: "oracle",
+    uses_mask: true,
+};
+
+fn close(a: f64, b: f64) -> bool {
+    (a - b).abs() < 1e-6
+}
+
+#[test]
+fn kitti_figures_follow_the_official_protocol_exactly() {
+    let root = temp_root("kitti-oracle");
+    kitti(&root, 24, 32);
+    let set = evaluation_set(
+        &config(&root, "focusraft"),
+        EvalDataset::Kitti,
+        Split::Val,
+        Pass::Clean,
+    )
+    .unwrap();
+    assert!(set.sparse);
+    assert_eq!(set.by_detector[0].1.len(), 2, "000000 is in KITTI-train");
+    let r = evaluate_with(
+        &set,
+        ORACLE,
+        false,
+        oracle(vec![[3.0, 4.0], [0.0; 2]]),
+        |_, _, _, _| Ok(()),
+    )
+    .unwrap();
+    let n0 = kitti_valid(24, 32, 0).iter().filter(|&&v| v).count() as f64;
+    let n1 = kitti_valid(24, 32, 1).iter().filter(|&&v| v).count() as f64;
+    assert_eq!((r.dataset.as_str(), r.pairs), ("kitti", 2));
+    // pair 0: EPE 5 at every valid pixel, pair 1: EPE 0
+    assert!(close(r.overall_epe, 2.5), "mean of per-image means");
+    assert!(close(r.overall.epe, 5.0 * n0 / (n0 + n1)), "per pixel");
+    assert!(close(r.fl_all.unwrap(), 100.0 * n0 / (n0 + n1)));
+    // key points: 3 valid (one more is invalid) in pair 0, 5 in pair 1
+    let orb = &r.keypoints["orb"];
+    assert_eq!((orb.count, orb.images), (8, 2));
+    assert!(close(r.keypoint_epe["orb"], 2.5) && close(orb.epe, 15.0 / 8.0));
+    assert_eq!(r.lc, Some(0.0), "identical features everywhere");
+    let table = markdown_table(std::slice::from_ref(&r));
+    assert!(table.contains("| oracle | kitti | 2.500 | ") && table.contains("Fl-all"));
+    std::fs::remove_dir_all(&root).unwrap();
+}
+
+#[test]
+fn sintel_uses_the_scene_split_and_dense_ground_truth() {
+    let root = temp_root("sintel-oracle");
+    sintel(&root, 16, 24);
+    let cfg = config(&root, "raft");
+    let set = evaluation_set(&cfg, EvalDataset::Sintel, Split::Val, Pass::Final).unwrap();
+    assert_eq!((set.name.as_str(), set.sparse), ("sintel-final", false));
+    let plain = Predictor {
+        name: "oracle",
+        uses_mask: false,
+    };
+    let r = evaluate_with(
+        &set,
+        plain,
+        false,
+        oracle(vec![[0.6, 0.8], [3.0, 4.0]]),
+        |_, _, _, _| Ok(()),
+    )
+    .unwrap();
+    assert_eq!(r.pairs, 2, "only ambush_5 is in Sintel-val");
+    assert!(close(r.overall_epe, 3.0) && close(r.keypoint_epe["orb"], 3.0));
+    assert_eq!(r.fl_all, None);
+    let train = evaluation_set(&cfg, EvalDataset::Sintel, Split::Train, Pass::Clean).unwrap();
+    assert_eq!(train.name, "sintel-clean-train");
+    let r = evaluate_with(
+        &train,
+        plain,
+        false,
+        oracle(vec![[0.0; 2]; 2]),
+        |_, _, _, _| Ok(()),
+    )
+    .unwrap();
+    assert!(close(r.overall_epe, 0.0) && r.pairs == 2);
+    std::fs::remove_dir_all(&root).unwrap();
+}
+
+/// The error of building Sintel-val after `break_it` damaged a fresh tree.
+fn sintel_error(name: &str, break_it: impl Fn(&Path)) -> String {
+    let root = temp_root(name);
+    sintel(&root, 16, 24);
+    break_it(&root);
+    let set = evaluation_set(
+        &config(&root, "raft"),
+        EvalDataset::Sintel,
+        Split::Val,
+        Pass::Clean,
+    );
+    let err = format!("{:#}", set.err().expect("the damaged tree is refused"));
+    std::fs::remove_dir_all(&root).unwrap();
+    assert!(!err.contains('\n') && err.contains("fix: "), "{err}");
+    err
+}
+
+#[test]
+fn bad_trees_fail_in_one_line_naming_the_file_and_the_fix() {
+    let masks = "mask/Sintel-custom/orb/training/clean/ambush_5";
+    let frames = "Sintel/training/clean/ambush_5";
+    let err = sintel_error("missing", |r| {
+        std::fs::remove_dir_all(r.join("Sintel/training/clean")).unwrap()
+    });
+    assert!(
+        err.contains("Sintel/training/clean") && err.contains("TRAIN.DATA_ROOT"),
+        "{err}"
+    );
+
+    let err = sintel_error("nomask", |r| {
+        std::fs::remove_file(r.join(masks).join("frame_0002.png")).unwrap()
+    });
+    assert!(
+        err.contains("frame_0002.png")
+            && err.contains("focusflow keypoints --detector orb --dataset sintel"),
+        "{err}"
+    );
+
+    let err = sintel_error("extramask", |r| {
+        std::fs::copy(
+            r.join(masks).join("frame_0002.png"),
+            r.join(masks).join("frame_0009.png"),
+        )
+        .unwrap();
+    });
+    assert!(
+        err.contains("4 masks for the 3 frames") && err.contains(masks),
+        "{err}"
+    );
+
+    let err = sintel_error("masksize", |r| {
+        let m = ndarray::Array2::<u8>::zeros((20, 30));
+        crate::data::io::write_png_gray(&r.join(masks).join("frame_0001.png"), &m.view()).unwrap();
+    });
+    assert!(
+        err.contains("frame_0001.png: mask is 30x20 but its frame"),
+        "{err}"
+    );
+
+    let err = sintel_error("pairsize", |r| {
+        let img = crate::train::eval_fixtures::frame(16, 20, 0);
+        crate::data::io::write_png_rgb(&r.join(frames).join("frame_0003.png"), &img.view())
+            .unwrap();
+    });
+    assert!(
+        err.contains("frame_0003.png: frame 2 is 20x16 but frame 1"),
+        "{err}"
+    );
+    assert!(err.contains("same size"), "{err}");
+}
