@@ -129,3 +129,7 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
     }
     Ok(())
 }
+
+#[cfg(test)]
+#[path = "eval_tests.rs"]
+mod tests;
