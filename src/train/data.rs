@@ -95,9 +95,12 @@ impl EvalDataset {
             EvalDataset::Chairs => (Dataset::Chairs, "FlyingChairs_release/data/*.ppm, *.flo"),
             EvalDataset::Sintel => (
                 Dataset::Sintel,
-                "Sintel/training/{clean,final,flow}/<scene>/",
+                "Sintel[-custom]/training/{clean,final,flow}/<scene>/",
             ),
-            EvalDataset::Kitti => (Dataset::Kitti, "KITTI/training/{image_2,flow_occ}/"),
+            EvalDataset::Kitti => (
+                Dataset::Kitti,
+                "KITTI[-custom]/training/{image_2,flow_occ}/",
+            ),
         }
     }
 }

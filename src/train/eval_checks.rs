@@ -71,8 +71,8 @@ pub fn check_masks(set: &FlowDataset, fix: &str) -> Result<()> {
         let n_masks = files_with_ext(&masks, "png").len();
         if n_frames != n_masks {
             bail!(
-                "{}: {n_masks} masks for the {n_frames} frames of {}: the masks were made for \
-                 other images; fix: {fix}",
+                "{}: {n_masks} masks for the {n_frames} frames of {}: masks are missing or \
+                 belong to other images; fix: {fix}",
                 masks.display(),
                 frames.display()
             );
