@@ -203,7 +203,7 @@ pub fn run_demo(out: &Path, plan: &DemoPlan) -> Result<PathBuf> {
         &raft_report,
         &focus_report,
     )?;
-    let report = write_report(
+    let report = super::demo_report::write_report(
         out,
         plan,
         &raft_report,
@@ -319,53 +319,4 @@ fn draw_pictures(
         ));
     }
     Ok(pics)
-}
-
-fn write_report(
-    out: &Path,
-    plan: &DemoPlan,
-    raft: &EvalReport,
-    focus: &EvalReport,
-    pictures: &[(String, String)],
-    seconds: f64,
-) -> Result<PathBuf> {
-    let orb = |r: &EvalReport| r.keypoint_epe.get("orb").copied();
-    let mut md = String::from("# FocusFlow demo: RAFT vs FocusRAFT on synthetic FlyingChairs\n\n");
-    md += &format!(
-        "{} pairs of {}x{}; RAFT-small pre-trained {} steps, then each model fine-tuned {} steps \
-         (batch {}, {} iterations); evaluated on the validation split. Total time {:.0} s.\n\n",
-        plan.pairs,
-        plan.height,
-        plan.width,
-        plan.pretrain_steps,
-        plan.finetune_steps,
-        plan.batch_size,
-        plan.iters,
-        seconds
-    );
-    md += &markdown_table(&[raft.clone(), focus.clone()]);
-    if let (Some(a), Some(b)) = (orb(raft), orb(focus)) {
-        let gain = 100.0 * (a - b) / a;
-        md += &format!("\nRelative ORB EPE improvement of FocusRAFT over RAFT: {gain:+.1}% (positive = better).\n\n");
-        let overall = 100.0 * (focus.overall_epe - raft.overall_epe) / raft.overall_epe;
-        md += &if gain > 0.0 && overall < 10.0 {
-            format!("The paper's claim held in this run: key-point EPE improved and Overall EPE changed by {overall:+.1}%.\n")
-        } else {
-            format!(
-                "The paper's claim did not hold in this run (ORB EPE improvement {gain:+.1}%, Overall EPE change {overall:+.1}%): \
-                 at this tiny scale the fine-tuning is short and noisy; the paper trains 120k+ steps.\n"
-            )
-        };
-    }
-    md += "\n## Pictures\n\n";
-    for (file, caption) in pictures {
-        md += &format!("- {caption}: ![{file}]({file})\n");
-    }
-    let path = out.join("report.md");
-    std::fs::write(&path, md).with_context(|| format!("writing {}", path.display()))?;
-    std::fs::write(
-        out.join("results.json"),
-        serde_json::to_string_pretty(&[raft, focus])?,
-    )?;
-    Ok(path)
 }

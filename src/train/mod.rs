@@ -5,6 +5,7 @@ pub mod checkpoint;
 pub mod config;
 pub mod data;
 pub mod demo;
+pub mod demo_report;
 pub mod eval;
 pub mod eval_checks;
 #[cfg(test)]
