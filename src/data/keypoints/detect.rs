@@ -63,10 +63,11 @@ mod tests {
 
     #[test]
     fn mask_marks_exactly_the_detected_points() {
-        // a bright square on a dark background: corners for every detector
-        let mut rgb = Array3::<u8>::from_elem((48, 64, 3), 20);
-        for y in 16..32 {
-            for x in 20..44 {
+        // a bright rectangle on a dark background, clear of ORB's 31-px border: corners for
+        // every detector
+        let mut rgb = Array3::<u8>::from_elem((128, 160, 3), 20);
+        for y in 44..84 {
+            for x in 50..110 {
                 rgb[[y, x, 0]] = 230;
                 rgb[[y, x, 1]] = 200;
                 rgb[[y, x, 2]] = 180;
