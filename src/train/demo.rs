@@ -20,11 +20,11 @@ use anyhow::{Context, Result};
 use super::config::Config;
 use super::data::validation_set;
 use super::eval::{markdown_table, predict_sample, EvalReport};
+use super::eval_viz::{gt_radius, write_flow_png, write_matches};
 use super::model::FlowModel;
 use super::trainer::{train, StepRecord, TrainOptions};
-use crate::data::keypoints::gray::{rgb_to_gray, GrayFormula, GrayMode};
-use crate::data::keypoints::orb::{detect_orb, OrbParams};
-use crate::data::synthetic::{write_chairs, write_chairs_masks, SynthConfig};
+use crate::data::keypoints::detect::Detector;
+use crate::data::synthetic::{write_chairs, write_chairs_detector_masks, SynthConfig};
 use crate::viz::plot::{line_plot, scatter_plot, Series};
 
 /// The sizes of one demo run.
@@ -119,14 +119,7 @@ pub fn run_demo(out: &Path, plan: &DemoPlan) -> Result<PathBuf> {
         val_fraction: 0.1,
     };
     write_chairs(&data, &synth).with_context(|| format!("writing {}", data.display()))?;
-    let formula = GrayFormula::for_path(GrayMode::Imread, Path::new("frame.ppm"));
-    let orb = OrbParams::default();
-    let masks = write_chairs_masks(&data, "orb", |img| {
-        let (h, w, _) = img.dim();
-        let rgb = img.as_standard_layout();
-        let gray = rgb_to_gray(rgb.as_slice().expect("standard layout"), w, h, formula);
-        detect_orb(&gray.view(), &orb)
-    })?;
+    let masks = write_chairs_detector_masks(&data, Detector::Orb)?;
     println!("      ORB masks for {masks} frames");
 
     let pre = stage_config(
@@ -210,7 +203,7 @@ pub fn run_demo(out: &Path, plan: &DemoPlan) -> Result<PathBuf> {
         &raft_report,
         &focus_report,
     )?;
-    let report = write_report(
+    let report = super::demo_report::write_report(
         out,
         plan,
         &raft_report,
@@ -288,10 +281,13 @@ fn draw_pictures(
     }
     let set = validation_set(base)?.context("no validation set")?;
     let sample = set.by_detector[0].1.load(0)?;
-    let gt = sample.flow.view();
-    crate::data::io::write_png_rgb(
+    let scale = gt_radius(&sample);
+    let valid = sample.valid.view();
+    write_flow_png(
         &out.join("flow_gt.png"),
-        &crate::viz::flow_color::flow_to_color(&gt, Some(&sample.valid.view()), None).view(),
+        &sample.flow.view(),
+        Some(&valid),
+        scale,
     )?;
     pics.push((
         "flow_gt.png".into(),
@@ -305,32 +301,15 @@ fn draw_pictures(
         model.load(&weights, true)?;
         let pred = predict_sample(&model, &sample, cfg.model.iters)?;
         let hw2 = pred.flow.view().permuted_axes([1, 2, 0]);
-        crate::data::io::write_png_rgb(
-            &out.join(format!("flow_{run}.png")),
-            &crate::viz::flow_color::flow_to_color(&hw2, None, None).view(),
-        )?;
-        pics.push((format!("flow_{run}.png"), format!("{run}: predicted flow")));
-        let points: Vec<[f32; 2]> = sample
-            .mask1
-            .as_ref()
-            .map(|m| {
-                m.indexed_iter()
-                    .filter(|(_, &v)| v > 0)
-                    .map(|((y, x), _)| [x as f32, y as f32])
-                    .collect()
-            })
-            .unwrap_or_default();
-        let matches = crate::viz::matches::matches_from_flow(
-            &points,
-            &hw2,
-            Some(&gt),
-            Some(&sample.valid.view()),
-        );
-        crate::viz::matches::write_matches_png(
+        write_flow_png(&out.join(format!("flow_{run}.png")), &hw2, None, scale)?;
+        pics.push((
+            format!("flow_{run}.png"),
+            format!("{run}: predicted flow (colour scale of the ground truth)"),
+        ));
+        write_matches(
             &out.join(format!("matches_{run}.png")),
-            &sample.img1.view(),
-            &sample.img2.view(),
-            &matches,
+            &sample,
+            &pred.flow.view(),
         )?;
         pics.push((
             format!("matches_{run}.png"),
@@ -340,53 +319,4 @@ fn draw_pictures(
         ));
     }
     Ok(pics)
-}
-
-fn write_report(
-    out: &Path,
-    plan: &DemoPlan,
-    raft: &EvalReport,
-    focus: &EvalReport,
-    pictures: &[(String, String)],
-    seconds: f64,
-) -> Result<PathBuf> {
-    let orb = |r: &EvalReport| r.keypoints.get("orb").map(|s| s.epe);
-    let mut md = String::from("# FocusFlow demo: RAFT vs FocusRAFT on synthetic FlyingChairs\n\n");
-    md += &format!(
-        "{} pairs of {}x{}; RAFT-small pre-trained {} steps, then each model fine-tuned {} steps \
-         (batch {}, {} iterations); evaluated on the validation split. Total time {:.0} s.\n\n",
-        plan.pairs,
-        plan.height,
-        plan.width,
-        plan.pretrain_steps,
-        plan.finetune_steps,
-        plan.batch_size,
-        plan.iters,
-        seconds
-    );
-    md += &markdown_table(&[raft.clone(), focus.clone()]);
-    if let (Some(a), Some(b)) = (orb(raft), orb(focus)) {
-        let gain = 100.0 * (a - b) / a;
-        md += &format!("\nRelative ORB EPE improvement of FocusRAFT over RAFT: {gain:+.1}% (positive = better).\n\n");
-        let overall = 100.0 * (focus.overall.epe - raft.overall.epe) / raft.overall.epe;
-        md += &if gain > 0.0 && overall < 10.0 {
-            format!("The paper's claim held in this run: key-point EPE improved and Overall EPE changed by {overall:+.1}%.\n")
-        } else {
-            format!(
-                "The paper's claim did not hold in this run (ORB EPE improvement {gain:+.1}%, Overall EPE change {overall:+.1}%): \
-                 at this tiny scale the fine-tuning is short and noisy; the paper trains 120k+ steps.\n"
-            )
-        };
-    }
-    md += "\n## Pictures\n\n";
-    for (file, caption) in pictures {
-        md += &format!("- {caption}: ![{file}]({file})\n");
-    }
-    let path = out.join("report.md");
-    std::fs::write(&path, md).with_context(|| format!("writing {}", path.display()))?;
-    std::fs::write(
-        out.join("results.json"),
-        serde_json::to_string_pretty(&[raft, focus])?,
-    )?;
-    Ok(path)
 }

@@ -5,7 +5,13 @@ pub mod checkpoint;
 pub mod config;
 pub mod data;
 pub mod demo;
+pub mod demo_report;
 pub mod eval;
+pub mod eval_checks;
+#[cfg(test)]
+pub mod eval_fixtures;
+pub mod eval_viz;
 pub mod metrics;
 pub mod model;
 pub mod trainer;
+pub mod weights_check;
