@@ -48,6 +48,9 @@ pub struct ModelBenchArgs {
     /// Timed runs after one warm-up (the median is reported).
     #[arg(long, default_value_t = 5)]
     pub runs: usize,
+    /// RAFT: the on-the-fly correlation (`MODEL.ALTERNATE_CORR`) instead of the all-pairs volume.
+    #[arg(long)]
+    pub alternate_corr: bool,
 }
 
 /// Peak resident set size of this process in MB (Linux `VmHWM`), if known.
@@ -73,6 +76,7 @@ pub fn run(a: &ModelBenchArgs) -> Result<()> {
     config.model.name = name.into();
     config.model.small = small;
     config.model.iters = a.iters;
+    config.model.alternate_corr = a.alternate_corr;
     let model = FlowModel::from_config(&config)?;
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     let (n, h, w) = (a.batch, a.height, a.width);

@@ -154,6 +154,9 @@ pub struct Model {
     pub iters: usize,
     /// Dropout in the encoders.
     pub dropout: f64,
+    /// RAFT / FocusRAFT: correlate on the fly instead of storing the all-pairs volume (the
+    /// reference's `--alternate_corr`; same numbers, far less memory on large images).
+    pub alternate_corr: bool,
 }
 
 impl Default for Model {
@@ -168,6 +171,7 @@ impl Default for Model {
             fuse_cnet: true,
             iters: 12,
             dropout: 0.0,
+            alternate_corr: false,
         }
     }
 }

@@ -67,6 +67,7 @@ impl FlowModel {
                 if let Some(cce) = cfg.cce.as_mut() {
                     cce.mask_channels = config.train.mask_channel;
                 }
+                cfg.alternate_corr = m.alternate_corr;
                 Net::Raft(Box::new(Raft::new(&store.root(), cfg)))
             }
             n if FlowFormerConfig::is_flowformer(n) => {
