@@ -154,33 +154,20 @@ pub fn run(args: &InferArgs) -> anyhow::Result<()> {
 }
 
 /// PWC-Net / FocusPWC-Net: the reference's `estimate` (BGR / 255, resized to multiples of 64,
-/// `20 x` the upsampled flow). Checkpoint names: `module` -> `net` as the reference's loader
-/// (and a DataParallel `module.` prefix dropped). FocusPWC's masks follow the official `point`
+/// `20 x` the upsampled flow). Checkpoint names as [`crate::nets::pwcnet::weights`]. FocusPWC's masks follow the official `point`
 /// pattern: frame 1's mask (first channel, 0..255) repeated to 3 channels, an all-255 mask
 /// for frame 2.
 fn run_pwc(args: &InferArgs, fusion: Option<FusionType>) -> anyhow::Result<()> {
     let store = ParamStore::<f32>::new(0);
     let net = PwcNet::new(&store.root(), fusion);
-    let map = |n: &str| {
-        Some(
-            n.strip_prefix("module.")
-                .unwrap_or(n)
-                .replace("module", "net"),
-        )
-    };
-    let is_pth = args.weights.extension().is_some_and(|e| e != "safetensors");
-    let report = if is_pth {
-        store.load_pth_mapped(&args.weights, true, map)
-    } else {
-        store.load_safetensors_mapped(&args.weights, true, map)
-    }
-    .with_context(|| {
-        format!(
-            "loading {} weights from {}",
-            args.model,
-            args.weights.display()
-        )
-    })?;
+    let report = crate::nets::pwcnet::weights::load_weights(&store, &args.weights, true)
+        .with_context(|| {
+            format!(
+                "loading {} weights from {}",
+                args.model,
+                args.weights.display()
+            )
+        })?;
     eprintln!("{}: {report}", args.weights.display());
     let (im1, im2) = read_pair(args)?;
     let (h, w, _) = im1.dim();

@@ -12,7 +12,7 @@ use crate::autograd::Var;
 use crate::data::keypoints::patterns::{init_mask, MaskModal, PatternParams};
 use crate::nets::cce::FusionType;
 use crate::nets::flowformer::{self, FlowFormer, FlowFormerConfig};
-use crate::nets::pwcnet::{prepare_image, resize_bilinear, PwcNet};
+use crate::nets::pwcnet::{self, prepare_image, resize_bilinear, PwcNet};
 use crate::nets::raft::weights::load_weights;
 use crate::nets::raft::{Raft, RaftConfig, RaftInput};
 
@@ -109,19 +109,21 @@ impl FlowModel {
     /// FocusRAFT's FFE, context FFE and updater), the CFE and fusion keep their
     /// initialization, and the names loaded are returned.
     pub fn load(&self, path: &Path, strict: bool) -> Result<Vec<String>> {
+        let context = || format!("loading {} into {}", path.display(), self.name);
         if strict {
             match &self.net {
                 Net::Raft(r) => load_weights(&self.store, r.config(), path),
                 Net::FlowFormer(_) => flowformer::load_weights(&self.store, path),
-                Net::Pwc(_) => self.store.load_safetensors(path, true),
+                Net::Pwc(_) => pwcnet::weights::load_weights(&self.store, path, true),
             }
-            .with_context(|| format!("loading {} into {}", path.display(), self.name))?;
+            .with_context(context)?;
             return Ok(self.store.names());
         }
-        let report = self
-            .store
-            .load_safetensors(path, false)
-            .with_context(|| format!("loading {} into {}", path.display(), self.name))?;
+        let report = match &self.net {
+            Net::Pwc(_) => pwcnet::weights::load_weights(&self.store, path, false),
+            _ => self.store.load_safetensors(path, false),
+        }
+        .with_context(context)?;
         if !report.shape_mismatch.is_empty() {
             bail!(
                 "{}: shapes differ from {}: {:?}",
@@ -139,15 +141,17 @@ impl FlowModel {
             .collect())
     }
 
-    /// Copies every loaded FFE tensor `X.<rest>` to the CFE's `X.mask_<rest>` (the official
-    /// `LOAD_MODULE_TO_BRANCH`: the condition branch starts as a copy of the frame encoder).
+    /// Copies every loaded FFE tensor `X.<rest>` to the CFE's `X.mask_<rest>` where the shapes
+    /// match (the official `LOAD_MODULE_TO_BRANCH`: the condition branch starts as a copy of
+    /// the frame encoder): RAFT's `fnet` / `cnet`, FocusPWC's `netExtractor.netOne` ... into
+    /// `netExtractor.mask_netOne` .... Returns how many tensors were copied.
     pub fn copy_ffe_to_cfe(&self, loaded: &[String]) -> usize {
         let mut copied = 0;
         for name in loaded {
             let Some((enc, rest)) = name.split_once('.') else {
                 continue;
             };
-            if enc != "fnet" && enc != "cnet" {
+            if !["fnet", "cnet", "netExtractor"].contains(&enc) {
                 continue;
             }
             let target = format!("{enc}.mask_{rest}");

@@ -12,6 +12,7 @@ pub mod correlation;
 pub mod decoder;
 pub mod extractor;
 pub mod refiner;
+pub mod weights;
 
 use ndarray::{Array4, ArrayD, Axis};
 
