@@ -5,7 +5,7 @@ use focusflow::autograd::Tape;
 use focusflow::losses::FlowTarget;
 use focusflow::train::config::Config;
 use focusflow::train::model::FlowModel;
-use focusflow::train::trainer::pwc_training_loss;
+use focusflow::train::pwc_loss::pwc_training_loss;
 use ndarray::{Array4, ArrayD, IxDyn};
 
 #[test]
@@ -51,4 +51,85 @@ fn pwc_training_step_reaches_every_module() {
             "{name}"
         );
     }
+}
+
+/// A one-step `focusflow train` of PWC-Net in the official fine-tuning mode (`LOSS_MODE = ft`,
+/// `LOSS_Q`, `LOSS_EPSILON`, `LOSS_WEIGHTS` from the config) on a synthetic FlyingChairs: the
+/// recorded loss is the configured loss of the freshly initialised model on the first batch
+/// (the values of that loss are checked by hand in `train::pwc_loss`), and differs from the
+/// `pretrain` loss of the same batch.
+#[test]
+fn pwc_finetune_mode_train_run_records_the_configured_loss() {
+    use focusflow::data::loader::{Loader, LoaderConfig};
+    use focusflow::data::synthetic::{write_chairs, SynthConfig};
+    use focusflow::train::trainer::{train, TrainOptions};
+    use ndarray::Axis;
+
+    let root = std::env::temp_dir().join(format!("ff-pwc-ft-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&root);
+    let synth = SynthConfig {
+        pairs: 4,
+        height: 64,
+        width: 64,
+        seed: 3,
+        val_fraction: 0.25,
+    };
+    write_chairs(&root.join("data"), &synth).unwrap();
+    let text = format!(
+        "[TRAIN]\nDATA_ROOT = {:?}\nNUM_STEPS = 1\nBATCH_SIZE = 1\nIMAGE_SIZE = [64, 64]\n\
+         LOSS_MODE = \"ft\"\nLOSS_Q = 0.5\nLOSS_EPSILON = 0.1\nLOSS_WEIGHTS = [0.3, 0.1, 0.1, 0.05, 0.02]\n\
+         [MODEL]\nNAME = \"pwcnet\"\n[CRITERION]\nVAL_DATASET = []\n",
+        root.join("data")
+    );
+    let config = Config::parse(&text, std::path::Path::new("ft.toml"), &[]).unwrap();
+    let run = root.join("run");
+    let summary = train(
+        &config,
+        &TrainOptions {
+            run: &run,
+            resume: false,
+            progress: false,
+            max_steps_now: None,
+        },
+    )
+    .expect("trains");
+    let recorded = summary.records[0].loss;
+
+    let data = focusflow::train::data::training_set(&config, false).unwrap();
+    let loader = Loader::new(
+        &data,
+        LoaderConfig {
+            batch_size: 1,
+            seed: config.global.seed,
+            shuffle: true,
+            drop_last: true,
+        },
+    );
+    let batch = loader.batch(0, 0).unwrap();
+    let model = FlowModel::from_config(&config).unwrap();
+    let tape = Tape::no_grad();
+    let ctx = model.store.ctx(&tape, true);
+    let pred = model
+        .predict(&ctx, &batch.img1, &batch.img2, None, 1)
+        .unwrap();
+    let target = FlowTarget::new(
+        batch.flow.into_dyn(),
+        batch.valid.index_axis(Axis(1), 0).to_owned().into_dyn(),
+    )
+    .unwrap();
+    let loss = |c: &Config| {
+        pwc_training_loss(c, &pred.multiscale, &target, None)
+            .unwrap()
+            .value()
+            .sum() as f64
+    };
+    let want = loss(&config);
+    assert!(
+        (recorded - want).abs() <= 1e-5 * want,
+        "{recorded} vs {want}"
+    );
+    let mut pretrain = config.clone();
+    pretrain.train.loss_mode = "pretrain".into();
+    assert!((loss(&pretrain) - want).abs() > 1e-3 * want);
+    let _ = std::fs::remove_dir_all(&root);
 }

@@ -13,14 +13,14 @@ use crate::autograd::Tape;
 use crate::losses::FlowTarget;
 use crate::train::config::Config;
 use crate::train::model::FlowModel;
-use crate::train::trainer::training_loss;
+use crate::train::trainer::prediction_loss;
 
 /// What is timed.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum Mode {
     /// One forward pass without a tape.
     Infer,
-    /// Forward, the sequence (or mix) loss, backward.
+    /// Forward, the training loss (sequence, PWC multi-scale, or their mix), backward.
     Train,
 }
 
@@ -108,7 +108,7 @@ pub fn run(a: &ModelBenchArgs) -> Result<()> {
                 let tape = Tape::new();
                 let ctx = model.store.ctx(&tape, true);
                 let pred = model.predict(&ctx, &img1, &img2, Some(&mask), a.iters)?;
-                let loss = training_loss(&config, &pred.flows, &target, Some(&mask))?;
+                let loss = prediction_loss(&config, &pred, &target, Some(&mask))?;
                 drop(pred);
                 std::hint::black_box(loss.backward());
             }

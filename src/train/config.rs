@@ -94,6 +94,15 @@ pub struct Train {
     pub loss_lamda: f64,
     /// CPCL definition: `official` or `paper`.
     pub cpcl_mode: String,
+    /// PWC-Net's EPE map (official `ff-pwcnet` YAML): `pretrain` (L2) or `ft` / `finetune`
+    /// (the robust `(|d|_1 + LOSS_EPSILON)^LOSS_Q`).
+    pub loss_mode: String,
+    /// PWC-Net's per-scale weights, finest first (five).
+    pub loss_weights: Vec<f64>,
+    /// Exponent `q` of the robust fine-tuning loss.
+    pub loss_q: f64,
+    /// `epsilon` of the robust fine-tuning loss.
+    pub loss_epsilon: f64,
     /// Validate every this many steps (0: only at the end).
     pub val_freq: usize,
     /// Write a checkpoint every this many steps (0: only at the end).
@@ -125,6 +134,10 @@ impl Default for Train {
             loss_sigma: 0.01,
             loss_lamda: 1.0,
             cpcl_mode: "official".into(),
+            loss_mode: "pretrain".into(),
+            loss_weights: vec![0.005, 0.01, 0.02, 0.08, 0.32],
+            loss_q: 0.4,
+            loss_epsilon: 0.01,
             val_freq: 0,
             checkpoint_freq: 0,
             on_nonfinite: "skip".into(),
@@ -313,6 +326,26 @@ impl Config {
             &["point", "neighborE", "neighborG", "context", "frame"],
         )?;
         one_of("TRAIN.CPCL_MODE", &t.cpcl_mode, &["official", "paper"])?;
+        one_of(
+            "TRAIN.LOSS_MODE",
+            &t.loss_mode,
+            &["pretrain", "ft", "finetune"],
+        )?;
+        let w = &t.loss_weights;
+        if w.len() != 5 || w.iter().any(|v| !(v.is_finite() && *v >= 0.0)) {
+            return Err(format!(
+                "TRAIN.LOSS_WEIGHTS must be five finite weights >= 0 (finest first), got {w:?}"
+            ));
+        }
+        if !(t.loss_q.is_finite() && t.loss_q > 0.0) {
+            return Err(format!("TRAIN.LOSS_Q must be positive, got {}", t.loss_q));
+        }
+        if !(t.loss_epsilon.is_finite() && t.loss_epsilon >= 0.0) {
+            return Err(format!(
+                "TRAIN.LOSS_EPSILON must be >= 0, got {}",
+                t.loss_epsilon
+            ));
+        }
         one_of("TRAIN.ON_NONFINITE", &t.on_nonfinite, &["skip", "stop"])?;
         one_of(
             "MODEL.FUSION_TYPE",

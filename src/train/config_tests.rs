@@ -65,3 +65,32 @@ fn overrides_replace_values() {
     let e = parse("", &["TRAIN.NOPE=1"]).unwrap_err().to_string();
     assert!(e.contains("NOPE"), "{e}");
 }
+
+#[test]
+fn pwc_loss_keys_of_the_official_yaml() {
+    // ffpwc_kitti.yaml's values.
+    let c = parse(
+        "[TRAIN]\nSTAGE = \"kitti\"\nLOSS_MODE = \"ft\"\n\
+         LOSS_WEIGHTS = [0.005, 0.01, 0.02, 0.08, 0.32]\nLOSS_Q = 0.4\nLOSS_EPSILON = 0.01\n",
+        &[],
+    )
+    .unwrap();
+    assert_eq!(c.train.loss_mode, "ft");
+    assert_eq!(c.train.loss_weights, [0.005, 0.01, 0.02, 0.08, 0.32]);
+    assert_eq!((c.train.loss_q, c.train.loss_epsilon), (0.4, 0.01));
+    for (bad, key) in [
+        ("LOSS_MODE = \"l1\"", "TRAIN.LOSS_MODE"),
+        ("LOSS_WEIGHTS = [0.1, 0.2]", "TRAIN.LOSS_WEIGHTS"),
+        (
+            "LOSS_WEIGHTS = [0.1, 0.2, 0.3, -1.0, 0.5]",
+            "TRAIN.LOSS_WEIGHTS",
+        ),
+        ("LOSS_Q = 0.0", "TRAIN.LOSS_Q"),
+        ("LOSS_EPSILON = -0.5", "TRAIN.LOSS_EPSILON"),
+    ] {
+        let e = parse(&format!("[TRAIN]\n{bad}\n"), &[])
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("test.toml") && e.contains(key), "{bad}: {e}");
+    }
+}

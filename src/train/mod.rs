@@ -8,4 +8,5 @@ pub mod demo;
 pub mod eval;
 pub mod metrics;
 pub mod model;
+pub mod pwc_loss;
 pub mod trainer;

@@ -20,11 +20,11 @@ use super::checkpoint::{self, TrainState};
 use super::config::Config;
 use super::data::{training_set, validation_set};
 use super::eval::{evaluate, EvalReport};
-use super::model::FlowModel;
+use super::model::{FlowModel, Prediction};
+use super::pwc_loss::pwc_training_loss;
 use crate::autograd::optim::{clip_grad_norm, AdamW, AdamWConfig, Anneal, OneCycleLr, Optimizer};
 use crate::autograd::{Tape, Var};
 use crate::data::loader::{Batch, Loader, LoaderConfig};
-use crate::losses::multiscale::{KeypointTerm, MultiscaleEpe};
 use crate::losses::{Cpcl, CpclMode, FlowTarget, MixLoss, SequenceLoss};
 
 /// One line of `metrics.jsonl`.
@@ -280,36 +280,19 @@ pub fn training_loss(
     })
 }
 
-/// PWC-Net's loss: the official multi-scale EPE (`pretrain` mode, weights [0.005, 0.01, 0.02,
-/// 0.08, 0.32], target / 20), with its CPCL / MixLoss variants for `TRAIN.LOSS_TYPE`.
-pub fn pwc_training_loss(
+/// The training loss of a prediction: PWC-Net's multi-scale loss
+/// ([`pwc_training_loss`]) when it has its five flows, else [`training_loss`].
+pub fn prediction_loss(
     config: &Config,
-    multiscale: &[Var<f32>],
+    pred: &Prediction,
     target: &FlowTarget<f32>,
     mask1: Option<&Array4<f32>>,
 ) -> Result<Var<f32>> {
-    let t = &config.train;
-    let cpcl = Cpcl {
-        kernel_size: t.loss_kernel_size,
-        sigma: t.loss_sigma,
-        mode: CpclMode::Official,
-    };
-    let keypoints = match t.loss_type.as_str() {
-        "EPELoss" => KeypointTerm::None,
-        "CPCL" => KeypointTerm::Cpcl(cpcl),
-        "MixLoss" => KeypointTerm::Mix {
-            cpcl,
-            lambda: t.loss_lamda,
-        },
-        other => bail!("TRAIN.LOSS_TYPE: unknown loss `{other}`"),
-    };
-    let mask = mask1.map(|m| m.clone().into_dyn());
-    MultiscaleEpe {
-        keypoints,
-        ..MultiscaleEpe::default()
+    if pred.multiscale.is_empty() {
+        training_loss(config, &pred.flows, target, mask1)
+    } else {
+        pwc_training_loss(config, &pred.multiscale, target, mask1)
     }
-    .loss(multiscale, &target.flow, mask.as_ref())
-    .map_err(anyhow::Error::msg)
 }
 
 fn train_step(
@@ -333,11 +316,7 @@ fn train_step(
     let tape = Tape::new();
     let ctx = model.store.ctx(&tape, true);
     let pred = model.predict(&ctx, &img1, &img2, batch.mask1.as_ref(), config.model.iters)?;
-    let loss = if pred.multiscale.is_empty() {
-        training_loss(config, &pred.flows, &target, batch.mask1.as_ref())?
-    } else {
-        pwc_training_loss(config, &pred.multiscale, &target, batch.mask1.as_ref())?
-    };
+    let loss = prediction_loss(config, &pred, &target, batch.mask1.as_ref())?;
     let loss_value = loss.value().sum() as f64;
     let epe = batch_epe(
         pred.flows.last().expect("at least one prediction").value(),
