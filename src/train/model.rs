@@ -12,7 +12,7 @@ use crate::autograd::Var;
 use crate::data::keypoints::patterns::{init_mask, MaskModal, PatternParams};
 use crate::nets::cce::FusionType;
 use crate::nets::flowformer::{self, FlowFormer, FlowFormerConfig};
-use crate::nets::pwcnet::{self, prepare_image, resize_bilinear, PwcNet};
+use crate::nets::pwcnet::{self, prepare_image, PwcNet};
 use crate::nets::raft::weights::load_weights;
 use crate::nets::raft::{Raft, RaftConfig, RaftInput};
 
@@ -199,13 +199,17 @@ impl FlowModel {
                 })
             }
             Net::Pwc(p) => {
-                // The reference's input convention; sides must be multiples of 64 (crop sizes).
-                let i1 = Var::constant(prepare_image(&input.image1));
-                let i2 = Var::constant(prepare_image(&input.image2));
-                let mv = masks.map(|(a, b)| (Var::constant(a), Var::constant(b)));
-                let out = p.forward(ctx, &i1, &i2, mv.as_ref().map(|(a, b)| (a, b)))?;
-                let (h, w) = (img1.dim().2, img1.dim().3);
-                let full = resize_bilinear(out.flows[0].value(), h, w).mapv(|v| 20.0 * v);
+                // The reference's input convention and `estimate` (sides resized to multiples
+                // of 64 when they are not, as the official `FF_PWCNET.preprocess`).
+                let i1 = prepare_image(&input.image1);
+                let i2 = prepare_image(&input.image2);
+                let (out, full) = pwcnet::estimate_with_outputs(
+                    p,
+                    ctx,
+                    &i1,
+                    &i2,
+                    masks.as_ref().map(|(a, b)| (a, b)),
+                )?;
                 Ok(Prediction {
                     flows: vec![Var::constant(full)],
                     features: out.features,

@@ -162,6 +162,19 @@ pub fn estimate<F: Float>(
     image2: &ArrayD<F>,
     masks: Option<(&ArrayD<F>, &ArrayD<F>)>,
 ) -> Result<ArrayD<F>, PwcError> {
+    Ok(estimate_with_outputs(net, ctx, image1, image2, masks)?.1)
+}
+
+/// [`estimate`] that also returns the network's outputs (its five flows, at the resized
+/// resolution, for the multi-scale loss; official `FF_PWCNET.forward` resizes the same way).
+/// Inputs whose sides are already multiples of 64 are not resized.
+pub fn estimate_with_outputs<F: Float>(
+    net: &PwcNet,
+    ctx: &Ctx<F>,
+    image1: &ArrayD<F>,
+    image2: &ArrayD<F>,
+    masks: Option<(&ArrayD<F>, &ArrayD<F>)>,
+) -> Result<(PwcOutput<F>, ArrayD<F>), PwcError> {
     let s = image1.shape();
     if s.len() != 4 || s[2] == 0 || s[3] == 0 {
         return Err(PwcError::BadShape {
@@ -171,7 +184,13 @@ pub fn estimate<F: Float>(
     }
     let (h, w) = (s[2], s[3]);
     let (h64, w64) = (h.div_ceil(64) * 64, w.div_ceil(64) * 64);
-    let prep = |a: &ArrayD<F>| Var::constant(resize_bilinear(a, h64, w64));
+    let prep = |a: &ArrayD<F>| {
+        Var::constant(if (h, w) == (h64, w64) {
+            a.clone()
+        } else {
+            resize_bilinear(a, h64, w64)
+        })
+    };
     let masks = masks.map(|(a, b)| (prep(a), prep(b)));
     let out = net.forward(
         ctx,
@@ -185,7 +204,7 @@ pub fn estimate<F: Float>(
         .mapv_inplace(|v| v * F::cast(sx));
     flow.index_axis_mut(Axis(1), 1)
         .mapv_inplace(|v| v * F::cast(sy));
-    Ok(flow)
+    Ok((out, flow))
 }
 
 #[cfg(test)]

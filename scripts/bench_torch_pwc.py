@@ -1,0 +1,95 @@
+#!/usr/bin/env python3
+"""PyTorch side of `focusflow bench model --model pwcnet`: the same network, timed the same way.
+
+The network is scripts/fixtures/make_pwc_fixtures.py's plain-PyTorch PWC-Net (sniklaus/
+pytorch-pwc `run.py` layout, 9,374,274 parameters; the cost volume as the mean over channels
+of 81 shifted products, as ptlflow's pure-PyTorch path). Like `focusflow bench model`:
+random 0..255 images, converted to the reference's BGR / 255, resized bilinearly to multiples
+of 64 (`estimate`), one warm-up then `--runs` timed runs, median reported, peak RSS.
+- infer: one forward pass under `torch.no_grad()`, then `20 x` the upsampled flow.
+- train: forward, the official multi-scale EPE (`pretrain` mode: L2, weights [0.005, 0.01,
+  0.02, 0.08, 0.32], target / 20 area-downsampled to each level, sum / batch), backward.
+
+Usage: python3 scripts/bench_torch_pwc.py --mode infer --batch 1 --height 96 --width 128
+       [--threads 2] [--runs 5]
+Prints one JSON line with the keys of `focusflow bench model` (model "pwcnet-torch").
+"""
+import argparse
+import json
+import math
+import os
+import resource
+import statistics
+import sys
+import time
+
+import torch
+import torch.nn.functional as F
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "fixtures"))
+from make_pwc_fixtures import Network  # noqa: E402
+
+WEIGHTS = [0.005, 0.01, 0.02, 0.08, 0.32]
+
+
+def multiscale_epe(flows, target):
+    loss = 0.0
+    for f, w in zip(flows, WEIGHTS):
+        t = F.interpolate(target / 20.0, f.shape[2:], mode="area")
+        loss = loss + w * torch.norm(t - f, 2, 1).sum() / f.shape[0]
+    return loss
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--mode", choices=["infer", "train"], default="infer")
+    ap.add_argument("--batch", type=int, default=1)
+    ap.add_argument("--height", type=int, default=96)
+    ap.add_argument("--width", type=int, default=128)
+    ap.add_argument("--runs", type=int, default=5)
+    ap.add_argument("--threads", type=int, default=2)
+    a = ap.parse_args()
+    torch.set_num_threads(a.threads)
+    torch.manual_seed(0)
+    net = Network(False)
+    n, h, w = a.batch, a.height, a.width
+    h64, w64 = math.ceil(h / 64) * 64, math.ceil(w / 64) * 64
+    img1, img2 = torch.rand(n, 3, h, w) * 255, torch.rand(n, 3, h, w) * 255
+    target = (torch.rand(n, 2, h, w) * 2 - 1) * 5
+
+    def prep(x):
+        x = x.flip(1) / 255.0
+        if (h, w) != (h64, w64):
+            x = F.interpolate(x, (h64, w64), mode="bilinear", align_corners=False)
+        return x
+
+    def once():
+        start = time.perf_counter()
+        if a.mode == "infer":
+            net.eval()
+            with torch.no_grad():
+                flows = net(prep(img1), prep(img2))
+                out = 20.0 * F.interpolate(flows[0], (h, w), mode="bilinear",
+                                           align_corners=False)
+                out[:, 0] *= w / w64
+                out[:, 1] *= h / h64
+        else:
+            net.train()
+            net.zero_grad(set_to_none=True)
+            flows = net(prep(img1), prep(img2))
+            multiscale_epe(flows, target).backward()
+        return time.perf_counter() - start
+
+    once()
+    t = sorted(once() for _ in range(a.runs))
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    print(json.dumps({
+        "model": "pwcnet-torch", "mode": a.mode, "batch": n, "height": h, "width": w,
+        "iters": 1, "median_s": round(statistics.median(t), 4), "min_s": round(t[0], 4),
+        "max_s": round(t[-1], 4), "peak_rss_mb": round(peak), "threads": a.threads,
+        "torch": torch.__version__,
+    }, separators=(",", ":")))
+
+
+if __name__ == "__main__":
+    main()
