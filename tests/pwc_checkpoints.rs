@@ -12,7 +12,7 @@ use focusflow::autograd::params::{read_safetensors, SafetensorsFile};
 use focusflow::autograd::Tape;
 use focusflow::train::config::Config;
 use focusflow::train::model::{as4, FlowModel};
-use ndarray::{s, ArrayD, Axis};
+use ndarray::ArrayD;
 
 fn path(name: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -35,43 +35,44 @@ fn model(name: &str) -> FlowModel {
     FlowModel::from_config(&config).expect("builds")
 }
 
-/// The fixture's network inputs (BGR in [0, 1]) back as the RGB 0..255 images `predict` takes.
-fn rgb255(bgr: &ArrayD<f32>) -> ndarray::Array4<f32> {
-    let mut rgb = bgr.mapv(|v| v * 255.0);
-    rgb.invert_axis(Axis(1));
-    as4(rgb.as_standard_layout().to_owned())
+/// The largest absolute difference and the reference's largest absolute value.
+fn error(got: &ArrayD<f32>, want: &ArrayD<f32>) -> (f32, f32) {
+    assert_eq!(got.shape(), want.shape());
+    let scale = want.iter().fold(0.0f32, |a, v| a.max(v.abs()));
+    let err = got
+        .iter()
+        .zip(want)
+        .fold(0.0f32, |a, (x, y)| a.max((x - y).abs()));
+    (err, scale)
 }
 
-/// Loads `file` strictly into `name` and compares the five flows with `prefix_flow{k}`.
+/// Loads `file` strictly into `name`, runs `predict` on the fixture's RGB 0..255 50x70 pair
+/// (the net's own convention; resized to 64x128) and compares the five flows with
+/// `prefix_flow{k}` and the full-resolution estimate with `prefix_estimate`.
 fn check(name: &str, file: &str, prefix: &str) {
     let fx = expected();
     let m = model(name);
     let loaded = m.load(&path(file), true).expect("loads strictly");
     assert_eq!(loaded.len(), m.store.names().len());
-    let (i1, i2) = (rgb255(&float(&fx, "image1")), rgb255(&float(&fx, "image2")));
-    let mask = as4(float(&fx, "mask1")
-        .slice(s![.., 0..1, .., ..])
-        .to_owned()
-        .into_dyn());
+    let (i1, i2) = (as4(float(&fx, "rgb1")), as4(float(&fx, "rgb2")));
+    let mask = as4(float(&fx, "mask1"));
     let tape = Tape::no_grad();
     let ctx = m.store.ctx(&tape, false);
     let pred = m.predict(&ctx, &i1, &i2, Some(&mask), 1).expect("forward");
-    for (k, flow) in pred.multiscale.iter().enumerate() {
-        let want = float(&fx, &format!("{prefix}_flow{k}"));
-        let scale = want.iter().fold(0.0f32, |a, v| a.max(v.abs()));
-        let err = flow
-            .value()
-            .iter()
-            .zip(&want)
-            .fold(0.0f32, |a, (x, y)| a.max((x - y).abs()));
-        eprintln!(
-            "{file} level {}: max abs error {err:.3e} of {scale:.3e}",
-            k + 2
-        );
+    let mut pairs: Vec<(String, ArrayD<f32>)> = pred
+        .multiscale
+        .iter()
+        .enumerate()
+        .map(|(k, f)| (format!("{prefix}_flow{k}"), f.value().clone()))
+        .collect();
+    assert_eq!(pairs.len(), 5);
+    pairs.push((format!("{prefix}_estimate"), pred.flows[0].value().clone()));
+    for (key, got) in pairs {
+        let (err, scale) = error(&got, &float(&fx, &key));
+        eprintln!("{file} {key}: max abs error {err:.3e} of {scale:.3e}");
         assert!(
             scale > 0.0 && err <= 1e-4 * scale.max(1.0),
-            "{file} level {}: {err}",
-            k + 2
+            "{file} {key}: {err}"
         );
     }
 }

@@ -1,14 +1,16 @@
-//! PWC-Net and FocusPWC-Net (1x1conv fusion) against the PyTorch reference layout (`scripts/fixtures/make_pwc_fixtures.py`):
-//! every level's flow and the final estimate within 1e-3 px. The weights are not stored in the
+//! PWC-Net (sniklaus convention, 64x64) and FocusPWC-Net (1x1conv fusion, the official
+//! FocusFlow convention: RGB 0..255, flows in pixels, 50x70 resized to 64x128) against the
+//! PyTorch references (`scripts/fixtures/make_pwc_fixtures.py`): every level's flow and the
+//! test-mode estimate within 1e-4 of the reference's largest value. The weights are not stored in the
 //! fixture (37 MB); both sides fill them from the same formula (see the script).
 
 use std::path::PathBuf;
 
 use focusflow::autograd::params::{read_safetensors, ParamStore, SafetensorsFile};
-use focusflow::autograd::{Tape, Var};
+use focusflow::autograd::Tape;
 use focusflow::nets::cce::FusionType;
-use focusflow::nets::pwcnet::{estimate, PwcNet};
-use ndarray::{ArrayD, IxDyn};
+use focusflow::nets::pwcnet::{estimate_with_outputs, PwcConfig, PwcNet};
+use ndarray::{ArrayD, Axis, IxDyn};
 
 fn fixture(name: &str) -> SafetensorsFile {
     let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -49,11 +51,13 @@ fn max_abs(a: &ArrayD<f32>, b: &ArrayD<f32>) -> f32 {
         .fold(0.0, f32::max)
 }
 
-/// Checks a fixture; `fusion` selects FocusPWC-Net (masks read from the fixture).
+/// Checks a fixture; `fusion` selects FocusPWC-Net (official convention, masks from the
+/// fixture's one-channel `mask1` as `init_mask` 'point' makes them) over PWC-Net (sniklaus).
 fn check(name: &str, fusion: Option<FusionType>) {
     let fx = fixture(name);
     let store = ParamStore::<f32>::new(0);
-    let net = PwcNet::new(&store.root(), fusion);
+    let config = fusion.map_or(PwcConfig::pwcnet(), PwcConfig::focuspwc);
+    let net = PwcNet::new(&store.root(), config);
     for name in store.param_names() {
         let shape = store.get(&name).expect("registered").shape().to_vec();
         store
@@ -62,30 +66,37 @@ fn check(name: &str, fusion: Option<FusionType>) {
     }
     let tape = Tape::no_grad();
     let ctx = store.ctx(&tape, false);
-    let (i1, i2) = (float(&fx, "image1"), float(&fx, "image2"));
-    let masks = fusion.map(|_| (float(&fx, "mask1"), float(&fx, "mask2")));
-    let mv = masks
-        .as_ref()
-        .map(|(a, b)| (Var::constant(a.clone()), Var::constant(b.clone())));
-    let out = net
-        .forward(
-            &ctx,
-            &Var::constant(i1.clone()),
-            &Var::constant(i2.clone()),
-            mv.as_ref().map(|(a, b)| (a, b)),
-        )
-        .expect("valid input");
-    for (k, flow) in out.flows.iter().enumerate() {
-        // Units of 20 px: compare in pixels.
-        let err = 20.0 * max_abs(flow.value(), &float(&fx, &format!("flow{k}")));
-        eprintln!("{name} level {}: max abs error {err:.3e} px", k + 2);
-        assert!(err <= 1e-3, "level {} flow differs by {err} px", k + 2);
+    let (i1, i2) = (float(&fx, "rgb1"), float(&fx, "rgb2"));
+    let masks = fusion.map(|_| {
+        let m = float(&fx, "mask1");
+        let m1 = ndarray::concatenate(Axis(1), &[m.view(), m.view(), m.view()]).unwrap();
+        let m2 = ArrayD::from_elem(m1.raw_dim(), 255.0f32);
+        (m1, m2)
+    });
+    let (out, est) =
+        estimate_with_outputs(&net, &ctx, &i1, &i2, masks.as_ref().map(|(a, b)| (a, b)))
+            .expect("valid input");
+    // Compare in pixels, relative to the reference's largest value.
+    let unit = config.convention.flow_unit() as f32;
+    let mut pairs: Vec<(String, ArrayD<f32>, ArrayD<f32>)> = out
+        .flows
+        .iter()
+        .enumerate()
+        .map(|(k, f)| {
+            let want = float(&fx, &format!("flow{k}"));
+            (format!("level {}", k + 2), f.value() * unit, want * unit)
+        })
+        .collect();
+    pairs.push(("estimate".into(), est, float(&fx, "estimate")));
+    for (what, got, want) in pairs {
+        let scale = want.iter().fold(0.0f32, |a, v| a.max(v.abs()));
+        let err = max_abs(&got, &want);
+        eprintln!("{name} {what}: max abs error {err:.3e} px of {scale:.3e}");
+        assert!(
+            scale > 0.0 && err <= 1e-4 * scale.max(1e-2),
+            "{what} differs by {err} px"
+        );
     }
-    let est =
-        estimate(&net, &ctx, &i1, &i2, masks.as_ref().map(|(a, b)| (a, b))).expect("valid input");
-    let err = max_abs(&est, &float(&fx, "estimate"));
-    eprintln!("{name} estimate: max abs error {err:.3e} px");
-    assert!(err <= 1e-3, "estimate differs by {err} px");
 }
 
 #[test]
@@ -94,6 +105,6 @@ fn pwc_parity_every_level_and_estimate() {
 }
 
 #[test]
-fn focuspwc_parity_every_level_and_estimate() {
+fn focuspwc_official_convention_parity_every_level_and_estimate() {
     check("focuspwc_small.safetensors", Some(FusionType::Conv1x1));
 }

@@ -34,7 +34,14 @@ fn pwc_training_step_reaches_every_module() {
         ArrayD::from_elem(IxDyn(&[1, 64, 64]), 1.0f32),
     )
     .expect("target shapes");
-    let loss = pwc_training_loss(&config, &pred.multiscale, &target, None).expect("loss");
+    let loss = pwc_training_loss(
+        &config,
+        pred.convention.expect("PWC"),
+        &pred.multiscale,
+        &target,
+        None,
+    )
+    .expect("loss");
     assert!(loss.value().sum().is_finite() && loss.value().sum() > 0.0);
     let grads = ctx.into_gradients(loss.backward());
     for name in [
@@ -118,10 +125,16 @@ fn pwc_finetune_mode_train_run_records_the_configured_loss() {
     )
     .unwrap();
     let loss = |c: &Config| {
-        pwc_training_loss(c, &pred.multiscale, &target, None)
-            .unwrap()
-            .value()
-            .sum() as f64
+        pwc_training_loss(
+            c,
+            pred.convention.expect("PWC"),
+            &pred.multiscale,
+            &target,
+            None,
+        )
+        .unwrap()
+        .value()
+        .sum() as f64
     };
     let want = loss(&config);
     assert!(

@@ -18,7 +18,7 @@ use crate::data::io::flo::write_flo;
 use crate::data::io::image::{read_rgb, write_png_rgb};
 use crate::nets::cce::FusionType;
 use crate::nets::flowformer::{self, FlowFormer, FlowFormerConfig};
-use crate::nets::pwcnet::{estimate, prepare_image, PwcNet};
+use crate::nets::pwcnet::{estimate, PwcConfig, PwcNet};
 use crate::nets::raft::weights::load_weights;
 use crate::nets::raft::{Raft, RaftConfig, RaftInput};
 use crate::viz::flow_color::flow_to_color;
@@ -153,13 +153,16 @@ pub fn run(args: &InferArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// PWC-Net / FocusPWC-Net: the reference's `estimate` (BGR / 255, resized to multiples of 64,
-/// `20 x` the upsampled flow). Checkpoint names as [`crate::nets::pwcnet::weights`]. FocusPWC's masks follow the official `point`
+/// PWC-Net / FocusPWC-Net: [`estimate`] in the net's input convention (sniklaus for
+/// `pwcnet`, the official FocusFlow one for `focuspwc`). Checkpoint names as [`crate::nets::pwcnet::weights`]. FocusPWC's masks follow the official `point`
 /// pattern: frame 1's mask (first channel, 0..255) repeated to 3 channels, an all-255 mask
 /// for frame 2.
 fn run_pwc(args: &InferArgs, fusion: Option<FusionType>) -> anyhow::Result<()> {
     let store = ParamStore::<f32>::new(0);
-    let net = PwcNet::new(&store.root(), fusion);
+    let net = PwcNet::new(
+        &store.root(),
+        fusion.map_or(PwcConfig::pwcnet(), PwcConfig::focuspwc),
+    );
     let report = crate::nets::pwcnet::weights::load_weights(&store, &args.weights, true)
         .with_context(|| {
             format!(
@@ -190,8 +193,8 @@ fn run_pwc(args: &InferArgs, fusion: Option<FusionType>) -> anyhow::Result<()> {
             Some((m1, m2))
         }
     };
-    let i1 = prepare_image(&to_nchw(&im1, 3, (0, 0, 0, 0)));
-    let i2 = prepare_image(&to_nchw(&im2, 3, (0, 0, 0, 0)));
+    let i1 = to_nchw(&im1, 3, (0, 0, 0, 0));
+    let i2 = to_nchw(&im2, 3, (0, 0, 0, 0));
     let tape = Tape::no_grad();
     let ctx = store.ctx(&tape, false);
     let flow = estimate(&net, &ctx, &i1, &i2, masks.as_ref().map(|(a, b)| (a, b)))?;

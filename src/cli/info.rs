@@ -5,7 +5,7 @@ use clap::Args;
 use crate::autograd::params::ParamStore;
 use crate::nets::cce::FusionType;
 use crate::nets::flowformer::{FlowFormer, FlowFormerConfig};
-use crate::nets::pwcnet::PwcNet;
+use crate::nets::pwcnet::{PwcConfig, PwcNet};
 use crate::nets::raft::{Raft, RaftConfig};
 
 /// Arguments of `focusflow info`.
@@ -44,7 +44,10 @@ pub fn run(args: &InfoArgs) -> anyhow::Result<()> {
         _ => None,
     } {
         let store = ParamStore::<f32>::new(0);
-        PwcNet::new(&store.root(), focus);
+        PwcNet::new(
+            &store.root(),
+            focus.map_or(PwcConfig::pwcnet(), PwcConfig::focuspwc),
+        );
         println!("model: {}", args.model);
         if let Some(f) = focus {
             println!("  fusion: {f}");

@@ -12,7 +12,7 @@ use crate::autograd::Var;
 use crate::data::keypoints::patterns::{init_mask, MaskModal, PatternParams};
 use crate::nets::cce::FusionType;
 use crate::nets::flowformer::{self, FlowFormer, FlowFormerConfig};
-use crate::nets::pwcnet::{self, prepare_image, PwcNet};
+use crate::nets::pwcnet::{self, InputConvention, PwcConfig, PwcNet};
 use crate::nets::raft::weights::load_weights;
 use crate::nets::raft::{Raft, RaftConfig, RaftInput};
 
@@ -39,9 +39,12 @@ pub struct Prediction {
     pub flows: Vec<Var<f32>>,
     /// Frame 1's encoder features at 1/8 resolution (for `L_c`).
     pub features: Var<f32>,
-    /// PWC-Net's five outputs (finest first, units of 20 px) for its multi-scale loss; empty
-    /// for RAFT and FlowFormer. PWC's `flows` then holds one untracked full-resolution flow.
+    /// PWC-Net's five outputs (finest first, in its convention's unit) for its multi-scale
+    /// loss; empty for RAFT and FlowFormer. PWC's `flows` then holds one untracked
+    /// full-resolution flow.
     pub multiscale: Vec<Var<f32>>,
+    /// PWC-Net's input convention (the unit of `multiscale`); `None` for RAFT and FlowFormer.
+    pub convention: Option<InputConvention>,
 }
 
 impl FlowModel {
@@ -76,8 +79,8 @@ impl FlowModel {
                 }
                 Net::FlowFormer(Box::new(FlowFormer::new(&store.root(), cfg)))
             }
-            "pwcnet" => Net::Pwc(Box::new(PwcNet::new(&store.root(), None))),
-            "focuspwc" => Net::Pwc(Box::new(PwcNet::new(&store.root(), Some(fusion)))),
+            "pwcnet" => Net::Pwc(Box::new(PwcNet::new(&store.root(), PwcConfig::pwcnet()))),
+            "focuspwc" => Net::Pwc(Box::new(PwcNet::new(&store.root(), PwcConfig::focuspwc(fusion)))),
             other => bail!("MODEL.NAME: unknown model `{other}` (raft, raft-small, focusraft, pwcnet, focuspwc, flowformer, flowformer-lite, focusflowformer-lite)"),
         };
         let pattern = PatternParams {
@@ -196,24 +199,25 @@ impl FlowModel {
                     flows: out.predictions,
                     features: out.fmap1,
                     multiscale: Vec::new(),
+                    convention: None,
                 })
             }
             Net::Pwc(p) => {
-                // The reference's input convention and `estimate` (sides resized to multiples
-                // of 64 when they are not, as the official `FF_PWCNET.preprocess`).
-                let i1 = prepare_image(&input.image1);
-                let i2 = prepare_image(&input.image2);
+                // The net's input convention and test-mode estimate (sides resized to multiples
+                // of 64 when they are not, as `FF_PWCNET.preprocess`), with the train-mode
+                // `flow_list`.
                 let (out, full) = pwcnet::estimate_with_outputs(
                     p,
                     ctx,
-                    &i1,
-                    &i2,
+                    &input.image1,
+                    &input.image2,
                     masks.as_ref().map(|(a, b)| (a, b)),
                 )?;
                 Ok(Prediction {
                     flows: vec![Var::constant(full)],
                     features: out.features,
                     multiscale: out.flows,
+                    convention: Some(p.config().convention),
                 })
             }
             Net::Raft(r) => {
@@ -222,6 +226,7 @@ impl FlowModel {
                     flows: out.predictions,
                     features: out.fmap1,
                     multiscale: Vec::new(),
+                    convention: None,
                 })
             }
         }

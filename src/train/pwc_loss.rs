@@ -17,9 +17,12 @@ use super::config::Config;
 use crate::autograd::Var;
 use crate::losses::multiscale::{EpeMode, KeypointTerm, MultiscaleEpe};
 use crate::losses::{Cpcl, CpclMode, FlowTarget};
+use crate::nets::pwcnet::InputConvention;
 
-/// The [`MultiscaleEpe`] of `config.TRAIN` (keys validated by [`Config::validate`]).
-pub fn multiscale_loss(config: &Config) -> Result<MultiscaleEpe> {
+/// The [`MultiscaleEpe`] of `config.TRAIN` (keys validated by [`Config::validate`]) for a
+/// network of `convention`: the targets are divided by its flow unit (sniklaus: 20 px;
+/// official FocusPWC: 1, its `losses.py` compares pixels with pixels).
+pub fn multiscale_loss(config: &Config, convention: InputConvention) -> Result<MultiscaleEpe> {
     let t = &config.train;
     let cpcl = Cpcl {
         kernel_size: t.loss_kernel_size,
@@ -54,18 +57,20 @@ pub fn multiscale_loss(config: &Config) -> Result<MultiscaleEpe> {
         mode,
         sparse: t.stage == "kitti",
         keypoints,
-        ..MultiscaleEpe::default()
+        div_flow: convention.flow_unit(),
     })
 }
 
-/// PWC-Net's loss on its five flows (finest first, units of 20 px) against `target` (pixels).
+/// PWC-Net's loss on its five flows (finest first, in `convention`'s unit) against `target`
+/// (pixels).
 pub fn pwc_training_loss(
     config: &Config,
+    convention: InputConvention,
     multiscale: &[Var<f32>],
     target: &FlowTarget<f32>,
     mask1: Option<&Array4<f32>>,
 ) -> Result<Var<f32>> {
-    let loss = multiscale_loss(config)?;
+    let loss = multiscale_loss(config, convention)?;
     let flow = if loss.sparse {
         let valid = target.valid.mapv(|v| if v >= 0.5 { 1.0f32 } else { 0.0 });
         &target.flow * &valid.insert_axis(Axis(1))
@@ -81,6 +86,8 @@ pub fn pwc_training_loss(
 mod tests {
     use super::*;
     use ndarray::{ArrayD, IxDyn};
+
+    const SNIKLAUS: InputConvention = InputConvention::Sniklaus;
 
     /// Zero predictions at the five PWC scales of a 64 x 64 input.
     fn zeros(n: usize) -> Vec<Var<f32>> {
@@ -111,7 +118,7 @@ mod tests {
             }
         });
         let target = FlowTarget::new(flow, ArrayD::ones(IxDyn(&[2, 64, 64]))).unwrap();
-        let got = pwc_training_loss(&c, &zeros(2), &target, None).unwrap();
+        let got = pwc_training_loss(&c, SNIKLAUS, &zeros(2), &target, None).unwrap();
         let cells = [256.0, 64.0, 16.0, 4.0, 1.0];
         let want: f64 = cells
             .iter()
@@ -121,10 +128,16 @@ mod tests {
         let got = got.value().sum() as f64;
         assert!((got - want).abs() < 1e-4 * want, "{got} vs {want}");
         // pretrain: |(1, -2)|_2 = sqrt(5) per cell
-        let got = pwc_training_loss(&config("chairs", "pretrain"), &zeros(2), &target, None)
-            .unwrap()
-            .value()
-            .sum() as f64;
+        let got = pwc_training_loss(
+            &config("chairs", "pretrain"),
+            SNIKLAUS,
+            &zeros(2),
+            &target,
+            None,
+        )
+        .unwrap()
+        .value()
+        .sum() as f64;
         let want: f64 = cells
             .iter()
             .zip([0.005, 0.01, 0.02, 0.08, 0.32])
@@ -145,16 +158,28 @@ mod tests {
         flow[[0, 1, 5, 9]] = 0.0;
         valid[[0, 5, 9]] = 1.0;
         let target = FlowTarget::new(flow, valid).unwrap();
-        let got = pwc_training_loss(&config("kitti", "pretrain"), &zeros(1), &target, None)
-            .unwrap()
-            .value()
-            .sum();
+        let got = pwc_training_loss(
+            &config("kitti", "pretrain"),
+            SNIKLAUS,
+            &zeros(1),
+            &target,
+            None,
+        )
+        .unwrap()
+        .value()
+        .sum();
         assert!((got - 0.435).abs() < 1e-6, "{got}");
         // The same target outside KITTI is dense: the -512 px pixels dominate.
-        let dense = pwc_training_loss(&config("chairs", "pretrain"), &zeros(1), &target, None)
-            .unwrap()
-            .value()
-            .sum();
+        let dense = pwc_training_loss(
+            &config("chairs", "pretrain"),
+            SNIKLAUS,
+            &zeros(1),
+            &target,
+            None,
+        )
+        .unwrap()
+        .value()
+        .sum();
         assert!(dense > 100.0, "{dense}");
     }
 }

@@ -281,17 +281,16 @@ pub fn training_loss(
 }
 
 /// The training loss of a prediction: PWC-Net's multi-scale loss
-/// ([`pwc_training_loss`]) when it has its five flows, else [`training_loss`].
+/// ([`pwc_training_loss`], in its input convention) for PWC-Net, else [`training_loss`].
 pub fn prediction_loss(
     config: &Config,
     pred: &Prediction,
     target: &FlowTarget<f32>,
     mask1: Option<&Array4<f32>>,
 ) -> Result<Var<f32>> {
-    if pred.multiscale.is_empty() {
-        training_loss(config, &pred.flows, target, mask1)
-    } else {
-        pwc_training_loss(config, &pred.multiscale, target, mask1)
+    match pred.convention {
+        Some(convention) => pwc_training_loss(config, convention, &pred.multiscale, target, mask1),
+        None => training_loss(config, &pred.flows, target, mask1),
     }
 }
 

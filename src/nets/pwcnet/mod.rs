@@ -3,11 +3,12 @@
 //! names (`netExtractor.netOne.0.weight`, `netSix.netOne.0.weight`, ...,
 //! `netRefiner.netMain.0.weight`), so `network-default.pytorch` and FocusPWC checkpoints load.
 //!
-//! The network sees images as the reference's `estimate` prepares them: BGR, values in
-//! [0, 1], height and width multiples of 64. It predicts flow in units of 20 px at level two
-//! (1/4 resolution); [`estimate`] multiplies by 20 and resizes to the input size.
+//! [`PwcNet::forward`] takes images already in the net's [`InputConvention`] (sniklaus: BGR
+//! / 255, flows in units of 20 px; official FocusPWC: RGB 0..255, flows in pixels), height
+//! and width multiples of 64; [`estimate`] takes RGB 0..255 of any size and returns pixels.
 
 pub mod backwarp;
+pub mod convention;
 pub mod correlation;
 pub mod decoder;
 pub mod extractor;
@@ -16,9 +17,10 @@ pub mod weights;
 
 use ndarray::{Array4, ArrayD, Axis};
 
+pub use convention::{InputConvention, PwcConfig};
+
 use crate::autograd::params::{Ctx, VarBuilder};
 use crate::autograd::{Float, Var};
-use crate::nets::cce::FusionType;
 use decoder::{Decoder, Estimate};
 use extractor::Extractor;
 use refiner::Refiner;
@@ -36,7 +38,7 @@ pub enum PwcError {
 }
 
 /// All five flows, finest first (as `flow_list` of `ff_pwcnet.py`): level two (refined),
-/// three, four, five, six; units of 20 px.
+/// three, four, five, six; in the unit of [`InputConvention::flow_unit`].
 pub struct PwcOutput<F: Float> {
     pub flows: Vec<Var<F>>,
     /// Frame one's level-three features (1/8 resolution, 64 channels).
@@ -45,22 +47,28 @@ pub struct PwcOutput<F: Float> {
 
 #[derive(Clone, Debug)]
 pub struct PwcNet {
+    config: PwcConfig,
     extractor: Extractor,
     decoders: Vec<Decoder>,
     refiner: Refiner,
 }
 
 impl PwcNet {
-    /// Registers PWC-Net at the root of `vb`; `fusion` makes it FocusPWC-Net.
-    pub fn new<F: Float>(vb: &VarBuilder<F>, fusion: Option<FusionType>) -> Self {
+    /// Registers PWC-Net at the root of `vb`; `config.fusion` makes it FocusPWC-Net.
+    pub fn new<F: Float>(vb: &VarBuilder<F>, config: PwcConfig) -> Self {
         let names = ["netTwo", "netThr", "netFou", "netFiv", "netSix"];
         PwcNet {
-            extractor: Extractor::new(&vb.pp("netExtractor"), fusion),
+            config,
+            extractor: Extractor::new(&vb.pp("netExtractor"), config.fusion),
             decoders: (2..=6)
                 .map(|l| Decoder::new(&vb.pp(names[l - 2]), l))
                 .collect(),
             refiner: Refiner::new(&vb.pp("netRefiner")),
         }
+    }
+
+    pub fn config(&self) -> PwcConfig {
+        self.config
     }
 
     pub fn is_focus(&self) -> bool {
@@ -118,16 +126,6 @@ impl PwcNet {
     }
 }
 
-/// The reference's input convention from RGB images 0..255 `[B, 3, H, W]`: BGR (`[:, :, ::-1]`
-/// of the PIL image) times 1/255.
-pub fn prepare_image<F: Float>(rgb: &ArrayD<F>) -> ArrayD<F> {
-    let mut bgr = rgb.clone();
-    bgr.invert_axis(Axis(1));
-    bgr.mapv(|v| v * F::cast(1.0 / 255.0))
-        .as_standard_layout()
-        .to_owned()
-}
-
 /// `F.interpolate(x, (oh, ow), mode='bilinear', align_corners=False)` on an array
 /// `[B, C, H, W]` (inference-time resizing of inputs and outputs; no gradient).
 pub fn resize_bilinear<F: Float>(x: &ArrayD<F>, oh: usize, ow: usize) -> ArrayD<F> {
@@ -152,9 +150,12 @@ pub fn resize_bilinear<F: Float>(x: &ArrayD<F>, oh: usize, ow: usize) -> ArrayD<
     .into_dyn()
 }
 
-/// The reference's `estimate`: resize the prepared images (and masks) to multiples of 64,
-/// run the network, then `20 * interpolate(flow, (H, W))` with each component rescaled by
-/// `W / W64`, `H / H64`. Returns pixels `[B, 2, H, W]`.
+/// The references' test mode on RGB images 0..255 `[B, 3, H, W]` (masks as `init_mask`
+/// makes them, `[B, 3, H, W]` 0..255): the images put in the net's [`InputConvention`],
+/// images and masks resized bilinearly to multiples of 64, the network run, then
+/// `flow_unit * interpolate(level-2 flow, (H, W))` with each component rescaled by `W / W64`,
+/// `H / H64` (sniklaus `estimate`; official `FF_PWCNET.forward(test_mode=True)`). Returns
+/// pixels `[B, 2, H, W]`.
 pub fn estimate<F: Float>(
     net: &PwcNet,
     ctx: &Ctx<F>,
@@ -166,8 +167,9 @@ pub fn estimate<F: Float>(
 }
 
 /// [`estimate`] that also returns the network's outputs (its five flows, at the resized
-/// resolution, for the multi-scale loss; official `FF_PWCNET.forward` resizes the same way).
-/// Inputs whose sides are already multiples of 64 are not resized.
+/// resolution: the official training-mode `flow_list` for the multi-scale loss). Inputs
+/// whose sides are already multiples of 64 are not resized (bilinear to the same size is
+/// the identity).
 pub fn estimate_with_outputs<F: Float>(
     net: &PwcNet,
     ctx: &Ctx<F>,
@@ -184,6 +186,7 @@ pub fn estimate_with_outputs<F: Float>(
     }
     let (h, w) = (s[2], s[3]);
     let (h64, w64) = (h.div_ceil(64) * 64, w.div_ceil(64) * 64);
+    let convention = net.config().convention;
     let prep = |a: &ArrayD<F>| {
         Var::constant(if (h, w) == (h64, w64) {
             a.clone()
@@ -194,12 +197,13 @@ pub fn estimate_with_outputs<F: Float>(
     let masks = masks.map(|(a, b)| (prep(a), prep(b)));
     let out = net.forward(
         ctx,
-        &prep(image1),
-        &prep(image2),
+        &prep(&convention.prepare_image(image1)),
+        &prep(&convention.prepare_image(image2)),
         masks.as_ref().map(|(a, b)| (a, b)),
     )?;
     let mut flow = resize_bilinear(out.flows[0].value(), h, w);
-    let (sx, sy) = (20.0 * w as f64 / w64 as f64, 20.0 * h as f64 / h64 as f64);
+    let unit = convention.flow_unit();
+    let (sx, sy) = (unit * w as f64 / w64 as f64, unit * h as f64 / h64 as f64);
     flow.index_axis_mut(Axis(1), 0)
         .mapv_inplace(|v| v * F::cast(sx));
     flow.index_axis_mut(Axis(1), 1)

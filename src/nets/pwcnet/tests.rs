@@ -11,7 +11,7 @@ const PWC_PARAMS: usize = 9_374_274;
 #[test]
 fn pwc_parameter_count_and_names_match_reference() {
     let store = ParamStore::<f32>::new(0);
-    PwcNet::new(&store.root(), None);
+    PwcNet::new(&store.root(), PwcConfig::pwcnet());
     assert_eq!(store.num_params(), PWC_PARAMS);
     let names = store.names();
     assert_eq!(names.len(), 126);
@@ -34,7 +34,7 @@ fn pwc_parameter_count_and_names_match_reference() {
 #[test]
 fn pwc_forward_64x64_runs_with_five_levels() {
     let store = ParamStore::<f32>::new(1);
-    let net = PwcNet::new(&store.root(), None);
+    let net = PwcNet::new(&store.root(), PwcConfig::pwcnet());
     let tape = Tape::no_grad();
     let ctx = store.ctx(&tape, false);
     let img = |seed| {
@@ -79,7 +79,7 @@ const FOCUS_PWC_PARAMS: usize = 11_141_314;
 #[test]
 fn focuspwc_parameter_count_and_fusion_names() {
     let store = ParamStore::<f32>::new(0);
-    PwcNet::new(&store.root(), Some(FusionType::Conv1x1));
+    PwcNet::new(&store.root(), PwcConfig::focuspwc(FusionType::Conv1x1));
     assert_eq!(store.num_params(), FOCUS_PWC_PARAMS);
     for n in [
         "netExtractor.mask_netOne.0.weight",
@@ -95,7 +95,7 @@ fn focuspwc_parameter_count_and_fusion_names() {
 #[test]
 fn focuspwc_forward_uses_the_mask() {
     let store = ParamStore::<f32>::new(4);
-    let net = PwcNet::new(&store.root(), Some(FusionType::Conv1x1));
+    let net = PwcNet::new(&store.root(), PwcConfig::focuspwc(FusionType::Conv1x1));
     let tape = Tape::no_grad();
     let ctx = store.ctx(&tape, false);
     let arr =

@@ -1,0 +1,99 @@
+//! The two PWC-Net conventions: one architecture, trained by its two references with
+//! different inputs and flow units, so a checkpoint gives right flows only under its own.
+//!
+//! | | input images | flows of every level | test-time output |
+//! |---|---|---|---|
+//! | [`InputConvention::Sniklaus`] | BGR, values / 255 | units of 20 px | `20 x` upsampled level 2 |
+//! | [`InputConvention::FocusFlowOfficial`] | RGB 0..255 as given | pixels | upsampled level 2 |
+//!
+//! Both resize the inputs bilinearly to multiples of 64 and scale the upsampled flow's
+//! components by `W / W64`, `H / H64` (sniklaus `run.py` `estimate`; official
+//! `FF_PWCNET.preprocess` and `forward(test_mode=True)`).
+
+use ndarray::{ArrayD, Axis};
+
+use crate::autograd::Float;
+use crate::nets::cce::FusionType;
+
+/// How a PWC-Net sees its images and in what unit it predicts flow.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum InputConvention {
+    /// sniklaus/pytorch-pwc `run.py` (`network-default.pytorch`): the PIL image's channels
+    /// reversed (`[:, :, ::-1]`, BGR) times `1 / 255`; the network's flows are in units of
+    /// 20 px (`Network.forward` returns `20 x` the refined flow).
+    Sniklaus,
+    /// The official FocusFlow `ff-pwcnet` (`ff_pwcnet.py`, `core/datasets.py`,
+    /// `losses/losses.py`): RGB images 0..255 fed as they are (`torch.from_numpy(img)
+    /// .permute(2, 0, 1).float()`); every level's flow is compared with the area-downsampled
+    /// target unscaled, so it is in pixels of the (resized) full image, and test mode returns
+    /// level two upsampled with no factor but `W / W64`, `H / H64`.
+    FocusFlowOfficial,
+}
+
+impl InputConvention {
+    /// The network input from RGB images 0..255 `[B, 3, H, W]`.
+    pub fn prepare_image<F: Float>(self, rgb: &ArrayD<F>) -> ArrayD<F> {
+        match self {
+            InputConvention::Sniklaus => {
+                let mut bgr = rgb.clone();
+                bgr.invert_axis(Axis(1));
+                bgr.mapv(|v| v * F::cast(1.0 / 255.0))
+                    .as_standard_layout()
+                    .to_owned()
+            }
+            InputConvention::FocusFlowOfficial => rgb.clone(),
+        }
+    }
+
+    /// Pixels per unit of the network's flows: 20 (sniklaus) or 1 (official). The estimate
+    /// multiplies by it; the multi-scale loss divides the target by it (`div_flow`).
+    pub fn flow_unit(self) -> f64 {
+        match self {
+            InputConvention::Sniklaus => 20.0,
+            InputConvention::FocusFlowOfficial => 1.0,
+        }
+    }
+}
+
+/// What [`super::PwcNet::new`] builds.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct PwcConfig {
+    /// `Some`: FocusPWC-Net (the CFE pyramid and its fusion units).
+    pub fusion: Option<FusionType>,
+    pub convention: InputConvention,
+}
+
+impl PwcConfig {
+    /// `pwcnet`: sniklaus's network and convention.
+    pub fn pwcnet() -> Self {
+        PwcConfig {
+            fusion: None,
+            convention: InputConvention::Sniklaus,
+        }
+    }
+
+    /// `focuspwc`: the official `FF_PWCNET` and its convention.
+    pub fn focuspwc(fusion: FusionType) -> Self {
+        PwcConfig {
+            fusion: Some(fusion),
+            convention: InputConvention::FocusFlowOfficial,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ndarray::IxDyn;
+
+    #[test]
+    fn sniklaus_reverses_channels_and_scales_official_feeds_as_is() {
+        let rgb = ArrayD::from_shape_fn(IxDyn(&[1, 3, 1, 2]), |i| (100 * i[1] + i[3]) as f64);
+        let bgr = InputConvention::Sniklaus.prepare_image(&rgb);
+        assert!((bgr[[0, 0, 0, 1]] - 201.0 / 255.0).abs() < 1e-12);
+        assert_eq!(bgr[[0, 2, 0, 0]], 0.0);
+        assert_eq!(InputConvention::FocusFlowOfficial.prepare_image(&rgb), rgb);
+        assert_eq!(InputConvention::Sniklaus.flow_unit(), 20.0);
+        assert_eq!(InputConvention::FocusFlowOfficial.flow_unit(), 1.0);
+    }
+}
