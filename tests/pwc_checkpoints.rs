@@ -105,7 +105,7 @@ fn pwc_weights_in_focuspwc_fill_the_ffe_and_branch_init_copies_them() {
         .iter()
         .any(|n| n.contains("mask_") || n.contains("fusion")));
     assert!(m.load(&path("pwc_sniklaus.pth"), true).is_err());
-    assert_eq!(m.copy_ffe_to_cfe(&loaded), 36);
+    assert_eq!(m.copy_ffe_to_cfe().expect("same shapes").len(), 36);
     for lvl in ["netOne.0.weight", "netThr.2.bias", "netSix.4.weight"] {
         let ffe = m.store.get(&format!("netExtractor.{lvl}")).unwrap();
         let cfe = m.store.get(&format!("netExtractor.mask_{lvl}")).unwrap();

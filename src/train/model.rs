@@ -13,8 +13,8 @@ use crate::data::keypoints::patterns::{init_mask, MaskModal, PatternParams};
 use crate::nets::cce::FusionType;
 use crate::nets::flowformer::{self, FlowFormer, FlowFormerConfig};
 use crate::nets::pwcnet::{self, InputConvention, PwcConfig, PwcNet};
-use crate::nets::raft::weights::load_weights;
-use crate::nets::raft::{Raft, RaftConfig, RaftInput};
+use crate::nets::raft::weights::{load_weights, load_weights_with};
+use crate::nets::raft::{self, Raft, RaftConfig, RaftInput};
 
 /// A network and its parameters.
 pub struct FlowModel {
@@ -123,8 +123,9 @@ impl FlowModel {
             return Ok(self.store.names());
         }
         let report = match &self.net {
+            Net::Raft(r) => load_weights_with(&self.store, r.config(), path, false),
             Net::Pwc(_) => pwcnet::weights::load_weights(&self.store, path, false),
-            _ => self.store.load_safetensors(path, false),
+            Net::FlowFormer(_) => self.store.load_safetensors(path, false),
         }
         .with_context(context)?;
         if !report.shape_mismatch.is_empty() {
@@ -144,27 +145,22 @@ impl FlowModel {
             .collect())
     }
 
-    /// Copies every loaded FFE tensor `X.<rest>` to the CFE's `X.mask_<rest>` where the shapes
-    /// match (the official `LOAD_MODULE_TO_BRANCH`: the condition branch starts as a copy of
-    /// the frame encoder): RAFT's `fnet` / `cnet`, FocusPWC's `netExtractor.netOne` ... into
-    /// `netExtractor.mask_netOne` .... Returns how many tensors were copied.
-    pub fn copy_ffe_to_cfe(&self, loaded: &[String]) -> usize {
-        let mut copied = 0;
-        for name in loaded {
-            let Some((enc, rest)) = name.split_once('.') else {
-                continue;
-            };
-            if !["fnet", "cnet", "netExtractor"].contains(&enc) {
-                continue;
+    /// `MODEL.LOAD_MODULE_TO_BRANCH`: the condition branch starts as a copy of the frame
+    /// encoder. RAFT: [`raft::training::copy_ffe_to_cfe`] (the official `copy_to_branch`:
+    /// `conv1`, `layer1..3`, `conv2`, not `norm1`). FocusPWC: the same copy of
+    /// `netExtractor.netOne..netSix` into `mask_netOne..mask_netSix` (the official
+    /// `ff-pwcnet` has no such switch; this applies the RAFT rule to its pyramid). FlowFormer:
+    /// nothing (no official counterpart). Returns the names written; fails when shapes differ.
+    pub fn copy_ffe_to_cfe(&self) -> Result<Vec<String>> {
+        const PWC_LEVELS: [&str; 6] = ["netOne", "netTwo", "netThr", "netFou", "netFiv", "netSix"];
+        let copied = match &self.net {
+            Net::Raft(_) => raft::training::copy_ffe_to_cfe(&self.store),
+            Net::Pwc(_) => {
+                raft::training::copy_modules_to_branch(&self.store, &["netExtractor."], &PWC_LEVELS)
             }
-            let target = format!("{enc}.mask_{rest}");
-            if let (true, Some(v)) = (self.store.contains(&target), self.store.get(name)) {
-                if self.store.set(&target, v).is_ok() {
-                    copied += 1;
-                }
-            }
-        }
-        copied
+            Net::FlowFormer(_) => Ok(Vec::new()),
+        };
+        copied.with_context(|| format!("LOAD_MODULE_TO_BRANCH on {}", self.name))
     }
 
     /// The forward pass: images `[N, 3, H, W]` in 0..255, frame 1's key-point mask

@@ -147,6 +147,33 @@ mod tests {
     }
 
     #[test]
+    fn official_focuspwc_loss_compares_pixels_with_pixels() {
+        // A constant (3, -4) px target and zero predictions: the official `losses.py` compares
+        // the area-downsampled target unscaled, so each cell costs |(3, -4)|_2 = 5 px; under
+        // sniklaus's convention the target is (0.15, -0.2) units of 20 px, 0.25 a cell.
+        let flow = ArrayD::from_shape_fn(IxDyn(&[1, 2, 64, 64]), |i| {
+            if i[1] == 0 {
+                3.0f32
+            } else {
+                -4.0
+            }
+        });
+        let target = FlowTarget::new(flow, ArrayD::ones(IxDyn(&[1, 64, 64]))).unwrap();
+        let c = config("chairs", "pretrain");
+        let loss = |conv| {
+            pwc_training_loss(&c, conv, &zeros(1), &target, None)
+                .unwrap()
+                .value()
+                .sum() as f64
+        };
+        // sum over scales of cells x weight: 256 x 0.005 + 64 x 0.01 + ... = 2.88
+        let official = loss(InputConvention::FocusFlowOfficial);
+        assert!((official - 5.0 * 2.88).abs() < 1e-4, "{official}");
+        let sniklaus = loss(SNIKLAUS);
+        assert!((sniklaus - 0.25 * 2.88).abs() < 1e-5, "{sniklaus}");
+    }
+
+    #[test]
     fn kitti_sparse_targets_count_only_valid_pixels() {
         // One valid pixel (20, 0) px at (5, 9); every other pixel is invalid and holds
         // KITTI's decoded (-512, -512). After zeroing the invalid ones, the sparse max

@@ -192,7 +192,11 @@ fn init_weights(config: &Config, model: &FlowModel) -> Result<()> {
         path.display()
     );
     if m.load_module_to_branch {
-        model.copy_ffe_to_cfe(&loaded);
+        let copied = model.copy_ffe_to_cfe()?;
+        println!(
+            "      LOAD_MODULE_TO_BRANCH: {} tensors copied",
+            copied.len()
+        );
     }
     if m.freeze_module {
         for name in &loaded {

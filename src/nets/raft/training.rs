@@ -5,8 +5,9 @@
 //! - fine-tune: [`load_raft_weights`] loads a RAFT checkpoint into the FFE, the context FFE and
 //!   the updater, leaving the CFE and the fusion units at their initialisation;
 //! - branch init (`LOAD_MODULE_TO_BRANCH`): [`copy_ffe_to_cfe`] then copies `conv1`,
-//!   `layer1..3`, `conv2` of each FFE into its `mask_*` mirror (as `copy_to_branch`, which
-//!   leaves `mask_norm1` alone);
+//!   `layer1..3`, `conv2` of each FFE into its `mask_*` mirror (as the official
+//!   `BasicParallelFusionLayer.copy_to_branch`, five `mask_X.load_state_dict(X.state_dict())`
+//!   calls that leave `mask_norm1` alone);
 //! - prompt-tune: [`freeze_for_prompt_tuning`]. [`PromptTune::AllRaft`] freezes every RAFT
 //!   parameter (the CFE and fusion units train: 2,404,736 parameters for 1x1conv);
 //!   [`PromptTune::Official`] reproduces the official `freeze_self`, which freezes the encoders'
@@ -15,7 +16,7 @@
 
 use std::collections::BTreeMap;
 
-use super::torchvision_names::{is_torchvision, store_name};
+use super::weights::load_state_dict_with;
 use super::RaftConfig;
 use crate::autograd::params::{LoadReport, ParamError, ParamStore, StoredTensor};
 use crate::autograd::Float;
@@ -31,27 +32,40 @@ pub fn load_raft_weights<F: Float>(
     tensors: BTreeMap<String, StoredTensor>,
     source: &str,
 ) -> Result<LoadReport, ParamError> {
-    let tv = is_torchvision(tensors.keys().map(String::as_str));
-    store.load_tensors(tensors, false, source, |n| Some(store_name(cfg, n, tv)))
+    load_state_dict_with(store, cfg, tensors, source, false)
 }
 
-/// Copies each FFE module into its CFE mirror (`fnet.layer1.*` -> `fnet.mask_layer1.*`, ...)
-/// for both encoders; returns how many tensors were copied. Fails (naming the tensor) when
-/// shapes differ, e.g. `mask_conv1` of a 1-channel mask.
-pub fn copy_ffe_to_cfe<F: Float>(store: &ParamStore<F>) -> Result<usize, ParamError> {
-    let mut copied = 0;
+/// The modules `copy_to_branch` copies: every FFE module but `norm1`.
+pub const BRANCH_MODULES: [&str; 5] = ["conv1", "layer1", "layer2", "layer3", "conv2"];
+
+/// `LOAD_MODULE_TO_BRANCH` for both RAFT encoders: [`copy_modules_to_branch`] of
+/// [`BRANCH_MODULES`] under `fnet.` and `cnet.` (the latter only when it has a CFE).
+pub fn copy_ffe_to_cfe<F: Float>(store: &ParamStore<F>) -> Result<Vec<String>, ParamError> {
+    copy_modules_to_branch(store, &["fnet.", "cnet."], &BRANCH_MODULES)
+}
+
+/// `mask_X.load_state_dict(X.state_dict())` for every module `X` of `modules` under each
+/// prefix of `encoders` (`fnet.layer1.*` -> `fnet.mask_layer1.*`): parameters and float
+/// buffers (BatchNorm running statistics; the integer `num_batches_tracked` is not copied).
+/// Returns the names written, in store order. Fails (naming the tensor) when shapes differ,
+/// as PyTorch's `load_state_dict` does, e.g. `mask_conv1` of a 1-channel mask.
+pub fn copy_modules_to_branch<F: Float>(
+    store: &ParamStore<F>,
+    encoders: &[&str],
+    modules: &[&str],
+) -> Result<Vec<String>, ParamError> {
+    let mut copied = Vec::new();
     for name in store.names() {
-        for enc in ["fnet.", "cnet."] {
+        for enc in encoders {
             let Some(rest) = name.strip_prefix(enc).and_then(|r| r.strip_prefix("mask_")) else {
                 continue;
             };
-            let module = rest.split('.').next().unwrap_or("");
-            if module == "norm1" || !FFE_MODULES.contains(&module) {
+            if !modules.contains(&rest.split('.').next().unwrap_or("")) {
                 continue;
             }
             if let Some(v) = store.get(&format!("{enc}{rest}")) {
                 store.set(&name, v)?;
-                copied += 1;
+                copied.push(name.clone());
             }
         }
     }
@@ -133,7 +147,7 @@ mod tests {
             store.get("fnet.layer2.0.conv1.weight")
         );
         let copied = copy_ffe_to_cfe(&store).expect("copy");
-        assert!(copied > 0);
+        assert!(!copied.is_empty());
         assert_eq!(
             store.get("fnet.mask_layer2.0.conv1.weight"),
             store.get("fnet.layer2.0.conv1.weight")

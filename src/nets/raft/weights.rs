@@ -20,6 +20,18 @@ pub fn load_state_dict<F: Float>(
     tensors: BTreeMap<String, StoredTensor>,
     source: &str,
 ) -> Result<LoadReport, ParamError> {
+    load_state_dict_with(store, cfg, tensors, source, true)
+}
+
+/// [`load_state_dict`] with PyTorch's `strict` flag: non-strict loads the tensors that match
+/// (e.g. RAFT weights into a FocusRAFT) and reports the rest as missing / unexpected.
+pub fn load_state_dict_with<F: Float>(
+    store: &ParamStore<F>,
+    cfg: &RaftConfig,
+    tensors: BTreeMap<String, StoredTensor>,
+    source: &str,
+    strict: bool,
+) -> Result<LoadReport, ParamError> {
     let tv = is_torchvision(tensors.keys().map(String::as_str));
     // the official checkpoints hold each shortcut norm twice (`norm3` and `downsample.1`): keep
     // one copy when both are equal; differing copies stay and are reported as unexpected
@@ -40,25 +52,35 @@ pub fn load_state_dict<F: Float>(
         }
         duplicate
     };
-    store.load_tensors(tensors, true, source, |n| {
+    store.load_tensors(tensors, strict, source, |n| {
         (!duplicate.contains(n)).then(|| store_name(cfg, n, tv))
     })
 }
 
-/// Reads `path` (`.pth` / `.pt` as a PyTorch checkpoint, anything else as safetensors) and
-/// loads it with [`load_state_dict`].
+/// Reads `path` (`.pth` / `.pt` / `.tar` as a PyTorch checkpoint, anything else as
+/// safetensors) and loads it strictly with [`load_state_dict`].
 pub fn load_weights<F: Float>(
     store: &ParamStore<F>,
     cfg: &RaftConfig,
     path: &Path,
 ) -> Result<LoadReport, ParamError> {
+    load_weights_with(store, cfg, path, true)
+}
+
+/// [`load_weights`] with PyTorch's `strict` flag ([`load_state_dict_with`]).
+pub fn load_weights_with<F: Float>(
+    store: &ParamStore<F>,
+    cfg: &RaftConfig,
+    path: &Path,
+    strict: bool,
+) -> Result<LoadReport, ParamError> {
     let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("");
-    let tensors = if ext == "pth" || ext == "pt" {
+    let tensors = if ["pth", "pt", "tar"].contains(&ext) {
         crate::autograd::pth::read_pth_tensors(path)?
     } else {
         read_safetensors(path)?.tensors
     };
-    load_state_dict(store, cfg, tensors, &path.display().to_string())
+    load_state_dict_with(store, cfg, tensors, &path.display().to_string(), strict)
 }
 
 /// The store's tensors under every official state_dict name (shortcut norms twice), ready
