@@ -49,6 +49,10 @@ fn branch_init_copies_exactly_conv1_layers_and_conv2_not_norm1() {
         .filter(|n| n.contains(".mask_norm1."))
         .map(|n| (m.store.get(&n), n))
         .collect();
+    // cnet's batch-norm `mask_norm1` (weight, bias, running statistics, num_batches_tracked)
+    // must keep its initialisation.
+    let names: Vec<_> = norm1_before.iter().map(|p| &p.1).collect();
+    assert_eq!(names.len(), 5, "{names:?}");
     let copied = m
         .copy_ffe_to_cfe()
         .expect("same shapes with 3 mask channels");
