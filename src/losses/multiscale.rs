@@ -1,9 +1,10 @@
 //! PWC-Net's training loss as the official FocusFlow `ff-pwcnet/losses/losses.py`
 //! (`EPELoss.multiscaleEPE`, and its `CPCL` / `MixLoss` variants), on the five flows of
-//! [`crate::nets::pwcnet::PwcNet`] (finest first, in units of 20 px).
+//! [`crate::nets::pwcnet::PwcNet`] (finest first, in the net's
+//! [`crate::nets::pwcnet::InputConvention::flow_unit`]: 20 px for sniklaus, 1 px official).
 //!
 //! Per scale `l` with prediction `f_l` `[N, 2, h, w]` and weight `w_l` ([0.005, 0.01, 0.02,
-//! 0.08, 0.32] finest first): the target divided by `div_flow` = 20 is downsampled to `h x w`
+//! 0.08, 0.32] finest first): the target divided by `div_flow` (20 or 1) is downsampled to `h x w`
 //! (`F.interpolate(mode='area')`, or the sparse max/min pooling for KITTI), the EPE map is
 //! `|f - t|_2` (`pretrain`) or `(|f - t|_1 + eps)^q` (fine-tune), and the term is
 //! `sum(EPE) / N` (sparse: over pixels whose target is not exactly (0, 0)).
@@ -46,7 +47,8 @@ pub struct MultiscaleEpe {
     /// `LOSS_WEIGHTS`, finest first.
     pub weights: [f64; 5],
     pub mode: EpeMode,
-    /// The targets are divided by this (the network predicts flow / 20).
+    /// The targets are divided by this: the network's flow unit (sniklaus PWC-Net: 20; the
+    /// official FocusPWC: 1; `pwc_loss::multiscale_loss` sets it from the convention).
     pub div_flow: f64,
     /// KITTI: sparse max pooling and (0, 0) = invalid.
     pub sparse: bool,

@@ -3,7 +3,9 @@
 //! Level 6 (coarsest) correlates the raw features; every finer level upsamples the coarser
 //! flow and features with 4x4 stride-2 transposed convolutions (`netUpflow`, `netUpfeat`),
 //! backward-warps frame two's features by `flow * fltBackwarp` (0.625, 1.25, 2.5, 5.0 for
-//! levels 5..2: the flow is in units of 20 px at full resolution), correlates, and feeds
+//! levels 5..2, i.e. `20 / 2^l`: right for sniklaus's flows in units of 20 px at full
+//! resolution; the official FocusPWC keeps these factors while it trains its flows in
+//! pixels, and so does this port), correlates, and feeds
 //! `cat[volume, first, flow, feat]` to a DenseNet of five 3x3 convolutions (128, 128, 96, 64,
 //! 32, each output concatenated in front of its input) and a final 3x3 conv to 2 channels.
 
@@ -60,7 +62,8 @@ impl UpConv {
     }
 }
 
-/// A decoder's result: the flow (in units of 20 px at full resolution) and the features.
+/// A decoder's result: the flow (in the net's [`super::InputConvention::flow_unit`], at full
+/// resolution) and the features.
 #[derive(Clone)]
 pub struct Estimate<F: Float> {
     pub flow: Var<F>,
