@@ -13,5 +13,6 @@ pub mod eval_fixtures;
 pub mod eval_viz;
 pub mod metrics;
 pub mod model;
+pub mod pwc_loss;
 pub mod trainer;
 pub mod weights_check;

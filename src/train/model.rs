@@ -12,9 +12,9 @@ use crate::autograd::Var;
 use crate::data::keypoints::patterns::{init_mask, MaskModal, PatternParams};
 use crate::nets::cce::FusionType;
 use crate::nets::flowformer::{self, FlowFormer, FlowFormerConfig};
-use crate::nets::pwcnet::{prepare_image, resize_bilinear, PwcNet};
-use crate::nets::raft::weights::load_weights;
-use crate::nets::raft::{Raft, RaftConfig, RaftInput};
+use crate::nets::pwcnet::{self, InputConvention, PwcConfig, PwcNet};
+use crate::nets::raft::weights::{load_weights, load_weights_with};
+use crate::nets::raft::{self, Raft, RaftConfig, RaftInput};
 
 /// A network and its parameters.
 pub struct FlowModel {
@@ -39,9 +39,12 @@ pub struct Prediction {
     pub flows: Vec<Var<f32>>,
     /// Frame 1's encoder features at 1/8 resolution (for `L_c`).
     pub features: Var<f32>,
-    /// PWC-Net's five outputs (finest first, units of 20 px) for its multi-scale loss; empty
-    /// for RAFT and FlowFormer. PWC's `flows` then holds one untracked full-resolution flow.
+    /// PWC-Net's five outputs (finest first, in its convention's unit) for its multi-scale
+    /// loss; empty for RAFT and FlowFormer. PWC's `flows` then holds one untracked
+    /// full-resolution flow.
     pub multiscale: Vec<Var<f32>>,
+    /// PWC-Net's input convention (the unit of `multiscale`); `None` for RAFT and FlowFormer.
+    pub convention: Option<InputConvention>,
 }
 
 impl FlowModel {
@@ -77,8 +80,8 @@ impl FlowModel {
                 }
                 Net::FlowFormer(Box::new(FlowFormer::new(&store.root(), cfg)))
             }
-            "pwcnet" => Net::Pwc(Box::new(PwcNet::new(&store.root(), None))),
-            "focuspwc" => Net::Pwc(Box::new(PwcNet::new(&store.root(), Some(fusion)))),
+            "pwcnet" => Net::Pwc(Box::new(PwcNet::new(&store.root(), PwcConfig::pwcnet()))),
+            "focuspwc" => Net::Pwc(Box::new(PwcNet::new(&store.root(), PwcConfig::focuspwc(fusion)))),
             other => bail!("MODEL.NAME: unknown model `{other}` (raft, raft-small, focusraft, pwcnet, focuspwc, flowformer, flowformer-lite, focusflowformer-lite)"),
         };
         let pattern = PatternParams {
@@ -110,19 +113,22 @@ impl FlowModel {
     /// FocusRAFT's FFE, context FFE and updater), the CFE and fusion keep their
     /// initialization, and the names loaded are returned.
     pub fn load(&self, path: &Path, strict: bool) -> Result<Vec<String>> {
+        let context = || format!("loading {} into {}", path.display(), self.name);
         if strict {
             match &self.net {
                 Net::Raft(r) => load_weights(&self.store, r.config(), path),
                 Net::FlowFormer(_) => flowformer::load_weights(&self.store, path),
-                Net::Pwc(_) => self.store.load_safetensors(path, true),
+                Net::Pwc(_) => pwcnet::weights::load_weights(&self.store, path, true),
             }
-            .with_context(|| format!("loading {} into {}", path.display(), self.name))?;
+            .with_context(context)?;
             return Ok(self.store.names());
         }
-        let report = self
-            .store
-            .load_safetensors(path, false)
-            .with_context(|| format!("loading {} into {}", path.display(), self.name))?;
+        let report = match &self.net {
+            Net::Raft(r) => load_weights_with(&self.store, r.config(), path, false),
+            Net::Pwc(_) => pwcnet::weights::load_weights(&self.store, path, false),
+            Net::FlowFormer(_) => self.store.load_safetensors(path, false),
+        }
+        .with_context(context)?;
         if !report.shape_mismatch.is_empty() {
             bail!(
                 "{}: shapes differ from {}: {:?}",
@@ -140,25 +146,22 @@ impl FlowModel {
             .collect())
     }
 
-    /// Copies every loaded FFE tensor `X.<rest>` to the CFE's `X.mask_<rest>` (the official
-    /// `LOAD_MODULE_TO_BRANCH`: the condition branch starts as a copy of the frame encoder).
-    pub fn copy_ffe_to_cfe(&self, loaded: &[String]) -> usize {
-        let mut copied = 0;
-        for name in loaded {
-            let Some((enc, rest)) = name.split_once('.') else {
-                continue;
-            };
-            if enc != "fnet" && enc != "cnet" {
-                continue;
+    /// `MODEL.LOAD_MODULE_TO_BRANCH`: the condition branch starts as a copy of the frame
+    /// encoder. RAFT: [`raft::training::copy_ffe_to_cfe`] (the official `copy_to_branch`:
+    /// `conv1`, `layer1..3`, `conv2`, not `norm1`). FocusPWC: the same copy of
+    /// `netExtractor.netOne..netSix` into `mask_netOne..mask_netSix` (the official
+    /// `ff-pwcnet` has no such switch; this applies the RAFT rule to its pyramid). FlowFormer:
+    /// nothing (no official counterpart). Returns the names written; fails when shapes differ.
+    pub fn copy_ffe_to_cfe(&self) -> Result<Vec<String>> {
+        const PWC_LEVELS: [&str; 6] = ["netOne", "netTwo", "netThr", "netFou", "netFiv", "netSix"];
+        let copied = match &self.net {
+            Net::Raft(_) => raft::training::copy_ffe_to_cfe(&self.store),
+            Net::Pwc(_) => {
+                raft::training::copy_modules_to_branch(&self.store, &["netExtractor."], &PWC_LEVELS)
             }
-            let target = format!("{enc}.mask_{rest}");
-            if let (true, Some(v)) = (self.store.contains(&target), self.store.get(name)) {
-                if self.store.set(&target, v).is_ok() {
-                    copied += 1;
-                }
-            }
-        }
-        copied
+            Net::FlowFormer(_) => Ok(Vec::new()),
+        };
+        copied.with_context(|| format!("LOAD_MODULE_TO_BRANCH on {}", self.name))
     }
 
     /// The forward pass: images `[N, 3, H, W]` in 0..255, frame 1's key-point mask
@@ -193,20 +196,25 @@ impl FlowModel {
                     flows: out.predictions,
                     features: out.fmap1,
                     multiscale: Vec::new(),
+                    convention: None,
                 })
             }
             Net::Pwc(p) => {
-                // The reference's input convention; sides must be multiples of 64 (crop sizes).
-                let i1 = Var::constant(prepare_image(&input.image1));
-                let i2 = Var::constant(prepare_image(&input.image2));
-                let mv = masks.map(|(a, b)| (Var::constant(a), Var::constant(b)));
-                let out = p.forward(ctx, &i1, &i2, mv.as_ref().map(|(a, b)| (a, b)))?;
-                let (h, w) = (img1.dim().2, img1.dim().3);
-                let full = resize_bilinear(out.flows[0].value(), h, w).mapv(|v| 20.0 * v);
+                // The net's input convention and test-mode estimate (sides resized to multiples
+                // of 64 when they are not, as `FF_PWCNET.preprocess`), with the train-mode
+                // `flow_list`.
+                let (out, full) = pwcnet::estimate_with_outputs(
+                    p,
+                    ctx,
+                    &input.image1,
+                    &input.image2,
+                    masks.as_ref().map(|(a, b)| (a, b)),
+                )?;
                 Ok(Prediction {
                     flows: vec![Var::constant(full)],
                     features: out.features,
                     multiscale: out.flows,
+                    convention: Some(p.config().convention),
                 })
             }
             Net::Raft(r) => {
@@ -220,6 +228,7 @@ impl FlowModel {
                     flows: out.predictions,
                     features: out.fmap1,
                     multiscale: Vec::new(),
+                    convention: None,
                 })
             }
         }
