@@ -50,13 +50,14 @@ pub(super) struct Tile {
     pub index: usize,
 }
 
-/// Fewest pixels per block when the map allows: a block's GEMM has this many rows, and the
-/// AVX-512 micro-kernel works on 64 at a time, so thinner blocks waste most of it.
-const MIN_TILE_PIXELS: usize = 256;
+/// Fewest pixels per block when the map allows: a block's GEMM has about this many rows, and
+/// thinner blocks waste the 64-row AVX-512 micro-kernel. Measured with `focusflow bench model`
+/// (96x128 images, 12x16 maps at 1/8): 96 lets a batch-1 map split into one block per core
+/// (flowformer-lite infer 0.42 s -> 0.23 s) and keeps batch 2 at one block per image.
+const MIN_TILE_PIXELS: usize = 96;
 
 /// Output rows per block: about [`TILE_PIXELS`] pixels, small enough that every thread
-/// gets several blocks, but at least [`MIN_TILE_PIXELS`] (RAFT's 1/8-resolution maps of a
-/// 96x128 image have only 192 pixels: better one block per image than four thin ones).
+/// gets several blocks, but at least [`MIN_TILE_PIXELS`].
 fn rows_per_tile(geom: &ConvGeom) -> usize {
     let wo = geom.wo.max(1);
     let by_size = (TILE_PIXELS / wo).max(1);
