@@ -32,6 +32,9 @@ pub struct FlowFormerConfig {
     pub num_heads: usize,
     /// The GRU update block; `corr_planes` must be `81 + query_latent_dim`.
     pub update: UpdateConfig,
+    /// `gma`: global motion aggregation in the update block (the official default `"GMA"`,
+    /// [`super::gma`]).
+    pub gma: bool,
     /// FocusFlowFormer's CCE settings (`fuse_cnet` must be true: both encoders are CCEs).
     pub cce: Option<CceConfig>,
     /// `decoder_depth`: refinement iterations by default.
@@ -55,7 +58,7 @@ fn update(query_latent_dim: usize) -> UpdateConfig {
 }
 
 impl FlowFormerConfig {
-    /// `flowformer`: the official things/sintel dimensions with basic encoders.
+    /// `flowformer`: the official things/sintel dimensions (GMA on) with basic encoders.
     pub fn official() -> Self {
         FlowFormerConfig {
             feature: EncoderConfig::basic(3, 256, NormKind::Instance),
@@ -69,13 +72,15 @@ impl FlowFormerConfig {
             cost_encoder_res: true,
             num_heads: 8,
             update: update(64),
+            gma: true,
             cce: None,
             iters: 12,
         }
     }
 
     /// `flowformer-lite`: 4 latent tokens of 64, queries of 32, one encoder layer (with its
-    /// vertical layer, context code 32), 8 iterations; the update block keeps the official widths.
+    /// vertical layer, context code 32), 8 iterations, no GMA; the update block keeps the
+    /// official widths.
     pub fn lite() -> Self {
         FlowFormerConfig {
             cost_latent_input_dim: 32,
@@ -85,6 +90,7 @@ impl FlowFormerConfig {
             encoder_depth: 1,
             vert_c_dim: 32,
             update: update(32),
+            gma: false,
             iters: 8,
             ..FlowFormerConfig::official()
         }
@@ -136,8 +142,11 @@ impl FlowFormerConfig {
         );
         s += &format!(
             "decoder: 9x9 cost window -> query {}, cross-attention to the cost memory, \
-             SepConvGRU hidden {}, convex upsampling, {} iterations\n",
-            self.query_latent_dim, self.update.hidden, self.iters
+             SepConvGRU hidden {}{}, convex upsampling, {} iterations\n",
+            self.query_latent_dim,
+            self.update.hidden,
+            if self.gma { " with GMA" } else { "" },
+            self.iters
         );
         if let Some(c) = &self.cce {
             s += &format!(

@@ -4,7 +4,8 @@
 //! 1x1 conv) into a query that, plus a sine code of `coords1`, attends to the pixel's latent
 //! cost memory (`CrossAttentionLayer`; keys and values computed once). `cat[global, local]`
 //! is the correlation input of RAFT's update block (GRU, flow head, mask head); the flow is
-//! convex-upsampled after every iteration.
+//! convex-upsampled after every iteration. With `gma`, the update block aggregates the
+//! motion features with a global attention over the context ([`super::gma`]).
 
 use ndarray::ArrayD;
 
@@ -12,6 +13,7 @@ use super::attention::{
     linear_position_embedding, multi_head_attention, FeedForward, LayerNorm, Linear,
 };
 use super::config::FlowFormerConfig;
+use super::gma::{GmaAttention, GmaUpdate};
 use crate::autograd::params::{Ctx, VarBuilder};
 use crate::autograd::{Float, Var};
 use crate::nets::layers::{Conv2d, ConvInit};
@@ -82,13 +84,15 @@ impl CrossAttend {
     }
 }
 
-/// `MemoryDecoder` (without GMA).
+/// `MemoryDecoder`.
 #[derive(Clone, Debug)]
 pub struct MemoryDecoder {
     flow_token_encoder: (Conv2d, Conv2d),
     proj: Conv2d,
     cross_attend: CrossAttend,
     update_block: UpdateBlock,
+    /// `att` and `update_block.aggregator` when `cfg.gma`.
+    gma: Option<(GmaAttention, GmaUpdate)>,
     query_dim: usize,
     hidden: usize,
     context_dim: usize,
@@ -103,9 +107,18 @@ pub struct Decoded<F: Float> {
 }
 
 impl MemoryDecoder {
-    /// Registers `flow_token_encoder.{0,2}`, `proj`, `decoder_layer.cross_attend.*` and
-    /// `update_block.*` under `vb` (`memory_decoder`).
+    /// Registers `flow_token_encoder.{0,2}`, `proj`, `decoder_layer.cross_attend.*`,
+    /// `update_block.*` and, with GMA, `att.*` under `vb` (`memory_decoder`).
     pub fn new<F: Float>(vb: &VarBuilder<F>, cfg: &FlowFormerConfig) -> Self {
+        let ub = vb.pp("update_block");
+        let motion = cfg.update.motion_out;
+        let gma = cfg.gma.then(|| {
+            (
+                GmaAttention::new(&vb.pp("att"), cfg.update.context_dim),
+                GmaUpdate::new(&ub, motion),
+            )
+        });
+        let extra = if cfg.gma { motion } else { 0 };
         let q = cfg.query_latent_dim;
         let t = vb.pp("flow_token_encoder");
         let ctx_ch = cfg.context.layers[4];
@@ -127,7 +140,8 @@ impl MemoryDecoder {
                 cfg.cost_latent_dim,
                 cfg.num_heads,
             ),
-            update_block: UpdateBlock::new(&vb.pp("update_block"), &cfg.update),
+            update_block: UpdateBlock::with_extra_input(&ub, &cfg.update, extra),
+            gma,
             query_dim: q,
             hidden,
             context_dim,
@@ -158,6 +172,7 @@ impl MemoryDecoder {
             .split(1, &[self.hidden, self.context_dim]);
         let mut net = parts[0].tanh();
         let inp = parts[1].relu();
+        let attention = self.gma.as_ref().map(|(att, _)| att.forward(ctx, &inp));
         let ca = &self.cross_attend;
         let kv = (ca.k.forward(ctx, memory), ca.v.forward(ctx, memory));
         let (mut predictions, mut lowres) = (Vec::new(), Vec::new());
@@ -174,7 +189,13 @@ impl MemoryDecoder {
                 .permute(&[0, 3, 1, 2]);
             let corr = Var::concat(&[&global, &cost_forward], 1);
             let flow = Var::constant(&coords1 - &coords0);
-            let (next, up_mask, delta) = self.update_block.forward(ctx, &net, &inp, &corr, &flow);
+            let ub = &self.update_block;
+            let (next, up_mask, delta) = match (&self.gma, &attention) {
+                (Some((_, agg)), Some(attn)) => {
+                    agg.forward(ctx, ub, (&net, &inp), (&corr, &flow), attn)
+                }
+                _ => ub.forward(ctx, &net, &inp, &corr, &flow),
+            };
             net = next;
             let c1 = Var::constant(coords1).add(&delta);
             let flow_lr = c1.sub(&c0);

@@ -30,6 +30,7 @@ pub mod attention;
 mod config;
 pub mod cost_encoder;
 pub mod decoder;
+pub mod gma;
 pub mod vertical;
 
 pub use config::FlowFormerConfig;
@@ -138,7 +139,11 @@ pub fn load_weights<F: Float>(
     store: &ParamStore<F>,
     path: &Path,
 ) -> Result<LoadReport, ParamError> {
-    let strip = |n: &str| Some(n.strip_prefix("module.").unwrap_or(n).to_string());
+    // GMA's `pos_emb.rel_ind` is a constant index table, not stored (see `gma::GmaAttention`)
+    let strip = |n: &str| {
+        let n = n.strip_prefix("module.").unwrap_or(n);
+        (!n.ends_with("att.pos_emb.rel_ind")).then(|| n.to_string())
+    };
     match path.extension().and_then(|e| e.to_str()) {
         Some("pth" | "pt") => store.load_pth_mapped(path, true, strip),
         _ => store.load_safetensors_mapped(path, true, strip),

@@ -132,7 +132,17 @@ pub struct UpdateBlock {
 impl UpdateBlock {
     /// Registers `encoder.*`, `gru.*`, `flow_head.*` and `mask.0` / `mask.2` under `vb`.
     pub fn new<F: Float>(vb: &VarBuilder<F>, cfg: &UpdateConfig) -> Self {
-        let input = cfg.motion_out + cfg.context_dim;
+        UpdateBlock::with_extra_input(vb, cfg, 0)
+    }
+
+    /// As [`UpdateBlock::new`], with `extra` more GRU input channels after the context and
+    /// motion features (GMA's aggregated motion features, `GMAUpdateBlock`).
+    pub(crate) fn with_extra_input<F: Float>(
+        vb: &VarBuilder<F>,
+        cfg: &UpdateConfig,
+        extra: usize,
+    ) -> Self {
+        let input = cfg.motion_out + cfg.context_dim + extra;
         let g = vb.pp("gru");
         let gru = match cfg.gru {
             GruKind::Separable => vec![
@@ -182,11 +192,31 @@ impl UpdateBlock {
         flow: &Var<F>,
         want_mask: bool,
     ) -> (Var<F>, Option<Var<F>>, Var<F>) {
-        let motion = self.encoder.forward(ctx, flow, corr);
-        let x = Var::concat(&[inp, &motion], 1);
+        let motion = self.motion_features(ctx, flow, corr);
+        self.step(ctx, net, &Var::concat(&[inp, &motion], 1), want_mask)
+    }
+
+    /// `BasicMotionEncoder(flow, corr)`: `[B, motion_out, H, W]`.
+    pub(crate) fn motion_features<F: Float>(
+        &self,
+        ctx: &Ctx<F>,
+        flow: &Var<F>,
+        corr: &Var<F>,
+    ) -> Var<F> {
+        self.encoder.forward(ctx, flow, corr)
+    }
+
+    /// The GRU on the input `x` (`cat[inp, motion, ..]`), then the flow and mask heads.
+    pub(crate) fn step<F: Float>(
+        &self,
+        ctx: &Ctx<F>,
+        net: &Var<F>,
+        x: &Var<F>,
+        want_mask: bool,
+    ) -> (Var<F>, Option<Var<F>>, Var<F>) {
         let mut h = net.clone();
         for cell in &self.gru {
-            h = cell.forward(ctx, &h, &x);
+            h = cell.forward(ctx, &h, x);
         }
         let (c1, c2) = &self.flow_head;
         let delta = c2.forward(ctx, &c1.forward(ctx, &h).relu());
