@@ -12,6 +12,10 @@
 //!   features `m` (RAFT's `BasicMotionEncoder`) become `m + gamma * attn . to_v(m)` (`to_v` a
 //!   1x1 conv without bias, `gamma` a learned scalar starting at 0; no `project` since the
 //!   widths agree), and the GRU's input is `cat[inp, m, aggregated]`.
+//!
+//! The official code fixes the head width to 128, which is both the context and the motion
+//! width of every official config; here the head width is that width (`context_dim`,
+//! `motion_out`), so narrower test configs keep the same structure without `project`.
 
 use crate::autograd::init::Init;
 use crate::autograd::ops::Conv2dOpts;
@@ -25,7 +29,15 @@ const MAX_POS_SIZE: usize = 160;
 
 /// `nn.Conv2d(cin, cout, 1, bias=False)`.
 fn conv1x1<F: Float>(vb: &VarBuilder<F>, cin: usize, cout: usize) -> Conv2d {
-    Conv2d::new(vb, cin, cout, (1, 1), Conv2dOpts::default(), false, ConvInit::Default)
+    Conv2d::new(
+        vb,
+        cin,
+        cout,
+        (1, 1),
+        Conv2dOpts::default(),
+        false,
+        ConvInit::Default,
+    )
 }
 
 /// `[B, C, H, W]` -> `[B, HW, C]` (pixels as rows).

@@ -3,28 +3,31 @@
 //!
 //! `forward`: images 0..255 -> `2 x / 255 - 1`; `context_encoder` on frame 1; the memory
 //! encoder (`feat_encoder` on both frames, all-pairs cost maps, latent cost tokens,
-//! [`cost_encoder`]); the memory decoder ([`decoder`]) refines `coords1` `iters` times.
-//! FocusFlowFormer makes both encoders Condition Control Encoders fed with frame 1's
-//! key-point mask and an all-255 reference mask, as FocusRAFT.
+//! [`cost_encoder`]); the memory decoder ([`decoder`], with [`gma`] when `cfg.gma`) refines
+//! `coords1` `iters` times. FocusFlowFormer makes both encoders Condition Control Encoders
+//! fed with frame 1's key-point mask and an all-255 reference mask, as FocusRAFT.
 //!
 //! Parameter names are the official state-dict names (`module.` dropped on load), so official
-//! checkpoints trained with `cnet = fnet = basicencoder` and `gma = False` load strictly.
+//! checkpoints trained with `cnet = fnet = basicencoder` load strictly (`gma = "GMA"` into
+//! `flowformer`, `gma = False` into a config with `gma: false`; GMA's constant
+//! `pos_emb.rel_ind` index buffer is skipped).
 //!
-//! Parity (tests/flowformer_parity.rs, fixture by scripts/fixtures/make_flowformer_fixtures.py
-//! from the official code with small dims, batch 2 at 80x72): context features, cost memory
-//! and all iterations' flow agree to 3e-13 in float64 and 1.2e-4 px in float32; one training
-//! step's loss and gradients (encoders, cost encoder, vertical layers, decoder) to 1e-13.
+//! Parity (tests/flowformer_parity.rs, fixtures by scripts/fixtures/make_flowformer_fixtures.py
+//! from the official code with small dims, batch 2 at 80x72, GMA off and on): context
+//! features, cost memory and all iterations' flow agree to 3e-13 in float64 and 1.2e-4 px in
+//! float32; one training step's loss and gradients (encoders, cost encoder, vertical layers,
+//! decoder, GMA's attention, aggregator and widened GRU) to 1e-13.
 //!
 //! Parameters (equal to the official code's count for the same config, asserted there):
-//! `flowformer` (things.py dims, basicencoder, GMA off) 9,242,224; `flowformer-lite`
-//! 5,714,360; `focusflowformer-lite` (both encoders CCEs, 1x1-conv fusion) 8,116,216;
-//! `focusflowformer` 11,644,080. (The paper's 16.16M / 24.80M use Twins-SVT encoders.)
+//! `flowformer` (things.py dims, basicencoder, GMA on as the official default) 9,864,561
+//! (9,242,224 with GMA off; GMA's count includes its relative position tables, registered
+//! but unused, as in the official code); `flowformer-lite` (GMA off) 5,714,360;
+//! `focusflowformer-lite` (both encoders CCEs, 1x1-conv fusion) 8,116,216; `focusflowformer`
+//! (GMA on) 12,266,417. (The paper's 16.16M / 24.80M use Twins-SVT encoders.)
 //!
 //! Not reproduced: the Twins-SVT encoders (replaced by `basicencoder`, the official
-//! alternative) and GMA in the update block (the official default, `gma = "GMA"`, 9,864,561
-//! parameters with basicencoder; it needs the RAFT update block's motion encoder output
-//! before the GRU, which `raft::update::UpdateBlock` does not expose). `cost_heads_num` is 1,
-//! `pe = linear`, `use_mlp` and `vertical_conv` off, as every official config.
+//! alternative). `cost_heads_num` is 1, `pe = linear`, `use_mlp` and `vertical_conv` off, as
+//! every official config.
 
 pub mod attention;
 mod config;

@@ -1,11 +1,11 @@
-//! FlowFormer tests: state-dict names and parameter counts, shapes and input errors, and
-//! overfitting one synthetic pair.
+//! FlowFormer tests: state-dict names and parameter counts, loading an official-style
+//! checkpoint, shapes and input errors, and overfitting one synthetic pair.
 
 use ndarray::{Array3, ArrayD, IxDyn};
 
 use super::*;
 use crate::autograd::optim::{AdamW, AdamWConfig, Optimizer};
-use crate::autograd::params::ParamStore;
+use crate::autograd::params::{write_safetensors, ParamStore, StoredTensor};
 use crate::autograd::Tape;
 use crate::data::synthetic::synth_pair;
 use crate::losses::sequence::{epe_map, SequenceLoss};
@@ -45,6 +45,7 @@ fn tiny() -> FlowFormerConfig {
             flow_head_hidden: 32,
             mask_hidden: Some(32),
         },
+        gma: true,
         cce: None,
         iters: 4,
     }
@@ -107,8 +108,16 @@ fn flowformer_state_dict_names_and_counts() {
             cpe,
             "{name}"
         );
-        let dec =
+        let mut dec =
             conv(81, q, 1) + conv(q, q, 1) + conv(256, 256, 1) + attention_params(q, d, 2 * q);
+        if cfg.gma {
+            // `att`: `to_qk` (no bias) and the two unused relative position tables
+            dec += 128 * 256 + 2 * (2 * 160 - 1) * 128;
+            let agg = "memory_decoder.update_block.aggregator.";
+            assert_eq!(count(&store, agg), 128 * 128 + 1, "{name}");
+            let z = store.get("memory_decoder.update_block.gru.convz1.weight");
+            assert_eq!(z.expect("convz1").shape(), [128, 128 * 4, 1, 5]);
+        }
         let upd = count(&store, "memory_decoder.update_block.");
         assert_eq!(count(&store, "memory_decoder.") - upd, dec, "{name}");
         let w = store
@@ -130,6 +139,41 @@ fn flowformer_state_dict_names_and_counts() {
     assert!(store.contains("context_encoder.mask_conv1.weight"));
     assert!(store.contains("memory_encoder.feat_encoder.mask_conv1.weight"));
     println!("focusflowformer-lite: {} parameters", store.num_params());
+}
+
+/// A checkpoint as the official code saves it (`module.` prefixes, GMA's integer
+/// `pos_emb.rel_ind` buffer) loads strictly; a missing tensor is an error naming it.
+#[test]
+fn flowformer_loads_official_style_checkpoint() {
+    let store = ParamStore::<f32>::new(1);
+    FlowFormer::new(&store.root(), tiny());
+    let mut sd: std::collections::BTreeMap<String, StoredTensor> = store
+        .state_dict()
+        .into_iter()
+        .map(|(n, t)| (format!("module.{n}"), t))
+        .collect();
+    let rel_ind = ArrayD::from_shape_fn(IxDyn(&[160, 160]), |i| i[1] as i64 - i[0] as i64 + 159);
+    sd.insert(
+        "module.memory_decoder.att.pos_emb.rel_ind".into(),
+        StoredTensor::I64(rel_ind),
+    );
+    let dir = std::env::temp_dir().join(format!("ff_ckpt_{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("official.safetensors");
+    write_safetensors(&path, &sd, &Default::default()).unwrap();
+    let fresh = ParamStore::<f32>::new(2);
+    FlowFormer::new(&fresh.root(), tiny());
+    let report = load_weights(&fresh, &path).expect("strict load");
+    assert_eq!(report.loaded, store.names().len());
+    let gamma = "memory_decoder.update_block.aggregator.gamma";
+    assert_eq!(fresh.get(gamma), store.get(gamma));
+    sd.remove(&format!("module.{gamma}"));
+    write_safetensors(&path, &sd, &Default::default()).unwrap();
+    let err = load_weights(&fresh, &path)
+        .expect_err("gamma missing")
+        .to_string();
+    assert!(err.contains(gamma), "{err}");
+    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 fn input(n: usize, h: usize, w: usize, iters: usize) -> RaftInput<f32> {
