@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
 """Times the official FlowFormer (drinkingcoder/FlowFormer-Official, basicencoder) at the
-configurations of focusflow's `flowformer` / `flowformer-lite`, on CPU, and prints the JSON
+configurations of focusflow's `flowformer` (GMA on) / `flowformer-lite` (GMA off), on CPU, and prints the JSON
 line of `focusflow bench model` (median / min / max seconds of `--runs` runs after one
 warm-up; peak RSS of the process in MB).
 
@@ -40,7 +40,7 @@ def main():
     a = ap.parse_args()
     torch.set_num_threads(a.threads)
     FlowFormer = import_official(os.path.abspath(a.official))
-    dims = dict(LITE) if a.model == "flowformer-lite" else dict(gma=False)
+    dims = dict(LITE) if a.model == "flowformer-lite" else {}  # flowformer: GMA on
     dims["decoder_depth"] = a.iters
     torch.manual_seed(0)
     model = FlowFormer(make_cfg(**dims))
