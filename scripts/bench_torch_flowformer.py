@@ -14,16 +14,16 @@ images in 0..255 and a uniform random flow target in -5..5 (as `focusflow bench 
 Threads: `--threads` (default 2, this machine's cores).
 """
 import argparse
-import json
 import os
-import resource
 import sys
-import time
 
 import torch
 
-sys.path.insert(0, os.path.join(os.path.dirname(__file__), "fixtures"))
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, os.path.join(HERE, "fixtures"))
+sys.path.insert(0, HERE)
 from make_flowformer_fixtures import LITE, import_official, make_cfg  # noqa: E402
+from torch_timing import bench, print_json  # noqa: E402
 
 
 def main():
@@ -50,7 +50,6 @@ def main():
     gt = torch.rand(n, 2, h, w) * 10.0 - 5.0
 
     def once():
-        start = time.perf_counter()
         if a.mode == "infer":
             model.eval()
             with torch.no_grad():
@@ -62,16 +61,8 @@ def main():
             loss = sum(0.8 ** (k - i - 1) * (p - gt).abs().mean() for i, p in enumerate(preds))
             model.zero_grad(set_to_none=True)
             loss.backward()
-        return time.perf_counter() - start
 
-    once()
-    t = sorted(once() for _ in range(a.runs))
-    peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
-    print(json.dumps({
-        "model": f"torch-official-{a.model}", "mode": a.mode, "batch": n, "height": h,
-        "width": w, "iters": a.iters, "median_s": round(t[len(t) // 2], 4),
-        "min_s": round(t[0], 4), "max_s": round(t[-1], 4), "peak_rss_mb": round(peak_mb),
-    }, separators=(",", ":")))
+    print_json(f"torch-official-{a.model}", a.mode, n, h, w, a.iters, bench(once, a.runs))
 
 
 if __name__ == "__main__":

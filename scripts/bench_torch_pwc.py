@@ -15,19 +15,18 @@ Usage: python3 scripts/bench_torch_pwc.py --mode infer --batch 1 --height 96 --w
 Prints one JSON line with the keys of `focusflow bench model` (model "pwcnet-torch").
 """
 import argparse
-import json
 import math
 import os
-import resource
-import statistics
 import sys
-import time
 
 import torch
 import torch.nn.functional as F
 
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "fixtures"))
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, os.path.join(HERE, "fixtures"))
+sys.path.insert(0, HERE)
 from make_pwc_fixtures import Network  # noqa: E402
+from torch_timing import bench, print_json  # noqa: E402
 
 WEIGHTS = [0.005, 0.01, 0.02, 0.08, 0.32]
 
@@ -64,7 +63,6 @@ def main():
         return x
 
     def once():
-        start = time.perf_counter()
         if a.mode == "infer":
             net.eval()
             with torch.no_grad():
@@ -78,17 +76,8 @@ def main():
             net.zero_grad(set_to_none=True)
             flows = net(prep(img1), prep(img2))
             multiscale_epe(flows, target).backward()
-        return time.perf_counter() - start
 
-    once()
-    t = sorted(once() for _ in range(a.runs))
-    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
-    print(json.dumps({
-        "model": "pwcnet-torch", "mode": a.mode, "batch": n, "height": h, "width": w,
-        "iters": 1, "median_s": round(statistics.median(t), 4), "min_s": round(t[0], 4),
-        "max_s": round(t[-1], 4), "peak_rss_mb": round(peak), "threads": a.threads,
-        "torch": torch.__version__,
-    }, separators=(",", ":")))
+    print_json("pwcnet-torch", a.mode, n, h, w, 1, bench(once, a.runs))
 
 
 if __name__ == "__main__":

@@ -14,11 +14,15 @@ Usage: python3 scripts/bench_torch_raft.py --model raft-small --mode train --bat
            --height 96 --width 128 [--iters 12] [--runs 5] [--threads 2]
 """
 import argparse
+import os
+import sys
 
 import torch
 from torchvision.models.optical_flow import raft_large, raft_small
 
-from torch_timing import bench, print_json
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+
+from torch_timing import bench, print_json  # noqa: E402
 
 
 def build_pyramid_any_size(self, fmap1, fmap2):
