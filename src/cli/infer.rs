@@ -94,18 +94,13 @@ pub fn run(args: &InferArgs) -> anyhow::Result<()> {
         cfg.alternate_corr = args.alternate_corr;
         Net::Raft(Box::new(Raft::new(&store.root(), cfg)))
     };
-    let report = match &net {
-        Net::Raft(r) => load_weights(&store, r.config(), &args.weights),
-        Net::FlowFormer(_) => flowformer::load_weights(&store, &args.weights),
-    }
-    .with_context(|| {
-        format!(
-            "loading {} weights from {}",
-            args.model,
-            args.weights.display()
-        )
-    })?;
-    eprintln!("{}: {report}", args.weights.display());
+    report_load(
+        args,
+        match &net {
+            Net::Raft(r) => load_weights(&store, r.config(), &args.weights),
+            Net::FlowFormer(_) => flowformer::load_weights(&store, &args.weights),
+        },
+    )?;
 
     let (im1, im2) = read_pair(args)?;
     let (h, w, _) = im1.dim();
@@ -157,21 +152,35 @@ pub fn run(args: &InferArgs) -> anyhow::Result<()> {
 /// `pwcnet`, the official FocusFlow one for `focuspwc`). Checkpoint names as [`crate::nets::pwcnet::weights`]. FocusPWC's masks follow the official `point`
 /// pattern: frame 1's mask (first channel, 0..255) repeated to 3 channels, an all-255 mask
 /// for frame 2.
+/// Names the file on a load error; prints what was loaded otherwise.
+fn report_load<R: std::fmt::Display, E>(
+    args: &InferArgs,
+    loaded: Result<R, E>,
+) -> anyhow::Result<()>
+where
+    Result<R, E>: Context<R, E>,
+{
+    let report = loaded.with_context(|| {
+        format!(
+            "loading {} weights from {}",
+            args.model,
+            args.weights.display()
+        )
+    })?;
+    eprintln!("{}: {report}", args.weights.display());
+    Ok(())
+}
+
 fn run_pwc(args: &InferArgs, fusion: Option<FusionType>) -> anyhow::Result<()> {
     let store = ParamStore::<f32>::new(0);
     let net = PwcNet::new(
         &store.root(),
         fusion.map_or(PwcConfig::pwcnet(), PwcConfig::focuspwc),
     );
-    let report = crate::nets::pwcnet::weights::load_weights(&store, &args.weights, true)
-        .with_context(|| {
-            format!(
-                "loading {} weights from {}",
-                args.model,
-                args.weights.display()
-            )
-        })?;
-    eprintln!("{}: {report}", args.weights.display());
+    report_load(
+        args,
+        crate::nets::pwcnet::weights::load_weights(&store, &args.weights, true),
+    )?;
     let (im1, im2) = read_pair(args)?;
     let (h, w, _) = im1.dim();
     let masks = match (fusion, &args.mask1) {
