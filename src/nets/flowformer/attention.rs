@@ -121,44 +121,65 @@ pub fn linear_position_embedding<F: Float>(points: &[(f64, f64)], dim: usize) ->
     })
 }
 
+/// The weights every FlowFormer attention layer has, under the official names (`norm1`,
+/// `norm2`, `q`, `k`, `v`, `proj`, `ffn` in `SelfAttentionLayer`, `CrossAttentionLayer` and
+/// `MemoryDecoderLayer`): `k` and `v` read `kv_dim` channels, `proj` reads `proj_in`.
+#[derive(Clone, Debug)]
+pub struct AttentionWeights {
+    pub norm1: LayerNorm,
+    pub norm2: LayerNorm,
+    pub q: Linear,
+    pub k: Linear,
+    pub v: Linear,
+    pub proj: Linear,
+    pub ffn: FeedForward,
+}
+
+impl AttentionWeights {
+    pub fn new<F: Float>(vb: &VarBuilder<F>, dim: usize, kv_dim: usize, proj_in: usize) -> Self {
+        AttentionWeights {
+            norm1: LayerNorm::new(&vb.pp("norm1"), dim),
+            norm2: LayerNorm::new(&vb.pp("norm2"), dim),
+            q: Linear::new(&vb.pp("q"), dim, dim),
+            k: Linear::new(&vb.pp("k"), kv_dim, dim),
+            v: Linear::new(&vb.pp("v"), kv_dim, dim),
+            proj: Linear::new(&vb.pp("proj"), proj_in, dim),
+            ffn: FeedForward::new(&vb.pp("ffn"), dim),
+        }
+    }
+
+    /// The closing residual of every layer: `x + ffn(norm2(x))`.
+    pub fn feed_forward<F: Float>(&self, ctx: &Ctx<F>, x: &Var<F>) -> Var<F> {
+        x.add(&self.ffn.forward(ctx, &self.norm2.forward(ctx, x)))
+    }
+}
+
 /// `SelfAttentionLayer` (`encoder.py`): pre-norm multi-head self-attention with output
 /// projection and residual, then a pre-norm feed-forward with residual; on `[B, N, dim]`.
 #[derive(Clone, Debug)]
 pub struct SelfAttentionLayer {
-    norm1: LayerNorm,
-    norm2: LayerNorm,
-    q: Linear,
-    k: Linear,
-    v: Linear,
-    proj: Linear,
-    ffn: FeedForward,
+    w: AttentionWeights,
     heads: usize,
 }
 
 impl SelfAttentionLayer {
     pub fn new<F: Float>(vb: &VarBuilder<F>, dim: usize, heads: usize) -> Self {
         SelfAttentionLayer {
-            norm1: LayerNorm::new(&vb.pp("norm1"), dim),
-            norm2: LayerNorm::new(&vb.pp("norm2"), dim),
-            q: Linear::new(&vb.pp("q"), dim, dim),
-            k: Linear::new(&vb.pp("k"), dim, dim),
-            v: Linear::new(&vb.pp("v"), dim, dim),
-            proj: Linear::new(&vb.pp("proj"), dim, dim),
-            ffn: FeedForward::new(&vb.pp("ffn"), dim),
+            w: AttentionWeights::new(vb, dim, dim, dim),
             heads,
         }
     }
 
     pub fn forward<F: Float>(&self, ctx: &Ctx<F>, x: &Var<F>) -> Var<F> {
-        let h = self.norm1.forward(ctx, x);
+        let w = &self.w;
+        let h = w.norm1.forward(ctx, x);
         let (q, k, v) = (
-            self.q.forward(ctx, &h),
-            self.k.forward(ctx, &h),
-            self.v.forward(ctx, &h),
+            w.q.forward(ctx, &h),
+            w.k.forward(ctx, &h),
+            w.v.forward(ctx, &h),
         );
         let a = multi_head_attention(&q, &k, &v, self.heads);
-        let x = x.add(&self.proj.forward(ctx, &a));
-        x.add(&self.ffn.forward(ctx, &self.norm2.forward(ctx, &x)))
+        w.feed_forward(ctx, &x.add(&w.proj.forward(ctx, &a)))
     }
 }
 

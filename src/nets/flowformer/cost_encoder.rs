@@ -9,7 +9,7 @@
 use ndarray::{ArrayD, IxDyn};
 
 use super::attention::{
-    linear_position_embedding, multi_head_attention, FeedForward, LayerNorm, Linear,
+    linear_position_embedding, multi_head_attention, AttentionWeights, LayerNorm,
     SelfAttentionLayer,
 };
 use super::config::FlowFormerConfig;
@@ -91,37 +91,25 @@ impl PatchEmbed {
 /// tokens; `x = q + proj(attn)`, then `x + ffn(norm2(x))`.
 #[derive(Clone, Debug)]
 struct LatentCrossAttention {
-    norm1: LayerNorm,
-    norm2: LayerNorm,
-    q: Linear,
-    k: Linear,
-    v: Linear,
-    proj: Linear,
-    ffn: FeedForward,
+    w: AttentionWeights,
     heads: usize,
 }
 
 impl LatentCrossAttention {
     fn new<F: Float>(vb: &VarBuilder<F>, dim: usize, tgt: usize, heads: usize) -> Self {
         LatentCrossAttention {
-            norm1: LayerNorm::new(&vb.pp("norm1"), dim),
-            norm2: LayerNorm::new(&vb.pp("norm2"), dim),
-            q: Linear::new(&vb.pp("q"), dim, dim),
-            k: Linear::new(&vb.pp("k"), tgt, dim),
-            v: Linear::new(&vb.pp("v"), tgt, dim),
-            proj: Linear::new(&vb.pp("proj"), dim, dim),
-            ffn: FeedForward::new(&vb.pp("ffn"), dim),
+            w: AttentionWeights::new(vb, dim, tgt, dim),
             heads,
         }
     }
 
     /// `query` `[1, K, D]`, `tgt` `[N, M, 2E]` -> `[N, K, D]`.
     fn forward<F: Float>(&self, ctx: &Ctx<F>, query: &Var<F>, tgt: &Var<F>) -> Var<F> {
-        let q = self.q.forward(ctx, &self.norm1.forward(ctx, query));
-        let (k, v) = (self.k.forward(ctx, tgt), self.v.forward(ctx, tgt));
+        let w = &self.w;
+        let q = w.q.forward(ctx, &w.norm1.forward(ctx, query));
+        let (k, v) = (w.k.forward(ctx, tgt), w.v.forward(ctx, tgt));
         let a = multi_head_attention(&q, &k, &v, self.heads);
-        let x = query.add(&self.proj.forward(ctx, &a));
-        x.add(&self.ffn.forward(ctx, &self.norm2.forward(ctx, &x)))
+        w.feed_forward(ctx, &query.add(&w.proj.forward(ctx, &a)))
     }
 }
 

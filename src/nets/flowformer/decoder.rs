@@ -9,9 +9,7 @@
 
 use ndarray::ArrayD;
 
-use super::attention::{
-    linear_position_embedding, multi_head_attention, FeedForward, LayerNorm, Linear,
-};
+use super::attention::{linear_position_embedding, multi_head_attention, AttentionWeights};
 use super::config::FlowFormerConfig;
 use super::gma::{GmaAttention, GmaUpdate};
 use crate::autograd::params::{Ctx, VarBuilder};
@@ -25,13 +23,7 @@ use crate::nets::raft::upsample::convex_upsample;
 /// with `attn = MHA(q(norm1(s) + pe(coords1)), k(memory), v(memory))`, then `x + ffn(norm2(x))`.
 #[derive(Clone, Debug)]
 struct CrossAttend {
-    norm1: LayerNorm,
-    norm2: LayerNorm,
-    q: Linear,
-    k: Linear,
-    v: Linear,
-    proj: Linear,
-    ffn: FeedForward,
+    w: AttentionWeights,
     dim: usize,
     heads: usize,
 }
@@ -39,13 +31,7 @@ struct CrossAttend {
 impl CrossAttend {
     fn new<F: Float>(vb: &VarBuilder<F>, dim: usize, tgt: usize, heads: usize) -> Self {
         CrossAttend {
-            norm1: LayerNorm::new(&vb.pp("norm1"), dim),
-            norm2: LayerNorm::new(&vb.pp("norm2"), dim),
-            q: Linear::new(&vb.pp("q"), dim, dim),
-            k: Linear::new(&vb.pp("k"), tgt, dim),
-            v: Linear::new(&vb.pp("v"), tgt, dim),
-            proj: Linear::new(&vb.pp("proj"), 2 * dim, dim),
-            ffn: FeedForward::new(&vb.pp("ffn"), dim),
+            w: AttentionWeights::new(vb, dim, tgt, 2 * dim),
             dim,
             heads,
         }
@@ -75,12 +61,13 @@ impl CrossAttend {
             pe.into_shape_with_order(vec![b * h * w, 1, self.dim])
                 .expect("pe"),
         );
-        let q = self
-            .q
-            .forward(ctx, &self.norm1.forward(ctx, query).add(&pe));
+        let w = &self.w;
+        let q = w.q.forward(ctx, &w.norm1.forward(ctx, query).add(&pe));
         let a = multi_head_attention(&q, &kv.0, &kv.1, self.heads);
-        let x = query.add(&self.proj.forward(ctx, &Var::concat(&[&a, query], 2)));
-        x.add(&self.ffn.forward(ctx, &self.norm2.forward(ctx, &x)))
+        w.feed_forward(
+            ctx,
+            &query.add(&w.proj.forward(ctx, &Var::concat(&[&a, query], 2))),
+        )
     }
 }
 
@@ -174,7 +161,7 @@ impl MemoryDecoder {
         let inp = parts[1].relu();
         let attention = self.gma.as_ref().map(|(att, _)| att.forward(ctx, &inp));
         let ca = &self.cross_attend;
-        let kv = (ca.k.forward(ctx, memory), ca.v.forward(ctx, memory));
+        let kv = (ca.w.k.forward(ctx, memory), ca.w.v.forward(ctx, memory));
         let (mut predictions, mut lowres) = (Vec::new(), Vec::new());
         for _ in 0..iters {
             let cost_forward = lookup_level(cost_maps, &coords1, 0, 4);
