@@ -85,3 +85,21 @@ fn branch_init_copies_exactly_conv1_layers_and_conv2_not_norm1() {
         assert_eq!(m.store.get(&n), v, "{n} must keep its initialisation");
     }
 }
+
+/// `MODEL.PWC_CONVENTION` selects the convention; a bad value is an error naming the key.
+#[test]
+fn pwc_convention_key_is_checked() {
+    let mut config = Config::default();
+    config.model.name = "pwcnet".into();
+    config.model.pwc_convention = "official".into();
+    assert!(FlowModel::from_config(&config).is_ok());
+    config.model.pwc_convention = "bgr".into();
+    let e = FlowModel::from_config(&config)
+        .err()
+        .expect("bad convention")
+        .to_string();
+    assert!(
+        e.contains("MODEL.PWC_CONVENTION") && e.contains("`bgr`"),
+        "{e}"
+    );
+}

@@ -404,6 +404,7 @@ fn infer_cli_reproduces_torchvision_raft_small() {
         mask1: None,
         iters: 12,
         alternate_corr: false,
+        pwc_convention: None,
         out: dir.join("flow.flo"),
         viz: Some(dir.join("flow.png")),
     };

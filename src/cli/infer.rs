@@ -52,6 +52,10 @@ pub struct InferArgs {
     #[arg(long)]
     pub alternate_corr: bool,
     /// Output .flo file.
+    /// PWC-Net / FocusPWC: `sniklaus` (BGR / 255, flow x 20) or `official` (RGB 0..255,
+    /// pixels); default: the model's own (pwcnet: sniklaus, focuspwc: official).
+    #[arg(long)]
+    pub pwc_convention: Option<String>,
     #[arg(long)]
     pub out: PathBuf,
     /// Optional colour-coded PNG of the flow.
@@ -175,7 +179,15 @@ fn run_pwc(args: &InferArgs, fusion: Option<FusionType>) -> anyhow::Result<()> {
     let store = ParamStore::<f32>::new(0);
     let net = PwcNet::new(
         &store.root(),
-        fusion.map_or(PwcConfig::pwcnet(), PwcConfig::focuspwc),
+        fusion
+            .map_or(PwcConfig::pwcnet(), PwcConfig::focuspwc)
+            .with_convention(
+                args.pwc_convention
+                    .as_deref()
+                    .map(str::parse)
+                    .transpose()
+                    .map_err(anyhow::Error::msg)?,
+            ),
     );
     report_load(
         args,

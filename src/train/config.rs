@@ -170,6 +170,9 @@ pub struct Model {
     /// RAFT / FocusRAFT: correlate on the fly instead of storing the all-pairs volume (the
     /// reference's `--alternate_corr`; same numbers, far less memory on large images).
     pub alternate_corr: bool,
+    /// PWC-Net / FocusPWC: `sniklaus` or `official` input and flow convention; empty: the
+    /// model's own (pwcnet: sniklaus, as network-default.pytorch; focuspwc: official).
+    pub pwc_convention: String,
 }
 
 impl Default for Model {
@@ -185,6 +188,7 @@ impl Default for Model {
             iters: 12,
             dropout: 0.0,
             alternate_corr: false,
+            pwc_convention: String::new(),
         }
     }
 }

@@ -80,8 +80,14 @@ impl FlowModel {
                 }
                 Net::FlowFormer(Box::new(FlowFormer::new(&store.root(), cfg)))
             }
-            "pwcnet" => Net::Pwc(Box::new(PwcNet::new(&store.root(), PwcConfig::pwcnet()))),
-            "focuspwc" => Net::Pwc(Box::new(PwcNet::new(&store.root(), PwcConfig::focuspwc(fusion)))),
+            "pwcnet" | "focuspwc" => {
+                let convention = match m.pwc_convention.as_str() {
+                    "" => None,
+                    c => Some(c.parse().map_err(|e| anyhow::anyhow!("MODEL.PWC_CONVENTION: {e}"))?),
+                };
+                let cfg = if name == "pwcnet" { PwcConfig::pwcnet() } else { PwcConfig::focuspwc(fusion) };
+                Net::Pwc(Box::new(PwcNet::new(&store.root(), cfg.with_convention(convention))))
+            }
             other => bail!("MODEL.NAME: unknown model `{other}` (raft, raft-small, focusraft, pwcnet, focuspwc, flowformer, flowformer-lite, focusflowformer-lite)"),
         };
         let pattern = PatternParams {

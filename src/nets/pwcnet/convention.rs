@@ -55,6 +55,23 @@ impl InputConvention {
     }
 }
 
+impl std::str::FromStr for InputConvention {
+    type Err = String;
+
+    /// `sniklaus` or `official` (`MODEL.PWC_CONVENTION`, `infer --pwc-convention`).
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "sniklaus" => Ok(InputConvention::Sniklaus),
+            "official" => Ok(InputConvention::FocusFlowOfficial),
+            other => Err(format!(
+                "unknown PWC convention `{other}` (sniklaus: BGR / 255 and flow x 20, as \
+                 network-default.pytorch; official: RGB 0..255 and flow in pixels, as the \
+                 FocusFlow code's pwcnet / ff_pwcnet checkpoints)"
+            )),
+        }
+    }
+}
+
 /// What [`super::PwcNet::new`] builds.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct PwcConfig {
@@ -79,6 +96,15 @@ impl PwcConfig {
             convention: InputConvention::FocusFlowOfficial,
         }
     }
+
+    /// The same net under `convention`, if given (e.g. a plain PWC-Net trained by the
+    /// official FocusFlow code, whose `pwcnet.py` uses the official convention).
+    pub fn with_convention(self, convention: Option<InputConvention>) -> Self {
+        PwcConfig {
+            convention: convention.unwrap_or(self.convention),
+            ..self
+        }
+    }
 }
 
 #[cfg(test)]
@@ -95,5 +121,21 @@ mod tests {
         assert_eq!(InputConvention::FocusFlowOfficial.prepare_image(&rgb), rgb);
         assert_eq!(InputConvention::Sniklaus.flow_unit(), 20.0);
         assert_eq!(InputConvention::FocusFlowOfficial.flow_unit(), 1.0);
+    }
+
+    #[test]
+    fn convention_names_parse_and_override() {
+        assert_eq!("official".parse(), Ok(InputConvention::FocusFlowOfficial));
+        assert_eq!("sniklaus".parse(), Ok(InputConvention::Sniklaus));
+        let e = "bgr".parse::<InputConvention>().unwrap_err();
+        assert!(e.contains("unknown PWC convention `bgr`"), "{e}");
+        let official =
+            PwcConfig::pwcnet().with_convention(Some(InputConvention::FocusFlowOfficial));
+        assert_eq!(official.convention, InputConvention::FocusFlowOfficial);
+        assert_eq!(official.fusion, None);
+        assert_eq!(
+            PwcConfig::pwcnet().with_convention(None),
+            PwcConfig::pwcnet()
+        );
     }
 }
