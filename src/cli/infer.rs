@@ -112,15 +112,7 @@ pub fn run(args: &InferArgs) -> anyhow::Result<()> {
     let pad = (ph / 2, ph - ph / 2, pw / 2, pw - pw / 2);
     let mask1 = match &args.mask1 {
         Some(p) => {
-            let m = read_rgb(p)?;
-            if m.dim().0 != h || m.dim().1 != w {
-                anyhow::bail!(
-                    "{}: mask is {}x{}, images are {w}x{h}",
-                    p.display(),
-                    m.dim().1,
-                    m.dim().0
-                );
-            }
+            let m = read_mask(p, h, w)?;
             Some(to_nchw(&m, 1, pad))
         }
         None => None,
@@ -156,6 +148,20 @@ pub fn run(args: &InferArgs) -> anyhow::Result<()> {
 /// `pwcnet`, the official FocusFlow one for `focuspwc`). Checkpoint names as [`crate::nets::pwcnet::weights`]. FocusPWC's masks follow the official `point`
 /// pattern: frame 1's mask (first channel, 0..255) repeated to 3 channels, an all-255 mask
 /// for frame 2.
+/// Reads the key-point mask `p` and checks it has the images' size `h x w`.
+fn read_mask(p: &std::path::Path, h: usize, w: usize) -> anyhow::Result<Array3<u8>> {
+    let m = read_rgb(p)?;
+    if m.dim().0 != h || m.dim().1 != w {
+        anyhow::bail!(
+            "{}: mask is {}x{}, images are {w}x{h}",
+            p.display(),
+            m.dim().1,
+            m.dim().0
+        );
+    }
+    Ok(m)
+}
+
 /// Names the file on a load error; prints what was loaded otherwise.
 fn report_load<R: std::fmt::Display, E>(
     args: &InferArgs,
@@ -199,15 +205,7 @@ fn run_pwc(args: &InferArgs, fusion: Option<FusionType>) -> anyhow::Result<()> {
         (None, _) => None,
         (Some(_), None) => anyhow::bail!("focuspwc needs --mask1 (the key-point mask of frame 1)"),
         (Some(_), Some(p)) => {
-            let m = read_rgb(p)?;
-            if m.dim().0 != h || m.dim().1 != w {
-                anyhow::bail!(
-                    "{}: mask is {}x{}, images are {w}x{h}",
-                    p.display(),
-                    m.dim().1,
-                    m.dim().0
-                );
-            }
+            let m = read_mask(p, h, w)?;
             let m1 = to_nchw(&m, 1, (0, 0, 0, 0));
             let m1 = ndarray::concatenate(Axis(1), &[m1.view(), m1.view(), m1.view()])?;
             let m2 = ArrayD::from_elem(m1.raw_dim(), 255.0f32);
