@@ -33,6 +33,9 @@ pub enum BenchWhat {
         /// Timed runs per case (after one warm-up run); the median is reported.
         #[arg(long, default_value_t = 7)]
         runs: usize,
+        /// Only the cases whose name contains this (e.g. `conv1x5`).
+        #[arg(long)]
+        only: Option<String>,
     },
     /// ORB, GFTT and SIFT on a 384x512 image (median and min milliseconds, one thread).
     Keypoints,
@@ -43,9 +46,13 @@ pub enum BenchWhat {
 /// Runs the benchmark.
 pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
     match &args.what {
-        BenchWhat::Ops { runs } => {
+        BenchWhat::Ops { runs, only } => {
             anyhow::ensure!(*runs >= 1, "bench ops: --runs must be at least 1");
-            bench_ops(*runs);
+            bench_ops(&mut Cases {
+                runs: *runs,
+                only: only.clone(),
+                sgemm: Sgemm::new(),
+            });
             Ok(())
         }
         BenchWhat::Model(m) => super::bench_model::run(m),
@@ -96,29 +103,77 @@ impl Sgemm {
     }
 }
 
-/// Times `f` (`runs` times after a warm-up, interleaved with sgemm runs when `base` is
-/// given) and prints its JSON line.
-fn case(name: &str, flops: f64, runs: usize, base: Option<&mut Sgemm>, mut f: impl FnMut()) {
-    f();
-    let mut times = Vec::new();
-    let mut base_times = Vec::new();
-    let mut base = base;
-    for _ in 0..runs {
-        if let Some(s) = base.as_deref_mut() {
-            base_times.push(once(&mut || s.run()));
+/// The cases of `bench ops`: how many runs each, which ones, and the sgemm they are compared with.
+struct Cases {
+    runs: usize,
+    only: Option<String>,
+    sgemm: Sgemm,
+}
+
+impl Cases {
+    /// Times `f` (`runs` times after a warm-up, interleaved with sgemm runs when `vs_sgemm`)
+    /// and prints its JSON line; skipped when `--only` does not match `name`.
+    fn case(&mut self, name: &str, flops: f64, vs_sgemm: bool, mut f: impl FnMut()) {
+        if self
+            .only
+            .as_ref()
+            .is_some_and(|o| !name.contains(o.as_str()))
+        {
+            return;
         }
-        times.push(once(&mut f));
+        f();
+        let mut times = Vec::new();
+        let mut base_times = Vec::new();
+        for _ in 0..self.runs {
+            if vs_sgemm {
+                base_times.push(once(&mut || self.sgemm.run()));
+            }
+            times.push(once(&mut f));
+        }
+        let (median, min, max) = stats(times);
+        let gflops = flops / median / 1e9;
+        let mut line = json!({
+            "case": name, "median_s": median, "min_s": min, "max_s": max, "gflops": gflops,
+        });
+        if !base_times.is_empty() {
+            let sgemm = Sgemm::flops() / stats(base_times).0 / 1e9;
+            line["ratio_to_sgemm"] = json!(gflops / sgemm);
+        }
+        println!("{line}");
     }
-    let (median, min, max) = stats(times);
-    let gflops = flops / median / 1e9;
-    let mut line = json!({
-        "case": name, "median_s": median, "min_s": min, "max_s": max, "gflops": gflops,
-    });
-    if !base_times.is_empty() {
-        let sgemm = Sgemm::flops() / stats(base_times).0 / 1e9;
-        line["ratio_to_sgemm"] = json!(gflops / sgemm);
+
+    /// One conv case: forward only, or forward plus the backward of every input.
+    fn conv(&mut self, name: &str, (x, w): ([usize; 4], [usize; 4]), opts: Conv2dOpts) {
+        let backward = name.ends_with("_bwd");
+        let (xv, wv, bv) = (rand(&x, 10), rand(&w, 11), rand(&[w[0]], 12));
+        let probe = Var::constant(xv.clone()).conv2d(&Var::constant(wv.clone()), None, opts);
+        let out_px = probe.shape()[0] * probe.shape()[2] * probe.shape()[3];
+        // Forward: 2 * pixels * Cout * (Cin/g * kh * kw); the input and weight grads as much again each.
+        let macs = out_px * w[0] * w[1] * w[2] * w[3];
+        let passes = if backward { 3.0 } else { 1.0 };
+        self.case(name, 2.0 * macs as f64 * passes, true, || {
+            let tape = Tape::<f32>::new();
+            let (xi, wi, bi) = if backward {
+                let l = |a: &ArrayD<f32>| tape.leaf(a.clone());
+                (l(&xv), l(&wv), l(&bv))
+            } else {
+                let c = |a: &ArrayD<f32>| Var::constant(a.clone());
+                (c(&xv), c(&wv), c(&bv))
+            };
+            let y = xi.conv2d(&wi, Some(&bi), opts);
+            if backward {
+                let seed = ArrayD::from_elem(IxDyn(y.shape()), 1.0);
+                std::hint::black_box(y.backward_with(seed));
+            }
+            std::hint::black_box(y);
+        });
     }
-    println!("{line}");
+
+    /// A conv case forward only and forward + backward (`<name>_fwd`, `<name>_fwd_bwd`).
+    fn conv_both(&mut self, name: &str, shapes: ([usize; 4], [usize; 4]), opts: Conv2dOpts) {
+        self.conv(&format!("{name}_fwd"), shapes, opts);
+        self.conv(&format!("{name}_fwd_bwd"), shapes, opts);
+    }
 }
 
 fn rand(shape: &[usize], seed: u64) -> ArrayD<f32> {
@@ -129,79 +184,43 @@ fn rand2(r: usize, c: usize, seed: u64) -> Array2<f32> {
     rand(&[r, c], seed).into_dimensionality().expect("2-D")
 }
 
-/// One conv case: forward only, or forward plus the backward of every input.
-fn conv_case(
-    name: &str,
-    (x, w): ([usize; 4], [usize; 4]),
-    opts: Conv2dOpts,
-    backward: bool,
-    sgemm: &mut Sgemm,
-    runs: usize,
-) {
-    let (xv, wv, bv) = (rand(&x, 10), rand(&w, 11), rand(&[w[0]], 12));
-    let probe = Var::constant(xv.clone()).conv2d(&Var::constant(wv.clone()), None, opts);
-    let out_px = probe.shape()[0] * probe.shape()[2] * probe.shape()[3];
-    // Forward: 2 * pixels * Cout * (Cin/g * kh * kw); the input and weight grads as much again each.
-    let macs = out_px * w[0] * w[1] * w[2] * w[3];
-    let passes = if backward { 3.0 } else { 1.0 };
-    case(name, 2.0 * macs as f64 * passes, runs, Some(sgemm), || {
-        let tape = Tape::<f32>::new();
-        let (xi, wi, bi) = if backward {
-            let l = |a: &ArrayD<f32>| tape.leaf(a.clone());
-            (l(&xv), l(&wv), l(&bv))
-        } else {
-            let c = |a: &ArrayD<f32>| Var::constant(a.clone());
-            (c(&xv), c(&wv), c(&bv))
-        };
-        let y = xi.conv2d(&wi, Some(&bi), opts);
-        if backward {
-            let seed = ArrayD::from_elem(IxDyn(y.shape()), 1.0);
-            std::hint::black_box(y.backward_with(seed));
-        }
-        std::hint::black_box(y);
-    });
-}
-
-fn bench_ops(runs: usize) {
+fn bench_ops(cases: &mut Cases) {
+    let flops = Sgemm::flops();
     let mut sgemm = Sgemm::new();
-    case("sgemm_1024", Sgemm::flops(), runs, None, || sgemm.run());
+    cases.case("sgemm_1024", flops, false, || sgemm.run());
     let (a, b) = (sgemm.a.clone(), sgemm.b.clone());
-    case(
-        "sgemm_1024_matrixmultiply_1thread",
-        Sgemm::flops(),
-        runs,
-        Some(&mut sgemm),
-        || {
-            std::hint::black_box(a.dot(&b));
-        },
-    );
+    cases.case("sgemm_1024_matrixmultiply_1thread", flops, true, || {
+        std::hint::black_box(a.dot(&b));
+    });
 
-    let shapes = ([1, 64, 96, 128], [64, 64, 3, 3]);
-    let opts = Conv2dOpts::new().padding(1);
-    let s = &mut sgemm;
-    conv_case("conv3x3_64_64_96x128_fwd", shapes, opts, false, s, runs);
-    conv_case("conv3x3_64_64_96x128_fwd_bwd", shapes, opts, true, s, runs);
-    // RAFT's SepConvGRU 1x5 conv at 1/8 of a 2x96x128 batch: small maps, wide channels.
-    let shapes = ([2, 384, 12, 16], [128, 384, 1, 5]);
-    let opts = Conv2dOpts::new().padding2((0, 2));
-    conv_case(
-        "conv1x5_384_128_2x12x16_fwd_bwd",
-        shapes,
-        opts,
-        true,
-        s,
-        runs,
+    let pad1 = Conv2dOpts::new().padding(1);
+    cases.conv_both(
+        "conv3x3_64_64_96x128",
+        ([1, 64, 96, 128], [64, 64, 3, 3]),
+        pad1,
     );
+    // RAFT's update block at 1/8 of a 2x96x128 batch: small maps, wide channels. The SepConvGRU
+    // 1x5 conv, the motion encoder's 3x3 and 1x1 convs.
+    let shapes = ([2, 384, 12, 16], [128, 384, 1, 5]);
+    cases.conv_both(
+        "conv1x5_384_128_2x12x16",
+        shapes,
+        Conv2dOpts::new().padding2((0, 2)),
+    );
+    let shapes = ([2, 256, 12, 16], [192, 256, 3, 3]);
+    cases.conv_both("conv3x3_256_192_2x12x16", shapes, pad1);
+    let shapes = ([2, 324, 12, 16], [256, 324, 1, 1]);
+    cases.conv_both("conv1x1_324_256_2x12x16", shapes, Conv2dOpts::new());
     let shapes = ([2, 3, 368, 496], [64, 3, 7, 7]);
     let opts = Conv2dOpts::new().stride(2).padding(3);
-    conv_case("conv7x7s2_3_64_368x496_fwd", shapes, opts, false, s, runs);
+    cases.conv("conv7x7s2_3_64_368x496_fwd", shapes, opts);
 
     // RAFT's all-pairs correlation at 1/8 of 368x496: fmap1^T fmap2 per image, as the op.
     let (hw, d) = (46 * 62, 256);
     let f1 = Var::constant(rand(&[2, hw, d], 3));
     let f2 = Var::constant(rand(&[2, d, hw], 4));
     let flops = 2.0 * (2 * hw * hw * d) as f64;
-    case("corr_matmul_2x2852x256x2852", flops, runs, Some(s), || {
+    cases.case("corr_matmul_2x2852x256x2852", flops, true, || {
         std::hint::black_box(f1.matmul(&f2));
     });
 }

@@ -160,15 +160,26 @@ impl<F: Float> Var<F> {
         check_bias("conv2d", bias, geom.cout);
         let (x, w) = (self.value_rc(), weight.value_rc());
         let b = bias.map(|b| contiguous(b.value()).into_owned());
-        let y = conv_gemm::forward(&geom, &contiguous(&x), &contiguous(&w), b.as_deref());
+        let taps = conv_gemm::forward_taps(&geom, &w);
+        let y = conv_gemm::forward(
+            &geom,
+            &contiguous(&x),
+            &contiguous(&w),
+            taps.as_deref(),
+            b.as_deref(),
+        );
         let y = array(&[geom.n, geom.cout, geom.ho, geom.wo], y);
         let mut inputs = vec![self, weight];
         inputs.extend(bias);
         Var::from_op("conv2d", y, &inputs, move |g, need| {
             let (gy, xs, ws) = (contiguous(g), contiguous(&x), contiguous(&w));
+            let taps = need[0]
+                .then(|| conv_gemm::grad_input_taps(&geom, &w))
+                .flatten();
+            let taps = taps.as_deref();
             // The two gradients are independent: run them side by side on the pool.
             let (dx, dw) = rayon::join(
-                || need[0].then(|| conv_gemm::grad_input(&geom, &gy, &ws)),
+                || need[0].then(|| conv_gemm::grad_input(&geom, &gy, &ws, taps)),
                 || need[1].then(|| conv_gemm::grad_weight(&geom, &xs, &gy)),
             );
             let mut grads = vec![

@@ -16,9 +16,13 @@
 //! hand them to `conv_implicit`, which reads the padded input in place. A 1x1 stride-1
 //! unpadded conv needs no im2col at all (its input planes are the `[K, P]` matrix).
 
+use std::rc::Rc;
+
+use ndarray::ArrayD;
 use rayon::prelude::*;
 
 use super::conv_implicit as implicit;
+use super::conv_taps::{Orientation, TapMajor};
 use super::im2col::ConvGeom;
 use crate::autograd::gemm::{gemm_strided, Par, Strided};
 use crate::autograd::Float;
@@ -131,31 +135,58 @@ impl Tile {
     }
 }
 
+/// The tap-major weights of a stride-1 conv's forward (see [`forward`]), `None` for convs that
+/// take the im2col path. Cached per weight buffer ([`TapMajor::cached`]).
+pub(crate) fn forward_taps<F: Float>(
+    geom: &ConvGeom,
+    w: &Rc<ArrayD<F>>,
+) -> Option<Rc<TapMajor<F>>> {
+    implicit::applies(geom).then(|| TapMajor::cached(geom, w, Orientation::Plain))
+}
+
+/// The tap-major weights of a stride-1 conv's input gradient (see [`grad_input`]), `None` for
+/// convs that take the col2im path.
+pub(crate) fn grad_input_taps<F: Float>(
+    geom: &ConvGeom,
+    w: &Rc<ArrayD<F>>,
+) -> Option<Rc<TapMajor<F>>> {
+    let adj = implicit::adjoint(geom)?;
+    Some(TapMajor::cached(&adj, w, Orientation::Flipped))
+}
+
 /// `y = conv2d(x, w) + b` for NCHW `x` and `[cout, cin/g, kh, kw]` `w`; returns NCHW `y`.
-/// Stride-1 convs take the implicit-GEMM path (no im2col), others im2col.
-pub(crate) fn forward<F: Float>(geom: &ConvGeom, x: &[F], w: &[F], bias: Option<&[F]>) -> Vec<F> {
-    if implicit::applies(geom) {
-        implicit::forward(geom, x, w, bias)
-    } else {
-        forward_im2col(geom, x, w, bias)
+/// Stride-1 convs take the implicit-GEMM path with `taps` (from [`forward_taps`]), others im2col.
+pub(crate) fn forward<F: Float>(
+    geom: &ConvGeom,
+    x: &[F],
+    w: &[F],
+    taps: Option<&TapMajor<F>>,
+    bias: Option<&[F]>,
+) -> Vec<F> {
+    match taps {
+        Some(taps) => implicit::forward(geom, x, taps, bias),
+        None => forward_im2col(geom, x, w, bias),
     }
 }
 
 /// `dL/dx` of `conv2d` given `dL/dy` (`gy`, NCHW). For stride 1 it is a stride-1 conv of `gy`
-/// with flipped weights; otherwise `col2im(W^T dY)`.
-pub(crate) fn grad_input<F: Float>(geom: &ConvGeom, gy: &[F], w: &[F]) -> Vec<F> {
-    if implicit::applies(geom) {
-        if let Some(dx) = implicit::grad_input(geom, gy, w) {
-            return dx;
-        }
+/// with flipped weights (`taps`, from [`grad_input_taps`]); otherwise `col2im(W^T dY)`.
+pub(crate) fn grad_input<F: Float>(
+    geom: &ConvGeom,
+    gy: &[F],
+    w: &[F],
+    taps: Option<&TapMajor<F>>,
+) -> Vec<F> {
+    match (taps, implicit::adjoint(geom)) {
+        (Some(taps), Some(adj)) => implicit::forward(&adj, gy, taps, None),
+        _ => grad_input_col2im(geom, gy, w),
     }
-    grad_input_col2im(geom, gy, w)
 }
 
 /// `dL/dw` of `conv2d` given the input `x` and `dL/dy`.
 pub(crate) fn grad_weight<F: Float>(geom: &ConvGeom, x: &[F], gy: &[F]) -> Vec<F> {
     if implicit::applies(geom) {
-        implicit::grad_weight(geom, x, gy)
+        super::conv_weight_grad::grad_weight(geom, x, gy)
     } else {
         grad_weight_im2col(geom, x, gy)
     }

@@ -10,11 +10,12 @@
 //! `1 / (kh kw)` of the data im2col moves, and its column-major left operand was measured
 //! faster with the `gemm` crate than a channels-last one (fewer, longer GEMMs).
 //! The input gradient of a stride-1 conv is the stride-1 conv of the output gradient with
-//! flipped, transposed weights ([`grad_input`]), so it runs here too.
+//! flipped, transposed weights ([`adjoint`]), so it runs here too.
 
 use rayon::prelude::*;
 
 use super::conv_gemm::{block_par, tiles, SendPtr, Tile};
+use super::conv_taps::TapMajor;
 use super::im2col::ConvGeom;
 use crate::autograd::gemm::{gemm_strided, Strided};
 use crate::autograd::Float;
@@ -30,25 +31,26 @@ pub(crate) fn applies(geom: &ConvGeom) -> bool {
 }
 
 /// Padded width `wp`.
-fn padded_width(geom: &ConvGeom) -> usize {
+pub(super) fn padded_width(geom: &ConvGeom) -> usize {
     geom.w + 2 * geom.padding.1
 }
 
 /// Padded rows a block reads: `r0 .. r1 - 1 + dh (kh - 1)` (padded coordinates).
-fn block_in_rows(geom: &ConvGeom, t: &Tile) -> usize {
+pub(super) fn block_in_rows(geom: &ConvGeom, t: &Tile) -> usize {
     t.r1 - t.r0 + geom.dilation.0 * (geom.kh - 1)
 }
 
-/// Fills `buf` with the zero-padded input rows a block reads, `[cin_g, rows, wp]`.
-fn fill_padded<F: Float>(geom: &ConvGeom, x: &[F], t: &Tile, buf: &mut Vec<F>) {
+/// Fills `buf` with the zero-padded input rows a block reads, `[cin_g, rows, wp]`, and
+/// [`GEMM_ROWS`] zeros of slack after them (read by the rounded-up forward GEMMs).
+pub(super) fn fill_padded<F: Float>(geom: &ConvGeom, x: &[F], t: &Tile, buf: &mut Vec<F>) {
     let wp = padded_width(geom);
     let (c, h, w) = (geom.cin_g(), geom.h, geom.w);
     let (ph, pw) = geom.padding;
     let rows = block_in_rows(geom, t);
     buf.clear();
-    buf.resize(c * rows * wp, F::zero());
+    buf.resize(c * rows * wp + GEMM_ROWS, F::zero());
     let planes = &x[(t.n * geom.cin + t.g * c) * h * w..][..c * h * w];
-    for (ci, dst) in buf.chunks_exact_mut(rows * wp).enumerate() {
+    for (ci, dst) in buf[..c * rows * wp].chunks_exact_mut(rows * wp).enumerate() {
         for (j, d) in dst.chunks_exact_mut(wp).enumerate() {
             if let Some(iy) = (t.r0 + j).checked_sub(ph).filter(|&iy| iy < h) {
                 d[pw..pw + w].copy_from_slice(&planes[(ci * h + iy) * w..][..w]);
@@ -57,80 +59,37 @@ fn fill_padded<F: Float>(geom: &ConvGeom, x: &[F], t: &Tile, buf: &mut Vec<F>) {
     }
 }
 
-/// Where weight `(group g, output channel co, input channel ci, tap ki, kj)` lives in a
-/// PyTorch `[cout, cin_g, kh, kw]` buffer: `base + g group + co co_s + ci ci_s + ki ki_s + kj kj_s`.
-/// The tap GEMMs read the weights through these strides (the `gemm` crate packs its right
-/// operand whenever its row stride is not 1, so a reordered copy would only add a pass over
-/// the weights: measured, that pass cost more than the GEMMs on RAFT's 1/8-resolution maps).
-#[derive(Clone, Copy, Debug)]
-pub(crate) struct WeightView {
-    base: isize,
-    group: isize,
-    co_s: isize,
-    ci_s: isize,
-    ki_s: isize,
-    kj_s: isize,
-}
-
-impl WeightView {
-    /// The weights of `geom` as stored.
-    fn plain(geom: &ConvGeom) -> Self {
-        let tap = (geom.kh * geom.kw) as isize;
-        let co_s = geom.cin_g() as isize * tap;
-        WeightView {
-            base: 0,
-            group: geom.cout_g() as isize * co_s,
-            co_s,
-            ci_s: tap,
-            ki_s: geom.kw as isize,
-            kj_s: 1,
-        }
-    }
-
-    /// Offset of element `(g, co 0, ci 0, ki, kj)`.
-    fn offset(&self, g: usize, ki: usize, kj: usize) -> isize {
-        self.base + g as isize * self.group + ki as isize * self.ki_s + kj as isize * self.kj_s
-    }
-
-    /// The GEMM right operand `[ci, co]` of tap `(ki, kj)` of group `g`.
-    fn tap<F>(&self, w: &[F], g: usize, ki: usize, kj: usize) -> Strided<F> {
-        Strided {
-            // SAFETY: every (g, ki, kj) of the view's geometry addresses an element of `w`.
-            ptr: unsafe { w.as_ptr().offset(self.offset(g, ki, kj)) },
-            rs: self.ci_s,
-            cs: self.co_s,
-        }
-    }
-}
-
 /// Offsets of one block's kernel taps in its padded rows (see the module doc), with the tap.
-fn taps(geom: &ConvGeom) -> Vec<(usize, usize, usize)> {
+pub(super) fn taps(geom: &ConvGeom) -> Vec<(usize, usize)> {
     let wp = padded_width(geom);
     let mut out = Vec::with_capacity(geom.kh * geom.kw);
     for ki in 0..geom.kh {
         for kj in 0..geom.kw {
-            out.push((ki * geom.dilation.0 * wp + kj * geom.dilation.1, ki, kj));
+            out.push((
+                ki * geom.dilation.0 * wp + kj * geom.dilation.1,
+                ki * geom.kw + kj,
+            ));
         }
     }
     out
 }
 
 /// GEMM rows of a block: every padded-width pixel but the last row's overhang.
-fn block_rows(geom: &ConvGeom, t: &Tile) -> usize {
+pub(super) fn block_rows(geom: &ConvGeom, t: &Tile) -> usize {
     (t.r1 - t.r0 - 1) * padded_width(geom) + geom.wo
 }
 
-/// `conv2d` forward for a stride-1 geometry (see the module doc).
-pub(crate) fn forward<F: Float>(geom: &ConvGeom, x: &[F], w: &[F], bias: Option<&[F]>) -> Vec<F> {
-    forward_view(geom, x, w, WeightView::plain(geom), bias)
-}
+/// The forward GEMMs' row count is rounded up to a multiple of this (one AVX-512 register of
+/// f32): the `gemm` crate then reads the left operand in place instead of copying it first
+/// (measured 152 -> 164 GFLOP/s per core on RAFT's 3x3 256->192 conv at 12x16). The extra rows
+/// read the next channel's padded rows (or the slack of [`fill_padded`]) and are dropped.
+const GEMM_ROWS: usize = 16;
 
-/// [`forward`] with the weights read through `view`.
-fn forward_view<F: Float>(
+/// `conv2d` forward for a stride-1 geometry (see the module doc), weights tap-major.
+pub(crate) fn forward<F: Float>(
     geom: &ConvGeom,
     x: &[F],
-    w: &[F],
-    view: WeightView,
+    w: &TapMajor<F>,
     bias: Option<&[F]>,
 ) -> Vec<F> {
     let (co_n, plane, wp, c) = (
@@ -147,19 +106,20 @@ fn forward_view<F: Float>(
     all.par_iter()
         .for_each_init(init, |(xp, tmp): &mut (Vec<F>, Vec<F>), t| {
             fill_padded(geom, x, t, xp);
-            let m = block_rows(geom, t);
+            let m = block_rows(geom, t).next_multiple_of(GEMM_ROWS);
             tmp.resize(co_n * m, F::zero());
             let chan = (block_in_rows(geom, t) * wp) as isize;
-            for (i, (xo, ki, kj)) in taps(geom).into_iter().enumerate() {
+            for (i, (xo, tap)) in taps(geom).into_iter().enumerate() {
                 let lhs = Strided {
                     ptr: xp[xo..].as_ptr(),
                     rs: 1,
                     cs: chan,
                 };
-                let rhs = view.tap(w, t.g, ki, kj);
+                let rhs = w.tap(t.g, tap);
                 let beta = if i == 0 { F::zero() } else { F::one() };
                 // SAFETY: tmp is m x co_n column-major; lhs reads at most up to the last pixel of
-                // each channel's padded rows (see `block_rows`), rhs stays in this group's weights.
+                // each channel's padded rows (see `block_rows`) plus the rounding, which stays in
+                // the slack of `fill_padded`; rhs stays in this group's weights.
                 unsafe {
                     gemm_strided(
                         m,
@@ -191,16 +151,19 @@ fn forward_view<F: Float>(
     y
 }
 
-/// `dL/dx` for a stride-1 geometry: the stride-1 conv of the output gradient `gy`
-/// (`[n, cout, ho, wo]` -> `[n, cin, h, w]`) with padding `d (k - 1) - p` and the weights
-/// flipped and transposed per group, `w'[ci, co, ki, kj] = w[co, ci, kh - 1 - ki, kw - 1 - kj]`
-/// (read through negative strides, never copied). `None` when that padding would be
-/// negative (padding larger than the dilated kernel).
-pub(crate) fn grad_input<F: Float>(geom: &ConvGeom, gy: &[F], w: &[F]) -> Option<Vec<F>> {
+/// The conv whose forward is the input gradient of a stride-1 `geom`: the stride-1 conv of the
+/// output gradient (`[n, cout, ho, wo]` -> `[n, cin, h, w]`) with padding `d (k - 1) - p` and the
+/// weights flipped and transposed per group ([`Orientation::Flipped`]). `None` when the
+/// implicit path does not apply or that padding would be negative (padding larger than the
+/// dilated kernel).
+pub(crate) fn adjoint(geom: &ConvGeom) -> Option<ConvGeom> {
+    if !applies(geom) {
+        return None;
+    }
     let (dh, dw) = geom.dilation;
     let ph = (dh * (geom.kh - 1)).checked_sub(geom.padding.0)?;
     let pw = (dw * (geom.kw - 1)).checked_sub(geom.padding.1)?;
-    let adj = ConvGeom {
+    Some(ConvGeom {
         n: geom.n,
         cin: geom.cout,
         h: geom.ho,
@@ -210,83 +173,7 @@ pub(crate) fn grad_input<F: Float>(geom: &ConvGeom, gy: &[F], w: &[F]) -> Option
         ho: geom.h,
         wo: geom.w,
         ..*geom
-    };
-    let plain = WeightView::plain(geom);
-    let flipped = WeightView {
-        base: (geom.kh as isize - 1) * plain.ki_s + (geom.kw as isize - 1),
-        group: plain.group,
-        co_s: plain.ci_s,
-        ci_s: plain.co_s,
-        ki_s: -plain.ki_s,
-        kj_s: -1,
-    };
-    Some(forward_view(&adj, gy, w, flipped, None))
-}
-
-/// `dL/dw` for a stride-1 geometry: per block and kernel tap, `dW_tap += xp^T dY'`, where `dY'`
-/// is the block's output gradient on the padded width (zeros where `ox >= wo`).
-pub(crate) fn grad_weight<F: Float>(geom: &ConvGeom, x: &[F], gy: &[F]) -> Vec<F> {
-    let (co_n, wp, c) = (geom.cout_g(), padded_width(geom), geom.cin_g());
-    let len = geom.cout * geom.k();
-    let view = WeightView::plain(geom);
-    let all = tiles(geom);
-    let par = block_par(&all);
-    all.par_iter()
-        .fold(
-            || (vec![F::zero(); len], Vec::new(), Vec::new()),
-            |(mut acc, mut xp, mut tmp): (Vec<F>, Vec<F>, Vec<F>), t| {
-                fill_padded(geom, x, t, &mut xp);
-                let m = block_rows(geom, t);
-                tmp.clear();
-                tmp.resize(co_n * m, F::zero());
-                for co in 0..co_n {
-                    let base = ((t.n * geom.cout + t.g * co_n + co) * geom.ho + t.r0) * geom.wo;
-                    let src = &gy[base..][..(t.r1 - t.r0) * geom.wo];
-                    for (oy, s) in src.chunks_exact(geom.wo).enumerate() {
-                        tmp[co * m + oy * wp..][..geom.wo].copy_from_slice(s);
-                    }
-                }
-                let chan = (block_in_rows(geom, t) * wp) as isize;
-                for (xo, ki, kj) in taps(geom) {
-                    let lhs = Strided {
-                        ptr: xp[xo..].as_ptr(),
-                        rs: chan,
-                        cs: 1,
-                    };
-                    let rhs = Strided {
-                        ptr: tmp.as_ptr(),
-                        rs: 1,
-                        cs: m as isize,
-                    };
-                    // SAFETY: dst is tap (ki, kj) of group g in this fold's own weight
-                    // gradient, `[ci, co]` through the strides of `view`.
-                    unsafe {
-                        let dst = acc.as_mut_ptr().offset(view.offset(t.g, ki, kj));
-                        gemm_strided(
-                            c,
-                            co_n,
-                            m,
-                            dst,
-                            view.ci_s,
-                            view.co_s,
-                            F::one(),
-                            lhs,
-                            rhs,
-                            par,
-                        )
-                    };
-                }
-                (acc, xp, tmp)
-            },
-        )
-        .map(|(acc, _, _)| acc)
-        .reduce(
-            || vec![F::zero(); len],
-            |mut a, b| {
-                a.iter_mut().zip(&b).for_each(|(x, y)| *x += *y);
-                a
-            },
-        )
+    })
 }
 
 #[cfg(test)]
@@ -294,6 +181,7 @@ mod tests {
     use super::*;
     use crate::autograd::gradcheck::random_input;
     use crate::autograd::ops::conv_gemm;
+    use crate::autograd::ops::conv_taps::Orientation;
 
     fn geom(
         x: [usize; 4],
@@ -347,14 +235,17 @@ mod tests {
             let b = random_input(&[ws[0]], 3 * s as u64 + 2)
                 .into_raw_vec_and_offset()
                 .0;
-            let y = forward(&geom, &x, &w, Some(&b));
+            let plain = TapMajor::gather(&geom, &w, Orientation::Plain);
+            let y = forward(&geom, &x, &plain, Some(&b));
             close(&y, &conv_gemm::forward_im2col(&geom, &x, &w, Some(&b)));
+            let adj = adjoint(&geom).unwrap();
+            let flipped = TapMajor::gather(&adj, &w, Orientation::Flipped);
             close(
-                &grad_input(&geom, &y, &w).unwrap(),
+                &forward(&adj, &y, &flipped, None),
                 &conv_gemm::grad_input_col2im(&geom, &y, &w),
             );
             close(
-                &grad_weight(&geom, &x, &y),
+                &super::super::conv_weight_grad::grad_weight(&geom, &x, &y),
                 &conv_gemm::grad_weight_im2col(&geom, &x, &y),
             );
         }

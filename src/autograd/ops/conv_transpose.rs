@@ -152,7 +152,9 @@ impl<F: Float> Var<F> {
         check_bias("conv_transpose2d", bias, cout);
 
         let (xv, wv) = (self.value_rc(), weight.value_rc());
-        let mut y = conv_gemm::grad_input(&geom, &contiguous(&xv), &contiguous(&wv));
+        let taps = conv_gemm::grad_input_taps(&geom, &wv);
+        let mut y =
+            conv_gemm::grad_input(&geom, &contiguous(&xv), &contiguous(&wv), taps.as_deref());
         if let Some(b) = bias {
             for (chunk, i) in y.chunks_exact_mut(ho * wo).zip(0..) {
                 let v = b.value()[[i % cout]];
@@ -164,8 +166,12 @@ impl<F: Float> Var<F> {
         inputs.extend(bias);
         Var::from_op("conv_transpose2d", y, &inputs, move |g, need| {
             let (gy, xs, ws) = (contiguous(g), contiguous(&xv), contiguous(&wv));
+            let taps = need[0]
+                .then(|| conv_gemm::forward_taps(&geom, &wv))
+                .flatten();
+            let taps = taps.as_deref();
             let (dx, dw) = rayon::join(
-                || need[0].then(|| conv_gemm::forward(&geom, &gy, &ws, None)),
+                || need[0].then(|| conv_gemm::forward(&geom, &gy, &ws, taps, None)),
                 || need[1].then(|| conv_gemm::grad_weight(&geom, &gy, &xs)),
             );
             let mut grads = vec![

@@ -5,7 +5,9 @@
 mod conv;
 mod conv_gemm;
 mod conv_implicit;
+mod conv_taps;
 mod conv_transpose;
+mod conv_weight_grad;
 mod dropout;
 mod elementwise;
 mod im2col;
