@@ -7,7 +7,6 @@
 //! [`losses`] -> [`train`]. `autograd` knows nothing of nets; `nets` know nothing of files;
 //! `data` knows nothing of the tape.
 
-pub mod alloc_tuning;
 pub mod autograd;
 pub mod cli;
 pub mod data;

@@ -39,7 +39,6 @@ enum Command {
 }
 
 fn main() {
-    focusflow::alloc_tuning::keep_freed_memory();
     let cli = Cli::parse();
     let result = match &cli.command {
         Command::Demo(a) => cli::demo::run(a),
