@@ -159,9 +159,9 @@ impl<F: Float> TapMajor<F> {
     }
 
     /// Tap `t` of group `g` as a GEMM destination `[ci, co]`: (pointer, column stride).
-    pub fn tap_mut(&mut self, g: usize, t: usize) -> (*mut F, isize) {
+    pub fn tap_mut(&mut self, g: usize, t: usize) -> (*mut F, usize) {
         let at = self.tap_offset(g, t);
-        (self.data[at..].as_mut_ptr(), self.cin_g as isize)
+        (self.data[at..].as_mut_ptr(), self.cin_g)
     }
 
     fn tap_offset(&self, g: usize, t: usize) -> usize {

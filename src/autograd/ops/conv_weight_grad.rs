@@ -8,10 +8,14 @@
 //! - by tap ([`by_tap`], few blocks, as on RAFT's 1/8-resolution maps): each worker owns some
 //!   taps and output channels of the gradient and sums every block into them, with no copies to
 //!   add. Measured on the SepConvGRU's 1x5 conv at 2x12x16 (`focusflow bench ops --only conv1x5`).
+//!
+//! The padded rows are transposed once per block to pixel-major `[p][ci]`, so every tap's left
+//! operand is column-major; read channel-major it is row-major and the `gemm` crate transposes
+//! it into its packing buffer once per tap (measured 137 -> 154 GFLOP/s per core on that conv).
 
 use rayon::prelude::*;
 
-use super::conv_gemm::{block_par, tiles, Tile};
+use super::conv_gemm::{block_par, tiles, SendPtr, Tile};
 use super::conv_implicit::{block_in_rows, block_rows, fill_padded, padded_width, taps};
 use super::conv_taps::TapMajor;
 use super::im2col::ConvGeom;
@@ -21,75 +25,107 @@ use crate::autograd::Float;
 /// `dL/dw` (PyTorch layout) of a stride-1 conv given its input `x` and output gradient `gy`.
 pub(crate) fn grad_weight<F: Float>(geom: &ConvGeom, x: &[F], gy: &[F]) -> Vec<F> {
     let all = tiles(geom);
-    let sum = if all.len() <= 2 * rayon::current_num_threads() {
-        by_tap(geom, x, gy, &all)
+    if all.len() <= 2 * rayon::current_num_threads() && geom.cin_g() >= MIN_TAP_ROWS {
+        by_tap(geom, x, gy)
     } else {
-        by_block(geom, x, gy, &all)
-    };
-    sum.to_pytorch()
+        by_block(geom, x, gy, &all).to_pytorch()
+    }
 }
 
-/// A block's output gradient `dY'` on the padded width, `[co][p']` with `block_rows` pixels.
-fn padded_grad<F: Float>(geom: &ConvGeom, gy: &[F], t: &Tile, out: &mut Vec<F>) {
-    let (co_n, wp, m) = (geom.cout_g(), padded_width(geom), block_rows(geom, t));
-    out.clear();
-    out.resize(co_n * m, F::zero());
-    for co in 0..co_n {
-        let base = ((t.n * geom.cout + t.g * co_n + co) * geom.ho + t.r0) * geom.wo;
-        let src = &gy[base..][..(t.r1 - t.r0) * geom.wo];
-        for (oy, s) in src.chunks_exact(geom.wo).enumerate() {
-            out[co * m + oy * wp..][..geom.wo].copy_from_slice(s);
+/// A block's padded input rows (see `fill_padded`, via the scratch `xp`) pixel-major into
+/// `out`, `[p][ci]`.
+fn padded_pixels<F: Float>(geom: &ConvGeom, x: &[F], t: &Tile, xp: &mut Vec<F>, out: &mut [F]) {
+    fill_padded(geom, x, t, xp);
+    let (c, pixels) = (geom.cin_g(), block_in_rows(geom, t) * padded_width(geom));
+    for c0 in (0..c).step_by(BLOCK) {
+        for p0 in (0..pixels).step_by(BLOCK) {
+            for ci in c0..(c0 + BLOCK).min(c) {
+                let src = &xp[ci * pixels + p0..][..BLOCK.min(pixels - p0)];
+                for (j, &v) in src.iter().enumerate() {
+                    out[(p0 + j) * c + ci] = v;
+                }
+            }
         }
     }
 }
 
-/// `dst (+)= xp_tap^T dY'[co0..co0 + cols]` for one block: `dst` is `[ci, co]` with column
-/// stride `cin_g`, `accumulate` picks beta 1 (else 0).
+/// Side of the square blocks [`padded_pixels`] transposes (both sides then stay in L1).
+const BLOCK: usize = 16;
+
+/// A block's output gradient `dY'` on the padded width, `[co][p']` with `block_rows` pixels.
+fn padded_grad<F: Float>(geom: &ConvGeom, gy: &[F], t: &Tile, out: &mut Vec<F>) {
+    let m = block_rows(geom, t);
+    out.clear();
+    out.resize(geom.cout_g() * m, F::zero());
+    for (co, dst) in out.chunks_exact_mut(m).enumerate() {
+        grad_rows(geom, gy, t, co, dst);
+    }
+}
+
+/// Output channel `co` of a block's output gradient into `dst`, row `oy` at `oy * wp`.
+fn grad_rows<F: Float>(geom: &ConvGeom, gy: &[F], t: &Tile, co: usize, dst: &mut [F]) {
+    let wp = padded_width(geom);
+    let base = ((t.n * geom.cout + t.g * geom.cout_g() + co) * geom.ho + t.r0) * geom.wo;
+    let src = &gy[base..][..(t.r1 - t.r0) * geom.wo];
+    for (oy, s) in src.chunks_exact(geom.wo).enumerate() {
+        dst[oy * wp..][..geom.wo].copy_from_slice(s);
+    }
+}
+
+/// `dst (+)= xp_tap[ci range]^T dY'[co range]` over `k` pixels, `xp` pixel-major (`cin_g` per
+/// pixel) from the tap's offset, `grad` `[co][k]` with column stride `grad_cs`: `dst` is
+/// `[ci, co]` with column stride `dst_cs`, `accumulate` picks beta 1 (else 0).
 #[allow(clippy::too_many_arguments)]
 fn tap_product<F: Float>(
     geom: &ConvGeom,
-    t: &Tile,
-    (xp, grad): (&[F], &[F]),
-    (offset, co0, cols): (usize, usize, usize),
-    dst: *mut F,
+    (xp, grad, grad_cs): (&[F], &[F], usize),
+    (offset, k): (usize, usize),
+    (ci, co): (std::ops::Range<usize>, std::ops::Range<usize>),
+    (dst, dst_cs): (*mut F, usize),
     accumulate: bool,
     par: Par,
 ) {
-    let (c, m) = (geom.cin_g(), block_rows(geom, t));
+    let c = geom.cin_g();
+    assert!(xp.len() >= (offset + k) * c && grad.len() >= (co.end - 1) * grad_cs + k);
     let lhs = Strided {
-        ptr: xp[offset..].as_ptr(),
-        rs: (block_in_rows(geom, t) * padded_width(geom)) as isize,
-        cs: 1,
+        ptr: xp[offset * c + ci.start..].as_ptr(),
+        rs: 1,
+        cs: c as isize,
     };
     let rhs = Strided {
-        ptr: grad[co0 * m..].as_ptr(),
+        ptr: grad[co.start * grad_cs..].as_ptr(),
         rs: 1,
-        cs: m as isize,
+        cs: grad_cs as isize,
     };
     let beta = if accumulate { F::one() } else { F::zero() };
-    // SAFETY: lhs reads c padded planes from the tap's offset up to the block's last pixel, rhs
-    // `cols` channels of the block's `m`-pixel gradient; the caller owns `dst` (c x cols).
-    unsafe { gemm_strided(c, cols, m, dst, 1, c as isize, beta, lhs, rhs, par) };
+    let (m, n) = (ci.len(), co.len());
+    // SAFETY: lhs reads channels `ci` of pixels offset..offset + k and rhs k pixels of channels
+    // `co` (both checked above); the caller owns `dst` (m x n, column stride dst_cs).
+    unsafe { gemm_strided(m, n, k, dst, 1, dst_cs as isize, beta, lhs, rhs, par) };
 }
 
 /// Split by block: a fold per worker, added at the end.
 fn by_block<F: Float>(geom: &ConvGeom, x: &[F], gy: &[F], all: &[Tile]) -> TapMajor<F> {
-    let (co_n, par) = (geom.cout_g(), block_par(all));
+    let (c, par) = (geom.cin_g(), block_par(all));
     all.par_iter()
         .fold(
-            || (TapMajor::zeros(geom), Vec::new(), Vec::new()),
-            |(mut acc, mut xp, mut grad): (TapMajor<F>, Vec<F>, Vec<F>), t| {
-                fill_padded(geom, x, t, &mut xp);
+            || (TapMajor::zeros(geom), [Vec::new(), Vec::new(), Vec::new()]),
+            |(mut acc, [mut xp, mut pixels, mut grad]), t| {
+                let len = block_in_rows(geom, t) * padded_width(geom) * c;
+                pixels.resize(len, F::zero());
+                padded_pixels(geom, x, t, &mut xp, &mut pixels);
                 padded_grad(geom, gy, t, &mut grad);
+                let m = block_rows(geom, t);
                 for (offset, tap) in taps(geom) {
-                    let (dst, _) = acc.tap_mut(t.g, tap);
-                    let operands = (xp.as_slice(), grad.as_slice());
-                    tap_product(geom, t, operands, (offset, 0, co_n), dst, true, par);
+                    let dst = acc.tap_mut(t.g, tap);
+                    let operands = (pixels.as_slice(), grad.as_slice(), m);
+                    let part = (0..c, 0..geom.cout_g());
+                    tap_product(geom, operands, (offset, m), part, dst, true, par);
                 }
-                (acc, xp, grad)
+                (acc, [xp, pixels, grad])
             },
         )
-        .map(|(acc, _, _)| acc)
+        .map(|(acc, _)| acc)
         .reduce(
             || TapMajor::zeros(geom),
             |mut a, b| {
@@ -99,45 +135,87 @@ fn by_block<F: Float>(geom: &ConvGeom, x: &[F], gy: &[F], all: &[Tile]) -> TapMa
         )
 }
 
-/// Output channels per task of [`by_tap`] when that still leaves the GEMM 64 columns.
-const MIN_TAP_COLUMNS: usize = 64;
+/// Input channels per task of [`by_tap`] at least (the AVX-512 micro-kernel's 64 rows).
+const MIN_TAP_ROWS: usize = 64;
 
-/// Split by tap (and output channel range): each task sums every block of its group into its
-/// own part of the gradient.
-fn by_tap<F: Float>(geom: &ConvGeom, x: &[F], gy: &[F], all: &[Tile]) -> TapMajor<F> {
-    let (co_n, c) = (geom.cout_g(), geom.cin_g());
-    let blocks: Vec<(Vec<F>, Vec<F>)> = all
-        .par_iter()
-        .map(|t| {
-            let (mut xp, mut grad) = (Vec::new(), Vec::new());
-            fill_padded(geom, x, t, &mut xp);
-            padded_grad(geom, gy, t, &mut grad);
-            (xp, grad)
+/// Split by tap and input channel range, for small maps. The images of each group are laid end
+/// to end on the padded grid (`P = (h + 2 ph) wp` pixels each), so that one GEMM per task sums
+/// the whole batch (a GEMM's reduction is then `n P` pixels long, not one block's: measured
+/// 83 -> 150 GFLOP/s per core on RAFT's 1x5 GRU conv at 2x12x16). Each task owns a
+/// `[ci range, co]` part of one tap's gradient and writes it into the PyTorch-layout result while
+/// it is in cache. Splitting the input channels (the GEMM's rows) keeps the left operand packed
+/// once per tap in total.
+fn by_tap<F: Float>(geom: &ConvGeom, x: &[F], gy: &[F]) -> Vec<F> {
+    let (co_n, c, kk) = (geom.cout_g(), geom.cin_g(), geom.kh * geom.kw);
+    let offsets = taps(geom);
+    let whole = |n, g| Tile {
+        n,
+        g,
+        r0: 0,
+        r1: geom.ho,
+        index: 0,
+    };
+    let per_image = block_in_rows(geom, &whole(0, 0)) * padded_width(geom);
+    let k = geom.n * per_image;
+    // The last image's taps read past its padded rows by up to the largest tap offset.
+    let slack = offsets.iter().map(|&(o, _)| o).max().unwrap_or(0);
+    let operands: Vec<(Vec<F>, Vec<F>)> = (0..geom.groups)
+        .map(|g| {
+            let mut pixels = vec![F::zero(); (k + slack) * c];
+            pixels[..k * c]
+                .par_chunks_mut(per_image * c)
+                .enumerate()
+                .for_each_init(Vec::new, |xp, (n, out)| {
+                    padded_pixels(geom, x, &whole(n, g), xp, out)
+                });
+            let mut grad = vec![F::zero(); co_n * k];
+            grad.par_chunks_mut(k).enumerate().for_each(|(co, row)| {
+                for (n, dst) in row.chunks_exact_mut(per_image).enumerate() {
+                    grad_rows(geom, gy, &whole(n, g), co, dst);
+                }
+            });
+            (pixels, grad)
         })
         .collect();
-    let offsets = taps(geom);
-    // Enough tasks for every thread (2 per thread and tap count), each >= MIN_TAP_COLUMNS wide.
-    let wanted = (2 * rayon::current_num_threads()).div_ceil(offsets.len());
-    let chunks = wanted.min(co_n / MIN_TAP_COLUMNS).max(1);
-    let rows = co_n.div_ceil(chunks);
-    let mut out = TapMajor::zeros(geom);
-    out.data
-        .par_chunks_mut(co_n * c)
-        .enumerate()
-        .for_each(|(gt, slab)| {
-            let (g, (offset, _)) = (gt / offsets.len(), offsets[gt % offsets.len()]);
-            slab.par_chunks_mut(rows * c)
-                .enumerate()
-                .for_each(|(j, dst)| {
-                    let mut first = true;
-                    for (t, (xp, grad)) in all.iter().zip(&blocks).filter(|(t, _)| t.g == g) {
-                        let part = (offset, j * rows, dst.len() / c);
-                        let operands = (xp.as_slice(), grad.as_slice());
-                        let dst = dst.as_mut_ptr();
-                        tap_product(geom, t, operands, part, dst, !first, Par::Seq);
-                        first = false;
+    // Tasks: input channel ranges >= MIN_TAP_ROWS (the GEMM's rows), then output channel
+    // ranges until every thread has two. Each task does every tap of its part, so its writes
+    // into the PyTorch layout (taps innermost) are runs no other thread touches.
+    let threads = rayon::current_num_threads();
+    let ci_rows = c.div_ceil((c / MIN_TAP_ROWS).clamp(1, 4 * threads));
+    let ci_chunks = c.div_ceil(ci_rows);
+    let co_cols = co_n.div_ceil((2 * threads).div_ceil(ci_chunks).min(co_n / 16).max(1));
+    let co_chunks = co_n.div_ceil(co_cols);
+    let mut out = vec![F::zero(); geom.cout * c * kk];
+    let outp = SendPtr(out.as_mut_ptr());
+    (0..geom.groups * ci_chunks * co_chunks)
+        .into_par_iter()
+        .for_each_init(Vec::new, |local: &mut Vec<F>, task| {
+            let (g, i, j) = (
+                task / (ci_chunks * co_chunks),
+                task / co_chunks % ci_chunks,
+                task % co_chunks,
+            );
+            let ci = i * ci_rows..((i + 1) * ci_rows).min(c);
+            let co = j * co_cols..((j + 1) * co_cols).min(co_n);
+            let (m, n) = (ci.len(), co.len());
+            local.resize(kk * m * n, F::zero());
+            let (pixels, grad) = &operands[g];
+            let ops = (pixels.as_slice(), grad.as_slice(), k);
+            for &(offset, tap) in &offsets {
+                let dst = (local[tap * m * n..].as_mut_ptr(), m);
+                let part = (ci.clone(), co.clone());
+                tap_product(geom, ops, (offset, k), part, dst, false, Par::Seq);
+            }
+            for (jj, co) in co.enumerate() {
+                let at = ((g * co_n + co) * c + ci.start) * kk;
+                // SAFETY: this task alone owns channels `ci` x `co` of group g, all taps.
+                let dst = unsafe { std::slice::from_raw_parts_mut(outp.get().add(at), m * kk) };
+                for (ii, d) in dst.chunks_exact_mut(kk).enumerate() {
+                    for (tap, d) in d.iter_mut().enumerate() {
+                        *d = local[(tap * n + jj) * m + ii];
                     }
-                });
+                }
+            }
         });
     out
 }
@@ -175,11 +253,11 @@ mod tests {
             "want several blocks per image"
         );
         let want = grad_weight_im2col(&geom, &xv, &gy);
-        for got in [
-            by_block(&geom, &xv, &gy, &all),
-            by_tap(&geom, &xv, &gy, &all),
-        ] {
-            let got = got.to_pytorch();
+        let got = [
+            by_block(&geom, &xv, &gy, &all).to_pytorch(),
+            by_tap(&geom, &xv, &gy),
+        ];
+        for got in got {
             for (i, (a, b)) in got.iter().zip(&want).enumerate() {
                 assert!((a - b).abs() < 1e-11, "element {i}: {a} vs {b}");
             }

@@ -15,6 +15,55 @@ pub(crate) fn standard<F: Float>(a: ArrayD<F>) -> ArrayD<F> {
     }
 }
 
+/// Elements before and after `axis` of `shape`: (outer count, inner block length).
+fn around_axis(shape: &[usize], axis: usize) -> (usize, usize) {
+    let outer = shape[..axis].iter().product();
+    let inner = shape[axis + 1..].iter().product();
+    (outer, inner)
+}
+
+/// `torch.cat(parts, axis)`. Standard-layout parts are joined by block copies (one per part and
+/// outer index): measured 6x faster than `ndarray::concatenate` on RAFT's `[2, C, 12, 16]` GRU
+/// inputs, whose generic element-wise path was 6% of a raft training step.
+fn cat<F: Float>(parts: &[ArrayViewD<'_, F>], axis: usize) -> ArrayD<F> {
+    let Some(slices) = parts
+        .iter()
+        .map(|p| p.as_slice())
+        .collect::<Option<Vec<_>>>()
+    else {
+        return standard(concatenate(Axis(axis), parts).expect("shapes checked"));
+    };
+    let mut shape = parts[0].shape().to_vec();
+    shape[axis] = parts.iter().map(|p| p.shape()[axis]).sum();
+    let (outer, inner) = around_axis(&shape, axis);
+    let mut out = Vec::with_capacity(shape.iter().product());
+    for o in 0..outer {
+        for (p, s) in parts.iter().zip(&slices) {
+            let block = p.shape()[axis] * inner;
+            out.extend_from_slice(&s[o * block..][..block]);
+        }
+    }
+    ArrayD::from_shape_vec(IxDyn(&shape), out).expect("cat: sizes add up")
+}
+
+/// Elements `start..start + len` of `a` along `axis`, as a standard-layout array (block
+/// copies when `a` is standard layout).
+fn slice_owned<F: Float>(a: &ArrayD<F>, axis: usize, start: usize, len: usize) -> ArrayD<F> {
+    let Some(src) = a.as_slice() else {
+        let range = Slice::from(start..start + len);
+        return standard(a.slice_axis(Axis(axis), range).to_owned());
+    };
+    let mut shape = a.shape().to_vec();
+    let (outer, inner) = around_axis(&shape, axis);
+    let (full, part) = (shape[axis] * inner, len * inner);
+    shape[axis] = len;
+    let mut out = Vec::with_capacity(outer * part);
+    for o in 0..outer {
+        out.extend_from_slice(&src[o * full + start * inner..][..part]);
+    }
+    ArrayD::from_shape_vec(IxDyn(&shape), out).expect("slice: sizes add up")
+}
+
 /// The permutation that undoes `perm`.
 fn inverse_permutation(perm: &[usize]) -> Vec<usize> {
     let mut inverse = vec![0; perm.len()];
@@ -100,19 +149,14 @@ impl<F: Float> Var<F> {
             );
         }
         let views: Vec<_> = parts.iter().map(|p| p.value().view()).collect();
-        let y = standard(concatenate(Axis(axis), &views).expect("shapes checked"));
+        let y = cat(&views, axis);
         let lens: Vec<usize> = parts.iter().map(|p| p.shape()[axis]).collect();
         Var::from_op("concat", y, parts, move |g, need| {
             let mut start = 0;
             lens.iter()
                 .zip(need)
                 .map(|(&len, &n)| {
-                    let piece = n.then(|| {
-                        standard(
-                            g.slice_axis(Axis(axis), Slice::from(start..start + len))
-                                .to_owned(),
-                        )
-                    });
+                    let piece = n.then(|| slice_owned(g, axis, start, len));
                     start += len;
                     piece
                 })
@@ -130,7 +174,7 @@ impl<F: Float> Var<F> {
             start + len
         );
         let range = Slice::from(start..start + len);
-        let y = standard(self.value().slice_axis(Axis(axis), range).to_owned());
+        let y = slice_owned(self.value(), axis, start, len);
         Var::from_op("narrow", y, &[self], move |g, _| {
             let mut gx = ArrayD::zeros(IxDyn(&shape));
             gx.slice_axis_mut(Axis(axis), range).assign(g);
