@@ -197,7 +197,7 @@ mod tests {
         let flow = random_input(&[2, 2, 3, 4], 31);
         let mask = random_input(&[2, 576, 3, 4], 32).mapv(|v| 3.0 * v);
         let seed = random_input(&[2, 2, 24, 32], 33);
-        let run = |f: &dyn Fn(&Var<f64>, &Var<f64>) -> Var<f64>| {
+        let run = |f: fn(&Var<f64>, &Var<f64>) -> Var<f64>| {
             let tape = Tape::new();
             let (fv, mv) = (tape.leaf(flow.clone()), tape.leaf(mask.clone()));
             let y = f(&fv, &mv);
@@ -208,8 +208,8 @@ mod tests {
             );
             (y.value().clone(), df, dm)
         };
-        let (y1, df1, dm1) = run(&|f, m| convex_upsample(f, m));
-        let (y2, df2, dm2) = run(&|f, m| composed(f, m));
+        let (y1, df1, dm1) = run(convex_upsample);
+        let (y2, df2, dm2) = run(composed);
         for (a, b) in [(&y1, &y2), (&df1, &df2), (&dm1, &dm2)] {
             assert_eq!(a.shape(), b.shape());
             let err = (a - b).mapv(f64::abs).fold(0.0, |m: f64, &v| m.max(v));
