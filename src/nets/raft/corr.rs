@@ -133,11 +133,11 @@ impl Lookup {
         taps(cx + F::cast(a - r), cy + F::cast(c - r), self.hl, self.wl)
     }
     /// The bilinear window of query `n`: every window element is the query position shifted by
-    /// whole pixels, so all share one set of weights (`wx`, `wy`) and read a
-    /// `(2r + 2) x (2r + 2)` grid of corners from `(x0, y0)`. Sampling that grid once per query
-    /// (instead of 4 clamped taps per element, each with its own normalisation) took the lookup from
-    /// 8% to 4% of raft inference at 368x496 (`FOCUSFLOW_PROFILE=1 focusflow bench model`). Window element `kk = a (2r + 1) + c` is at `x0 + a`, `y0 + c`
-    /// (RAFT's swapped meshgrid: the first window axis moves along x).
+    /// whole pixels, so all share one set of weights (`wx`, `wy`) and one corner `(x0, y0)`.
+    /// Normalising once per query instead of once per element took the lookup from 8% to 4% of
+    /// raft inference at 368x496 (`FOCUSFLOW_PROFILE=1 focusflow bench model`). Window element
+    /// `kk = a (2r + 1) + c` is at `x0 + a`, `y0 + c` (RAFT's swapped meshgrid: the first window
+    /// axis moves along x).
     pub(super) fn window<F: Float>(&self, coords: &[F], n: usize) -> Option<Window<F>> {
         if self.hl == 0 || self.wl == 0 {
             return None;
