@@ -142,11 +142,14 @@ impl Cases {
         println!("{line}");
     }
 
-    /// One conv case: forward only, or forward plus the backward of every input.
+    /// One conv case: forward only, or forward plus the backward of every input. The weights
+    /// are one buffer shared by every run, as a network's are across its calls (so the conv's
+    /// tap-major copy of them is made once, as in a model).
     fn conv(&mut self, name: &str, (x, w): ([usize; 4], [usize; 4]), opts: Conv2dOpts) {
         let backward = name.ends_with("_bwd");
-        let (xv, wv, bv) = (rand(&x, 10), rand(&w, 11), rand(&[w[0]], 12));
-        let probe = Var::constant(xv.clone()).conv2d(&Var::constant(wv.clone()), None, opts);
+        let (xv, bv) = (rand(&x, 10), rand(&[w[0]], 12));
+        let wv = std::rc::Rc::new(rand(&w, 11));
+        let probe = Var::constant(xv.clone()).conv2d(&Var::constant((*wv).clone()), None, opts);
         let out_px = probe.shape()[0] * probe.shape()[2] * probe.shape()[3];
         // Forward: 2 * pixels * Cout * (Cin/g * kh * kw); the input and weight grads as much again each.
         let macs = out_px * w[0] * w[1] * w[2] * w[3];
@@ -155,10 +158,10 @@ impl Cases {
             let tape = Tape::<f32>::new();
             let (xi, wi, bi) = if backward {
                 let l = |a: &ArrayD<f32>| tape.leaf(a.clone());
-                (l(&xv), l(&wv), l(&bv))
+                (l(&xv), tape.leaf_rc(wv.clone()), l(&bv))
             } else {
                 let c = |a: &ArrayD<f32>| Var::constant(a.clone());
-                (c(&xv), c(&wv), c(&bv))
+                (c(&xv), Tape::no_grad().leaf_rc(wv.clone()), c(&bv))
             };
             let y = xi.conv2d(&wi, Some(&bi), opts);
             if backward {
