@@ -77,6 +77,36 @@ impl Conv2d {
         let b = self.bias.as_ref().map(|b| ctx.param(b));
         x.conv2d(&w, b.as_ref(), self.opts)
     }
+
+    /// `[conv.forward(x) for conv in convs]` (same input, kernel and options) as one conv with
+    /// the weights stacked along the output channels: the input is read once and the GEMMs get
+    /// the combined width (RAFT's GRU gates `convz`, `convr`). The stacked weights are made once
+    /// per pass ([`Ctx::derived`]), so their gradient splits back into each conv's once.
+    pub fn forward_stacked<F: Float>(ctx: &Ctx<F>, x: &Var<F>, convs: &[&Conv2d]) -> Vec<Var<F>> {
+        let first = convs.first().expect("forward_stacked: no convs");
+        assert!(
+            convs
+                .iter()
+                .all(|c| c.opts == first.opts && c.bias.is_some() == first.bias.is_some()),
+            "forward_stacked: the convs differ in options or bias"
+        );
+        let key = convs
+            .iter()
+            .map(|c| c.weight.as_str())
+            .collect::<Vec<_>>()
+            .join("+");
+        let stack = |names: Vec<&String>| {
+            let parts: Vec<Var<F>> = names.iter().map(|n| ctx.param(n)).collect();
+            Var::concat(&parts.iter().collect::<Vec<_>>(), 0)
+        };
+        let w = ctx.derived(&key, || stack(convs.iter().map(|c| &c.weight).collect()));
+        let b = first.bias.as_ref().map(|_| {
+            let biases = convs.iter().filter_map(|c| c.bias.as_ref()).collect();
+            ctx.derived(&format!("{key} bias"), || stack(biases))
+        });
+        let sizes: Vec<usize> = convs.iter().map(|c| c.out_channels).collect();
+        x.conv2d(&w, b.as_ref(), first.opts).split(1, &sizes)
+    }
 }
 
 /// Which normalisation a block uses (RAFT's `norm_fn`).

@@ -21,6 +21,7 @@ pub struct Ctx<'s, F: Float> {
     constants: Tape<F>,
     training: bool,
     used: RefCell<BTreeMap<String, Var<F>>>,
+    derived: RefCell<BTreeMap<String, Var<F>>>,
 }
 
 impl<'s, F: Float> Ctx<'s, F> {
@@ -31,7 +32,21 @@ impl<'s, F: Float> Ctx<'s, F> {
             constants: Tape::no_grad(),
             training,
             used: RefCell::new(BTreeMap::new()),
+            derived: RefCell::new(BTreeMap::new()),
         }
+    }
+
+    /// A value computed from parameters, made by `make` the first time `key` is asked for in
+    /// this pass and shared by every later use (as parameters are), e.g. two convs' weights
+    /// stacked into one (`Conv2d::forward_stacked`): its gradient then flows back into the
+    /// parameters once per pass.
+    pub fn derived(&self, key: &str, make: impl FnOnce() -> Var<F>) -> Var<F> {
+        if let Some(v) = self.derived.borrow().get(key) {
+            return v.clone();
+        }
+        let v = make();
+        self.derived.borrow_mut().insert(key.to_string(), v.clone());
+        v
     }
 
     /// Training mode (BatchNorm uses batch statistics, dropout drops) or evaluation mode.

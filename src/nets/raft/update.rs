@@ -110,8 +110,9 @@ impl GruCell {
 
     fn forward<F: Float>(&self, ctx: &Ctx<F>, h: &Var<F>, x: &Var<F>) -> Var<F> {
         let hx = Var::concat(&[h, x], 1);
-        let z = self.convz.forward(ctx, &hx).sigmoid();
-        let r = self.convr.forward(ctx, &hx).sigmoid();
+        // convz and convr read the same input: one conv of both (same values, fewer passes).
+        let gates = Conv2d::forward_stacked(ctx, &hx, &[&self.convz, &self.convr]);
+        let (z, r) = (gates[0].sigmoid(), gates[1].sigmoid());
         let q = self
             .convq
             .forward(ctx, &Var::concat(&[&r.mul(h), x], 1))
