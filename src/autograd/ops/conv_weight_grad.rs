@@ -3,8 +3,8 @@
 //! rows read from the tap's offset and `dY'` its output gradient on the padded width (zeros
 //! where `ox >= wo`). The sum runs over blocks, so the two ways to split the work are:
 //!
-//! - by block ([`by_block`], many blocks): each worker sums its blocks into its own copy of the
-//!   gradient, and the copies are added at the end; a block's rows stay in cache for all taps;
+//! - by block ([`by_block`], many blocks): each run of blocks is summed into its own copy of
+//!   the gradient, and the copies are added at the end; a block's rows stay in cache for all taps;
 //! - by tap ([`by_tap`], few blocks, as on RAFT's 1/8-resolution maps): each worker owns some
 //!   taps and output channels of the gradient and sums every block into them, with no copies to
 //!   add. Measured on the SepConvGRU's 1x5 conv at 2x12x16 (`focusflow bench ops --only conv1x5`).
@@ -107,10 +107,15 @@ fn tap_product<F: Float>(
 /// Split by block: a fold per worker, added at the end.
 fn by_block<F: Float>(geom: &ConvGeom, x: &[F], gy: &[F], all: &[Tile]) -> TapMajor<F> {
     let (c, par) = (geom.cin_g(), block_par(all));
-    all.par_iter()
-        .fold(
-            || (TapMajor::zeros(geom), [Vec::new(), Vec::new(), Vec::new()]),
-            |(mut acc, [mut xp, mut pixels, mut grad]), t| {
+    // Two runs of consecutive blocks per thread, one copy of the gradient each (rayon's `fold`
+    // makes one per split: PWC-Net's 565-channel estimator conv zeroed and added eight 2.6 MB
+    // copies per call, 78 GFLOP/s; now 151, and pwcnet train 2x96x128 0.294 -> 0.285 s).
+    let per_thread = all.len().div_ceil(2 * rayon::current_num_threads()).max(1);
+    all.par_chunks(per_thread)
+        .map(|run| {
+            let mut acc = TapMajor::zeros(geom);
+            let (mut xp, mut pixels, mut grad) = (Vec::new(), Vec::new(), Vec::new());
+            for t in run {
                 let len = block_in_rows(geom, t) * padded_width(geom) * c;
                 pixels.resize(len, F::zero());
                 padded_pixels(geom, x, t, &mut xp, &mut pixels);
@@ -122,17 +127,14 @@ fn by_block<F: Float>(geom: &ConvGeom, x: &[F], gy: &[F], all: &[Tile]) -> TapMa
                     let part = (0..c, 0..geom.cout_g());
                     tap_product(geom, operands, (offset, m), part, dst, true, par);
                 }
-                (acc, [xp, pixels, grad])
-            },
-        )
-        .map(|(acc, _)| acc)
-        .reduce(
-            || TapMajor::zeros(geom),
-            |mut a, b| {
-                a.data.iter_mut().zip(&b.data).for_each(|(x, y)| *x += *y);
-                a
-            },
-        )
+            }
+            acc
+        })
+        .reduce_with(|mut a, b| {
+            a.data.iter_mut().zip(&b.data).for_each(|(x, y)| *x += *y);
+            a
+        })
+        .unwrap_or_else(|| TapMajor::zeros(geom))
 }
 
 /// Input channels per task of [`by_tap`] at least (the AVX-512 micro-kernel's 64 rows).
