@@ -177,13 +177,14 @@ pub(crate) fn adjoint(geom: &ConvGeom) -> Option<ConvGeom> {
 }
 
 #[cfg(test)]
-mod tests {
+pub(super) mod tests {
     use super::*;
     use crate::autograd::gradcheck::random_input;
     use crate::autograd::ops::conv_gemm;
     use crate::autograd::ops::conv_taps::Orientation;
 
-    fn geom(
+    /// The stride-1 geometry of input `x` and weights `w` (shared by the conv tests).
+    pub(crate) fn geom(
         x: [usize; 4],
         w: [usize; 4],
         p: (usize, usize),

@@ -193,21 +193,8 @@ mod tests {
     use crate::autograd::gradcheck::random_input;
 
     fn geom(cin: usize, cout: usize, kh: usize, kw: usize, groups: usize) -> ConvGeom {
-        ConvGeom {
-            n: 1,
-            cin,
-            h: 5,
-            w: 5,
-            cout,
-            kh,
-            kw,
-            stride: (1, 1),
-            padding: (0, 0),
-            dilation: (1, 1),
-            groups,
-            ho: 6 - kh,
-            wo: 6 - kw,
-        }
+        let w = [cout, cin / groups, kh, kw];
+        crate::autograd::ops::conv_implicit::tests::geom([1, cin, 5, 5], w, (0, 0), (1, 1), groups)
     }
 
     /// Each tap's matrix is the weight slice it names, plain and flipped, and the round trip

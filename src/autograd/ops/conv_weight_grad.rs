@@ -227,26 +227,13 @@ mod tests {
     use super::*;
     use crate::autograd::gradcheck::random_input;
     use crate::autograd::ops::conv_gemm::grad_weight_im2col;
+    use crate::autograd::ops::conv_implicit;
 
     /// Both splits give the im2col weight gradient, with several blocks per image and groups.
     #[test]
     fn by_block_and_by_tap_match_im2col() {
         let (x, w) = ([2, 4, 80, 30], [6, 2, 3, 5]);
-        let geom = ConvGeom {
-            n: x[0],
-            cin: x[1],
-            h: x[2],
-            w: x[3],
-            cout: w[0],
-            kh: w[2],
-            kw: w[3],
-            stride: (1, 1),
-            padding: (1, 2),
-            dilation: (1, 1),
-            groups: 2,
-            ho: 80,
-            wo: 30,
-        };
+        let geom = conv_implicit::tests::geom(x, w, (1, 2), (1, 1), 2);
         let xv = random_input(&x, 1).into_raw_vec_and_offset().0;
         let gy = random_input(&[2, 6, 80, 30], 2).into_raw_vec_and_offset().0;
         let all = tiles(&geom);
