@@ -185,28 +185,15 @@ mod tests {
         flow[[0, 1, 5, 9]] = 0.0;
         valid[[0, 5, 9]] = 1.0;
         let target = FlowTarget::new(flow, valid).unwrap();
-        let got = pwc_training_loss(
-            &config("kitti", "pretrain"),
-            SNIKLAUS,
-            &zeros(1),
-            &target,
-            None,
-        )
-        .unwrap()
-        .value()
-        .sum();
+        let loss = |dataset: &str| {
+            let cfg = config(dataset, "pretrain");
+            let loss = pwc_training_loss(&cfg, SNIKLAUS, &zeros(1), &target, None).unwrap();
+            loss.value().sum()
+        };
+        let got = loss("kitti");
         assert!((got - 0.435).abs() < 1e-6, "{got}");
         // The same target outside KITTI is dense: the -512 px pixels dominate.
-        let dense = pwc_training_loss(
-            &config("chairs", "pretrain"),
-            SNIKLAUS,
-            &zeros(1),
-            &target,
-            None,
-        )
-        .unwrap()
-        .value()
-        .sum();
+        let dense = loss("chairs");
         assert!(dense > 100.0, "{dense}");
     }
 }
