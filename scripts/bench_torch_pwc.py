@@ -10,9 +10,14 @@ of 64 (`estimate`), one warm-up then `--runs` timed runs, median reported, peak 
 - train: forward, the official multi-scale EPE (`pretrain` mode: L2, weights [0.005, 0.01,
   0.02, 0.08, 0.32], target / 20 area-downsampled to each level, sum / batch), backward.
 
+`--impl ptlflow` times ptlflow's `pwcnet` instead (the network the issue's figures come from:
+`pip install ptlflow`; its pure-PyTorch correlation when spatial_correlation_sampler is not
+installed), with the same inputs and the same loss on its five `flow_preds`.
+
 Usage: python3 scripts/bench_torch_pwc.py --mode infer --batch 1 --height 96 --width 128
-       [--threads 2] [--runs 5]
-Prints one JSON line with the keys of `focusflow bench model` (model "pwcnet-torch").
+       [--impl sniklaus|ptlflow] [--threads 2] [--runs 5]
+Prints one JSON line with the keys of `focusflow bench model` (model "pwcnet-torch" or
+"pwcnet-ptlflow").
 """
 import argparse
 import math
@@ -39,6 +44,27 @@ def multiscale_epe(flows, target):
     return loss
 
 
+def ptlflow_step(mode, img1, img2, target):
+    """One call of ptlflow's pwcnet (it resizes to multiples of 64 and back itself)."""
+    import ptlflow
+
+    net = ptlflow.get_model("pwcnet")
+    images = torch.stack([img1, img2], 1) / 255.0
+
+    def once():
+        if mode == "infer":
+            net.eval()
+            with torch.no_grad():
+                net({"images": images})
+        else:
+            net.train()
+            net.zero_grad(set_to_none=True)
+            flows = net({"images": images})["flow_preds"]
+            multiscale_epe(flows, target).backward()
+
+    return once
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--mode", choices=["infer", "train"], default="infer")
@@ -47,6 +73,7 @@ def main():
     ap.add_argument("--width", type=int, default=128)
     ap.add_argument("--runs", type=int, default=5)
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--impl", choices=["sniklaus", "ptlflow"], default="sniklaus")
     a = ap.parse_args()
     torch.set_num_threads(a.threads)
     torch.manual_seed(0)
@@ -77,7 +104,9 @@ def main():
             flows = net(prep(img1), prep(img2))
             multiscale_epe(flows, target).backward()
 
-    print_json("pwcnet-torch", a.mode, n, h, w, 1, bench(once, a.runs))
+    if a.impl == "ptlflow":
+        once = ptlflow_step(a.mode, img1, img2, target)
+    print_json("pwcnet-torch" if a.impl == "sniklaus" else "pwcnet-ptlflow", a.mode, n, h, w, 1, bench(once, a.runs))
 
 
 if __name__ == "__main__":

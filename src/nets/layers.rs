@@ -78,11 +78,24 @@ impl Conv2d {
         x.conv2d(&w, b.as_ref(), self.opts)
     }
 
-    /// `[conv.forward(x) for conv in convs]` (same input, kernel and options) as one conv with
-    /// the weights stacked along the output channels: the input is read once and the GEMMs get
-    /// the combined width (RAFT's GRU gates `convz`, `convr`). The stacked weights are made once
-    /// per pass ([`Ctx::derived`]), so their gradient splits back into each conv's once.
-    pub fn forward_stacked<F: Float>(ctx: &Ctx<F>, x: &Var<F>, convs: &[&Conv2d]) -> Vec<Var<F>> {
+    /// `F.conv2d(torch.cat(parts, 1), weight, bias, ...)`, keeping only the parts
+    /// ([`Var::conv2d_cat`]).
+    pub fn forward_cat<F: Float>(&self, ctx: &Ctx<F>, parts: &[&Var<F>]) -> Var<F> {
+        let w = ctx.param(&self.weight);
+        let b = self.bias.as_ref().map(|b| ctx.param(b));
+        Var::conv2d_cat(parts, &w, b.as_ref(), self.opts)
+    }
+
+    /// `[conv.forward_cat(parts) for conv in convs]` (same input, kernel and options) as one
+    /// conv with the weights stacked along the output channels: the input is read once and the
+    /// GEMMs get the combined width (RAFT's GRU gates `convz`, `convr`). The stacked weights
+    /// are made once per pass ([`Ctx::derived`]), so their gradient splits back into each
+    /// conv's once.
+    pub fn forward_stacked<F: Float>(
+        ctx: &Ctx<F>,
+        parts: &[&Var<F>],
+        convs: &[&Conv2d],
+    ) -> Vec<Var<F>> {
         let first = convs.first().expect("forward_stacked: no convs");
         assert!(
             convs
@@ -105,7 +118,7 @@ impl Conv2d {
             ctx.derived(&format!("{key} bias"), || stack(biases))
         });
         let sizes: Vec<usize> = convs.iter().map(|c| c.out_channels).collect();
-        x.conv2d(&w, b.as_ref(), first.opts).split(1, &sizes)
+        Var::conv2d_cat(parts, &w, b.as_ref(), first.opts).split(1, &sizes)
     }
 }
 

@@ -25,7 +25,7 @@ fn around_axis(shape: &[usize], axis: usize) -> (usize, usize) {
 /// `torch.cat(parts, axis)`. Standard-layout parts are joined by block copies (one per part and
 /// outer index): measured 6x faster than `ndarray::concatenate` on RAFT's `[2, C, 12, 16]` GRU
 /// inputs, whose generic element-wise path was 6% of a raft training step.
-fn cat<F: Float>(parts: &[ArrayViewD<'_, F>], axis: usize) -> ArrayD<F> {
+pub(super) fn cat<F: Float>(parts: &[ArrayViewD<'_, F>], axis: usize) -> ArrayD<F> {
     let Some(slices) = parts
         .iter()
         .map(|p| p.as_slice())
@@ -48,7 +48,12 @@ fn cat<F: Float>(parts: &[ArrayViewD<'_, F>], axis: usize) -> ArrayD<F> {
 
 /// Elements `start..start + len` of `a` along `axis`, as a standard-layout array (block
 /// copies when `a` is standard layout).
-fn slice_owned<F: Float>(a: &ArrayD<F>, axis: usize, start: usize, len: usize) -> ArrayD<F> {
+pub(super) fn slice_owned<F: Float>(
+    a: &ArrayD<F>,
+    axis: usize,
+    start: usize,
+    len: usize,
+) -> ArrayD<F> {
     let Some(src) = a.as_slice() else {
         let range = Slice::from(start..start + len);
         return standard(a.slice_axis(Axis(axis), range).to_owned());

@@ -118,6 +118,6 @@ impl GmaUpdate {
     ) -> (Var<F>, Option<Var<F>>, Var<F>) {
         let motion = block.motion_features(ctx, flow, corr);
         let global = self.aggregate(ctx, attn, &motion);
-        block.step(ctx, net, &Var::concat(&[inp, &motion, &global], 1), true)
+        block.step(ctx, net, &[inp, &motion, &global], true)
     }
 }

@@ -18,6 +18,7 @@
 mod config;
 pub mod corr;
 mod corr_fly;
+mod gru;
 pub mod torchvision_names;
 pub mod training;
 pub mod update;

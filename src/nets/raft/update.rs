@@ -8,6 +8,8 @@ use crate::autograd::params::{Ctx, VarBuilder};
 use crate::autograd::{Float, Var};
 use crate::nets::layers::{Conv2d, ConvInit};
 
+use super::gru::GruCell;
+
 /// Which recurrent cell the update block uses.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum GruKind {
@@ -36,7 +38,12 @@ pub struct UpdateConfig {
     pub mask_hidden: Option<usize>,
 }
 
-fn conv<F: Float>(vb: &VarBuilder<F>, cin: usize, cout: usize, k: (usize, usize)) -> Conv2d {
+pub(super) fn conv<F: Float>(
+    vb: &VarBuilder<F>,
+    cin: usize,
+    cout: usize,
+    k: (usize, usize),
+) -> Conv2d {
     let opts = Conv2dOpts::new().padding2((k.0 / 2, k.1 / 2));
     Conv2d::new(vb, cin, cout, k, opts, true, ConvInit::Default)
 }
@@ -68,56 +75,16 @@ impl MotionEncoder {
         }
     }
 
-    fn forward<F: Float>(&self, ctx: &Ctx<F>, flow: &Var<F>, corr: &Var<F>) -> Var<F> {
+    /// The parts `[out, flow]` of the motion features' channel concatenation.
+    fn forward<F: Float>(&self, ctx: &Ctx<F>, flow: &Var<F>, corr: &Var<F>) -> [Var<F>; 2] {
         let mut cor = corr.clone();
         for c in &self.convc {
             cor = c.forward(ctx, &cor).relu();
         }
         let flo = self.convf1.forward(ctx, flow).relu();
         let flo = self.convf2.forward(ctx, &flo).relu();
-        let out = self
-            .conv
-            .forward(ctx, &Var::concat(&[&cor, &flo], 1))
-            .relu();
-        Var::concat(&[&out, flow], 1)
-    }
-}
-
-/// One GRU cell: `z = sigmoid(convz(hx))`, `r = sigmoid(convr(hx))`,
-/// `q = tanh(convq(cat[r h, x]))`, `h' = (1 - z) h + z q`.
-#[derive(Clone, Debug)]
-struct GruCell {
-    convz: Conv2d,
-    convr: Conv2d,
-    convq: Conv2d,
-}
-
-impl GruCell {
-    fn new<F: Float>(
-        vb: &VarBuilder<F>,
-        suffix: &str,
-        hidden: usize,
-        input: usize,
-        k: (usize, usize),
-    ) -> Self {
-        let c = |n: &str| conv(&vb.pp(format!("{n}{suffix}")), hidden + input, hidden, k);
-        GruCell {
-            convz: c("convz"),
-            convr: c("convr"),
-            convq: c("convq"),
-        }
-    }
-
-    fn forward<F: Float>(&self, ctx: &Ctx<F>, h: &Var<F>, x: &Var<F>) -> Var<F> {
-        let hx = Var::concat(&[h, x], 1);
-        // convz and convr read the same input: one conv of both (same values, fewer passes).
-        let gates = Conv2d::forward_stacked(ctx, &hx, &[&self.convz, &self.convr]);
-        let (z, r) = (gates[0].sigmoid(), gates[1].sigmoid());
-        let q = self
-            .convq
-            .forward(ctx, &Var::concat(&[&r.mul(h), x], 1))
-            .tanh();
-        z.neg().add_scalar(1.0).mul(h).add(&z.mul(&q))
+        let out = self.conv.forward_cat(ctx, &[&cor, &flo]).relu();
+        [out, flow.clone()]
     }
 }
 
@@ -193,8 +160,8 @@ impl UpdateBlock {
         flow: &Var<F>,
         want_mask: bool,
     ) -> (Var<F>, Option<Var<F>>, Var<F>) {
-        let motion = self.motion_features(ctx, flow, corr);
-        self.step(ctx, net, &Var::concat(&[inp, &motion], 1), want_mask)
+        let [out, flow] = self.encoder.forward(ctx, flow, corr);
+        self.step(ctx, net, &[inp, &out, &flow], want_mask)
     }
 
     /// `BasicMotionEncoder(flow, corr)`: `[B, motion_out, H, W]`.
@@ -204,15 +171,17 @@ impl UpdateBlock {
         flow: &Var<F>,
         corr: &Var<F>,
     ) -> Var<F> {
-        self.encoder.forward(ctx, flow, corr)
+        let [out, flow] = self.encoder.forward(ctx, flow, corr);
+        Var::concat(&[&out, &flow], 1)
     }
 
-    /// The GRU on the input `x` (`cat[inp, motion, ..]`), then the flow and mask heads.
+    /// The GRU on the input `x` (the parts of `cat[inp, motion, ..]`), then the flow and
+    /// mask heads.
     pub(crate) fn step<F: Float>(
         &self,
         ctx: &Ctx<F>,
         net: &Var<F>,
-        x: &Var<F>,
+        x: &[&Var<F>],
         want_mask: bool,
     ) -> (Var<F>, Option<Var<F>>, Var<F>) {
         let mut h = net.clone();
