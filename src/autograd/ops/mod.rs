@@ -45,7 +45,7 @@ mod registry {
         "from_op_shared(",
         "unary(",
         "sum_or_mean(",
-        "normalize_rows(",
+        "normalize(",
     ];
 
     fn quoted_after<'a>(src: &'a str, marker: &str) -> Vec<&'a str> {

@@ -19,12 +19,44 @@ use rayon::prelude::*;
 
 use crate::autograd::{Float, Var};
 
-/// Mean and biased variance of one group, accumulated in f64 (two passes).
-fn moments<F: Float>(row: &[F]) -> (f64, f64) {
-    let n = row.len() as f64;
-    let mean = row.iter().map(|v| v.as_f64()).sum::<f64>() / n;
-    let var = row.iter().map(|v| (v.as_f64() - mean).powi(2)).sum::<f64>() / n;
-    (mean, var)
+/// Which elements form a normalization group: runs of `run` consecutive elements, run `k`
+/// in group `k % groups`.
+#[derive(Clone, Copy)]
+struct Runs {
+    run: usize,
+    groups: usize,
+}
+
+impl Runs {
+    /// Elements per group in a buffer of `len`.
+    fn count(&self, len: usize) -> usize {
+        len / self.groups
+    }
+
+    /// The runs of group `gi` in `a` (of length `len`).
+    fn runs<'a, F>(
+        self,
+        a: &'a [F],
+        len: usize,
+        gi: usize,
+    ) -> impl Iterator<Item = &'a [F]> + use<'a, F> {
+        let (run, step) = (self.run, self.run * self.groups);
+        (gi * run..len).step_by(step).map(move |s| &a[s..s + run])
+    }
+
+    /// `sum f(v)` over group `gi`, in f64.
+    fn sum<F: Float>(&self, a: &[F], len: usize, gi: usize, f: impl Fn(F) -> f64) -> f64 {
+        self.runs(a, len, gi).flatten().map(|&v| f(v)).sum()
+    }
+
+    /// `sum a * b` over group `gi`, in f64.
+    fn sum_pairs<F: Float>(&self, a: &[F], b: &[F], len: usize, gi: usize) -> f64 {
+        self.runs(a, len, gi)
+            .zip(self.runs(b, len, gi))
+            .flat_map(|(x, y)| x.iter().zip(y))
+            .map(|(x, y)| x.as_f64() * y.as_f64())
+            .sum()
+    }
 }
 
 /// `x` (standard layout) viewed as `[outer, x.shape()[axis], inner]`.
@@ -44,34 +76,52 @@ fn check_channel_param<F: Float>(op: &str, p: &Var<F>, channels: usize, x: &[usi
 }
 
 impl<F: Float> Var<F> {
-    /// Normalizes each consecutive run of `cols` elements (a "row") to zero mean and unit
-    /// biased variance. Returns the result and each row's mean and biased variance.
-    fn normalize_rows(
+    /// Normalizes groups of elements to zero mean and unit biased variance. The input (in
+    /// standard layout) is a sequence of runs of `run` elements; run `k` belongs to group
+    /// `k % groups` (instance, group and layer norm: one run per group; batch norm on NCHW:
+    /// the runs are the `H * W` planes and the groups the channels, so no transpose is
+    /// needed). Returns the result (the backward keeps only it) and each group's mean and
+    /// biased variance.
+    fn normalize(
         &self,
         op: &'static str,
-        cols: usize,
+        run: usize,
+        groups: usize,
         eps: f64,
     ) -> (Var<F>, Vec<f64>, Vec<f64>) {
+        let len = self.value().len();
         assert!(
-            cols > 0 && self.value().len().is_multiple_of(cols),
-            "{op}: cannot normalize shape {:?} in groups of {cols}",
+            run > 0 && groups > 0 && len.is_multiple_of(run * groups) && len > 0,
+            "{op}: cannot normalize shape {:?} in {groups} groups of runs of {run}",
             self.shape()
         );
         let x = self.value().as_standard_layout();
         let x = x.as_slice().expect("standard layout");
-        let stats: Vec<(f64, f64)> = x.par_chunks(cols).map(moments).collect();
+        let layout = Runs { run, groups };
+        let stats: Vec<(f64, f64)> = (0..groups)
+            .into_par_iter()
+            .map(|gi| {
+                let m = layout.count(len) as f64;
+                let mean = layout.sum(x, len, gi, |v| v.as_f64()) / m;
+                (
+                    mean,
+                    layout.sum(x, len, gi, |v| (v.as_f64() - mean).powi(2)) / m,
+                )
+            })
+            .collect();
         let rstd: Vec<F> = stats
             .iter()
             .map(|&(_, v)| F::cast(1.0 / (v + eps).sqrt()))
             .collect();
-        let mut xhat = vec![F::zero(); x.len()];
-        xhat.par_chunks_mut(cols)
-            .zip(x.par_chunks(cols))
-            .zip(stats.par_iter().zip(&rstd))
-            .for_each(|((out, row), (&(mean, _), &r))| {
-                let mean = F::cast(mean);
-                for (o, &v) in out.iter_mut().zip(row) {
-                    *o = (v - mean) * r;
+        let mean: Vec<F> = stats.iter().map(|&(m, _)| F::cast(m)).collect();
+        let mut xhat = vec![F::zero(); len];
+        xhat.par_chunks_mut(run)
+            .zip(x.par_chunks(run))
+            .enumerate()
+            .for_each(|(k, (out, xs))| {
+                let (m, r) = (mean[k % groups], rstd[k % groups]);
+                for (o, &v) in out.iter_mut().zip(xs) {
+                    *o = (v - m) * r;
                 }
             });
         let xhat = Rc::new(ArrayD::from_shape_vec(IxDyn(self.shape()), xhat).expect("same shape"));
@@ -80,20 +130,21 @@ impl<F: Float> Var<F> {
             let g = g.as_standard_layout();
             let g = g.as_slice().expect("standard layout");
             let xh = kept.as_slice().expect("standard layout");
-            let mut gx = vec![F::zero(); g.len()];
-            gx.par_chunks_mut(cols)
-                .zip(g.par_chunks(cols).zip(xh.par_chunks(cols)))
-                .zip(&rstd)
-                .for_each(|((out, (gr, xr)), &r)| {
-                    let n = cols as f64;
-                    let mean_g = gr.iter().map(|v| v.as_f64()).sum::<f64>() / n;
-                    let mean_gx = gr
-                        .iter()
-                        .zip(xr)
-                        .map(|(a, b)| a.as_f64() * b.as_f64())
-                        .sum::<f64>()
-                        / n;
-                    let (mean_g, mean_gx) = (F::cast(mean_g), F::cast(mean_gx));
+            let m = layout.count(len) as f64;
+            let means: Vec<(F, F)> = (0..groups)
+                .into_par_iter()
+                .map(|gi| {
+                    let mean_g = layout.sum(g, len, gi, |v| v.as_f64()) / m;
+                    let mean_gx = layout.sum_pairs(g, xh, len, gi) / m;
+                    (F::cast(mean_g), F::cast(mean_gx))
+                })
+                .collect();
+            let mut gx = vec![F::zero(); len];
+            gx.par_chunks_mut(run)
+                .zip(g.par_chunks(run).zip(xh.par_chunks(run)))
+                .enumerate()
+                .for_each(|(k, (out, (gr, xr)))| {
+                    let ((mean_g, mean_gx), r) = (means[k % groups], rstd[k % groups]);
                     for ((o, &gi), &xi) in out.iter_mut().zip(gr).zip(xr) {
                         *o = (gi - mean_g - xi * mean_gx) * r;
                     }
@@ -121,15 +172,23 @@ impl<F: Float> Var<F> {
         for p in weight.iter().chain(bias.iter()) {
             check_channel_param("channel_affine", p, c, &shape);
         }
-        let as3 = |a: &ArrayD<F>| -> ArrayD<F> { a.as_standard_layout().into_owned() };
-        let x3 = as3(self.value())
-            .into_shape_with_order((o, c, i))
-            .expect("shape");
+        // The input is kept for the weight's gradient: shared, not copied (a norm's output,
+        // which the norm keeps too), unless it is not in standard layout.
+        let x = match self.value().is_standard_layout() {
+            true => self.value_rc(),
+            false => Rc::new(self.value().as_standard_layout().into_owned()),
+        };
+        let view3 = move |a: &ArrayD<F>| -> Array3<F> {
+            a.as_standard_layout()
+                .into_owned()
+                .into_shape_with_order((o, c, i))
+                .expect("shape")
+        };
         let per_channel = |p: Option<&Var<F>>| {
             p.map(|p| p.value().to_shape((1, c, 1)).expect("[C]").into_owned())
         };
         let (w3, b3) = (per_channel(weight), per_channel(bias));
-        let mut y = x3.clone();
+        let mut y = view3(&x);
         if let Some(w3) = &w3 {
             y *= w3;
         }
@@ -141,20 +200,23 @@ impl<F: Float> Var<F> {
         inputs.extend(weight);
         inputs.extend(bias);
         let has_bias = bias.is_some();
+        let x = w3.is_some().then_some(x);
         Var::from_op("channel_affine", y, &inputs, move |g, need| {
-            let g3 = as3(g).into_shape_with_order((o, c, i)).expect("shape");
+            let g3 = view3(g);
             let per_channel_sum =
                 |a: Array3<F>| -> ArrayD<F> { a.sum_axis(Axis(2)).sum_axis(Axis(0)).into_dyn() };
-            let mut grads = vec![need[0].then(|| match &w3 {
-                Some(w3) => (&g3 * w3)
-                    .into_shape_with_order(IxDyn(&shape))
-                    .expect("shape"),
-                None => g3
-                    .clone()
-                    .into_shape_with_order(IxDyn(&shape))
-                    .expect("shape"),
+            let mut grads = vec![need[0].then(|| {
+                let gx = match &w3 {
+                    Some(w3) => &g3 * w3,
+                    None => g3.clone(),
+                };
+                gx.into_shape_with_order(IxDyn(&shape)).expect("shape")
             })];
-            if w3.is_some() {
+            if let (Some(x), true) = (&x, need.len() > 1) {
+                let x3 = x
+                    .view()
+                    .into_shape_with_order((o, c, i))
+                    .expect("standard layout");
                 grads.push(need[1].then(|| per_channel_sum(&g3 * &x3)));
             }
             if has_bias {
@@ -184,19 +246,15 @@ impl<F: Float> Var<F> {
             "batch_norm: expected more than 1 value per channel when training, got input shape {:?}",
             self.shape()
         );
-        // Channels first, so that each channel's N * H * W values form one row.
-        let mut perm: Vec<usize> = (0..self.ndim()).collect();
-        perm.swap(0, 1);
-        let (xhat, mean, var) = self
-            .permute(&perm)
-            .normalize_rows("batch_norm", per_channel, eps);
+        let (c, plane) = (self.shape()[1], self.shape()[2..].iter().product());
+        let (xhat, mean, var) = self.normalize("batch_norm", plane, c, eps);
         let m = per_channel as f64;
         let mean = mean.into_iter().map(F::cast).collect();
         let unbiased = var
             .into_iter()
             .map(|v| F::cast(v * m / (m - 1.0)))
             .collect();
-        let y = xhat.permute(&perm).channel_affine(1, weight, bias);
+        let y = xhat.channel_affine(1, weight, bias);
         (y, mean, unbiased)
     }
 
@@ -254,8 +312,9 @@ impl<F: Float> Var<F> {
             "instance_norm: input shape {:?} has no spatial axes",
             self.shape()
         );
-        let spatial = self.shape()[2..].iter().product();
-        self.normalize_rows("instance_norm", spatial, eps).0
+        let spatial: usize = self.shape()[2..].iter().product();
+        let rows = self.value().len() / spatial.max(1);
+        self.normalize("instance_norm", spatial, rows, eps).0
     }
 
     /// `F.group_norm(x, groups, weight, bias, eps)` on `[N, C, ...]`; `C % groups == 0`.
@@ -271,8 +330,9 @@ impl<F: Float> Var<F> {
             shape.len() >= 2 && groups > 0 && shape[1].is_multiple_of(groups),
             "group_norm: {groups} groups do not divide the channels of shape {shape:?}"
         );
-        let per_group = self.value().len() / (shape[0] * groups).max(1);
-        self.normalize_rows("group_norm", per_group, eps)
+        let rows = shape[0] * groups;
+        let per_group = self.value().len() / rows.max(1);
+        self.normalize("group_norm", per_group, rows, eps)
             .0
             .channel_affine(1, weight, bias)
     }
@@ -281,7 +341,8 @@ impl<F: Float> Var<F> {
     pub fn layer_norm(&self, weight: Option<&Var<F>>, bias: Option<&Var<F>>, eps: f64) -> Var<F> {
         assert!(self.ndim() >= 1, "layer_norm: input is a scalar");
         let last = self.ndim() - 1;
-        self.normalize_rows("layer_norm", self.shape()[last], eps)
+        let cols = self.shape()[last];
+        self.normalize("layer_norm", cols, self.value().len() / cols.max(1), eps)
             .0
             .channel_affine(last, weight, bias)
     }
