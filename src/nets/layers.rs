@@ -78,6 +78,13 @@ impl Conv2d {
         x.conv2d(&w, b.as_ref(), self.opts)
     }
 
+    /// `F.conv2d(F.relu(x), weight, bias, ...)`, keeping `x` ([`Var::conv2d_relu_input`]).
+    pub fn forward_relu_input<F: Float>(&self, ctx: &Ctx<F>, x: &Var<F>) -> Var<F> {
+        let w = ctx.param(&self.weight);
+        let b = self.bias.as_ref().map(|b| ctx.param(b));
+        x.conv2d_relu_input(&w, b.as_ref(), self.opts)
+    }
+
     /// `F.conv2d(torch.cat(parts, 1), weight, bias, ...)`, keeping only the parts
     /// ([`Var::conv2d_cat`]).
     pub fn forward_cat<F: Float>(&self, ctx: &Ctx<F>, parts: &[&Var<F>]) -> Var<F> {
@@ -279,9 +286,14 @@ impl ResidualBlock {
         }
     }
 
+    /// Each `relu(norm(..))` is read by what follows it instead of being kept: the next conv
+    /// keeps the norm's output ([`Conv2d::forward_relu_input`]), the add keeps nothing.
     pub fn forward<F: Float>(&self, ctx: &Ctx<F>, x: &Var<F>) -> Var<F> {
-        let y = self.norm1.forward(ctx, &self.conv1.forward(ctx, x)).relu();
-        let y = self.norm2.forward(ctx, &self.conv2.forward(ctx, &y)).relu();
+        let y = self.norm1.forward(ctx, &self.conv1.forward(ctx, x));
+        let y = self
+            .norm2
+            .forward(ctx, &self.conv2.forward_relu_input(ctx, &y));
+        let y = y.relu_keeping_input();
         let x = match &self.downsample {
             Some((conv, norm)) => norm.forward(ctx, &conv.forward(ctx, x)),
             None => x.clone(),
@@ -342,11 +354,15 @@ impl BottleneckBlock {
         }
     }
 
+    /// Each `relu(norm(..))` is read by what follows it instead of being kept, as in
+    /// [`ResidualBlock::forward`].
     pub fn forward<F: Float>(&self, ctx: &Ctx<F>, x: &Var<F>) -> Var<F> {
-        let mut y = x.clone();
-        for (conv, norm) in &self.convs {
-            y = norm.forward(ctx, &conv.forward(ctx, &y)).relu();
+        let [first, rest @ ..] = &self.convs;
+        let mut y = first.1.forward(ctx, &first.0.forward(ctx, x));
+        for (conv, norm) in rest {
+            y = norm.forward(ctx, &conv.forward_relu_input(ctx, &y));
         }
+        let y = y.relu_keeping_input();
         let x = match &self.downsample {
             Some((conv, norm)) => norm.forward(ctx, &conv.forward(ctx, x)),
             None => x.clone(),

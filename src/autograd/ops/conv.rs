@@ -6,13 +6,12 @@
 //! im2col + GEMM otherwise (`conv_gemm`); the gradients are GEMMs too.
 
 use std::borrow::Cow;
-use std::rc::Rc;
 
 use ndarray::{ArrayD, IxDyn};
 
 use super::conv_gemm;
+use super::conv_input::ConvInput;
 use super::im2col::ConvGeom;
-use super::shape::{cat, slice_owned};
 use crate::autograd::{Float, Var};
 
 /// Hyper-parameters of [`Var::conv2d`] (PyTorch's `stride`, `padding`, `dilation`, `groups`),
@@ -148,18 +147,6 @@ pub(crate) fn check_bias<F: Float>(op: &str, bias: Option<&Var<F>>, channels: us
     }
 }
 
-/// The channel concatenation of NCHW `parts` as one contiguous buffer: borrowed when there is
-/// one part, else joined (a block copy).
-fn joined<'a, F: Float>(parts: &'a [Rc<ArrayD<F>>]) -> Cow<'a, [F]> {
-    match parts {
-        [one] => contiguous(one),
-        _ => {
-            let views: Vec<_> = parts.iter().map(|p| p.view()).collect();
-            Cow::Owned(cat(&views, 1).into_raw_vec_and_offset().0)
-        }
-    }
-}
-
 impl<F: Float> Var<F> {
     /// `F.conv2d(self, weight, bias, stride, padding, dilation, groups)` on an NCHW input.
     pub fn conv2d(&self, weight: &Var<F>, bias: Option<&Var<F>>, opts: Conv2dOpts) -> Var<F> {
@@ -167,91 +154,89 @@ impl<F: Float> Var<F> {
     }
 
     /// `F.conv2d(torch.cat(parts, 1), weight, bias, ...)` without keeping the concatenation:
-    /// the backward holds the parts (which their own ops hold anyway) and joins them again
-    /// when it needs the input. RAFT's GRU reads `cat[h, x]` this way; keeping each step's
-    /// joined inputs alive was a quarter of a training step's saved activations.
+    /// the backward keeps the parts and joins them again ([`ConvInput`]). RAFT's GRU reads
+    /// `cat[h, x]` this way; each step's joined inputs were a quarter of a training step's
+    /// saved activations.
     pub fn conv2d_cat(
         parts: &[&Var<F>],
         weight: &Var<F>,
         bias: Option<&Var<F>>,
         opts: Conv2dOpts,
     ) -> Var<F> {
-        let first = parts.first().expect("conv2d: no input");
-        let mut shape = first.shape().to_vec();
-        for p in &parts[1..] {
-            let s = p.shape();
-            assert!(
-                s.len() == 4
-                    && shape.len() == 4
-                    && (s[0], s[2], s[3]) == (shape[0], shape[2], shape[3]),
-                "conv2d: inputs {shape:?} and {s:?} cannot be joined along the channels"
-            );
-            shape[1] += s[1];
-        }
-        let o = opts;
-        let geom = geometry(
-            "conv2d",
-            &shape,
-            weight.shape(),
-            o.stride,
-            o.padding,
-            o.dilation,
-            o.groups,
-        );
-        check_bias("conv2d", bias, geom.cout);
-        let xs: Vec<Rc<ArrayD<F>>> = parts.iter().map(|p| p.value_rc()).collect();
-        let w = weight.value_rc();
-        let b = bias.map(|b| contiguous(b.value()).into_owned());
-        let taps = conv_gemm::forward_taps(&geom, &w);
-        let y = conv_gemm::forward(
-            &geom,
-            &joined(&xs),
-            &contiguous(&w),
-            taps.as_deref(),
-            b.as_deref(),
-        );
-        let y = array(&[geom.n, geom.cout, geom.ho, geom.wo], y);
-        let mut inputs = parts.to_vec();
-        inputs.push(weight);
-        inputs.extend(bias);
-        let n_parts = parts.len();
-        Var::from_op("conv2d", y, &inputs, move |g, need| {
-            let need_x = need[..n_parts].iter().any(|&n| n);
-            let (need_w, need_b) = (need[n_parts], need.get(n_parts + 1).copied());
-            let (gy, ws) = (contiguous(g), contiguous(&w));
-            let taps = need_x
-                .then(|| conv_gemm::grad_input_taps(&geom, &w))
-                .flatten();
-            let taps = taps.as_deref();
-            let x = need_w.then(|| joined(&xs));
-            // The two gradients are independent: run them side by side on the pool.
-            let (dx, dw) = rayon::join(
-                || need_x.then(|| conv_gemm::grad_input(&geom, &gy, &ws, taps)),
-                || x.map(|x| conv_gemm::grad_weight(&geom, &x, &gy)),
-            );
-            let mut grads = match dx {
-                Some(dx) if n_parts == 1 => vec![Some(array(xs[0].shape(), dx))],
-                Some(dx) => {
-                    let dx = array(&shape, dx);
-                    let mut start = 0;
-                    xs.iter()
-                        .zip(need)
-                        .map(|(x, &n)| {
-                            let len = x.shape()[1];
-                            start += len;
-                            n.then(|| slice_owned(&dx, 1, start - len, len))
-                        })
-                        .collect()
-                }
-                None => vec![None; n_parts],
-            };
-            grads.push(dw.map(|d| array(w.shape(), d)));
-            if let Some(need_b) = need_b {
-                grads.push(need_b.then(|| array(&[geom.cout], conv_gemm::grad_bias(&geom, &gy))));
-            }
-            grads
-        })
+        let input = ConvInput::new("conv2d", parts, false);
+        conv2d_of(input, parts, weight, bias, opts)
     }
+
+    /// `F.conv2d(F.relu(self), weight, bias, ...)`, keeping `self` rather than `relu(self)`:
+    /// after a norm, whose output the norm keeps anyway, the relu's output is not kept at all.
+    pub fn conv2d_relu_input(
+        &self,
+        weight: &Var<F>,
+        bias: Option<&Var<F>>,
+        opts: Conv2dOpts,
+    ) -> Var<F> {
+        let input = ConvInput::new("conv2d", &[self], true);
+        conv2d_of(input, &[self], weight, bias, opts)
+    }
+}
+
+/// The conv of `input` (made of the values of `parts`), recorded as one op.
+fn conv2d_of<F: Float>(
+    input: ConvInput<F>,
+    parts: &[&Var<F>],
+    weight: &Var<F>,
+    bias: Option<&Var<F>>,
+    o: Conv2dOpts,
+) -> Var<F> {
+    let geom = geometry(
+        "conv2d",
+        input.shape(),
+        weight.shape(),
+        o.stride,
+        o.padding,
+        o.dilation,
+        o.groups,
+    );
+    check_bias("conv2d", bias, geom.cout);
+    let w = weight.value_rc();
+    let b = bias.map(|b| contiguous(b.value()).into_owned());
+    let taps = conv_gemm::forward_taps(&geom, &w);
+    let y = conv_gemm::forward(
+        &geom,
+        &input.joined(),
+        &contiguous(&w),
+        taps.as_deref(),
+        b.as_deref(),
+    );
+    let y = array(&[geom.n, geom.cout, geom.ho, geom.wo], y);
+    let mut inputs = parts.to_vec();
+    inputs.push(weight);
+    inputs.extend(bias);
+    let n_parts = parts.len();
+    Var::from_op("conv2d", y, &inputs, move |g, need| {
+        let need_x = need[..n_parts].iter().any(|&n| n);
+        let (need_w, need_b) = (need[n_parts], need.get(n_parts + 1).copied());
+        let (gy, ws) = (contiguous(g), contiguous(&w));
+        let taps = need_x
+            .then(|| conv_gemm::grad_input_taps(&geom, &w))
+            .flatten();
+        let taps = taps.as_deref();
+        let x = need_w.then(|| input.joined());
+        // The two gradients are independent: run them side by side on the pool.
+        let (dx, dw) = rayon::join(
+            || need_x.then(|| conv_gemm::grad_input(&geom, &gy, &ws, taps)),
+            || x.map(|x| conv_gemm::grad_weight(&geom, &x, &gy)),
+        );
+        let mut grads = match dx {
+            Some(dx) => input.part_grads(dx, &need[..n_parts]),
+            None => vec![None; n_parts],
+        };
+        grads.push(dw.map(|d| array(w.shape(), d)));
+        if let Some(need_b) = need_b {
+            grads.push(need_b.then(|| array(&[geom.cout], conv_gemm::grad_bias(&geom, &gy))));
+        }
+        grads
+    })
 }
 
 #[cfg(test)]
@@ -355,40 +340,6 @@ mod tests {
                 "at {n},{co},{oy},{ox}"
             );
         }
-    }
-
-    #[test]
-    fn conv2d_cat_is_the_conv_of_the_concatenation() {
-        let o = Conv2dOpts::new().padding2((1, 2));
-        let x: Vec<_> = [2, 1, 3]
-            .iter()
-            .zip(20..)
-            .map(|(&c, seed)| random_input(&[2, c, 5, 6], seed))
-            .collect();
-        let (w, b) = (random_input(&[4, 6, 3, 5], 23), random_input(&[4], 24));
-        let inputs = [x.clone(), vec![w.clone(), b.clone()]].concat();
-        gradcheck("conv2d_cat", &inputs, |v| {
-            Var::conv2d_cat(&[&v[0], &v[1], &v[2]], &v[3], Some(&v[4]), o)
-        });
-        // Same values as conv2d(cat(parts)), and a constant part gets no gradient while the
-        // others get theirs.
-        let tape = crate::autograd::Tape::new();
-        let parts = [
-            tape.leaf(x[0].clone()),
-            Var::constant(x[1].clone()),
-            tape.leaf(x[2].clone()),
-        ];
-        let (w, b) = (tape.leaf(w), Var::constant(b));
-        let y = Var::conv2d_cat(&[&parts[0], &parts[1], &parts[2]], &w, Some(&b), o);
-        let joined = Var::concat(&[&parts[0], &parts[1], &parts[2]], 1);
-        let want = joined.conv2d(&w, Some(&b), o);
-        assert_eq!(y.value(), want.value());
-        let seed = random_input(y.shape(), 25);
-        let (got, want) = (y.backward_with(seed.clone()), want.backward_with(seed));
-        for p in [&parts[0], &parts[2], &w] {
-            assert_eq!(got.get(p), want.get(p));
-        }
-        assert!(got.get(&parts[0]).is_some() && got.get(&parts[1]).is_none());
     }
 
     #[test]

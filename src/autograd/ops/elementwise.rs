@@ -190,6 +190,18 @@ impl<F: Float> Var<F> {
         )
     }
 
+    /// `max(x, 0)` whose backward keeps the input (d = [x > 0]) rather than the output: the
+    /// cheaper choice when something else keeps the input anyway (a norm, its output) and
+    /// nothing keeps the output (it feeds only an add).
+    pub fn relu_keeping_input(&self) -> Var<F> {
+        self.unary(
+            "relu",
+            Keep::Input,
+            |x| x.max(F::zero()),
+            |x| if x > F::zero() { F::one() } else { F::zero() },
+        )
+    }
+
     /// `x` for x > 0, `slope * x` otherwise.
     pub fn leaky_relu(&self, slope: f64) -> Var<F> {
         let s = F::cast(slope);
@@ -282,6 +294,9 @@ mod tests {
         });
         gradcheck("abs", std::slice::from_ref(&kinked), |v| v[0].abs());
         gradcheck("relu", std::slice::from_ref(&kinked), |v| v[0].relu());
+        gradcheck("relu", std::slice::from_ref(&kinked), |v| {
+            v[0].relu_keeping_input()
+        });
         gradcheck("leaky_relu", std::slice::from_ref(&kinked), |v| {
             v[0].leaky_relu(0.1)
         });

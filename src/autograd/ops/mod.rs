@@ -5,6 +5,7 @@
 mod conv;
 mod conv_gemm;
 mod conv_implicit;
+mod conv_input;
 mod conv_taps;
 mod conv_transpose;
 mod conv_weight_grad;
