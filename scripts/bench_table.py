@@ -42,9 +42,15 @@ CASES = [
 
 
 def run_json(cmd):
-    """The last JSON line a command prints."""
-    out = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, check=True).stdout
-    return json.loads([line for line in out.splitlines() if line.startswith("{")][-1])
+    """The last JSON line a command prints (echoed to stderr), or None if it failed."""
+    done = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
+    lines = [line for line in done.stdout.splitlines() if line.startswith("{")]
+    if done.returncode != 0 or not lines:
+        print(f"failed ({done.returncode}): {' '.join(cmd)}\n{done.stderr[-2000:]}",
+              file=sys.stderr)
+        return None
+    print(lines[-1], file=sys.stderr)
+    return json.loads(lines[-1])
 
 
 def main():
@@ -66,15 +72,19 @@ def main():
             torch = [a.python, os.path.join(HERE, script)] + shape + extra
             if script == "bench_torch_flowformer.py":
                 torch += ["--official", a.official]
-            results[i][0].append(run_json(ours))
-            results[i][1].append(run_json(torch))
             print(f"round {r + 1}: {model} {mode} {' '.join(extra)}", file=sys.stderr)
+            for side, cmd in enumerate([ours, torch]):
+                run = run_json(cmd)
+                if run is not None:
+                    results[i][side].append(run)
     print("| model | mode | B x H x W | PyTorch | focusflow s | PyTorch s | ratio "
           "| focusflow MB | PyTorch MB |")
     print("|---|---|---|---|---|---|---|---|---|")
     for i, (model, mode, b, h, w, script, extra) in enumerate(cases):
         med = lambda runs, key: statistics.median(run[key] for run in runs)  # noqa: E731
         ours, torch = results[i]
+        if not ours or not torch:
+            continue
         impl = {"bench_torch_raft.py": "torchvision", "bench_torch_flowformer.py": "official",
                 "bench_torch_pwc.py": "ptlflow" if "ptlflow" in extra else "sniklaus"}[script]
         ts, tt = med(ours, "median_s"), med(torch, "median_s")
