@@ -76,10 +76,9 @@ impl<F: Float> ConvInput<F> {
     pub fn part_grads(&self, dx: Vec<F>, need: &[bool]) -> Vec<Option<ArrayD<F>>> {
         let mask = |mut g: ArrayD<F>, x: &ArrayD<F>| {
             if self.relu {
+                // d relu = [x > 0], as `Var::relu`'s.
                 Zip::from(&mut g).and(x).par_for_each(|g, &x| {
-                    if x <= F::zero() {
-                        *g = F::zero()
-                    }
+                    *g = if x > F::zero() { *g } else { F::zero() };
                 });
             }
             g
