@@ -2,7 +2,7 @@
 """PyTorch side of `focusflow bench model --model raft|raft-small`: torchvision's RAFT.
 
 torchvision's `raft_large` / `raft_small` with random weights (the same architectures as
-focusflow's `raft` / `raft-small`, checked by tests/raft_parity.rs), random 0..255 images
+focusflow's `raft` / `raft-small`, checked by tests/integration/raft_parity.rs), random 0..255 images
 normalised to [-1, 1] as RAFT does, timed as `focusflow bench model` (scripts/torch_timing.py):
 torchvision refuses images under 128x128; the script lifts that check (as princeton-vl/RAFT,
 which has none) so 96x128 runs, with the same pooled pyramid.

@@ -12,7 +12,7 @@
 //! `flowformer`, `gma = False` into a config with `gma: false`; GMA's constant
 //! `pos_emb.rel_ind` index buffer is skipped).
 //!
-//! Parity (tests/flowformer_parity.rs, fixtures by scripts/fixtures/make_flowformer_fixtures.py
+//! Parity (tests/integration/flowformer_parity.rs, fixtures by scripts/fixtures/make_flowformer_fixtures.py
 //! from the official code with small dims, batch 2 at 80x72, GMA off and on): context
 //! features, cost memory and all iterations' flow agree to 3e-13 in float64 and 1.2e-4 px in
 //! float32; one training step's loss and gradients (encoders, cost encoder, vertical layers,

@@ -12,8 +12,7 @@ use focusflow::nets::raft::weights::load_state_dict;
 use focusflow::nets::raft::{CceConfig, Raft, RaftConfig, RaftInput};
 use ndarray::ArrayD;
 
-#[path = "raft_parity_common/gen.rs"]
-mod gen;
+use crate::gen;
 
 fn float(f: &SafetensorsFile, key: &str) -> ArrayD<f64> {
     match &f.tensors[key] {

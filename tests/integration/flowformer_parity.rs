@@ -20,9 +20,7 @@ use focusflow::nets::raft::update::UpdateConfig;
 use focusflow::nets::raft::RaftInput;
 use ndarray::{ArrayD, Axis};
 
-#[path = "raft_parity_common/gen.rs"]
-mod gen;
-use gen::{generated_for, meta};
+use crate::gen::{generated_for, meta};
 
 const PLAIN: &str = "flowformer_official";
 const GMA: &str = "flowformer_gma_official";

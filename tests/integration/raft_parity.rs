@@ -18,9 +18,7 @@ use focusflow::nets::raft::weights::load_state_dict;
 use focusflow::nets::raft::{CceConfig, CorrPyramid, Raft, RaftConfig, RaftInput, RaftOutput};
 use ndarray::{ArrayD, IxDyn};
 
-#[path = "raft_parity_common/gen.rs"]
-mod gen;
-use gen::{generated_for, meta};
+use crate::gen::{generated_for, meta};
 
 fn generated(f: &SafetensorsFile, store: &ParamStore<f32>) -> BTreeMap<String, StoredTensor> {
     generated_for(f, &store.names())

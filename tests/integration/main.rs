@@ -1,0 +1,20 @@
+//! The integration tests, as one test binary: each module is one former `tests/*.rs` file.
+//! One crate compiles the library's generic code for the tests once, not once per file
+//! (as fifteen test crates, each compiled and linked it again).
+
+mod configs;
+mod conv_parity;
+mod flowformer_parity;
+mod gen;
+mod keypoints_cli;
+mod keypoints_parity;
+mod model_load;
+mod ops_parity;
+mod pwc_checkpoints;
+mod pwc_parity;
+mod pwc_train;
+mod raft_grad_parity;
+mod raft_inference;
+mod raft_parity;
+mod sift_parity;
+mod train_pipeline;
