@@ -214,6 +214,18 @@ fn bench_ops(cases: &mut Cases) {
     cases.conv_both("conv3x3_256_192_2x12x16", shapes, pad1);
     let shapes = ([2, 324, 12, 16], [256, 324, 1, 1]);
     cases.conv_both("conv1x1_324_256_2x12x16", shapes, Conv2dOpts::new());
+    // RAFT at 1x368x496 (inference): the update block's convs on the 46x62 map at batch 1, and
+    // the encoder's 3x3 convs at 1/2 resolution.
+    let pad_1x5 = Conv2dOpts::new().padding2((0, 2));
+    cases.conv(
+        "conv1x5_384_256_1x46x62_fwd",
+        ([1, 384, 46, 62], [256, 384, 1, 5]),
+        pad_1x5,
+    );
+    let shapes = ([1, 256, 46, 62], [192, 256, 3, 3]);
+    cases.conv("conv3x3_256_192_1x46x62_fwd", shapes, pad1);
+    let shapes = ([1, 64, 184, 248], [64, 64, 3, 3]);
+    cases.conv("conv3x3_64_64_1x184x248_fwd", shapes, pad1);
     let shapes = ([2, 3, 368, 496], [64, 3, 7, 7]);
     let opts = Conv2dOpts::new().stride(2).padding(3);
     cases.conv("conv7x7s2_3_64_368x496_fwd", shapes, opts);

@@ -1,16 +1,25 @@
 //! The one matrix-product kernel every op calls: `C = beta * C + A B`.
 //!
-//! It hides the [`gemm`](https://docs.rs/gemm) crate (0.19, AVX-512 micro-kernels through
-//! `gemm/x86-v4`), which was measured faster on this machine than `matrixmultiply`
-//! (see `focusflow bench ops`). Operands are strided views, so a transposed operand (`a.t()`)
-//! or a channel-major image (im2col's `[K, pixels]` layout read as `[pixels, K]`) costs no copy.
+//! Two back ends: f32 on an x86-64 CPU with AVX2 and FMA but no AVX-512 runs this crate's own
+//! kernel ([`avx2`]); everything else (f64, AVX-512 CPUs, other architectures) runs the
+//! [`gemm`](https://docs.rs/gemm) crate (0.19, AVX-512 micro-kernels through `gemm/x86-v4`),
+//! which was measured faster than `matrixmultiply` on an AVX-512 machine (`focusflow bench
+//! ops`). `FOCUSFLOW_GEMM=gemm-crate` forces the crate everywhere, to compare the two.
+//! Operands are strided views, so a transposed operand (`a.t()`) or a channel-major image
+//! (im2col's `[K, pixels]` layout read as `[pixels, K]`) costs no copy.
 //!
 //! Products above [`PARALLEL_FLOPS`] spread over the rayon pool unless the caller already runs
 //! in parallel (the conv kernels call [`Par::Seq`] from inside their own parallel loop over tiles).
 
+#[cfg(target_arch = "x86_64")]
+use std::any::TypeId;
+
 use ndarray::{Array2, ArrayView2, ArrayViewMut2};
 
 use super::Float;
+
+#[cfg(target_arch = "x86_64")]
+pub mod avx2;
 
 /// Products with fewer multiply-adds than this run on one thread even with [`Par::Auto`].
 pub const PARALLEL_FLOPS: usize = 1 << 21;
@@ -70,8 +79,33 @@ pub unsafe fn gemm_strided<F: Float>(
         }
         return;
     }
+    let parallel = par == Par::Auto && m * n * k >= PARALLEL_FLOPS;
+    #[cfg(target_arch = "x86_64")]
+    if TypeId::of::<F>() == TypeId::of::<f32>() && own_kernel() {
+        let cast = |s: Strided<F>| Strided {
+            ptr: s.ptr as *const f32,
+            rs: s.rs,
+            cs: s.cs,
+        };
+        // SAFETY: F is f32 (checked above), the CPU has AVX2 and FMA (`own_kernel`), and the
+        // caller's guarantees are the kernel's.
+        let (lhs, rhs) = (cast(lhs), cast(rhs));
+        avx2::gemm(
+            m,
+            n,
+            k,
+            dst as *mut f32,
+            dst_rs,
+            dst_cs,
+            accumulate,
+            lhs,
+            rhs,
+            parallel,
+        );
+        return;
+    }
     let parallelism = match par {
-        Par::Auto if m * n * k >= PARALLEL_FLOPS => gemm::Parallelism::Rayon(0),
+        Par::Auto if parallel => gemm::Parallelism::Rayon(0),
         _ => gemm::Parallelism::None,
     };
     // The crate computes dst = alpha * dst + beta * lhs * rhs (its names; ours are BLAS's).
@@ -96,6 +130,16 @@ pub unsafe fn gemm_strided<F: Float>(
         false,
         parallelism,
     );
+}
+
+/// Whether f32 products run [`avx2`]: the CPU prefers it and `FOCUSFLOW_GEMM` does not ask for
+/// the `gemm` crate.
+#[cfg(target_arch = "x86_64")]
+fn own_kernel() -> bool {
+    static OWN: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    *OWN.get_or_init(|| {
+        avx2::preferred() && std::env::var("FOCUSFLOW_GEMM").as_deref() != Ok("gemm-crate")
+    })
 }
 
 fn strided<F>(a: &ArrayView2<F>) -> Strided<F> {
