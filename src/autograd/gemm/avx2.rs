@@ -31,6 +31,16 @@ const KC: usize = 384;
 /// Rows of `A` packed at a time (`MC * KC * 4` = 144 KiB, inside L2 with `B`'s slice).
 const MC: usize = 96;
 
+/// Floats after `B`'s packed panels that [`pack_b`]'s 8-wide row stores may overrun.
+const B_SLACK: usize = 8 - NR;
+
+/// Whether a product is worth this kernel: packing `B` costs `k n` per product whatever `m`,
+/// and a `B` of a few columns fills few of a panel's `NR`. Smaller products run faster in the
+/// `gemm` crate (measured on PWC-Net's convs: its 2-channel flow heads and 2x2..8x8 maps).
+pub fn fits(m: usize, n: usize) -> bool {
+    m >= 64 && n >= 2 * NR
+}
+
 /// Whether this kernel is the f32 GEMM here: AVX2 and FMA present, AVX-512 absent.
 pub fn preferred() -> bool {
     static PREFERRED: OnceLock<bool> = OnceLock::new();
@@ -45,6 +55,27 @@ thread_local! {
     /// Each thread's packing buffers (`A` panels, `B` panels), kept between calls: a conv
     /// makes one GEMM per kernel tap and block.
     static PACKS: RefCell<(Vec<f32>, Vec<f32>)> = const { RefCell::new((Vec::new(), Vec::new())) };
+}
+
+/// `B` as it is, or already packed by [`pack_rhs`].
+#[derive(Clone, Copy)]
+pub enum Rhs<'a> {
+    Strided(Strided<f32>),
+    Packed(&'a [f32]),
+}
+
+/// `B` (`k x n`) packed whole: its `KC`-deep slices one after another, each as [`pack_b`]
+/// lays it out (`n` rounded up to `NR` columns), then the slack of its row stores.
+pub fn pack_rhs(k: usize, n: usize, b: Strided<f32>) -> Vec<f32> {
+    let n_pad = n.next_multiple_of(NR);
+    let mut out = vec![0.0; k * n_pad + B_SLACK];
+    for p0 in (0..k).step_by(KC) {
+        let kc = KC.min(k - p0);
+        // SAFETY: `preferred` holds (the only caller is `PackedRhs::new` behind it), `b`
+        // addresses k x n elements, and the slice holds this slice's panels plus slack.
+        unsafe { pack_b(b, p0, kc, n, &mut out[p0 * n_pad..]) };
+    }
+    out
 }
 
 /// A writable `C`: element `(i, j)` at `ptr + i * rs + j * cs`.
@@ -74,12 +105,44 @@ pub unsafe fn gemm(
     rhs: Strided<f32>,
     parallel: bool,
 ) {
+    gemm_rhs(
+        m,
+        n,
+        k,
+        dst,
+        dst_rs,
+        dst_cs,
+        accumulate,
+        lhs,
+        Rhs::Strided(rhs),
+        parallel,
+    )
+}
+
+/// [`gemm`] with `B` as it is or packed by [`pack_rhs`] (then `C` must have contiguous columns
+/// or be handled through scratch: a packed `B` cannot be transposed).
+///
+/// # Safety
+/// As [`gemm`]; a packed `B` must come from `pack_rhs(k, n, ..)`.
+#[allow(clippy::too_many_arguments)]
+pub unsafe fn gemm_rhs(
+    m: usize,
+    n: usize,
+    k: usize,
+    dst: *mut f32,
+    dst_rs: isize,
+    dst_cs: isize,
+    accumulate: bool,
+    lhs: Strided<f32>,
+    rhs: Rhs,
+    parallel: bool,
+) {
     let dst = Dst {
         ptr: dst,
         rs: dst_rs,
         cs: dst_cs,
     };
-    if dst_rs != 1 && dst_cs == 1 {
+    if let (Rhs::Strided(rhs), true) = (rhs, dst_rs != 1 && dst_cs == 1) {
         // Row-major C: C^T = B^T A^T has contiguous columns.
         let t = |s: Strided<f32>| Strided {
             ptr: s.ptr,
@@ -91,13 +154,14 @@ pub unsafe fn gemm(
             cs: dst.rs,
             ..dst
         };
-        return split(n, m, k, dst_t, accumulate, t(rhs), t(lhs), parallel);
+        let rhs_t = Rhs::Strided(t(lhs));
+        return split(n, m, k, dst_t, accumulate, t(rhs), rhs_t, parallel);
     }
     split(m, n, k, dst, accumulate, lhs, rhs, parallel)
 }
 
 /// Runs the product on one thread, or on the pool in bands of rows (or of columns when there
-/// are too few rows), each band a sequential product of its own.
+/// are too few rows and `B` is not packed), each band a sequential product of its own.
 #[allow(clippy::too_many_arguments)]
 unsafe fn split(
     m: usize,
@@ -106,55 +170,62 @@ unsafe fn split(
     dst: Dst,
     accumulate: bool,
     lhs: Strided<f32>,
-    rhs: Strided<f32>,
+    rhs: Rhs,
     parallel: bool,
 ) {
     let threads = rayon::current_num_threads();
     if !parallel || threads < 2 {
         return sequential(m, n, k, dst, accumulate, lhs, rhs);
     }
-    // Bands a few per thread (for balance), whole micro-tiles wide.
-    let (len, unit) = if m >= 4 * threads * MR {
-        (m, MR)
-    } else {
-        (n, NR)
-    };
+    let by_rows = m >= 4 * threads * MR || matches!(rhs, Rhs::Packed(_));
+    // A few bands per thread (for balance), whole micro-tiles wide.
+    let (len, unit) = if by_rows { (m, MR) } else { (n, NR) };
     let band = len.div_ceil(4 * threads).next_multiple_of(unit);
-    let dst_addr = dst.ptr as usize;
-    let (lhs_addr, rhs_addr) = (lhs.ptr as usize, rhs.ptr as usize);
+    let job = Shared((dst, lhs, rhs));
     (0..len.div_ceil(band)).into_par_iter().for_each(|b| {
         let (start, size) = (b * band, band.min(len - b * band));
-        let (d, l, r) = (
-            dst_addr as *mut f32,
-            lhs_addr as *const f32,
-            rhs_addr as *const f32,
-        );
+        let (dst, lhs, rhs) = job.get();
         // SAFETY: bands cover disjoint rows (or columns) of dst; the caller's guarantees hold
         // for every sub-block.
         unsafe {
-            if len == m {
-                let dst = Dst {
-                    ptr: d.offset(start as isize * dst.rs),
-                    ..dst
-                };
-                let lhs = Strided {
-                    ptr: l.offset(start as isize * lhs.rs),
-                    ..lhs
-                };
-                sequential(size, n, k, dst, accumulate, lhs, Strided { ptr: r, ..rhs });
-            } else {
-                let dst = Dst {
-                    ptr: d.offset(start as isize * dst.cs),
-                    ..dst
-                };
-                let rhs = Strided {
-                    ptr: r.offset(start as isize * rhs.cs),
-                    ..rhs
-                };
-                sequential(m, size, k, dst, accumulate, Strided { ptr: l, ..lhs }, rhs);
+            match rhs {
+                _ if by_rows => {
+                    let dst = Dst {
+                        ptr: dst.ptr.offset(start as isize * dst.rs),
+                        ..dst
+                    };
+                    let lhs = Strided {
+                        ptr: lhs.ptr.offset(start as isize * lhs.rs),
+                        ..lhs
+                    };
+                    sequential(size, n, k, dst, accumulate, lhs, rhs);
+                }
+                Rhs::Strided(r) => {
+                    let dst = Dst {
+                        ptr: dst.ptr.offset(start as isize * dst.cs),
+                        ..dst
+                    };
+                    let rhs = Rhs::Strided(Strided {
+                        ptr: r.ptr.offset(start as isize * r.cs),
+                        ..r
+                    });
+                    sequential(m, size, k, dst, accumulate, lhs, rhs);
+                }
+                Rhs::Packed(_) => unreachable!("a packed B is split by rows"),
             }
         }
     });
+}
+
+/// Operands shared by the bands of [`split`], which write disjoint parts of `C`.
+struct Shared<T>(T);
+unsafe impl<T> Sync for Shared<T> {}
+
+impl<T: Copy> Shared<T> {
+    /// The operands (a method, so closures capture the whole `Sync` wrapper).
+    fn get(&self) -> T {
+        self.0
+    }
 }
 
 /// The blocked product on the calling thread (see the module doc for the loop nest).
@@ -165,17 +236,26 @@ unsafe fn sequential(
     dst: Dst,
     accumulate: bool,
     lhs: Strided<f32>,
-    rhs: Strided<f32>,
+    rhs: Rhs,
 ) {
+    let n_pad = n.next_multiple_of(NR);
     PACKS.with(|packs| {
         let (a_pack, b_pack) = &mut *packs.borrow_mut();
         a_pack.resize(MC * KC, 0.0);
-        b_pack.resize(n.next_multiple_of(NR) * KC, 0.0);
+        b_pack.resize(n_pad * KC + B_SLACK, 0.0);
         for p0 in (0..k).step_by(KC) {
             let kc = KC.min(k - p0);
-            pack_b(rhs, p0, kc, n, b_pack);
+            let b_pack: &[f32] = match rhs {
+                Rhs::Strided(rhs) => {
+                    pack_b(rhs, p0, kc, n, b_pack);
+                    b_pack
+                }
+                Rhs::Packed(all) => &all[p0 * n_pad..],
+            };
             for i0 in (0..m).step_by(MC) {
                 let mc = MC.min(m - i0);
+                // (Reading a column-major A in place instead, as the `gemm` crate does, was
+                // measured slower on PWC-Net's convs: 73-83 against 78-93 GFLOP/s.)
                 pack_a(lhs, i0, mc, p0, kc, a_pack);
                 let add = accumulate || p0 > 0;
                 macro_block(mc, n, kc, a_pack, b_pack, dst, i0, add);
@@ -304,29 +384,84 @@ unsafe fn pack_a(a: Strided<f32>, i0: usize, mc: usize, p0: usize, kc: usize, ou
 /// `out[panel][p][c]`, the last panel's missing columns zero.
 #[target_feature(enable = "avx2,fma")]
 unsafe fn pack_b(b: Strided<f32>, p0: usize, kc: usize, n: usize, out: &mut [f32]) {
-    let at = |p: usize, j: usize| *b.ptr.offset(p as isize * b.rs + j as isize * b.cs);
+    assert!(out.len() >= n.next_multiple_of(NR) * kc + B_SLACK);
     for q in 0..n.div_ceil(NR) {
         let cols = NR.min(n - q * NR);
-        let panel = &mut out[q * kc * NR..][..kc * NR];
-        if cols < NR {
-            panel.fill(0.0);
-        }
-        if b.cs == 1 {
-            // Row-major B: each row's NR columns are contiguous.
+        let panel = out.as_mut_ptr().add(q * kc * NR);
+        // The panel's columns, each read along p: NR sequential streams for a column-major
+        // B (a conv's tap weights), one contiguous row of NR for a row-major one.
+        let col = |c: usize| {
+            b.ptr
+                .offset(p0 as isize * b.rs + (q * NR + c) as isize * b.cs)
+        };
+        if cols == NR && b.rs == 1 {
+            // Contiguous columns: 8 rows at a time as an 8x8 transpose (columns 6 and 7
+            // zero), each row stored 8 wide at its place; the 2 extra floats land on the
+            // next row's start (rewritten next) or on the slack after the last panel.
+            let src: [*const f32; NR] = std::array::from_fn(col);
+            let mut p = 0;
+            while p + 8 <= kc {
+                let rows = transpose_6x8(std::array::from_fn(|c| _mm256_loadu_ps(src[c].add(p))));
+                for (i, row) in rows.into_iter().enumerate() {
+                    _mm256_storeu_ps(panel.add((p + i) * NR), row);
+                }
+                p += 8;
+            }
+            for p in p..kc {
+                for (c, s) in src.iter().enumerate() {
+                    *panel.add(p * NR + c) = *s.add(p);
+                }
+            }
+        } else if cols == NR {
+            let src: [*const f32; NR] = std::array::from_fn(col);
             for p in 0..kc {
-                for c in 0..cols {
-                    panel[p * NR + c] = at(p0 + p, q * NR + c);
+                let row = panel.add(p * NR);
+                for (c, s) in src.iter().enumerate() {
+                    *row.add(c) = *s.offset(p as isize * b.rs);
                 }
             }
         } else {
-            // Column by column, so that a column-major B is read along its columns.
-            for c in 0..cols {
-                for p in 0..kc {
-                    panel[p * NR + c] = at(p0 + p, q * NR + c);
+            for p in 0..kc {
+                let row = panel.add(p * NR);
+                for c in 0..NR {
+                    *row.add(c) = if c < cols {
+                        *col(c).offset(p as isize * b.rs)
+                    } else {
+                        0.0
+                    };
                 }
             }
         }
     }
+}
+
+/// Rows `0..8` of the 8 x 6 matrix whose columns are `cols`, each as 8 lanes (the last two 0).
+#[target_feature(enable = "avx2,fma")]
+unsafe fn transpose_6x8(cols: [__m256; NR]) -> [__m256; 8] {
+    let [r0, r1, r2, r3, r4, r5] = cols;
+    let (r6, r7) = (_mm256_setzero_ps(), _mm256_setzero_ps());
+    let (t0, t1) = (_mm256_unpacklo_ps(r0, r1), _mm256_unpackhi_ps(r0, r1));
+    let (t2, t3) = (_mm256_unpacklo_ps(r2, r3), _mm256_unpackhi_ps(r2, r3));
+    let (t4, t5) = (_mm256_unpacklo_ps(r4, r5), _mm256_unpackhi_ps(r4, r5));
+    let (t6, t7) = (_mm256_unpacklo_ps(r6, r7), _mm256_unpackhi_ps(r6, r7));
+    let s0 = _mm256_shuffle_ps::<0x44>(t0, t2);
+    let s1 = _mm256_shuffle_ps::<0xEE>(t0, t2);
+    let s2 = _mm256_shuffle_ps::<0x44>(t1, t3);
+    let s3 = _mm256_shuffle_ps::<0xEE>(t1, t3);
+    let s4 = _mm256_shuffle_ps::<0x44>(t4, t6);
+    let s5 = _mm256_shuffle_ps::<0xEE>(t4, t6);
+    let s6 = _mm256_shuffle_ps::<0x44>(t5, t7);
+    let s7 = _mm256_shuffle_ps::<0xEE>(t5, t7);
+    [
+        _mm256_permute2f128_ps::<0x20>(s0, s4),
+        _mm256_permute2f128_ps::<0x20>(s1, s5),
+        _mm256_permute2f128_ps::<0x20>(s2, s6),
+        _mm256_permute2f128_ps::<0x20>(s3, s7),
+        _mm256_permute2f128_ps::<0x31>(s0, s4),
+        _mm256_permute2f128_ps::<0x31>(s1, s5),
+        _mm256_permute2f128_ps::<0x31>(s2, s6),
+        _mm256_permute2f128_ps::<0x31>(s3, s7),
+    ]
 }
 
 #[cfg(test)]

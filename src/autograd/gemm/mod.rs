@@ -81,7 +81,7 @@ pub unsafe fn gemm_strided<F: Float>(
     }
     let parallel = par == Par::Auto && m * n * k >= PARALLEL_FLOPS;
     #[cfg(target_arch = "x86_64")]
-    if TypeId::of::<F>() == TypeId::of::<f32>() && own_kernel() {
+    if TypeId::of::<F>() == TypeId::of::<f32>() && own_kernel() && avx2::fits(m, n) {
         let cast = |s: Strided<F>| Strided {
             ptr: s.ptr as *const f32,
             rs: s.rs,
@@ -130,6 +130,98 @@ pub unsafe fn gemm_strided<F: Float>(
         false,
         parallelism,
     );
+}
+
+/// A right operand shared by many products (a conv's tap weights across its blocks): packed
+/// once here when the own kernel runs them, kept as the strided view otherwise.
+pub struct PackedRhs<F> {
+    k: usize,
+    n: usize,
+    rhs: Strided<F>,
+    #[cfg(target_arch = "x86_64")]
+    panels: Option<Vec<f32>>,
+}
+
+// SAFETY: read-only after construction; `rhs` points at memory the creator keeps alive and
+// unchanged while the products run (the contract of `PackedRhs::new`).
+unsafe impl<F: Sync> Sync for PackedRhs<F> {}
+unsafe impl<F: Sync> Send for PackedRhs<F> {}
+
+impl<F: Float> PackedRhs<F> {
+    /// Packs the `k x n` operand `rhs` for products of about `m` rows (which decide the back end).
+    ///
+    /// # Safety
+    /// `rhs` must address `k x n` valid elements that stay alive and unchanged while this
+    /// value is used.
+    pub unsafe fn new(m: usize, k: usize, n: usize, rhs: Strided<F>) -> Self {
+        #[cfg(target_arch = "x86_64")]
+        let own = TypeId::of::<F>() == TypeId::of::<f32>() && own_kernel() && avx2::fits(m, n);
+        #[cfg(target_arch = "x86_64")]
+        let panels = own.then(|| {
+            let r = Strided {
+                ptr: rhs.ptr as *const f32,
+                rs: rhs.rs,
+                cs: rhs.cs,
+            };
+            avx2::pack_rhs(k, n, r)
+        });
+        PackedRhs {
+            k,
+            n,
+            rhs,
+            #[cfg(target_arch = "x86_64")]
+            panels,
+        }
+    }
+}
+
+/// [`gemm_strided`] with a packed right operand (its `k x n` shape). Products of other sizes
+/// than the one it was packed for run as plain strided products.
+///
+/// # Safety
+/// As [`gemm_strided`], with `rhs` valid as [`PackedRhs::new`] requires.
+#[allow(clippy::too_many_arguments)]
+pub unsafe fn gemm_packed<F: Float>(
+    m: usize,
+    dst: *mut F,
+    dst_rs: isize,
+    dst_cs: isize,
+    beta: F,
+    lhs: Strided<F>,
+    rhs: &PackedRhs<F>,
+    par: Par,
+) {
+    let (n, k) = (rhs.n, rhs.k);
+    #[cfg(target_arch = "x86_64")]
+    if let (Some(panels), true) = (&rhs.panels, m > 0 && n > 0 && k > 0) {
+        assert!(
+            beta == F::zero() || beta == F::one(),
+            "gemm: beta must be 0 or 1"
+        );
+        let lhs = Strided {
+            ptr: lhs.ptr as *const f32,
+            rs: lhs.rs,
+            cs: lhs.cs,
+        };
+        let parallel = par == Par::Auto && m * n * k >= PARALLEL_FLOPS;
+        let accumulate = beta != F::zero();
+        let packed = avx2::Rhs::Packed(panels);
+        // SAFETY: panels exist only for f32 with the own kernel; the rest is the caller's.
+        avx2::gemm_rhs(
+            m,
+            n,
+            k,
+            dst as *mut f32,
+            dst_rs,
+            dst_cs,
+            accumulate,
+            lhs,
+            packed,
+            parallel,
+        );
+        return;
+    }
+    gemm_strided(m, n, k, dst, dst_rs, dst_cs, beta, lhs, rhs.rhs, par)
 }
 
 /// Whether f32 products run [`avx2`]: the CPU prefers it and `FOCUSFLOW_GEMM` does not ask for

@@ -17,7 +17,7 @@ use rayon::prelude::*;
 use super::conv_gemm::{block_par, tiles, SendPtr, Tile};
 use super::conv_taps::TapMajor;
 use super::im2col::ConvGeom;
-use crate::autograd::gemm::{gemm_strided, Strided};
+use crate::autograd::gemm::{gemm_packed, PackedRhs, Strided};
 use crate::autograd::Float;
 
 /// Whether the implicit formulation applies: stride 1, not the cheaper 1x1 case, and the
@@ -103,37 +103,34 @@ pub(crate) fn forward<F: Float>(
     let init = || (Vec::new(), Vec::new());
     let all = tiles(geom);
     let par = block_par(&all);
+    // Each tap's weights, packed once for every block: `[g][tap]`.
+    let taps = taps(geom);
+    let rows = all.first().map_or(0, |t| block_rows(geom, t));
+    let packed: Vec<PackedRhs<F>> = (0..geom.groups * taps.len())
+        .into_par_iter()
+        // SAFETY: `w` outlives this call and is not written during it.
+        .map(|i| unsafe {
+            PackedRhs::new(rows, c, co_n, w.tap(i / taps.len(), taps[i % taps.len()].1))
+        })
+        .collect();
     all.par_iter()
         .for_each_init(init, |(xp, tmp): &mut (Vec<F>, Vec<F>), t| {
             fill_padded(geom, x, t, xp);
             let m = block_rows(geom, t).next_multiple_of(GEMM_ROWS);
             tmp.resize(co_n * m, F::zero());
             let chan = (block_in_rows(geom, t) * wp) as isize;
-            for (i, (xo, tap)) in taps(geom).into_iter().enumerate() {
+            for (i, &(xo, _)) in taps.iter().enumerate() {
                 let lhs = Strided {
                     ptr: xp[xo..].as_ptr(),
                     rs: 1,
                     cs: chan,
                 };
-                let rhs = w.tap(t.g, tap);
+                let rhs = &packed[t.g * taps.len() + i];
                 let beta = if i == 0 { F::zero() } else { F::one() };
                 // SAFETY: tmp is m x co_n column-major; lhs reads at most up to the last pixel of
                 // each channel's padded rows (see `block_rows`) plus the rounding, which stays in
                 // the slack of `fill_padded`; rhs stays in this group's weights.
-                unsafe {
-                    gemm_strided(
-                        m,
-                        co_n,
-                        c,
-                        tmp.as_mut_ptr(),
-                        1,
-                        m as isize,
-                        beta,
-                        lhs,
-                        rhs,
-                        par,
-                    )
-                };
+                unsafe { gemm_packed(m, tmp.as_mut_ptr(), 1, m as isize, beta, lhs, rhs, par) };
             }
             for co in 0..co_n {
                 let b = bias.map_or(F::zero(), |b| b[t.g * co_n + co]);
