@@ -1,17 +1,19 @@
-//! An f32 GEMM for x86-64 CPUs with AVX2 and FMA but no AVX-512, in the BLIS layout.
+//! An f32 GEMM with a packed right operand, for x86-64 CPUs with AVX2 and FMA but no
+//! AVX-512, in the BLIS layout. Its one user is the implicit conv (`conv_implicit`), whose tap
+//! weights are the right operand of every block's GEMM: packed once per call ([`pack_rhs`]).
 //!
-//! `C += A B` is cut into `KC`-deep slices of the inner dimension. Per slice, `B`'s rows are
-//! packed into `NR`-column panels (`[p][NR]`, zero-padded) and, per `MC` rows of `A`, those
-//! rows are packed into `MR`-row panels (`[p][MR]`). The micro-kernel then multiplies one
-//! `MR x kc` panel of `A` (kept in L1 while it runs over every panel of `B`) by one `kc x NR`
-//! panel of `B` (streamed from L2) into an `MR x NR` block of `C` held in 12 registers:
-//! per step of `p`, two 8-wide loads of `A`, six broadcasts of `B`, twelve FMAs.
+//! `C += A B` is cut into `KC`-deep slices of the inner dimension. `B`'s slices are packed into
+//! `NR`-column panels (`[p][NR]`, zero-padded) and, per slice and `MC` rows of `A`, those rows
+//! into `MR`-row panels (`[p][MR]`). The micro-kernel then multiplies one `MR x kc` panel of
+//! `A` (kept in L1 while it runs over every panel of `B`) by one `kc x NR` panel of `B`
+//! (streamed from L2) into an `MR x NR` block of `C` held in 12 registers: per step of `p`,
+//! two 8-wide loads of `A`, six broadcasts of `B`, twelve FMAs.
 //!
-//! `C`'s columns must be contiguous (`MR` rows are two vector stores); a row-major `C` is
-//! handled as the transposed product `C^T = B^T A^T`, anything else through a scratch block.
-//! Measured against the `gemm` crate on this project's conv GEMMs (one core, AVX2 EPYC,
-//! interleaved runs): 79-83 against 65-74 GFLOP/s, the `KC`/`MC` below the best of a sweep.
-//! On AVX-512 CPUs the `gemm` crate's 512-bit kernels are faster and stay in use.
+//! Measured (`focusflow bench ops`, this kernel and `FOCUSFLOW_GEMM=gemm-crate` in turns, on an
+//! AVX2 EPYC): RAFT's 46x62 and 184x248 convs 1.19-1.21x faster than with the `gemm` crate,
+//! the 12x16 ones level (0.95-1.10). Other products stay with the crate: with `B` packed per
+//! product this kernel was no faster there. On AVX-512 CPUs the crate's 512-bit kernels are
+//! faster and stay in use.
 
 use std::arch::x86_64::*;
 use std::cell::RefCell;
@@ -34,9 +36,10 @@ const MC: usize = 96;
 /// Floats after `B`'s packed panels that [`pack_b`]'s 8-wide row stores may overrun.
 const B_SLACK: usize = 8 - NR;
 
-/// Whether a product is worth this kernel: packing `B` costs `k n` per product whatever `m`,
-/// and a `B` of a few columns fills few of a panel's `NR`. Smaller products run faster in the
-/// `gemm` crate (measured on PWC-Net's convs: its 2-channel flow heads and 2x2..8x8 maps).
+/// Whether products of `m` rows and `n` columns are worth packing `B` for: a `B` of a few
+/// columns fills few of a panel's `NR`, and packing costs `k n` however few rows use it.
+/// Smaller ones ran faster in the `gemm` crate (measured on PWC-Net's convs: its 2-channel
+/// flow heads and its 2x2..8x8 maps).
 pub fn fits(m: usize, n: usize) -> bool {
     m >= 64 && n >= 2 * NR
 }
@@ -52,16 +55,9 @@ pub fn preferred() -> bool {
 }
 
 thread_local! {
-    /// Each thread's packing buffers (`A` panels, `B` panels), kept between calls: a conv
-    /// makes one GEMM per kernel tap and block.
-    static PACKS: RefCell<(Vec<f32>, Vec<f32>)> = const { RefCell::new((Vec::new(), Vec::new())) };
-}
-
-/// `B` as it is, or already packed by [`pack_rhs`].
-#[derive(Clone, Copy)]
-pub enum Rhs<'a> {
-    Strided(Strided<f32>),
-    Packed(&'a [f32]),
+    /// Each thread's buffer of packed `A` panels, kept between calls: a conv makes one GEMM
+    /// per kernel tap and block.
+    static A_PACK: RefCell<Vec<f32>> = const { RefCell::new(Vec::new()) };
 }
 
 /// `B` (`k x n`) packed whole: its `KC`-deep slices one after another, each as [`pack_b`]
@@ -71,8 +67,8 @@ pub fn pack_rhs(k: usize, n: usize, b: Strided<f32>) -> Vec<f32> {
     let mut out = vec![0.0; k * n_pad + B_SLACK];
     for p0 in (0..k).step_by(KC) {
         let kc = KC.min(k - p0);
-        // SAFETY: `preferred` holds (the only caller is `PackedRhs::new` behind it), `b`
-        // addresses k x n elements, and the slice holds this slice's panels plus slack.
+        // SAFETY: `preferred` holds (the caller, `PackedRhs::new`, checks it), `b` addresses
+        // k x n elements, and the slice holds this slice's panels plus slack.
         unsafe { pack_b(b, p0, kc, n, &mut out[p0 * n_pad..]) };
     }
     out
@@ -86,14 +82,15 @@ struct Dst {
     cs: isize,
 }
 
-/// `dst = [dst +] lhs rhs` (`accumulate` or overwrite) for `m x k` `lhs` and `k x n` `rhs`,
-/// split over the rayon pool when `parallel`.
+/// `dst = [dst +] lhs B` (`accumulate` or overwrite) for an `m x k` `lhs` and the `k x n`
+/// `B` that [`pack_rhs`] packed into `rhs`; split over the rayon pool in bands of rows (a few
+/// per thread) when `parallel`.
 ///
 /// # Safety
 /// As `gemm_strided`: every addressed element valid, `dst` writable, unaliased and untouched
-/// by other threads; and [`preferred`] must be true (the CPU has AVX2 and FMA).
+/// by other threads; `rhs` from `pack_rhs(k, n, ..)`; and [`preferred`] must be true.
 #[allow(clippy::too_many_arguments)]
-pub unsafe fn gemm(
+pub unsafe fn gemm_packed(
     m: usize,
     n: usize,
     k: usize,
@@ -102,122 +99,43 @@ pub unsafe fn gemm(
     dst_cs: isize,
     accumulate: bool,
     lhs: Strided<f32>,
-    rhs: Strided<f32>,
+    rhs: &[f32],
     parallel: bool,
 ) {
-    gemm_rhs(
-        m,
-        n,
-        k,
-        dst,
-        dst_rs,
-        dst_cs,
-        accumulate,
-        lhs,
-        Rhs::Strided(rhs),
-        parallel,
-    )
-}
-
-/// [`gemm`] with `B` as it is or packed by [`pack_rhs`] (then `C` must have contiguous columns
-/// or be handled through scratch: a packed `B` cannot be transposed).
-///
-/// # Safety
-/// As [`gemm`]; a packed `B` must come from `pack_rhs(k, n, ..)`.
-#[allow(clippy::too_many_arguments)]
-pub unsafe fn gemm_rhs(
-    m: usize,
-    n: usize,
-    k: usize,
-    dst: *mut f32,
-    dst_rs: isize,
-    dst_cs: isize,
-    accumulate: bool,
-    lhs: Strided<f32>,
-    rhs: Rhs,
-    parallel: bool,
-) {
+    assert!(
+        rhs.len() >= k * n.next_multiple_of(NR),
+        "gemm: B packed for another shape"
+    );
     let dst = Dst {
         ptr: dst,
         rs: dst_rs,
         cs: dst_cs,
     };
-    if let (Rhs::Strided(rhs), true) = (rhs, dst_rs != 1 && dst_cs == 1) {
-        // Row-major C: C^T = B^T A^T has contiguous columns.
-        let t = |s: Strided<f32>| Strided {
-            ptr: s.ptr,
-            rs: s.cs,
-            cs: s.rs,
-        };
-        let dst_t = Dst {
-            rs: dst.cs,
-            cs: dst.rs,
-            ..dst
-        };
-        let rhs_t = Rhs::Strided(t(lhs));
-        return split(n, m, k, dst_t, accumulate, t(rhs), rhs_t, parallel);
-    }
-    split(m, n, k, dst, accumulate, lhs, rhs, parallel)
-}
-
-/// Runs the product on one thread, or on the pool in bands of rows (or of columns when there
-/// are too few rows and `B` is not packed), each band a sequential product of its own.
-#[allow(clippy::too_many_arguments)]
-unsafe fn split(
-    m: usize,
-    n: usize,
-    k: usize,
-    dst: Dst,
-    accumulate: bool,
-    lhs: Strided<f32>,
-    rhs: Rhs,
-    parallel: bool,
-) {
     let threads = rayon::current_num_threads();
     if !parallel || threads < 2 {
         return sequential(m, n, k, dst, accumulate, lhs, rhs);
     }
-    let by_rows = m >= 4 * threads * MR || matches!(rhs, Rhs::Packed(_));
-    // A few bands per thread (for balance), whole micro-tiles wide.
-    let (len, unit) = if by_rows { (m, MR) } else { (n, NR) };
-    let band = len.div_ceil(4 * threads).next_multiple_of(unit);
-    let job = Shared((dst, lhs, rhs));
-    (0..len.div_ceil(band)).into_par_iter().for_each(|b| {
-        let (start, size) = (b * band, band.min(len - b * band));
-        let (dst, lhs, rhs) = job.get();
-        // SAFETY: bands cover disjoint rows (or columns) of dst; the caller's guarantees hold
-        // for every sub-block.
+    let band = m.div_ceil(4 * threads).next_multiple_of(MR);
+    let job = Shared((dst, lhs));
+    (0..m.div_ceil(band)).into_par_iter().for_each(|b| {
+        let (start, size) = (b * band, band.min(m - b * band));
+        let (dst, lhs) = job.get();
+        // SAFETY: bands write disjoint rows of dst; the caller's guarantees hold for each.
         unsafe {
-            match rhs {
-                _ if by_rows => {
-                    let dst = Dst {
-                        ptr: dst.ptr.offset(start as isize * dst.rs),
-                        ..dst
-                    };
-                    let lhs = Strided {
-                        ptr: lhs.ptr.offset(start as isize * lhs.rs),
-                        ..lhs
-                    };
-                    sequential(size, n, k, dst, accumulate, lhs, rhs);
-                }
-                Rhs::Strided(r) => {
-                    let dst = Dst {
-                        ptr: dst.ptr.offset(start as isize * dst.cs),
-                        ..dst
-                    };
-                    let rhs = Rhs::Strided(Strided {
-                        ptr: r.ptr.offset(start as isize * r.cs),
-                        ..r
-                    });
-                    sequential(m, size, k, dst, accumulate, lhs, rhs);
-                }
-                Rhs::Packed(_) => unreachable!("a packed B is split by rows"),
-            }
+            let dst = Dst {
+                ptr: dst.ptr.offset(start as isize * dst.rs),
+                ..dst
+            };
+            let lhs = Strided {
+                ptr: lhs.ptr.offset(start as isize * lhs.rs),
+                ..lhs
+            };
+            sequential(size, n, k, dst, accumulate, lhs, rhs);
         }
     });
 }
 
-/// Operands shared by the bands of [`split`], which write disjoint parts of `C`.
+/// Operands shared by the bands of [`gemm_packed`], which write disjoint parts of `C`.
 struct Shared<T>(T);
 unsafe impl<T> Sync for Shared<T> {}
 
@@ -236,29 +154,19 @@ unsafe fn sequential(
     dst: Dst,
     accumulate: bool,
     lhs: Strided<f32>,
-    rhs: Rhs,
+    rhs: &[f32],
 ) {
     let n_pad = n.next_multiple_of(NR);
-    PACKS.with(|packs| {
-        let (a_pack, b_pack) = &mut *packs.borrow_mut();
+    A_PACK.with(|a_pack| {
+        let a_pack = &mut *a_pack.borrow_mut();
         a_pack.resize(MC * KC, 0.0);
-        b_pack.resize(n_pad * KC + B_SLACK, 0.0);
         for p0 in (0..k).step_by(KC) {
             let kc = KC.min(k - p0);
-            let b_pack: &[f32] = match rhs {
-                Rhs::Strided(rhs) => {
-                    pack_b(rhs, p0, kc, n, b_pack);
-                    b_pack
-                }
-                Rhs::Packed(all) => &all[p0 * n_pad..],
-            };
             for i0 in (0..m).step_by(MC) {
                 let mc = MC.min(m - i0);
-                // (Reading a column-major A in place instead, as the `gemm` crate does, was
-                // measured slower on PWC-Net's convs: 73-83 against 78-93 GFLOP/s.)
                 pack_a(lhs, i0, mc, p0, kc, a_pack);
                 let add = accumulate || p0 > 0;
-                macro_block(mc, n, kc, a_pack, b_pack, dst, i0, add);
+                macro_block(mc, n, kc, a_pack, &rhs[p0 * n_pad..], dst, i0, add);
             }
         }
     });

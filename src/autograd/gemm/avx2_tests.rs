@@ -28,19 +28,9 @@ fn strides(layout: usize, rows: usize, cols: usize) -> (usize, usize) {
     }
 }
 
-/// One product checked element by element against f64 (with `B` packed beforehand by
-/// [`pack_rhs`] when `packed`), with a tolerance scaled by
-/// `sum |a| |b|` (f32 rounding of a k-term dot product).
-#[allow(clippy::too_many_arguments)]
-fn check(
-    m: usize,
-    n: usize,
-    k: usize,
-    layouts: [usize; 3],
-    accumulate: bool,
-    parallel: bool,
-    packed: bool,
-) {
+/// One product (`B` packed by [`pack_rhs`]) checked element by element against f64, with a
+/// tolerance scaled by `sum |a| |b|` (f32 rounding of a k-term dot product).
+fn check(m: usize, n: usize, k: usize, layouts: [usize; 3], accumulate: bool, parallel: bool) {
     let (ars, acs) = strides(layouts[0], m, k);
     let (brs, bcs) = strides(layouts[1], k, n);
     let (crs, ccs) = strides(layouts[2], m, n);
@@ -58,12 +48,11 @@ fn check(
         rs: brs as isize,
         cs: bcs as isize,
     };
-    let packed = packed.then(|| pack_rhs(k, n, rhs));
-    let rhs = packed.as_deref().map_or(Rhs::Strided(rhs), Rhs::Packed);
+    let packed = pack_rhs(k, n, rhs);
     let (rs, cs) = (crs as isize, ccs as isize);
     // SAFETY: the buffers hold every strided element; checked AVX2 + FMA by the caller.
     unsafe {
-        gemm_rhs(
+        gemm_packed(
             m,
             n,
             k,
@@ -72,7 +61,7 @@ fn check(
             cs,
             accumulate,
             lhs,
-            rhs,
+            &packed,
             parallel,
         )
     };
@@ -119,29 +108,24 @@ fn matches_f64_product_on_every_layout_and_edge() {
         for la in 0..3 {
             for lb in 0..3 {
                 for lc in 0..3 {
-                    check(m, n, k, [la, lb, lc], lc == 1, false, false);
-                    // A packed B (a conv's weights) goes with a column-major C.
-                    check(m, n, k, [la, lb, 0], lc == 1, false, true);
+                    check(m, n, k, [la, lb, lc], lc == 1, false);
                 }
             }
         }
-        check(m, n, k, [0, 0, 0], false, false, false);
+        check(m, n, k, [0, 0, 0], false, false);
     }
 }
 
 #[test]
-fn parallel_bands_match_on_rows_and_on_columns() {
+fn parallel_bands_match() {
     if !cpu_has_it() {
         eprintln!("skipped: this CPU has no AVX2/FMA, the kernel is never used on it");
         return;
     }
-    // Many rows: split by rows; few rows, many columns: split by columns (by rows when B is
-    // packed).
     for (m, n, k) in [(1000, 20, 70), (20, 300, 70), (1000, 300, 9)] {
         for acc in [false, true] {
-            check(m, n, k, [0, 0, 0], acc, true, false);
-            check(m, n, k, [1, 1, 1], acc, true, false);
-            check(m, n, k, [0, 0, 0], acc, true, true);
+            check(m, n, k, [0, 0, 0], acc, true);
+            check(m, n, k, [1, 1, 2], acc, true);
         }
     }
 }

@@ -1,10 +1,11 @@
 //! The one matrix-product kernel every op calls: `C = beta * C + A B`.
 //!
-//! Two back ends: f32 on an x86-64 CPU with AVX2 and FMA but no AVX-512 runs this crate's own
-//! kernel ([`avx2`]); everything else (f64, AVX-512 CPUs, other architectures) runs the
-//! [`gemm`](https://docs.rs/gemm) crate (0.19, AVX-512 micro-kernels through `gemm/x86-v4`),
-//! which was measured faster than `matrixmultiply` on an AVX-512 machine (`focusflow bench
-//! ops`). `FOCUSFLOW_GEMM=gemm-crate` forces the crate everywhere, to compare the two.
+//! Products run the [`gemm`](https://docs.rs/gemm) crate (0.19, AVX-512 micro-kernels through
+//! `gemm/x86-v4`), measured faster than `matrixmultiply` on an AVX-512 machine (`focusflow
+//! bench ops`), except one kind: on an x86-64 CPU with AVX2 and FMA but no AVX-512, f32
+//! products with a [`PackedRhs`] (a stride-1 conv's tap weights, shared by all its blocks) run
+//! this crate's own kernel ([`avx2`]). `FOCUSFLOW_GEMM=gemm-crate` sends those to the crate
+//! too, to compare the two.
 //! Operands are strided views, so a transposed operand (`a.t()`) or a channel-major image
 //! (im2col's `[K, pixels]` layout read as `[pixels, K]`) costs no copy.
 //!
@@ -79,33 +80,8 @@ pub unsafe fn gemm_strided<F: Float>(
         }
         return;
     }
-    let parallel = par == Par::Auto && m * n * k >= PARALLEL_FLOPS;
-    #[cfg(target_arch = "x86_64")]
-    if TypeId::of::<F>() == TypeId::of::<f32>() && own_kernel() && avx2::fits(m, n) {
-        let cast = |s: Strided<F>| Strided {
-            ptr: s.ptr as *const f32,
-            rs: s.rs,
-            cs: s.cs,
-        };
-        // SAFETY: F is f32 (checked above), the CPU has AVX2 and FMA (`own_kernel`), and the
-        // caller's guarantees are the kernel's.
-        let (lhs, rhs) = (cast(lhs), cast(rhs));
-        avx2::gemm(
-            m,
-            n,
-            k,
-            dst as *mut f32,
-            dst_rs,
-            dst_cs,
-            accumulate,
-            lhs,
-            rhs,
-            parallel,
-        );
-        return;
-    }
     let parallelism = match par {
-        Par::Auto if parallel => gemm::Parallelism::Rayon(0),
+        Par::Auto if m * n * k >= PARALLEL_FLOPS => gemm::Parallelism::Rayon(0),
         _ => gemm::Parallelism::None,
     };
     // The crate computes dst = alpha * dst + beta * lhs * rhs (its names; ours are BLAS's).
@@ -205,9 +181,8 @@ pub unsafe fn gemm_packed<F: Float>(
         };
         let parallel = par == Par::Auto && m * n * k >= PARALLEL_FLOPS;
         let accumulate = beta != F::zero();
-        let packed = avx2::Rhs::Packed(panels);
         // SAFETY: panels exist only for f32 with the own kernel; the rest is the caller's.
-        avx2::gemm_rhs(
+        avx2::gemm_packed(
             m,
             n,
             k,
@@ -216,7 +191,7 @@ pub unsafe fn gemm_packed<F: Float>(
             dst_cs,
             accumulate,
             lhs,
-            packed,
+            panels,
             parallel,
         );
         return;
