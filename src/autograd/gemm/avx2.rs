@@ -62,14 +62,16 @@ thread_local! {
 
 /// `B` (`k x n`) packed whole: its `KC`-deep slices one after another, each as [`pack_b`]
 /// lays it out (`n` rounded up to `NR` columns), then the slack of its row stores.
-pub fn pack_rhs(k: usize, n: usize, b: Strided<f32>) -> Vec<f32> {
+///
+/// # Safety
+/// `b` must address `k x n` valid elements, and the CPU must have AVX2 and FMA.
+pub unsafe fn pack_rhs(k: usize, n: usize, b: Strided<f32>) -> Vec<f32> {
     let n_pad = n.next_multiple_of(NR);
     let mut out = vec![0.0; k * n_pad + B_SLACK];
     for p0 in (0..k).step_by(KC) {
         let kc = KC.min(k - p0);
-        // SAFETY: `preferred` holds (the caller, `PackedRhs::new`, checks it), `b` addresses
-        // k x n elements, and the slice holds this slice's panels plus slack.
-        unsafe { pack_b(b, p0, kc, n, &mut out[p0 * n_pad..]) };
+        // SAFETY: the caller's guarantees, and the slice holds this slice's panels plus slack.
+        pack_b(b, p0, kc, n, &mut out[p0 * n_pad..]);
     }
     out
 }

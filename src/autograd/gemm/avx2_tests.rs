@@ -48,10 +48,10 @@ fn check(m: usize, n: usize, k: usize, layouts: [usize; 3], accumulate: bool, pa
         rs: brs as isize,
         cs: bcs as isize,
     };
-    let packed = pack_rhs(k, n, rhs);
     let (rs, cs) = (crs as isize, ccs as isize);
     // SAFETY: the buffers hold every strided element; checked AVX2 + FMA by the caller.
     unsafe {
+        let packed = pack_rhs(k, n, rhs);
         gemm_packed(
             m,
             n,

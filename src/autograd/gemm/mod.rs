@@ -139,7 +139,8 @@ impl<F: Float> PackedRhs<F> {
                 rs: rhs.rs,
                 cs: rhs.cs,
             };
-            avx2::pack_rhs(k, n, r)
+            // SAFETY: `rhs` is valid (this function's contract); `own_kernel` checked the CPU.
+            unsafe { avx2::pack_rhs(k, n, r) }
         });
         PackedRhs {
             k,
