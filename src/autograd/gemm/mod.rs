@@ -130,6 +130,8 @@ impl<F: Float> PackedRhs<F> {
     /// `rhs` must address `k x n` valid elements that stay alive and unchanged while this
     /// value is used.
     pub unsafe fn new(m: usize, k: usize, n: usize, rhs: Strided<F>) -> Self {
+        #[cfg(not(target_arch = "x86_64"))]
+        let _ = m; // only the x86-64 back-end choice depends on it
         #[cfg(target_arch = "x86_64")]
         let own = TypeId::of::<F>() == TypeId::of::<f32>() && own_kernel() && avx2::fits(m, n);
         #[cfg(target_arch = "x86_64")]
