@@ -1,7 +1,7 @@
 //! RAFT's flow upsampling from 1/8 resolution: convex upsampling (`RAFT.upsample_flow`,
 //! paper Sec. 3.3) and the bilinear `upflow8` used by raft-small.
 
-use ndarray::{ArrayD, IxDyn};
+use ndarray::{s, Array3, ArrayD, ArrayView1, ArrayView3, ArrayViewMut1, Axis, IxDyn, Zip};
 use rayon::prelude::*;
 
 use crate::autograd::{Float, Var};
@@ -36,33 +36,45 @@ pub fn convex_upsample<F: Float>(flow: &Var<F>, mask: &Var<F>) -> Var<F> {
     );
     let geom = Geom { c, h, w };
     let flow_v = flow.value().as_standard_layout().into_owned();
-    let weights = softmax_weights(&mask.value().as_standard_layout().view(), &geom);
-    let mut out = vec![F::zero(); n * c * h * w * UP * UP];
-    out.par_chunks_mut(c * h * w * UP * UP)
-        .zip(flow_v.as_slice().expect("standard").par_chunks(c * h * w))
-        .zip(weights.par_chunks(TAPS * UP * UP * h * w))
-        .for_each(|((out, flow), p)| geom.forward(flow, p, out));
+    let weights = softmax_weights(mask.value().as_standard_layout().into_owned(), n);
+    // Work is split by rows of the coarse map (not only by image), so a batch of one uses
+    // every core: forward and the flow gradient write one output row each, the mask
+    // gradient one lane of taps each.
+    let (small, big) = (c * h * w, c * h * w * UP * UP);
+    let mut out = vec![F::zero(); n * big];
+    let (flow_s, p) = (flow_v.as_slice().expect("standard"), weights.view());
+    out.par_chunks_mut(UP * UP * w)
+        .enumerate()
+        .for_each(|(i, rows)| {
+            let (img, ch, y) = (i / (c * h), i / h % c, i % h);
+            geom.forward_row(&flow_s[img * small..][..small], &p, img, ch, y, rows);
+        });
     let out = ArrayD::from_shape_vec(IxDyn(&[n, c, UP * h, UP * w]), out).expect("sizes");
     Var::from_op("convex_upsample", out, &[flow, mask], move |g, need| {
         let g = g.as_standard_layout();
         let g = g.as_slice().expect("standard");
         let flow = flow_v.as_slice().expect("standard");
-        let mut dflow = vec![F::zero(); flow.len()];
-        let mut dmask = vec![F::zero(); weights.len()];
-        dflow
-            .par_chunks_mut(c * h * w)
-            .zip(dmask.par_chunks_mut(TAPS * UP * UP * h * w))
-            .enumerate()
-            .for_each(|(i, (dflow, dmask))| {
-                let (small, big) = (c * h * w, c * h * w * UP * UP);
-                let flow = &flow[i * small..][..small];
-                let p = &weights[i * dmask.len()..][..dmask.len()];
-                geom.backward(flow, p, &g[i * big..][..big], dflow, dmask);
+        let p = weights.view();
+        let mut dflow = vec![F::zero(); n * small];
+        if need[0] {
+            dflow.par_chunks_mut(w).enumerate().for_each(|(i, row)| {
+                let (img, ch, y) = (i / (c * h), i / h % c, i % h);
+                geom.flow_grad_row(&p, &g[img * big..][..big], img, ch, y, row);
             });
-        let shape = |v: Vec<F>, s: &[usize]| ArrayD::from_shape_vec(IxDyn(s), v).expect("sizes");
+        }
+        let dmask = need[1].then(|| {
+            let mut dmask = Array3::<F>::zeros((n, TAPS, UP * UP * h * w));
+            Zip::indexed(dmask.lanes_mut(Axis(1)))
+                .and(p.lanes(Axis(1)))
+                .par_for_each(|(img, s), dm, pk| {
+                    let flow = &flow[img * small..][..small];
+                    geom.mask_grad_lane(flow, &g[img * big..][..big], s, pk, dm);
+                });
+            dmask.into_shape_with_order(IxDyn(&[n, TAPS * UP * UP, h, w]))
+        });
         vec![
-            need[0].then(|| shape(dflow, &[n, c, h, w])),
-            need[1].then(|| shape(dmask, &[n, TAPS * UP * UP, h, w])),
+            need[0].then(|| ArrayD::from_shape_vec(IxDyn(&[n, c, h, w]), dflow).expect("sizes")),
+            dmask.map(|d| d.expect("sizes")),
         ]
     })
 }
@@ -75,90 +87,129 @@ struct Geom {
     w: usize,
 }
 
-/// Softmax over the 9 taps of every (sub-pixel, coarse pixel), same layout as the mask.
-fn softmax_weights<F: Float>(mask: &ndarray::ArrayViewD<'_, F>, geom: &Geom) -> Vec<F> {
-    let mask = mask.as_slice().expect("standard layout");
-    let plane = geom.h * geom.w;
-    let mut p = mask.to_vec();
-    p.par_chunks_mut(TAPS * UP * UP * plane).for_each(|p| {
-        for s in 0..UP * UP * plane {
-            let at = |k: usize| k * UP * UP * plane + s;
-            let max = (0..TAPS).map(|k| p[at(k)]).fold(F::neg_infinity(), F::max);
-            let mut sum = F::zero();
-            for k in 0..TAPS {
-                let e = (p[at(k)] - max).exp();
-                p[at(k)] = e;
-                sum += e;
-            }
-            for k in 0..TAPS {
-                p[at(k)] /= sum;
-            }
-        }
+/// Softmax over the 9 taps of every (sub-pixel, coarse pixel): `[n, 9, 64 H W]`, the mask's
+/// layout with its channels split into (tap, sub-pixel).
+fn softmax_weights<F: Float>(mask: ArrayD<F>, n: usize) -> Array3<F> {
+    let per_tap = mask.len() / (n * TAPS).max(1);
+    let mut p = mask
+        .into_shape_with_order((n, TAPS, per_tap))
+        .expect("standard layout");
+    Zip::from(p.lanes_mut(Axis(1))).par_for_each(|mut lane| {
+        let max = lane.fold(F::neg_infinity(), |m, &v| m.max(v));
+        lane.mapv_inplace(|v| (v - max).exp());
+        let sum = lane.sum();
+        lane.mapv_inplace(|v| v / sum);
     });
     p
 }
 
 impl Geom {
-    /// Calls `f(k, sub, coarse, neighbour)` for every tap `k` whose neighbour of coarse pixel
-    /// `(y, x)` is inside the map, `sub = 8 i + j` and `out` the full-resolution index
-    /// `(8y + i) 8w + 8x + j` (one channel).
-    fn visit(&self, mut f: impl FnMut(usize, usize, usize, usize, usize)) {
-        let (h, w) = (self.h, self.w);
-        for y in 0..h {
-            for x in 0..w {
-                for k in 0..TAPS {
-                    let (yy, xx) = ((y + k / 3).checked_sub(1), (x + k % 3).checked_sub(1));
-                    let (Some(yy), Some(xx)) = (yy, xx) else {
-                        continue;
-                    };
-                    if yy >= h || xx >= w {
-                        continue;
-                    }
-                    for sub in 0..UP * UP {
-                        let out = (UP * y + sub / UP) * UP * w + UP * x + sub % UP;
-                        f(k, sub, y * w + x, yy * w + xx, out);
+    /// The coarse neighbour of `(y, x)` at tap `k` (`F.unfold` order), if inside the map.
+    fn neighbour(&self, k: usize, y: usize, x: usize) -> Option<usize> {
+        let yy = (y + k / 3).checked_sub(1).filter(|&v| v < self.h)?;
+        let xx = (x + k % 3).checked_sub(1).filter(|&v| v < self.w)?;
+        Some(yy * self.w + xx)
+    }
+
+    /// Index of sub-pixel `sub = 8 i + j` of coarse pixel `at` in one full-resolution
+    /// channel: `(8y + i) 8w + 8x + j`.
+    fn fine(&self, sub: usize, at: usize) -> usize {
+        let (y, x) = (at / self.w, at % self.w);
+        (UP * y + sub / UP) * UP * self.w + UP * x + sub % UP
+    }
+
+    /// Output rows `8y .. 8y + 8` of channel `ch`: `out = sum_k 8 p_k flow(neighbour k)`.
+    fn forward_row<F: Float>(
+        &self,
+        flow: &[F],
+        p: &ArrayView3<F>,
+        img: usize,
+        ch: usize,
+        y: usize,
+        rows: &mut [F],
+    ) {
+        let plane = self.h * self.w;
+        let eight = F::from(UP as f64).expect("8");
+        for x in 0..self.w {
+            let at = y * self.w + x;
+            for k in 0..TAPS {
+                let Some(nb) = self.neighbour(k, y, x) else {
+                    continue;
+                };
+                let f = eight * flow[ch * plane + nb];
+                let pk = p.slice(s![img, k, ..]);
+                let pk = pk.as_slice().expect("standard layout");
+                for (i, out_row) in rows.chunks_exact_mut(UP * self.w).enumerate() {
+                    let out = &mut out_row[UP * x..][..UP];
+                    let pk = &pk[i * UP * plane + at..];
+                    for (j, o) in out.iter_mut().enumerate() {
+                        *o += pk[j * plane] * f;
                     }
                 }
             }
         }
     }
 
-    /// Index of `p_k` for sub-pixel `sub` of coarse pixel `at` in the weights.
-    fn weight(&self, k: usize, sub: usize, at: usize) -> usize {
-        (k * UP * UP + sub) * self.h * self.w + at
-    }
-
-    fn forward<F: Float>(&self, flow: &[F], p: &[F], out: &mut [F]) {
+    /// Row `y` of `dflow` channel `ch`, gathered: coarse pixel `nb` is tap `k` of the pixel
+    /// `at` on its opposite side (tap `8 - k` of `nb` is `at`), so
+    /// `dflow(nb) = sum_k sum_sub 8 p_k(sub, at) g(sub, at)`.
+    fn flow_grad_row<F: Float>(
+        &self,
+        p: &ArrayView3<F>,
+        g: &[F],
+        img: usize,
+        ch: usize,
+        y: usize,
+        row: &mut [F],
+    ) {
         let (plane, big) = (self.h * self.w, self.h * self.w * UP * UP);
         let eight = F::from(UP as f64).expect("8");
-        self.visit(|k, sub, at, nb, o| {
-            let pk = p[self.weight(k, sub, at)] * eight;
-            for ch in 0..self.c {
-                out[ch * big + o] += pk * flow[ch * plane + nb];
-            }
-        });
-    }
-
-    fn backward<F: Float>(&self, flow: &[F], p: &[F], g: &[F], dflow: &mut [F], dmask: &mut [F]) {
-        let (plane, big) = (self.h * self.w, self.h * self.w * UP * UP);
-        let eight = F::from(UP as f64).expect("8");
-        // v_k = sum_c 8 flow_c(k) g_c, stored in dmask; then the softmax backward in place.
-        self.visit(|k, sub, at, nb, o| {
-            let wi = self.weight(k, sub, at);
-            let mut v = F::zero();
-            for ch in 0..self.c {
-                let gc = g[ch * big + o];
-                v += eight * flow[ch * plane + nb] * gc;
-                dflow[ch * plane + nb] += eight * p[wi] * gc;
-            }
-            dmask[wi] = v;
-        });
-        for sub in 0..UP * UP * plane {
-            let at = |k: usize| k * UP * UP * plane + sub;
-            let mean = (0..TAPS).map(|k| p[at(k)] * dmask[at(k)]).sum::<F>();
+        let g = &g[ch * big..][..big];
+        for (x, d) in row.iter_mut().enumerate() {
+            let mut acc = F::zero();
             for k in 0..TAPS {
-                dmask[at(k)] = p[at(k)] * (dmask[at(k)] - mean);
+                let Some(at) = self.neighbour(TAPS - 1 - k, y, x) else {
+                    continue;
+                };
+                let pk = p.slice(s![img, k, ..]);
+                let pk = pk.as_slice().expect("standard layout");
+                let o = self.fine(0, at);
+                for i in 0..UP {
+                    let g = &g[o + i * UP * self.w..][..UP];
+                    let pk = &pk[i * UP * plane + at..];
+                    for (j, &gj) in g.iter().enumerate() {
+                        acc += pk[j * plane] * gj;
+                    }
+                }
             }
+            *d = eight * acc;
+        }
+    }
+
+    /// The mask gradient of one (sub-pixel, coarse pixel) `s`: with
+    /// `v_k = sum_c 8 flow_c(neighbour k) g_c`, the softmax backward `p_k (v_k - sum_j p_j v_j)`.
+    fn mask_grad_lane<F: Float>(
+        &self,
+        flow: &[F],
+        g: &[F],
+        s: usize,
+        p: ArrayView1<F>,
+        mut dm: ArrayViewMut1<F>,
+    ) {
+        let (plane, big) = (self.h * self.w, self.h * self.w * UP * UP);
+        let (sub, at) = (s / plane, s % plane);
+        let (y, x, o) = (at / self.w, at % self.w, self.fine(sub, at));
+        let eight = F::from(UP as f64).expect("8");
+        for k in 0..TAPS {
+            dm[k] = self.neighbour(k, y, x).map_or(F::zero(), |nb| {
+                (0..self.c)
+                    .map(|ch| eight * flow[ch * plane + nb] * g[ch * big + o])
+                    .sum()
+            });
+        }
+        let mean = (0..TAPS).map(|k| p[k] * dm[k]).sum::<F>();
+        for k in 0..TAPS {
+            dm[k] = p[k] * (dm[k] - mean);
         }
     }
 }
