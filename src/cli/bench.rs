@@ -18,11 +18,15 @@ use crate::autograd::ops::Conv2dOpts;
 use crate::autograd::tensor::uniform;
 use crate::autograd::{Tape, Var};
 
-/// Arguments of `focusflow bench`.
+/// Arguments of `focusflow bench`: a subcommand, or the model benchmark's flags directly
+/// (`focusflow bench --model raft ...` is `focusflow bench model --model raft ...`).
 #[derive(Args, Debug)]
+#[command(args_conflicts_with_subcommands = true)]
 pub struct BenchArgs {
     #[command(subcommand)]
-    pub what: BenchWhat,
+    pub what: Option<BenchWhat>,
+    #[command(flatten)]
+    pub model: Option<super::bench_model::ModelBenchArgs>,
 }
 
 /// What to benchmark.
@@ -45,7 +49,13 @@ pub enum BenchWhat {
 
 /// Runs the benchmark.
 pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
-    match &args.what {
+    let Some(what) = &args.what else {
+        let model = args.model.as_ref().ok_or_else(|| {
+            anyhow::anyhow!("bench: name a benchmark (ops, keypoints, model) or give --model M")
+        })?;
+        return super::bench_model::run(model);
+    };
+    match what {
         BenchWhat::Ops { runs, only } => {
             anyhow::ensure!(*runs >= 1, "bench ops: --runs must be at least 1");
             bench_ops(&mut Cases {
@@ -238,4 +248,35 @@ fn bench_ops(cases: &mut Cases) {
     cases.case("corr_matmul_2x2852x256x2852", flops, true, || {
         std::hint::black_box(f1.matmul(&f2));
     });
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Parser, Debug)]
+    struct Bench {
+        #[command(flatten)]
+        args: BenchArgs,
+    }
+
+    fn parse(line: &str) -> Result<BenchArgs, clap::Error> {
+        Bench::try_parse_from(line.split_whitespace()).map(|b| b.args)
+    }
+
+    #[test]
+    fn model_flags_work_with_and_without_the_subcommand() {
+        let flags = "--model raft --mode train --batch 2 --height 96 --width 128 --iters 12";
+        let direct = parse(&format!("bench {flags}")).unwrap();
+        let named = parse(&format!("bench model {flags}")).unwrap();
+        let Some(BenchWhat::Model(named)) = named.what else {
+            panic!("`bench model` parsed as {named:?}");
+        };
+        assert!(direct.what.is_none());
+        assert_eq!(format!("{:?}", direct.model.unwrap()), format!("{named:?}"));
+        // A subcommand and the model flags together are refused, not silently merged.
+        assert!(parse("bench --model raft ops").is_err());
+        assert!(parse("bench --mode train").is_err());
+    }
 }
