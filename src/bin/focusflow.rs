@@ -40,7 +40,21 @@ enum Command {
 
 fn main() {
     let cli = Cli::parse();
-    let result = match &cli.command {
+    // Run the command on a worker of the rayon pool, not beside it: every parallel op then
+    // starts on this worker (the other workers steal from it) instead of being sent to the
+    // pool while this thread sleeps until it is done, a wake-up and a sleep per op.
+    let pool = rayon::ThreadPoolBuilder::new()
+        .build()
+        .expect("the rayon thread pool could not be started");
+    let result = pool.install(|| run(&cli.command));
+    if let Err(e) = result {
+        eprintln!("error: {e:#}");
+        std::process::exit(1);
+    }
+}
+
+fn run(command: &Command) -> anyhow::Result<()> {
+    match command {
         Command::Demo(a) => cli::demo::run(a),
         Command::Train(a) => cli::train::run(a),
         Command::Eval(a) => cli::eval::run(a),
@@ -51,9 +65,5 @@ fn main() {
         Command::Viz(a) => cli::viz::run(a),
         Command::Convert(a) => cli::convert::run(a),
         Command::Bench(a) => cli::bench::run(a),
-    };
-    if let Err(e) = result {
-        eprintln!("error: {e:#}");
-        std::process::exit(1);
     }
 }
