@@ -20,15 +20,22 @@ use super::im2col::ConvGeom;
 use crate::autograd::gemm::{gemm_packed, PackedRhs, Strided};
 use crate::autograd::Float;
 
-/// Whether the implicit formulation applies: stride 1, not the cheaper 1x1 case, and the
-/// full output size (a transposed conv's adjoint may keep fewer rows; see `conv_transpose`).
+/// Whether the implicit formulation applies: stride 1, not the cheaper 1x1 case, at least
+/// [`MIN_CHANNELS`] input channels per group, and the full output size (a transposed conv's
+/// adjoint may keep fewer rows; see `conv_transpose`).
 pub(crate) fn applies(geom: &ConvGeom) -> bool {
     let (k, p, d) = ((geom.kh, geom.kw), geom.padding, geom.dilation);
     geom.stride == (1, 1)
         && !geom.pointwise()
+        && geom.cin_g() >= MIN_CHANNELS
         && ConvGeom::out_len(geom.h, k.0, 1, p.0, d.0) == Some(geom.ho)
         && ConvGeom::out_len(geom.w, k.1, 1, p.1, d.1) == Some(geom.wo)
 }
+
+/// Fewest input channels per group for the implicit GEMMs: each tap's GEMM is `cin_g` deep,
+/// so RAFT's 7x7 conv of the 2-channel flow made 49 two-deep products (its weight gradient ran
+/// at 11 GFLOP/s); im2col's one `cin_g kh kw`-deep product is the better choice there.
+const MIN_CHANNELS: usize = 8;
 
 /// Padded width `wp`.
 pub(super) fn padded_width(geom: &ConvGeom) -> usize {
@@ -217,12 +224,15 @@ pub(super) mod tests {
     /// The implicit GEMMs agree with the im2col GEMMs on forward, input and weight gradients.
     #[test]
     fn implicit_matches_im2col() {
+        // A conv of few input channels goes to im2col.
+        let few = geom([1, 7, 5, 5], [2, 7, 3, 3], (1, 1), (1, 1), 1);
+        assert!(!applies(&few));
         let cases = [
-            ([2, 3, 9, 11], [4, 3, 3, 3], (1, 1), (1, 1), 1),
-            ([1, 4, 8, 30], [6, 2, 1, 5], (0, 2), (1, 1), 2),
-            ([2, 3, 33, 7], [2, 3, 5, 1], (2, 0), (1, 1), 1),
-            ([1, 2, 12, 13], [3, 2, 3, 3], (2, 4), (2, 3), 1),
-            ([1, 3, 6, 5], [3, 1, 2, 3], (0, 0), (2, 1), 3),
+            ([2, 8, 9, 11], [4, 8, 3, 3], (1, 1), (1, 1), 1),
+            ([1, 16, 8, 30], [6, 8, 1, 5], (0, 2), (1, 1), 2),
+            ([2, 9, 33, 7], [2, 9, 5, 1], (2, 0), (1, 1), 1),
+            ([1, 8, 12, 13], [3, 8, 3, 3], (2, 4), (2, 3), 1),
+            ([1, 24, 6, 5], [3, 8, 2, 3], (0, 0), (2, 1), 3),
         ];
         for (s, (xs, ws, p, d, g)) in cases.into_iter().enumerate() {
             let geom = geom(xs, ws, p, d, g);
