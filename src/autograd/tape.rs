@@ -287,7 +287,7 @@ fn accumulate<F: Float>(slot: &mut Option<ArrayD<F>>, g: ArrayD<F>) {
     match slot {
         Some(acc) => {
             assert_eq!(acc.shape(), g.shape(), "gradient shape mismatch");
-            *acc += &g;
+            super::tensor::add_assign(acc, &g);
         }
         None => *slot = Some(g),
     }
