@@ -37,9 +37,24 @@ pub(crate) fn applies(geom: &ConvGeom) -> bool {
 /// at 11 GFLOP/s); im2col's one `cin_g kh kw`-deep product is the better choice there.
 const MIN_CHANNELS: usize = 8;
 
-/// Padded width `wp`.
+/// Padded width `wp`, the row stride of the padded rows. Rows share their padding: the `pw`
+/// zeros before a row are also the right padding of the row above it (a tap past a row's end
+/// reads the next row's left zeros, the last row's the slack of [`fill_padded`]), so `wp =
+/// w + pw`, not `w + 2 pw`: 10% fewer GEMM rows for RAFT's 1x5 GRU convs at 12x16. That needs
+/// `wo <= wp`, i.e. `pw <= dw (kw - 1)`; a conv padded more than that keeps both sides.
 pub(super) fn padded_width(geom: &ConvGeom) -> usize {
-    geom.w + 2 * geom.padding.1
+    let (pw, span) = (geom.padding.1, geom.dilation.1 * (geom.kw - 1));
+    if pw <= span {
+        geom.w + pw
+    } else {
+        geom.w + 2 * pw
+    }
+}
+
+/// Zeros after a block's padded rows: the last row's right padding (see [`padded_width`]) and
+/// the rounding of the GEMM rows ([`GEMM_ROWS`]).
+fn slack(geom: &ConvGeom) -> usize {
+    geom.padding.1 + GEMM_ROWS
 }
 
 /// Padded rows a block reads: `r0 .. r1 - 1 + dh (kh - 1)` (padded coordinates).
@@ -47,15 +62,15 @@ pub(super) fn block_in_rows(geom: &ConvGeom, t: &Tile) -> usize {
     t.r1 - t.r0 + geom.dilation.0 * (geom.kh - 1)
 }
 
-/// Fills `buf` with the zero-padded input rows a block reads, `[cin_g, rows, wp]`, and
-/// [`GEMM_ROWS`] zeros of slack after them (read by the rounded-up forward GEMMs).
+/// Fills `buf` with the zero-padded input rows a block reads, `[cin_g, rows, wp]` (row `j`'s
+/// pixels at `j wp + pw`), and [`slack`] zeros after them.
 pub(super) fn fill_padded<F: Float>(geom: &ConvGeom, x: &[F], t: &Tile, buf: &mut Vec<F>) {
     let wp = padded_width(geom);
     let (c, h, w) = (geom.cin_g(), geom.h, geom.w);
     let (ph, pw) = geom.padding;
     let rows = block_in_rows(geom, t);
     buf.clear();
-    buf.resize(c * rows * wp + GEMM_ROWS, F::zero());
+    buf.resize(c * rows * wp + slack(geom), F::zero());
     let planes = &x[(t.n * geom.cin + t.g * c) * h * w..][..c * h * w];
     for (ci, dst) in buf[..c * rows * wp].chunks_exact_mut(rows * wp).enumerate() {
         for (j, d) in dst.chunks_exact_mut(wp).enumerate() {
@@ -233,6 +248,8 @@ pub(super) mod tests {
             ([2, 9, 33, 7], [2, 9, 5, 1], (2, 0), (1, 1), 1),
             ([1, 8, 12, 13], [3, 8, 3, 3], (2, 4), (2, 3), 1),
             ([1, 24, 6, 5], [3, 8, 2, 3], (0, 0), (2, 1), 3),
+            // Padded wider than the kernel's span: both sides of every row kept.
+            ([1, 8, 6, 7], [4, 8, 1, 3], (0, 3), (1, 1), 1),
         ];
         for (s, (xs, ws, p, d, g)) in cases.into_iter().enumerate() {
             let geom = geom(xs, ws, p, d, g);
@@ -246,12 +263,20 @@ pub(super) mod tests {
             let plain = TapMajor::gather(&geom, &w, Orientation::Plain);
             let y = forward(&geom, &x, &plain, Some(&b));
             close(&y, &conv_gemm::forward_im2col(&geom, &x, &w, Some(&b)));
-            let adj = adjoint(&geom).unwrap();
-            let flipped = TapMajor::gather(&adj, &w, Orientation::Flipped);
-            close(
-                &forward(&adj, &y, &flipped, None),
-                &conv_gemm::grad_input_col2im(&geom, &y, &w),
+            // Padding wider than the kernel's span has no stride-1 adjoint (its input gradient
+            // takes col2im); every other case has one.
+            let span = d.1 * (ws[3] - 1);
+            assert_eq!(
+                adjoint(&geom).is_some(),
+                p.1 <= span && p.0 <= d.0 * (ws[2] - 1)
             );
+            if let Some(adj) = adjoint(&geom) {
+                let flipped = TapMajor::gather(&adj, &w, Orientation::Flipped);
+                close(
+                    &forward(&adj, &y, &flipped, None),
+                    &conv_gemm::grad_input_col2im(&geom, &y, &w),
+                );
+            }
             close(
                 &super::super::conv_weight_grad::grad_weight(&geom, &x, &y),
                 &conv_gemm::grad_weight_im2col(&geom, &x, &y),

@@ -117,8 +117,10 @@ fn by_block<F: Float>(geom: &ConvGeom, x: &[F], gy: &[F], all: &[Tile]) -> TapMa
             let (mut xp, mut pixels, mut grad) = (Vec::new(), Vec::new(), Vec::new());
             for t in run {
                 let len = block_in_rows(geom, t) * padded_width(geom) * c;
-                pixels.resize(len, F::zero());
+                // The last row's right padding (`slack`) follows the block's pixels.
+                pixels.resize(len + geom.padding.1 * c, F::zero());
                 padded_pixels(geom, x, t, &mut xp, &mut pixels);
+                pixels[len..].fill(F::zero());
                 padded_grad(geom, gy, t, &mut grad);
                 let m = block_rows(geom, t);
                 for (offset, tap) in taps(geom) {
