@@ -1,7 +1,8 @@
 //! Stride-1 convolutions as GEMMs without im2col ("implicit GEMM").
 //!
 //! The input rows a block of output rows reads are copied (plain row copies) into a
-//! zero-padded buffer `xp[ci][y][x]` of `wp = w + 2 pw` pixels per row. Output pixels are
+//! zero-padded buffer `xp[ci][y][x]` of `wp` pixels per row (`w + pw`: neighbouring rows share
+//! their padding, see [`padded_width`]). Output pixels are
 //! indexed on the padded width, `p' = oy * wp + ox`; then, for a kernel tap `(ki, kj)`, the
 //! `[pixels, ci]` slice of the matrix im2col would build is `xp` itself read from offset
 //! `ki dh wp + kj dw`: pixel stride 1, channel stride one padded plane. The conv is `kh kw`
