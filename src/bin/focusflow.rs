@@ -43,10 +43,10 @@ fn main() {
     // Run the command on a worker of the rayon pool, not beside it: every parallel op then
     // starts on this worker (the other workers steal from it) instead of being sent to the
     // pool while this thread sleeps until it is done, a wake-up and a sleep per op.
-    let pool = rayon::ThreadPoolBuilder::new()
-        .build()
-        .expect("the rayon thread pool could not be started");
-    let result = pool.install(|| run(&cli.command));
+    let result = match rayon::ThreadPoolBuilder::new().build() {
+        Ok(pool) => pool.install(|| run(&cli.command)),
+        Err(e) => Err(anyhow::anyhow!("could not start the thread pool: {e}")),
+    };
     if let Err(e) = result {
         eprintln!("error: {e:#}");
         std::process::exit(1);
