@@ -18,11 +18,10 @@ pub fn map<F: Float>(a: &ArrayD<F>, f: impl Fn(F) -> F + Sync + Send) -> ArrayD<
     }
 }
 
-/// `acc += g` for two arrays of the same shape, in parallel for large arrays (the tape sums
-/// the gradients of a value used several times this way: RAFT's hidden state feeds four convs
-/// per iteration).
+/// `acc += g` for two arrays of the same shape (the caller checks it), in parallel for large
+/// arrays (the tape sums the gradients of a value used several times this way: RAFT's hidden
+/// state feeds four convs per iteration).
 pub fn add_assign<F: Float>(acc: &mut ArrayD<F>, g: &ArrayD<F>) {
-    assert_eq!(acc.shape(), g.shape(), "add_assign: shapes differ");
     if acc.len() >= PAR_THRESHOLD {
         Zip::from(acc).and(g).par_for_each(|a, &b| *a += b);
     } else {

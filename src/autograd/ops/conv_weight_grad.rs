@@ -117,7 +117,8 @@ fn by_block<F: Float>(geom: &ConvGeom, x: &[F], gy: &[F], all: &[Tile]) -> TapMa
             let (mut xp, mut pixels, mut grad) = (Vec::new(), Vec::new(), Vec::new());
             for t in run {
                 let len = block_in_rows(geom, t) * padded_width(geom) * c;
-                // The last row's right padding (`slack`) follows the block's pixels.
+                // The last row's right padding (`pw` zeros per channel, see `padded_width`)
+                // follows the block's pixels.
                 pixels.resize(len + geom.padding.1 * c, F::zero());
                 padded_pixels(geom, x, t, &mut xp, &mut pixels);
                 pixels[len..].fill(F::zero());
