@@ -35,6 +35,11 @@ pub trait Float:
     fn as_f64(self) -> f64;
     /// The error function, as `torch.erf` (used by exact GELU).
     fn erf(self) -> Self;
+    /// `out[i] = tanh(x[i])`: for f32 the vectorized form of [`super::vmath`] (within
+    /// 3 ulp), for f64 the exact `f64::tanh`.
+    fn tanh_into(x: &[Self], out: &mut [Self]);
+    /// `out[i] = 1 / (1 + exp(-x[i]))`: f32 as [`Float::tanh_into`] (within 3 ulp), f64 exact.
+    fn sigmoid_into(x: &[Self], out: &mut [Self]);
 }
 
 impl Float for f32 {
@@ -47,6 +52,12 @@ impl Float for f32 {
     fn erf(self) -> Self {
         libm::erff(self)
     }
+    fn tanh_into(x: &[Self], out: &mut [Self]) {
+        super::vmath::tanh_into(x, out)
+    }
+    fn sigmoid_into(x: &[Self], out: &mut [Self]) {
+        super::vmath::sigmoid_into(x, out)
+    }
 }
 
 impl Float for f64 {
@@ -58,5 +69,17 @@ impl Float for f64 {
     }
     fn erf(self) -> Self {
         libm::erf(self)
+    }
+    fn tanh_into(x: &[Self], out: &mut [Self]) {
+        assert_eq!(x.len(), out.len(), "tanh_into: lengths differ");
+        for (o, &v) in out.iter_mut().zip(x) {
+            *o = v.tanh();
+        }
+    }
+    fn sigmoid_into(x: &[Self], out: &mut [Self]) {
+        assert_eq!(x.len(), out.len(), "sigmoid_into: lengths differ");
+        for (o, &v) in out.iter_mut().zip(x) {
+            *o = 1.0 / (1.0 + (-v).exp());
+        }
     }
 }

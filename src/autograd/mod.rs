@@ -16,6 +16,7 @@ pub mod ops;
 pub mod profile;
 mod tape;
 pub mod tensor;
+pub mod vmath;
 
 pub use float::Float;
 pub use tape::{BackwardFn, Gradients, Tape, Var};

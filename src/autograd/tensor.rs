@@ -3,6 +3,7 @@
 use ndarray::{ArrayD, Axis, IxDyn, Zip};
 use rand::Rng;
 use rand_distr::{Distribution, StandardNormal};
+use rayon::prelude::*;
 
 use super::Float;
 
@@ -16,6 +17,22 @@ pub fn map<F: Float>(a: &ArrayD<F>, f: impl Fn(F) -> F + Sync + Send) -> ArrayD<
     } else {
         Zip::from(a).map_collect(|&x| f(x))
     }
+}
+
+/// `kernel(x, out)` over the elements of `a` (a slice kernel such as [`Float::tanh_into`]),
+/// on chunks in parallel for large arrays. The result is standard layout.
+pub fn map_slices<F: Float>(a: &ArrayD<F>, kernel: fn(&[F], &mut [F])) -> ArrayD<F> {
+    let x = a.as_standard_layout();
+    let x = x.as_slice().expect("standard layout is contiguous");
+    let mut out = vec![F::zero(); x.len()];
+    if x.len() >= PAR_THRESHOLD {
+        out.par_chunks_mut(PAR_THRESHOLD)
+            .zip(x.par_chunks(PAR_THRESHOLD))
+            .for_each(|(o, x)| kernel(x, o));
+    } else {
+        kernel(x, &mut out);
+    }
+    ArrayD::from_shape_vec(a.raw_dim(), out).expect("one output per element")
 }
 
 /// `acc += g` for two arrays of the same shape (the caller checks it), in parallel for large

@@ -4,7 +4,7 @@
 
 use std::rc::Rc;
 
-use crate::autograd::tensor::{broadcast_shape, map, sum_to_shape, zip_map};
+use crate::autograd::tensor::{broadcast_shape, map, map_slices, sum_to_shape, zip_map};
 use crate::autograd::{Float, Var};
 
 /// Which value a unary op's derivative is written in.
@@ -213,19 +213,22 @@ impl<F: Float> Var<F> {
         )
     }
 
-    /// `1 / (1 + exp(-x))`; d = y (1 - y).
+    /// `1 / (1 + exp(-x))`; d = y (1 - y). f32 uses the vectorized form ([`Float::sigmoid_into`]).
     pub fn sigmoid(&self) -> Var<F> {
-        self.unary(
-            "sigmoid",
-            Keep::Output,
-            |x| (F::one() + (-x).exp()).recip(),
-            |y| y * (F::one() - y),
-        )
+        let y = Rc::new(map_slices(self.value(), F::sigmoid_into));
+        let kept = Rc::clone(&y);
+        Var::from_op_shared("sigmoid", y, &[self], move |g, _| {
+            vec![Some(zip_map(g, &kept, |gi, y| gi * y * (F::one() - y)))]
+        })
     }
 
-    /// `tanh(x)`; d = 1 - y^2.
+    /// `tanh(x)`; d = 1 - y^2. f32 uses the vectorized form ([`Float::tanh_into`]).
     pub fn tanh(&self) -> Var<F> {
-        self.unary("tanh", Keep::Output, |x| x.tanh(), |y| F::one() - y * y)
+        let y = Rc::new(map_slices(self.value(), F::tanh_into));
+        let kept = Rc::clone(&y);
+        Var::from_op_shared("tanh", y, &[self], move |g, _| {
+            vec![Some(zip_map(g, &kept, |gi, y| gi * (F::one() - y * y)))]
+        })
     }
 
     /// Exact GELU, `x * Phi(x)` with `Phi(x) = (1 + erf(x / sqrt 2)) / 2` (`nn.GELU()`);

@@ -1,0 +1,192 @@
+//! `tanh` and `sigmoid` over f32 slices, written so that the compiler vectorizes them.
+//!
+//! libm's scalar `tanhf` and `expf` took about 5% of a RAFT forward (the GRU's gates). Here
+//! both functions are built on one `exp` made of `+`, `*`, `/`, selects and integer shifts
+//! only, with no branch and no call. The loops over slices then vectorize: 4 lanes with the
+//! baseline SSE2, 8 with AVX2, chosen at run time.
+//!
+//! - `exp(y)` for `y <= 0`: `y = n ln2 + r` with `|r| <= ln2 / 2` (Cody-Waite: `ln2` split
+//!   into a short high part, so `n * LN2_HI` is exact, and a low part), then
+//!   `exp(y) = 2^n exp(r)` with `exp(r)` by its Taylor series to `r^7` (truncation below
+//!   `6e-9`), and `2^n` built in the exponent bits.
+//! - `tanh(x) = -m / (2 + m)` with `m = expm1(-2|x|)`, and the sign of `x`. `expm1` is its
+//!   Taylor series to `y^10` for `|y| < ln2` (no cancellation near 0), and `exp(y) - 1`
+//!   beyond (there `exp(y) <= 1/2`, so the subtraction loses nothing).
+//! - `sigmoid(x) = 1 / (1 + e)` for `x >= 0` and `e / (1 + e)` for `x < 0`, with
+//!   `e = exp(-|x|)`, so `e` never overflows. `2^n` is applied as two factors there, so that
+//!   results down in the subnormals come out right.
+//!
+//! Error against f64, over every 97th f32 bit pattern in `[-30, 30]` (`tanh`) and
+//! `[-120, 120]` (`sigmoid`): 2.6 and 2.7 ulp at most; the tests assert 3. f64 tensors keep
+//! the exact std functions (the gradient checks run in f64).
+
+/// `1.5 * 2^23`: adding it rounds an f32 of magnitude below `2^22` to an integer, which
+/// then sits in the low mantissa bits.
+const ROUND_MAGIC: f32 = 12_582_912.0;
+const LOG2_E: f32 = std::f32::consts::LOG2_E;
+/// `ln 2 = LN2_HI + LN2_LO`; `LN2_HI` has 9 significant bits, so `n * LN2_HI` is exact.
+const LN2_HI: f32 = 0.693_359_4;
+const LN2_LO: f32 = -2.121_944_4e-4;
+
+/// `(exp(r), n)` with `exp(y) = exp(r) * 2^n`, for `-150 <= y * log2(e) <= 0`.
+#[inline(always)]
+fn exp_parts(y: f32) -> (f32, i32) {
+    let t = y * LOG2_E + ROUND_MAGIC;
+    let n_f = t - ROUND_MAGIC;
+    let n = t.to_bits() as i32 - ROUND_MAGIC.to_bits() as i32;
+    let r = (y - n_f * LN2_HI) - n_f * LN2_LO;
+    let p = 1.0
+        + r * (1.0
+            + r * (0.5
+                + r * (1.0 / 6.0
+                    + r * (1.0 / 24.0
+                        + r * (1.0 / 120.0 + r * (1.0 / 720.0 + r * (1.0 / 5040.0)))))));
+    (p, n)
+}
+
+/// `2^k` for `-126 <= k <= 127`.
+#[inline(always)]
+fn pow2(k: i32) -> f32 {
+    f32::from_bits(((k + 127) as u32) << 23)
+}
+
+/// `tanh(x)` (see the module doc for the method and its error).
+#[inline(always)]
+pub fn tanh(x: f32) -> f32 {
+    // tanh(20) is 1 in f32; the clamp keeps 2^n normal. NaN is handled at the end.
+    let a = x.abs().min(20.0);
+    let y = -2.0 * a;
+    let series = y
+        * (1.0
+            + y * (0.5
+                + y * (1.0 / 6.0
+                    + y * (1.0 / 24.0
+                        + y * (1.0 / 120.0
+                            + y * (1.0 / 720.0
+                                + y * (1.0 / 5040.0
+                                    + y * (1.0 / 40_320.0
+                                        + y * (1.0 / 362_880.0 + y * (1.0 / 3_628_800.0))))))))));
+    let (p, n) = exp_parts(y);
+    let m = if a < 0.5 * std::f32::consts::LN_2 {
+        series
+    } else {
+        p * pow2(n) - 1.0
+    };
+    let t = (-m / (2.0 + m)).copysign(x);
+    if x.is_nan() {
+        x
+    } else {
+        t
+    }
+}
+
+/// `1 / (1 + exp(-x))` (see the module doc for the method and its error).
+#[inline(always)]
+pub fn sigmoid(x: f32) -> f32 {
+    // exp(-104) is below the smallest subnormal; NaN is handled at the end.
+    let a = x.abs().min(104.0);
+    let (p, n) = exp_parts(-a);
+    let half = n >> 1;
+    let e = p * pow2(half) * pow2(n - half);
+    let s = 1.0 / (1.0 + e);
+    let out = if x >= 0.0 { s } else { e * s };
+    if x.is_nan() {
+        x
+    } else {
+        out
+    }
+}
+
+/// `out[i] = f(x[i])`, compiled for AVX2 when the CPU has it.
+fn map_into(x: &[f32], out: &mut [f32], f: impl Fn(f32) -> f32 + Copy) {
+    assert_eq!(x.len(), out.len(), "vmath: input and output lengths differ");
+    #[inline(always)]
+    fn body(x: &[f32], out: &mut [f32], f: impl Fn(f32) -> f32) {
+        for (o, &v) in out.iter_mut().zip(x) {
+            *o = f(v);
+        }
+    }
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn body_avx2(x: &[f32], out: &mut [f32], f: impl Fn(f32) -> f32) {
+        body(x, out, f)
+    }
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU supports AVX2, checked just above.
+        return unsafe { body_avx2(x, out, f) };
+    }
+    body(x, out, f)
+}
+
+/// `out[i] = tanh(x[i])`.
+pub fn tanh_into(x: &[f32], out: &mut [f32]) {
+    map_into(x, out, tanh)
+}
+
+/// `out[i] = sigmoid(x[i])`.
+pub fn sigmoid_into(x: &[f32], out: &mut [f32]) {
+    map_into(x, out, sigmoid)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Distance in units in the last place between an f32 and the exact (f64) value.
+    fn ulps(got: f32, exact: f64) -> f64 {
+        let e = exact as f32;
+        let ulp = (f32::from_bits(e.abs().to_bits() + 1) - e.abs()) as f64;
+        (got as f64 - exact).abs() / ulp.max(f64::from(f32::from_bits(1)))
+    }
+
+    /// Every `step`-th f32 bit pattern in `[-hi, hi]` (plus the values around 0), through
+    /// the vectorized slice functions.
+    fn max_ulps(f: fn(&[f32], &mut [f32]), exact: fn(f64) -> f64, hi: f32, step: u32) -> f64 {
+        let mut xs: Vec<f32> = (0..hi.to_bits())
+            .step_by(step as usize)
+            .map(f32::from_bits)
+            .flat_map(|v| [v, -v])
+            .collect();
+        xs.extend([
+            0.0,
+            -0.0,
+            f32::MIN_POSITIVE,
+            1e-30,
+            -1e-7,
+            0.3465,
+            0.3466,
+            0.3467,
+        ]);
+        let mut out = vec![0.0; xs.len()];
+        f(&xs, &mut out);
+        xs.iter()
+            .zip(&out)
+            .map(|(&x, &y)| ulps(y, exact(x as f64)))
+            .fold(0.0, f64::max)
+    }
+
+    #[test]
+    fn tanh_is_within_3_ulp() {
+        let worst = max_ulps(tanh_into, f64::tanh, 30.0, 97);
+        assert!(worst <= 3.0, "tanh: {worst} ulp");
+    }
+
+    #[test]
+    fn sigmoid_is_within_3_ulp() {
+        let sig = |x: f64| 1.0 / (1.0 + (-x).exp());
+        let worst = max_ulps(sigmoid_into, sig, 120.0, 97);
+        assert!(worst <= 3.0, "sigmoid: {worst} ulp");
+    }
+
+    #[test]
+    fn limits_and_nan() {
+        let xs = [f32::INFINITY, f32::NEG_INFINITY, 1e30, -1e30, f32::NAN];
+        let (mut t, mut s) = ([0.0; 5], [0.0; 5]);
+        tanh_into(&xs, &mut t);
+        sigmoid_into(&xs, &mut s);
+        assert_eq!(&t[..4], &[1.0, -1.0, 1.0, -1.0]);
+        assert_eq!(&s[..4], &[1.0, 0.0, 1.0, 0.0]);
+        assert!(t[4].is_nan() && s[4].is_nan());
+    }
+}
