@@ -35,6 +35,9 @@ pub trait Float:
     fn as_f64(self) -> f64;
     /// The error function, as `torch.erf` (used by exact GELU).
     fn erf(self) -> Self;
+    /// `out[i] = exp(x[i])`: for f32 the vectorized form of [`super::vmath`] (within 2 ulp),
+    /// for f64 the exact `f64::exp`.
+    fn exp_into(x: &[Self], out: &mut [Self]);
     /// `out[i] = tanh(x[i])`: for f32 the vectorized form of [`super::vmath`] (within
     /// 3 ulp), for f64 the exact `f64::tanh`.
     fn tanh_into(x: &[Self], out: &mut [Self]);
@@ -51,6 +54,9 @@ impl Float for f32 {
     }
     fn erf(self) -> Self {
         libm::erff(self)
+    }
+    fn exp_into(x: &[Self], out: &mut [Self]) {
+        super::vmath::exp_into(x, out)
     }
     fn tanh_into(x: &[Self], out: &mut [Self]) {
         super::vmath::tanh_into(x, out)
@@ -69,6 +75,12 @@ impl Float for f64 {
     }
     fn erf(self) -> Self {
         libm::erf(self)
+    }
+    fn exp_into(x: &[Self], out: &mut [Self]) {
+        assert_eq!(x.len(), out.len(), "exp_into: lengths differ");
+        for (o, &v) in out.iter_mut().zip(x) {
+            *o = v.exp();
+        }
     }
     fn tanh_into(x: &[Self], out: &mut [Self]) {
         assert_eq!(x.len(), out.len(), "tanh_into: lengths differ");

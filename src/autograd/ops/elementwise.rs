@@ -117,9 +117,13 @@ impl<F: Float> Var<F> {
         })
     }
 
-    /// `exp(x)`; d = y.
+    /// `exp(x)`; d = y. f32 uses the vectorized form ([`Float::exp_into`]).
     pub fn exp(&self) -> Var<F> {
-        self.unary("exp", Keep::Output, |x| x.exp(), |y| y)
+        let y = Rc::new(map_slices(self.value(), F::exp_into));
+        let kept = Rc::clone(&y);
+        Var::from_op_shared("exp", y, &[self], move |g, _| {
+            vec![Some(zip_map(g, &kept, |gi, y| gi * y))]
+        })
     }
 
     /// `ln(x)`; d = 1/x.

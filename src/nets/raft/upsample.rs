@@ -1,7 +1,7 @@
 //! RAFT's flow upsampling from 1/8 resolution: convex upsampling (`RAFT.upsample_flow`,
 //! paper Sec. 3.3) and the bilinear `upflow8` used by raft-small.
 
-use ndarray::{s, Array3, ArrayD, ArrayView1, ArrayView3, ArrayViewMut1, Axis, IxDyn, Zip};
+use ndarray::{Array3, Array4, ArrayD, ArrayView2, ArrayViewMut2, Axis, IxDyn};
 use rayon::prelude::*;
 
 use crate::autograd::{Float, Var};
@@ -38,8 +38,7 @@ pub fn convex_upsample<F: Float>(flow: &Var<F>, mask: &Var<F>) -> Var<F> {
     let flow_v = flow.value().as_standard_layout().into_owned();
     let weights = softmax_weights(mask.value().as_standard_layout().into_owned(), n);
     // Work is split by rows of the coarse map (not only by image), so a batch of one uses
-    // every core: forward and the flow gradient write one output row each, the mask
-    // gradient one lane of taps each.
+    // every core. Every inner loop runs along a row of a coarse plane, so it vectorizes.
     let (small, big) = (c * h * w, c * h * w * UP * UP);
     let mut out = vec![F::zero(); n * big];
     let (flow_s, p) = (flow_v.as_slice().expect("standard"), weights.view());
@@ -47,35 +46,46 @@ pub fn convex_upsample<F: Float>(flow: &Var<F>, mask: &Var<F>) -> Var<F> {
         .enumerate()
         .for_each(|(i, rows)| {
             let (img, ch, y) = (i / (c * h), i / h % c, i % h);
-            geom.forward_row(&flow_s[img * small..][..small], &p, img, ch, y, rows);
+            let p = p.index_axis(Axis(0), img);
+            let p = p.as_slice().expect("standard layout");
+            let flow = &flow_s[(img * c + ch) * h * w..][..h * w];
+            geom.forward_rows(flow, p, y, rows);
         });
     let out = ArrayD::from_shape_vec(IxDyn(&[n, c, UP * h, UP * w]), out).expect("sizes");
     Var::from_op("convex_upsample", out, &[flow, mask], move |g, need| {
         let g = g.as_standard_layout();
-        let g = g.as_slice().expect("standard");
+        let g = geom.sub_pixel_major(g.as_slice().expect("standard layout"), n);
         let flow = flow_v.as_slice().expect("standard");
         let p = weights.view();
-        let mut dflow = vec![F::zero(); n * small];
-        if need[0] {
-            dflow.par_chunks_mut(w).enumerate().for_each(|(i, row)| {
-                let (img, ch, y) = (i / (c * h), i / h % c, i % h);
-                geom.flow_grad_row(&p, &g[img * big..][..big], img, ch, y, row);
+        let plane = h * w;
+        let dflow = need[0].then(|| {
+            let mut dflow = vec![F::zero(); n * small];
+            dflow.par_chunks_mut(plane).enumerate().for_each(|(i, d)| {
+                let p = p.index_axis(Axis(0), i / c);
+                let p = p.as_slice().expect("standard layout");
+                geom.flow_grad(p, &g[i * UP * UP * plane..][..UP * UP * plane], d);
             });
-        }
-        let dmask = need[1].then(|| {
-            let mut dmask = Array3::<F>::zeros((n, TAPS, UP * UP * h * w));
-            Zip::indexed(dmask.lanes_mut(Axis(1)))
-                .and(p.lanes(Axis(1)))
-                .par_for_each(|(img, s), dm, pk| {
-                    let flow = &flow[img * small..][..small];
-                    geom.mask_grad_lane(flow, &g[img * big..][..big], s, pk, dm);
-                });
-            dmask.into_shape_with_order(IxDyn(&[n, TAPS * UP * UP, h, w]))
+            ArrayD::from_shape_vec(IxDyn(&[n, c, h, w]), dflow).expect("sizes")
         });
-        vec![
-            need[0].then(|| ArrayD::from_shape_vec(IxDyn(&[n, c, h, w]), dflow).expect("sizes")),
-            dmask.map(|d| d.expect("sizes")),
-        ]
+        let dmask = need[1].then(|| {
+            let mut dmask = Array4::<F>::zeros((n, TAPS, UP * UP, plane));
+            dmask
+                .axis_iter_mut(Axis(2))
+                .into_par_iter()
+                .enumerate()
+                .for_each(|(sub, mut dm)| {
+                    for img in 0..n {
+                        let flow = &flow[img * small..][..small];
+                        let g = &g[img * big..][..big];
+                        let p = p.index_axis(Axis(0), img);
+                        let dm = dm.index_axis_mut(Axis(0), img);
+                        geom.mask_grad(flow, g, &p, sub, dm);
+                    }
+                });
+            let shape = IxDyn(&[n, TAPS * UP * UP, h, w]);
+            dmask.into_shape_with_order(shape).expect("sizes")
+        });
+        vec![dflow, dmask]
     })
 }
 
@@ -88,128 +98,183 @@ struct Geom {
 }
 
 /// Softmax over the 9 taps of every (sub-pixel, coarse pixel): `[n, 9, 64 H W]`, the mask's
-/// layout with its channels split into (tap, sub-pixel).
+/// layout with its channels split into (tap, sub-pixel). Computed a chunk of positions at a
+/// time, for all 9 taps together, so that every loop runs along contiguous memory.
 fn softmax_weights<F: Float>(mask: ArrayD<F>, n: usize) -> Array3<F> {
     let per_tap = mask.len() / (n * TAPS).max(1);
     let mut p = mask
         .into_shape_with_order((n, TAPS, per_tap))
         .expect("standard layout");
-    Zip::from(p.lanes_mut(Axis(1))).par_for_each(|mut lane| {
-        let max = lane.fold(F::neg_infinity(), |m, &v| m.max(v));
-        lane.mapv_inplace(|v| (v - max).exp());
-        let sum = lane.sum();
-        lane.mapv_inplace(|v| v / sum);
-    });
+    p.axis_chunks_iter_mut(Axis(2), SOFTMAX_CHUNK)
+        .into_par_iter()
+        .for_each(|mut chunk| {
+            let len = chunk.shape()[2];
+            let (mut max, mut sum, mut shifted) = (
+                vec![F::neg_infinity(); len],
+                vec![F::zero(); len],
+                vec![F::zero(); len],
+            );
+            for mut taps in chunk.outer_iter_mut() {
+                max.fill(F::neg_infinity());
+                sum.fill(F::zero());
+                for row in taps.outer_iter() {
+                    let row = row.to_slice().expect("contiguous row");
+                    max.iter_mut().zip(row).for_each(|(m, &v)| *m = m.max(v));
+                }
+                for mut row in taps.outer_iter_mut() {
+                    let row = row.as_slice_mut().expect("contiguous row");
+                    shifted
+                        .iter_mut()
+                        .zip(row.iter().zip(&max))
+                        .for_each(|(s, (&v, &m))| *s = v - m);
+                    F::exp_into(&shifted, row);
+                    sum.iter_mut().zip(row.iter()).for_each(|(s, &e)| *s += e);
+                }
+                for mut row in taps.outer_iter_mut() {
+                    let row = row.as_slice_mut().expect("contiguous row");
+                    row.iter_mut().zip(&sum).for_each(|(e, &s)| *e = *e / s);
+                }
+            }
+        });
     p
 }
 
+/// Positions per task of [`softmax_weights`].
+const SOFTMAX_CHUNK: usize = 4096;
+
 impl Geom {
-    /// The coarse neighbour of `(y, x)` at tap `k` (`F.unfold` order), if inside the map.
-    fn neighbour(&self, k: usize, y: usize, x: usize) -> Option<usize> {
-        let yy = (y + k / 3).checked_sub(1).filter(|&v| v < self.h)?;
-        let xx = (x + k % 3).checked_sub(1).filter(|&v| v < self.w)?;
-        Some(yy * self.w + xx)
+    /// Tap `k`'s offset `(dy, dx) + 1`, in `F.unfold` order.
+    fn tap(k: usize) -> (usize, usize) {
+        (k / 3, k % 3)
     }
 
-    /// Index of sub-pixel `sub = 8 i + j` of coarse pixel `at` in one full-resolution
-    /// channel: `(8y + i) 8w + 8x + j`.
-    fn fine(&self, sub: usize, at: usize) -> usize {
-        let (y, x) = (at / self.w, at % self.w);
-        (UP * y + sub / UP) * UP * self.w + UP * x + sub % UP
+    /// `dst[x] += a[x] * b[x + dx - 1]` over the `x` whose neighbour `x + dx - 1` is in the row.
+    fn shifted_mul_add<F: Float>(dst: &mut [F], a: &[F], b: &[F], dx: usize) {
+        let w = dst.len();
+        let (lo, hi) = (usize::from(dx == 0), w - usize::from(dx == 2));
+        let b = &b[lo + dx - 1..hi + dx - 1];
+        for ((d, &a), &b) in dst[lo..hi].iter_mut().zip(&a[lo..hi]).zip(b) {
+            *d += a * b;
+        }
     }
 
-    /// Output rows `8y .. 8y + 8` of channel `ch`: `out = sum_k 8 p_k flow(neighbour k)`.
-    fn forward_row<F: Float>(
-        &self,
-        flow: &[F],
-        p: &ArrayView3<F>,
-        img: usize,
-        ch: usize,
-        y: usize,
-        rows: &mut [F],
-    ) {
-        let plane = self.h * self.w;
+    /// Output rows `8y .. 8y + 8` of one channel: `out = 8 sum_k p_k flow(neighbour k)`.
+    /// `flow` is the channel's coarse plane, `p` the image's softmax weights `[9, 64, H W]`.
+    fn forward_rows<F: Float>(&self, flow: &[F], p: &[F], y: usize, rows: &mut [F]) {
+        let (plane, w) = (self.h * self.w, self.w);
         let eight = F::from(UP as f64).expect("8");
-        for x in 0..self.w {
-            let at = y * self.w + x;
+        let mut acc = vec![F::zero(); w];
+        for sub in 0..UP * UP {
+            acc.fill(F::zero());
             for k in 0..TAPS {
-                let Some(nb) = self.neighbour(k, y, x) else {
+                let (dy, dx) = Self::tap(k);
+                let Some(yy) = (y + dy).checked_sub(1).filter(|&v| v < self.h) else {
                     continue;
                 };
-                let f = eight * flow[ch * plane + nb];
-                let pk = p.slice(s![img, k, ..]);
-                let pk = pk.as_slice().expect("standard layout");
-                for (i, out_row) in rows.chunks_exact_mut(UP * self.w).enumerate() {
-                    let out = &mut out_row[UP * x..][..UP];
-                    let pk = &pk[i * UP * plane + at..];
-                    for (j, o) in out.iter_mut().enumerate() {
-                        *o += pk[j * plane] * f;
-                    }
-                }
+                let pk = &p[(k * UP * UP + sub) * plane + y * w..][..w];
+                Self::shifted_mul_add(&mut acc, pk, &flow[yy * w..][..w], dx);
+            }
+            let row = &mut rows[sub / UP * UP * w..][..UP * w];
+            for (x, &a) in acc.iter().enumerate() {
+                row[UP * x + sub % UP] = eight * a;
             }
         }
     }
 
-    /// Row `y` of `dflow` channel `ch`, gathered: coarse pixel `nb` is tap `k` of the pixel
-    /// `at` on its opposite side (tap `8 - k` of `nb` is `at`), so
-    /// `dflow(nb) = sum_k sum_sub 8 p_k(sub, at) g(sub, at)`.
-    fn flow_grad_row<F: Float>(
-        &self,
-        p: &ArrayView3<F>,
-        g: &[F],
-        img: usize,
-        ch: usize,
-        y: usize,
-        row: &mut [F],
-    ) {
-        let (plane, big) = (self.h * self.w, self.h * self.w * UP * UP);
-        let eight = F::from(UP as f64).expect("8");
-        let g = &g[ch * big..][..big];
-        for (x, d) in row.iter_mut().enumerate() {
-            let mut acc = F::zero();
-            for k in 0..TAPS {
-                let Some(at) = self.neighbour(TAPS - 1 - k, y, x) else {
-                    continue;
-                };
-                let pk = p.slice(s![img, k, ..]);
-                let pk = pk.as_slice().expect("standard layout");
-                let o = self.fine(0, at);
-                for i in 0..UP {
-                    let g = &g[o + i * UP * self.w..][..UP];
-                    let pk = &pk[i * UP * plane + at..];
-                    for (j, &gj) in g.iter().enumerate() {
-                        acc += pk[j * plane] * gj;
-                    }
+    /// The output gradient `[n, c, 8H, 8W]` sub-pixel major, `[n, c, 64, H W]`: element
+    /// `(sub, y w + x)` of a channel is full-resolution pixel `(8y + sub / 8, 8x + sub % 8)`.
+    fn sub_pixel_major<F: Float>(&self, g: &[F], n: usize) -> Vec<F> {
+        let (plane, w) = (self.h * self.w, self.w);
+        let mut out = vec![F::zero(); g.len()];
+        out.par_chunks_mut(plane).enumerate().for_each(|(i, dst)| {
+            let (chan, sub) = (i / (UP * UP), i % (UP * UP));
+            let src = &g[chan * UP * UP * plane..][..UP * UP * plane];
+            for (y, d) in dst.chunks_exact_mut(w).enumerate() {
+                let row = &src[(UP * y + sub / UP) * UP * w + sub % UP..];
+                for (x, d) in d.iter_mut().enumerate() {
+                    *d = row[UP * x];
                 }
             }
-            *d = eight * acc;
+        });
+        debug_assert_eq!(out.len(), n * self.c * UP * UP * plane);
+        out
+    }
+
+    /// One channel's flow gradient: `v_k(at) = sum_sub p_k(sub, at) g(sub, at)`, and
+    /// `dflow(neighbour k of at) += 8 v_k(at)`. `g` is the channel's `[64, H W]` gradient.
+    fn flow_grad<F: Float>(&self, p: &[F], g: &[F], dflow: &mut [F]) {
+        let (plane, w) = (self.h * self.w, self.w);
+        let eight = F::from(UP as f64).expect("8");
+        let mut v = vec![F::zero(); plane];
+        for k in 0..TAPS {
+            v.fill(F::zero());
+            for sub in 0..UP * UP {
+                let pk = &p[(k * UP * UP + sub) * plane..][..plane];
+                let gs = &g[sub * plane..][..plane];
+                v.iter_mut()
+                    .zip(pk.iter().zip(gs))
+                    .for_each(|(v, (&p, &g))| *v += p * g);
+            }
+            // v_k(at) goes to at's neighbour (y + dy - 1, x + dx - 1): that row, shifted.
+            let (dy, dx) = Self::tap(k);
+            for y in 0..self.h {
+                let Some(yy) = (y + dy).checked_sub(1).filter(|&v| v < self.h) else {
+                    continue;
+                };
+                let (lo, hi) = (usize::from(dx == 0), w - usize::from(dx == 2));
+                let dst = &mut dflow[yy * w + lo + dx - 1..][..hi - lo];
+                let src = &v[y * w + lo..y * w + hi];
+                dst.iter_mut().zip(src).for_each(|(d, &s)| *d += eight * s);
+            }
         }
     }
 
-    /// The mask gradient of one (sub-pixel, coarse pixel) `s`: with
+    /// Sub-pixel `sub`'s mask gradient `dm` `[9, H W]` of one image: with
     /// `v_k = sum_c 8 flow_c(neighbour k) g_c`, the softmax backward `p_k (v_k - sum_j p_j v_j)`.
-    fn mask_grad_lane<F: Float>(
+    /// `g` is the image's sub-pixel-major gradient, `p` its softmax weights.
+    fn mask_grad<F: Float>(
         &self,
         flow: &[F],
         g: &[F],
-        s: usize,
-        p: ArrayView1<F>,
-        mut dm: ArrayViewMut1<F>,
+        p: &ArrayView2<F>,
+        sub: usize,
+        mut dm: ArrayViewMut2<F>,
     ) {
-        let (plane, big) = (self.h * self.w, self.h * self.w * UP * UP);
-        let (sub, at) = (s / plane, s % plane);
-        let (y, x, o) = (at / self.w, at % self.w, self.fine(sub, at));
+        let (plane, w) = (self.h * self.w, self.w);
         let eight = F::from(UP as f64).expect("8");
+        let mut mean = vec![F::zero(); plane];
         for k in 0..TAPS {
-            dm[k] = self.neighbour(k, y, x).map_or(F::zero(), |nb| {
-                (0..self.c)
-                    .map(|ch| eight * flow[ch * plane + nb] * g[ch * big + o])
-                    .sum()
-            });
+            let mut vk = dm.index_axis_mut(Axis(0), k);
+            let vk = vk.as_slice_mut().expect("contiguous row");
+            let (dy, dx) = Self::tap(k);
+            for ch in 0..self.c {
+                let (f, gc) = (
+                    &flow[ch * plane..][..plane],
+                    &g[(ch * UP * UP + sub) * plane..],
+                );
+                for y in 0..self.h {
+                    let Some(yy) = (y + dy).checked_sub(1).filter(|&v| v < self.h) else {
+                        continue;
+                    };
+                    let dst = &mut vk[y * w..][..w];
+                    Self::shifted_mul_add(dst, &gc[y * w..][..w], &f[yy * w..][..w], dx);
+                }
+            }
+            let pk = &p.row(k).to_slice().expect("contiguous")[sub * plane..][..plane];
+            vk.iter_mut()
+                .zip(pk.iter().zip(mean.iter_mut()))
+                .for_each(|(v, (&p, m))| {
+                    *v = eight * *v;
+                    *m += p * *v;
+                });
         }
-        let mean = (0..TAPS).map(|k| p[k] * dm[k]).sum::<F>();
         for k in 0..TAPS {
-            dm[k] = p[k] * (dm[k] - mean);
+            let pk = &p.row(k).to_slice().expect("contiguous")[sub * plane..][..plane];
+            let mut dk = dm.index_axis_mut(Axis(0), k);
+            let dk = dk.as_slice_mut().expect("contiguous row");
+            dk.iter_mut()
+                .zip(pk.iter().zip(&mean))
+                .for_each(|(d, (&p, &m))| *d = p * (*d - m));
         }
     }
 }
