@@ -132,7 +132,7 @@ fn softmax_weights<F: Float>(mask: ArrayD<F>, n: usize) -> Array3<F> {
                 }
                 for mut row in taps.outer_iter_mut() {
                     let row = row.as_slice_mut().expect("contiguous row");
-                    row.iter_mut().zip(&sum).for_each(|(e, &s)| *e = *e / s);
+                    row.iter_mut().zip(&sum).for_each(|(e, &s)| *e /= s);
                 }
             }
         });
