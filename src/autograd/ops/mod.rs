@@ -2,6 +2,7 @@
 //! computes its value eagerly and records its backward with `Var::from_op("name", ...)`.
 //! Every name recorded here must have a `gradcheck("name", ...)` test (see `registry` below).
 
+mod affine;
 mod conv;
 mod conv_gemm;
 mod conv_implicit;
@@ -34,6 +35,7 @@ mod registry {
         ("reduce.rs", include_str!("reduce.rs")),
         ("shape.rs", include_str!("shape.rs")),
         ("norm.rs", include_str!("norm.rs")),
+        ("affine.rs", include_str!("affine.rs")),
         ("sample.rs", include_str!("sample.rs")),
         ("dropout.rs", include_str!("dropout.rs")),
         ("linalg.rs", include_str!("linalg.rs")),

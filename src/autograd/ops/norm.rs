@@ -9,12 +9,14 @@
 //! - `group_norm`: per (sample, group) over (C / G, H, W), affine per channel.
 //! - `layer_norm`: over the last axis, affine per element of it.
 //!
+//! The affine is its own op, `channel_affine` (in `affine.rs`).
+//!
 //! The backward of the normalization of one group of `M` elements with gradient `g` of
 //! `x_hat` is `dx = (g - mean(g) - x_hat * mean(g * x_hat)) / sqrt(var + eps)`.
 
 use std::rc::Rc;
 
-use ndarray::{Array1, Array3, ArrayBase, ArrayD, Axis, Data, Dimension, IxDyn};
+use ndarray::{Array1, ArrayBase, ArrayD, Data, Dimension, IxDyn};
 use rayon::prelude::*;
 
 use crate::autograd::{Float, Var};
@@ -66,7 +68,7 @@ const LANES: usize = 8;
 
 /// `sum f(a[i], b[i])` with [`LANES`] partial sums: a single f64 sum is one chain of dependent
 /// adds, one element per add latency (the norms' statistics were 4.7% of RAFT's inference).
-fn lane_sum<F: Copy>(a: &[F], b: &[F], f: impl Fn(&F, &F) -> f64) -> f64 {
+pub(super) fn lane_sum<F: Copy>(a: &[F], b: &[F], f: impl Fn(&F, &F) -> f64) -> f64 {
     let mut acc = [0.0f64; LANES];
     let (ca, cb) = (a.chunks_exact(LANES), b.chunks_exact(LANES));
     let tail: f64 = ca
@@ -84,13 +86,13 @@ fn lane_sum<F: Copy>(a: &[F], b: &[F], f: impl Fn(&F, &F) -> f64) -> f64 {
 }
 
 /// `x` (standard layout) viewed as `[outer, x.shape()[axis], inner]`.
-fn three_axes(shape: &[usize], axis: usize) -> (usize, usize, usize) {
+pub(super) fn three_axes(shape: &[usize], axis: usize) -> (usize, usize, usize) {
     let outer = shape[..axis].iter().product();
     let inner = shape[axis + 1..].iter().product();
     (outer, shape[axis], inner)
 }
 
-fn check_channel_param<F: Float>(op: &str, p: &Var<F>, channels: usize, x: &[usize]) {
+pub(super) fn check_channel_param<F: Float>(op: &str, p: &Var<F>, channels: usize, x: &[usize]) {
     assert_eq!(
         p.shape(),
         &[channels],
@@ -179,75 +181,6 @@ impl<F: Float> Var<F> {
         });
         let (mean, var) = stats.into_iter().unzip();
         (y, mean, var)
-    }
-
-    /// `y = x * w[c] + b[c]` with `c` the index along `axis` (the affine part of the norms).
-    pub(crate) fn channel_affine(
-        &self,
-        axis: usize,
-        weight: Option<&Var<F>>,
-        bias: Option<&Var<F>>,
-    ) -> Var<F> {
-        if weight.is_none() && bias.is_none() {
-            return self.clone();
-        }
-        let shape = self.shape().to_vec();
-        let (o, c, i) = three_axes(&shape, axis);
-        for p in weight.iter().chain(bias.iter()) {
-            check_channel_param("channel_affine", p, c, &shape);
-        }
-        // The input is kept for the weight's gradient: shared, not copied (a norm's output,
-        // which the norm keeps too), unless it is not in standard layout.
-        let x = match self.value().is_standard_layout() {
-            true => self.value_rc(),
-            false => Rc::new(self.value().as_standard_layout().into_owned()),
-        };
-        let view3 = move |a: &ArrayD<F>| -> Array3<F> {
-            a.as_standard_layout()
-                .into_owned()
-                .into_shape_with_order((o, c, i))
-                .expect("shape")
-        };
-        let per_channel = |p: Option<&Var<F>>| {
-            p.map(|p| p.value().to_shape((1, c, 1)).expect("[C]").into_owned())
-        };
-        let (w3, b3) = (per_channel(weight), per_channel(bias));
-        let mut y = view3(&x);
-        if let Some(w3) = &w3 {
-            y *= w3;
-        }
-        if let Some(b3) = &b3 {
-            y += b3;
-        }
-        let y = y.into_shape_with_order(IxDyn(&shape)).expect("shape");
-        let mut inputs = vec![self];
-        inputs.extend(weight);
-        inputs.extend(bias);
-        let has_bias = bias.is_some();
-        let x = w3.is_some().then_some(x);
-        Var::from_op("channel_affine", y, &inputs, move |g, need| {
-            let g3 = view3(g);
-            let per_channel_sum =
-                |a: Array3<F>| -> ArrayD<F> { a.sum_axis(Axis(2)).sum_axis(Axis(0)).into_dyn() };
-            let mut grads = vec![need[0].then(|| {
-                let gx = match &w3 {
-                    Some(w3) => &g3 * w3,
-                    None => g3.clone(),
-                };
-                gx.into_shape_with_order(IxDyn(&shape)).expect("shape")
-            })];
-            if let (Some(x), true) = (&x, need.len() > 1) {
-                let x3 = x
-                    .view()
-                    .into_shape_with_order((o, c, i))
-                    .expect("standard layout");
-                grads.push(need[1].then(|| per_channel_sum(&g3 * &x3)));
-            }
-            if has_bias {
-                grads.push(need[grads.len()].then(|| per_channel_sum(g3.clone())));
-            }
-            grads
-        })
     }
 
     /// `F.batch_norm(x, None, None, weight, bias, training=True, eps=eps)` on `[N, C, ...]`:
@@ -426,17 +359,6 @@ mod tests {
         });
         gradcheck("layer_norm", &[input()], |v| {
             v[0].layer_norm(None, None, 1e-5)
-        });
-    }
-
-    #[test]
-    fn affine_with_either_parameter() {
-        let (w, b) = (random_input(&[5], 41), random_input(&[5], 42));
-        gradcheck("channel_affine", &[input(), w], |v| {
-            v[0].channel_affine(2, Some(&v[1]), None)
-        });
-        gradcheck("channel_affine", &[input(), b], |v| {
-            v[0].channel_affine(2, None, Some(&v[1]))
         });
     }
 
