@@ -1,5 +1,7 @@
 //! Array helpers shared by the ops: construction, broadcasting, parallel element maps.
 
+use std::mem::MaybeUninit;
+
 use ndarray::{ArrayD, Axis, IxDyn, Zip};
 use rand::Rng;
 use rand_distr::{Distribution, StandardNormal};
@@ -12,11 +14,42 @@ const PAR_THRESHOLD: usize = 1 << 15;
 
 /// `f(x)` for every element, in parallel for large arrays. The result is standard layout.
 pub fn map<F: Float>(a: &ArrayD<F>, f: impl Fn(F) -> F + Sync + Send) -> ArrayD<F> {
-    if a.len() >= PAR_THRESHOLD {
-        Zip::from(a).par_map_collect(|&x| f(x))
-    } else {
-        Zip::from(a).map_collect(|&x| f(x))
+    match a.as_slice() {
+        Some(x) => {
+            let out = collect_chunks(x.len(), |start, out| {
+                let x = &x[start..][..out.len()];
+                out.iter_mut().zip(x).for_each(|(o, &v)| {
+                    o.write(f(v));
+                });
+            });
+            ArrayD::from_shape_vec(a.raw_dim(), out).expect("one output per element")
+        }
+        None if a.len() >= PAR_THRESHOLD => Zip::from(a).par_map_collect(|&x| f(x)),
+        None => Zip::from(a).map_collect(|&x| f(x)),
     }
+}
+
+/// A vector of `len` elements, every one written by `fill(start, chunk)` for the chunk of
+/// the output that begins at `start`: chunks in parallel for large lengths, with no zeroing
+/// pass before, and plain slice loops inside (which the compiler vectorizes).
+fn collect_chunks<F: Float>(
+    len: usize,
+    fill: impl Fn(usize, &mut [MaybeUninit<F>]) + Sync + Send,
+) -> Vec<F> {
+    let mut out = Vec::with_capacity(len);
+    let spare = &mut out.spare_capacity_mut()[..len];
+    if len >= PAR_THRESHOLD {
+        spare
+            .par_chunks_mut(PAR_THRESHOLD)
+            .enumerate()
+            .for_each(|(i, chunk)| fill(i * PAR_THRESHOLD, chunk));
+    } else {
+        fill(0, spare);
+    }
+    // SAFETY: `fill` wrote every element of the `len` spare slots (each chunk is handed out
+    // once, and both `map` and `zip_map` write their whole chunk).
+    unsafe { out.set_len(len) };
+    out
 }
 
 /// `kernel(x, out)` over the elements of `a` (a slice kernel such as [`Float::tanh_into`]),
@@ -53,10 +86,20 @@ pub fn zip_map<F: Float>(
     f: impl Fn(F, F) -> F + Sync + Send,
 ) -> ArrayD<F> {
     assert_eq!(a.shape(), b.shape(), "zip_map: shapes differ");
-    if a.len() >= PAR_THRESHOLD {
-        Zip::from(a).and(b).par_map_collect(|&x, &y| f(x, y))
-    } else {
-        Zip::from(a).and(b).map_collect(|&x, &y| f(x, y))
+    match (a.as_slice(), b.as_slice()) {
+        (Some(x), Some(y)) => {
+            let out = collect_chunks(x.len(), |start, out| {
+                let (x, y) = (&x[start..][..out.len()], &y[start..][..out.len()]);
+                out.iter_mut()
+                    .zip(x.iter().zip(y))
+                    .for_each(|(o, (&u, &v))| {
+                        o.write(f(u, v));
+                    });
+            });
+            ArrayD::from_shape_vec(a.raw_dim(), out).expect("one output per element")
+        }
+        _ if a.len() >= PAR_THRESHOLD => Zip::from(a).and(b).par_map_collect(|&x, &y| f(x, y)),
+        _ => Zip::from(a).and(b).map_collect(|&x, &y| f(x, y)),
     }
 }
 

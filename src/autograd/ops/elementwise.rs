@@ -4,8 +4,33 @@
 
 use std::rc::Rc;
 
+use ndarray::{ArrayD, IxDyn, Zip};
+
 use crate::autograd::tensor::{broadcast_shape, map, map_slices, sum_to_shape, zip_map};
 use crate::autograd::{Float, Var};
+
+/// `f(a, b)` element by element with NumPy/PyTorch broadcasting; arrays of one shape go
+/// through the parallel [`zip_map`] (ndarray's operators run on one core).
+fn broadcast_zip<F: Float>(
+    a: &ArrayD<F>,
+    b: &ArrayD<F>,
+    op: &str,
+    f: impl Fn(F, F) -> F + Sync + Send,
+) -> ArrayD<F> {
+    if a.shape() == b.shape() {
+        return zip_map(a, b, f);
+    }
+    let shape = broadcast_shape(a.shape(), b.shape()).unwrap_or_else(|| {
+        panic!(
+            "{op}: shapes {:?} and {:?} do not broadcast",
+            a.shape(),
+            b.shape()
+        )
+    });
+    let (a, b) = (a.broadcast(IxDyn(&shape)), b.broadcast(IxDyn(&shape)));
+    let (a, b) = (a.expect("broadcastable"), b.expect("broadcastable"));
+    Zip::from(&a).and(&b).map_collect(|&x, &y| f(x, y))
+}
 
 /// Which value a unary op's derivative is written in.
 enum Keep {
@@ -14,20 +39,15 @@ enum Keep {
 }
 
 impl<F: Float> Var<F> {
-    fn binary_shape(&self, other: &Var<F>, op: &str) -> Vec<usize> {
-        broadcast_shape(self.shape(), other.shape()).unwrap_or_else(|| {
-            panic!(
-                "{op}: shapes {:?} and {:?} do not broadcast",
-                self.shape(),
-                other.shape()
-            )
-        })
+    /// `f(self, other)` element by element, broadcasting (NumPy/PyTorch rules); arrays of one
+    /// shape go through the parallel [`zip_map`].
+    fn binary(&self, other: &Var<F>, op: &str, f: impl Fn(F, F) -> F + Sync + Send) -> ArrayD<F> {
+        broadcast_zip(self.value(), other.value(), op, f)
     }
 
     /// `self + other` (broadcasting).
     pub fn add(&self, other: &Var<F>) -> Var<F> {
-        self.binary_shape(other, "add");
-        let y = self.value() + other.value();
+        let y = self.binary(other, "add", |a, b| a + b);
         let (sa, sb) = (self.shape().to_vec(), other.shape().to_vec());
         Var::from_op("add", y, &[self, other], move |g, need| {
             vec![
@@ -39,40 +59,40 @@ impl<F: Float> Var<F> {
 
     /// `self - other` (broadcasting).
     pub fn sub(&self, other: &Var<F>) -> Var<F> {
-        self.binary_shape(other, "sub");
-        let y = self.value() - other.value();
+        let y = self.binary(other, "sub", |a, b| a - b);
         let (sa, sb) = (self.shape().to_vec(), other.shape().to_vec());
         Var::from_op("sub", y, &[self, other], move |g, need| {
             vec![
                 need[0].then(|| sum_to_shape(g, &sa)),
-                need[1].then(|| sum_to_shape(&g.mapv(|v| -v), &sb)),
+                need[1].then(|| sum_to_shape(&map(g, |v| -v), &sb)),
             ]
         })
     }
 
     /// `self * other` (broadcasting). d/da = g*b, d/db = g*a.
     pub fn mul(&self, other: &Var<F>) -> Var<F> {
-        self.binary_shape(other, "mul");
-        let y = self.value() * other.value();
+        let y = self.binary(other, "mul", |a, b| a * b);
         let (a, b) = (self.value_rc(), other.value_rc());
         Var::from_op("mul", y, &[self, other], move |g, need| {
+            let times = |v: &ArrayD<F>| broadcast_zip(g, v, "mul", |g, v| g * v);
             vec![
-                need[0].then(|| sum_to_shape(&(g * &*b), a.shape())),
-                need[1].then(|| sum_to_shape(&(g * &*a), b.shape())),
+                need[0].then(|| sum_to_shape(&times(&b), a.shape())),
+                need[1].then(|| sum_to_shape(&times(&a), b.shape())),
             ]
         })
     }
 
     /// `self / other` (broadcasting). d/da = g/b, d/db = -g*a/b^2.
     pub fn div(&self, other: &Var<F>) -> Var<F> {
-        self.binary_shape(other, "div");
-        let y = self.value() / other.value();
+        let y = self.binary(other, "div", |a, b| a / b);
         let (a, b) = (self.value_rc(), other.value_rc());
         Var::from_op("div", y, &[self, other], move |g, need| {
             vec![
-                need[0].then(|| sum_to_shape(&(g / &*b), a.shape())),
+                need[0]
+                    .then(|| sum_to_shape(&broadcast_zip(g, &b, "div", |g, b| g / b), a.shape())),
                 need[1].then(|| {
-                    let gb = -(g * &*a) / (&*b * &*b);
+                    let ga = broadcast_zip(g, &a, "div", |g, a| g * a);
+                    let gb = broadcast_zip(&ga, &b, "div", |ga, b| -ga / (b * b));
                     sum_to_shape(&gb, b.shape())
                 }),
             ]
