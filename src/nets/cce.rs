@@ -142,7 +142,7 @@ impl FusionOp {
             } => {
                 let q1 = conv_q.forward(ctx, &Var::concat(&[q, v], 1));
                 let v = conv_v.forward(ctx, v);
-                let c_map = |x: &Var<F>| c2.forward(ctx, &c1.forward(ctx, x).relu()).sigmoid();
+                let c_map = |x: &Var<F>| c2.forward(ctx, &c1.forward_relu(ctx, x)).sigmoid();
                 let c =
                     c_map(&q1.adaptive_avg_pool2d_1x1()).add(&c_map(&q1.adaptive_max_pool2d_1x1()));
                 c.mul(&v).add(q)

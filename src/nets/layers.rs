@@ -78,6 +78,19 @@ impl Conv2d {
         x.conv2d(&w, b.as_ref(), self.opts)
     }
 
+    /// `F.relu(F.conv2d(x, weight, bias, ...))` as one op ([`Var::conv2d_relu`]).
+    pub fn forward_relu<F: Float>(&self, ctx: &Ctx<F>, x: &Var<F>) -> Var<F> {
+        self.forward_cat_relu(ctx, &[x])
+    }
+
+    /// `F.relu(F.conv2d(torch.cat(parts, 1), weight, bias, ...))` as one op
+    /// ([`Var::conv2d_cat_relu`]).
+    pub fn forward_cat_relu<F: Float>(&self, ctx: &Ctx<F>, parts: &[&Var<F>]) -> Var<F> {
+        let w = ctx.param(&self.weight);
+        let b = self.bias.as_ref().map(|b| ctx.param(b));
+        Var::conv2d_cat_relu(parts, &w, b.as_ref(), self.opts)
+    }
+
     /// `F.conv2d(F.relu(x), weight, bias, ...)`, keeping `x` ([`Var::conv2d_relu_input`]).
     pub fn forward_relu_input<F: Float>(&self, ctx: &Ctx<F>, x: &Var<F>) -> Var<F> {
         let w = ctx.param(&self.weight);

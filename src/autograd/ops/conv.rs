@@ -6,12 +6,15 @@
 //! im2col + GEMM otherwise (`conv_gemm`); the gradients are GEMMs too.
 
 use std::borrow::Cow;
+use std::rc::Rc;
 
 use ndarray::{ArrayD, IxDyn};
+use rayon::prelude::*;
 
 use super::conv_gemm;
 use super::conv_input::ConvInput;
 use super::im2col::ConvGeom;
+use crate::autograd::tensor::zip_map;
 use crate::autograd::{Float, Var};
 
 /// Hyper-parameters of [`Var::conv2d`] (PyTorch's `stride`, `padding`, `dilation`, `groups`),
@@ -164,7 +167,26 @@ impl<F: Float> Var<F> {
         opts: Conv2dOpts,
     ) -> Var<F> {
         let input = ConvInput::new("conv2d", parts, false);
-        conv2d_of(input, parts, weight, bias, opts)
+        conv2d_of(input, parts, weight, bias, opts, false)
+    }
+
+    /// `F.relu(F.conv2d(self, weight, bias, ...))` as one op: the relu is applied to the
+    /// conv's output buffer in place, so no second tensor is made (RAFT's motion encoder and
+    /// flow head; the separate relus were 2.6% of raft inference).
+    pub fn conv2d_relu(&self, weight: &Var<F>, bias: Option<&Var<F>>, opts: Conv2dOpts) -> Var<F> {
+        Var::conv2d_cat_relu(&[self], weight, bias, opts)
+    }
+
+    /// `F.relu(F.conv2d(torch.cat(parts, 1), ...))`: [`Var::conv2d_cat`] then the in-place
+    /// relu of [`Var::conv2d_relu`].
+    pub fn conv2d_cat_relu(
+        parts: &[&Var<F>],
+        weight: &Var<F>,
+        bias: Option<&Var<F>>,
+        opts: Conv2dOpts,
+    ) -> Var<F> {
+        let input = ConvInput::new("conv2d_relu", parts, false);
+        conv2d_of(input, parts, weight, bias, opts, true)
     }
 
     /// `F.conv2d(F.relu(self), weight, bias, ...)`, keeping `self` rather than `relu(self)`:
@@ -176,17 +198,19 @@ impl<F: Float> Var<F> {
         opts: Conv2dOpts,
     ) -> Var<F> {
         let input = ConvInput::new("conv2d", &[self], true);
-        conv2d_of(input, &[self], weight, bias, opts)
+        conv2d_of(input, &[self], weight, bias, opts, false)
     }
 }
 
-/// The conv of `input` (made of the values of `parts`), recorded as one op.
+/// The conv of `input` (made of the values of `parts`), followed by a relu if `relu`,
+/// recorded as one op.
 fn conv2d_of<F: Float>(
     input: ConvInput<F>,
     parts: &[&Var<F>],
     weight: &Var<F>,
     bias: Option<&Var<F>>,
     o: Conv2dOpts,
+    relu: bool,
 ) -> Var<F> {
     let geom = geometry(
         "conv2d",
@@ -201,22 +225,37 @@ fn conv2d_of<F: Float>(
     let w = weight.value_rc();
     let b = bias.map(|b| contiguous(b.value()).into_owned());
     let taps = conv_gemm::forward_taps(&geom, &w);
-    let y = conv_gemm::forward(
+    let mut y = conv_gemm::forward(
         &geom,
         &input.joined(),
         &contiguous(&w),
         taps.as_deref(),
         b.as_deref(),
     );
-    let y = array(&[geom.n, geom.cout, geom.ho, geom.wo], y);
+    if relu {
+        y.par_chunks_mut(1 << 16)
+            .for_each(|c| c.iter_mut().for_each(|v| *v = v.max(F::zero())));
+    }
+    let y = Rc::new(array(&[geom.n, geom.cout, geom.ho, geom.wo], y));
+    // The relu's backward needs its output (d = [y > 0], as `Var::relu`'s).
+    let kept = relu.then(|| Rc::clone(&y));
     let mut inputs = parts.to_vec();
     inputs.push(weight);
     inputs.extend(bias);
     let n_parts = parts.len();
-    Var::from_op("conv2d", y, &inputs, move |g, need| {
+    let name = if relu { "conv2d_relu" } else { "conv2d" };
+    Var::from_op_shared(name, y, &inputs, move |g, need| {
         let need_x = need[..n_parts].iter().any(|&n| n);
         let (need_w, need_b) = (need[n_parts], need.get(n_parts + 1).copied());
-        let (gy, ws) = (contiguous(g), contiguous(&w));
+        let g = match &kept {
+            Some(y) => Cow::Owned(zip_map(
+                g,
+                y,
+                |g, y| if y > F::zero() { g } else { F::zero() },
+            )),
+            None => Cow::Borrowed(g),
+        };
+        let (gy, ws) = (contiguous(&g), contiguous(&w));
         let taps = need_x
             .then(|| conv_gemm::grad_input_taps(&geom, &w))
             .flatten();
@@ -263,6 +302,42 @@ mod tests {
             2,
         );
         check(&[1, 2, 6, 5], &[3, 2, 1, 1], Conv2dOpts::new(), false, 3);
+    }
+
+    #[test]
+    fn conv2d_relu_gradients_and_values() {
+        // Away from the kink: the pre-activations of this conv are all at least 1e-3 from 0, far
+        // more than the finite differences move them.
+        let (x, w, b) = (
+            random_input(&[2, 3, 5, 6], 21),
+            random_input(&[4, 3, 3, 3], 22),
+            random_input(&[4], 23),
+        );
+        let pre = Var::constant(x.clone()).conv2d(
+            &Var::constant(w.clone()),
+            Some(&Var::constant(b.clone())),
+            Conv2dOpts::new().padding(1),
+        );
+        assert!(
+            pre.value().iter().all(|v| v.abs() > 1e-3),
+            "pick another seed"
+        );
+        let o = Conv2dOpts::new().padding(1);
+        gradcheck("conv2d_relu", &[x.clone(), w.clone(), b.clone()], |v| {
+            v[0].conv2d_relu(&v[1], Some(&v[2]), o)
+        });
+        let fused = Var::constant(x).conv2d_relu(&Var::constant(w), Some(&Var::constant(b)), o);
+        assert_eq!(fused.value(), pre.relu().value());
+        let parts = [
+            random_input(&[1, 2, 4, 4], 24),
+            random_input(&[1, 3, 4, 4], 25),
+        ];
+        let w = random_input(&[3, 5, 1, 1], 26);
+        gradcheck(
+            "conv2d_relu",
+            &[parts[0].clone(), parts[1].clone(), w],
+            |v| Var::conv2d_cat_relu(&[&v[0], &v[1]], &v[2], None, Conv2dOpts::new()),
+        );
     }
 
     #[test]

@@ -61,10 +61,11 @@ impl PatchEmbed {
         for (i, c) in self.proj.iter().enumerate() {
             // `Conv2d(k=6, stride=2, padding=2)`: zero-padded first, so that the conv op never
             // sees a window lying wholly in its padding (tiny cost maps)
-            y = c.forward(ctx, &y.pad(&[(0, 0), (0, 0), (2, 2), (2, 2)], 0.0));
-            if i < 2 {
-                y = y.relu();
-            }
+            let padded = y.pad(&[(0, 0), (0, 0), (2, 2), (2, 2)], 0.0);
+            y = match i < 2 {
+                true => c.forward_relu(ctx, &padded),
+                false => c.forward(ctx, &padded),
+            };
         }
         let (n, h3, w3) = (s[0], y.shape()[2], y.shape()[3]);
         let centres: Vec<(f64, f64)> = (0..h3 * w3)
@@ -79,8 +80,7 @@ impl PatchEmbed {
         let pe = ArrayD::from_shape_fn(IxDyn(&[n, self.dim, h3, w3]), |ix| {
             pe[[ix[2] * w3 + ix[3], ix[1]]]
         });
-        let y = Var::concat(&[&y, &Var::constant(pe)], 1);
-        let y = self.ffn.0.forward(ctx, &y).relu();
+        let y = self.ffn.0.forward_cat_relu(ctx, &[&y, &Var::constant(pe)]);
         let y = self.ffn.1.forward(ctx, &y);
         let tokens = y.reshape(&[n, 2 * self.dim, h3 * w3]).permute(&[0, 2, 1]);
         (self.norm.forward(ctx, &tokens), (h3, w3))

@@ -79,11 +79,11 @@ impl MotionEncoder {
     fn forward<F: Float>(&self, ctx: &Ctx<F>, flow: &Var<F>, corr: &Var<F>) -> [Var<F>; 2] {
         let mut cor = corr.clone();
         for c in &self.convc {
-            cor = c.forward(ctx, &cor).relu();
+            cor = c.forward_relu(ctx, &cor);
         }
-        let flo = self.convf1.forward(ctx, flow).relu();
-        let flo = self.convf2.forward(ctx, &flo).relu();
-        let out = self.conv.forward_cat(ctx, &[&cor, &flo]).relu();
+        let flo = self.convf1.forward_relu(ctx, flow);
+        let flo = self.convf2.forward_relu(ctx, &flo);
+        let out = self.conv.forward_cat_relu(ctx, &[&cor, &flo]);
         [out, flow.clone()]
     }
 }
@@ -189,11 +189,12 @@ impl UpdateBlock {
             h = cell.forward(ctx, &h, x);
         }
         let (c1, c2) = &self.flow_head;
-        let delta = c2.forward(ctx, &c1.forward(ctx, &h).relu());
-        let mask = self.mask.as_ref().filter(|_| want_mask).map(|(m0, m2)| {
-            m2.forward(ctx, &m0.forward(ctx, &h).relu())
-                .mul_scalar(0.25)
-        });
+        let delta = c2.forward(ctx, &c1.forward_relu(ctx, &h));
+        let mask = self
+            .mask
+            .as_ref()
+            .filter(|_| want_mask)
+            .map(|(m0, m2)| m2.forward(ctx, &m0.forward_relu(ctx, &h)).mul_scalar(0.25));
         (h, mask, delta)
     }
 }
