@@ -70,16 +70,27 @@ pub(super) fn fill_padded<F: Float>(geom: &ConvGeom, x: &[F], t: &Tile, buf: &mu
     let (c, h, w) = (geom.cin_g(), geom.h, geom.w);
     let (ph, pw) = geom.padding;
     let rows = block_in_rows(geom, t);
+    // Every element is written once: the pixels copied, the padding zeroed (zeroing the whole
+    // buffer first was a second pass over it: its memset was 0.8% of the perf samples of raft
+    // inference at 368x496).
+    let len = c * rows * wp;
     buf.clear();
-    buf.resize(c * rows * wp + slack(geom), F::zero());
+    buf.reserve(len + slack(geom));
     let planes = &x[(t.n * geom.cin + t.g * c) * h * w..][..c * h * w];
-    for (ci, dst) in buf[..c * rows * wp].chunks_exact_mut(rows * wp).enumerate() {
-        for (j, d) in dst.chunks_exact_mut(wp).enumerate() {
-            if let Some(iy) = (t.r0 + j).checked_sub(ph).filter(|&iy| iy < h) {
-                d[pw..pw + w].copy_from_slice(&planes[(ci * h + iy) * w..][..w]);
+    for ci in 0..c {
+        for j in 0..rows {
+            match (t.r0 + j).checked_sub(ph).filter(|&iy| iy < h) {
+                Some(iy) => {
+                    buf.extend(std::iter::repeat_n(F::zero(), pw));
+                    buf.extend_from_slice(&planes[(ci * h + iy) * w..][..w]);
+                    buf.extend(std::iter::repeat_n(F::zero(), wp - pw - w));
+                }
+                None => buf.extend(std::iter::repeat_n(F::zero(), wp)),
             }
         }
     }
+    buf.extend(std::iter::repeat_n(F::zero(), slack(geom)));
+    debug_assert_eq!(buf.len(), len + slack(geom));
 }
 
 /// Offsets of one block's kernel taps in its padded rows (see the module doc), with the tap.
