@@ -12,6 +12,7 @@ use ndarray::{ArrayD, IxDyn};
 use rayon::prelude::*;
 
 use super::conv_gemm;
+use super::conv_implicit;
 use super::conv_input::ConvInput;
 use super::im2col::ConvGeom;
 use crate::autograd::tensor::zip_map;
@@ -225,13 +226,14 @@ fn conv2d_of<F: Float>(
     let w = weight.value_rc();
     let b = bias.map(|b| contiguous(b.value()).into_owned());
     let taps = conv_gemm::forward_taps(&geom, &w);
-    let mut y = conv_gemm::forward(
-        &geom,
-        &input.joined(),
-        &contiguous(&w),
-        taps.as_deref(),
-        b.as_deref(),
-    );
+    // The implicit GEMM reads the parts (through the relu) in place; im2col joins them.
+    let mut y = match (taps.as_deref(), input.planes()) {
+        (Some(taps), Some(planes)) => conv_implicit::forward(&geom, &planes, taps, b.as_deref()),
+        (taps, _) => {
+            let x = input.joined();
+            conv_gemm::forward(&geom, &x, &contiguous(&w), taps, b.as_deref())
+        }
+    };
     if relu {
         y.par_chunks_mut(1 << 16)
             .for_each(|c| c.iter_mut().for_each(|v| *v = v.max(F::zero())));

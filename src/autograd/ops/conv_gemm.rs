@@ -164,7 +164,10 @@ pub(crate) fn forward<F: Float>(
     bias: Option<&[F]>,
 ) -> Vec<F> {
     match taps {
-        Some(taps) => implicit::forward(geom, x, taps, bias),
+        Some(taps) => {
+            let planes = implicit::Planes::contiguous(x, geom.cin, geom.h * geom.w);
+            implicit::forward(geom, &planes, taps, bias)
+        }
         None => forward_im2col(geom, x, w, bias),
     }
 }
@@ -178,7 +181,10 @@ pub(crate) fn grad_input<F: Float>(
     taps: Option<&TapMajor<F>>,
 ) -> Vec<F> {
     match (taps, implicit::adjoint(geom)) {
-        (Some(taps), Some(adj)) => implicit::forward(&adj, gy, taps, None),
+        (Some(taps), Some(adj)) => {
+            let planes = implicit::Planes::contiguous(gy, adj.cin, adj.h * adj.w);
+            implicit::forward(&adj, &planes, taps, None)
+        }
         _ => grad_input_col2im(geom, gy, w),
     }
 }

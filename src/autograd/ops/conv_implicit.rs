@@ -16,6 +16,7 @@
 use rayon::prelude::*;
 
 use super::conv_gemm::{block_par, tiles, SendPtr, Tile};
+pub(super) use super::conv_input::Planes;
 use super::conv_taps::TapMajor;
 use super::im2col::ConvGeom;
 use crate::autograd::gemm::{gemm_packed, PackedRhs, Strided};
@@ -64,8 +65,9 @@ pub(super) fn block_in_rows(geom: &ConvGeom, t: &Tile) -> usize {
 }
 
 /// Fills `buf` with the zero-padded input rows a block reads, `[cin_g, rows, wp]` (row `j`'s
-/// pixels at `j wp + pw`), and [`slack`] zeros after them.
-pub(super) fn fill_padded<F: Float>(geom: &ConvGeom, x: &[F], t: &Tile, buf: &mut Vec<F>) {
+/// pixels at `j wp + pw`), and [`slack`] zeros after them. The rows are read from `x`'s
+/// planes (the parts of a concatenation, through a relu: neither is made as a tensor).
+pub(super) fn fill_padded<F: Float>(geom: &ConvGeom, x: &Planes<F>, t: &Tile, buf: &mut Vec<F>) {
     let wp = padded_width(geom);
     let (c, h, w) = (geom.cin_g(), geom.h, geom.w);
     let (ph, pw) = geom.padding;
@@ -76,13 +78,17 @@ pub(super) fn fill_padded<F: Float>(geom: &ConvGeom, x: &[F], t: &Tile, buf: &mu
     let len = c * rows * wp;
     buf.clear();
     buf.reserve(len + slack(geom));
-    let planes = &x[(t.n * geom.cin + t.g * c) * h * w..][..c * h * w];
     for ci in 0..c {
+        let plane = x.plane(t.n, t.g * c + ci);
         for j in 0..rows {
             match (t.r0 + j).checked_sub(ph).filter(|&iy| iy < h) {
                 Some(iy) => {
                     buf.extend(std::iter::repeat_n(F::zero(), pw));
-                    buf.extend_from_slice(&planes[(ci * h + iy) * w..][..w]);
+                    let row = &plane[iy * w..][..w];
+                    match x.relu {
+                        true => buf.extend(row.iter().map(|v| v.max(F::zero()))),
+                        false => buf.extend_from_slice(row),
+                    }
                     buf.extend(std::iter::repeat_n(F::zero(), wp - pw - w));
                 }
                 None => buf.extend(std::iter::repeat_n(F::zero(), wp)),
@@ -122,7 +128,7 @@ const GEMM_ROWS: usize = 16;
 /// `conv2d` forward for a stride-1 geometry (see the module doc), weights tap-major.
 pub(crate) fn forward<F: Float>(
     geom: &ConvGeom,
-    x: &[F],
+    x: &Planes<F>,
     w: &TapMajor<F>,
     bias: Option<&[F]>,
 ) -> Vec<F> {
@@ -132,7 +138,10 @@ pub(crate) fn forward<F: Float>(
         padded_width(geom),
         geom.cin_g(),
     );
-    let mut y = vec![F::zero(); geom.n * geom.cout * plane];
+    // Not zeroed first (a memset of the whole output was 0.8% of the perf samples of raft
+    // inference at 368x496): every element is written below, once.
+    let len = geom.n * geom.cout * plane;
+    let mut y: Vec<F> = Vec::with_capacity(len);
     let yp = SendPtr(y.as_mut_ptr());
     let init = || (Vec::new(), Vec::new());
     let all = tiles(geom);
@@ -169,16 +178,19 @@ pub(crate) fn forward<F: Float>(
             for co in 0..co_n {
                 let b = bias.map_or(F::zero(), |b| b[t.g * co_n + co]);
                 let base = ((t.n * geom.cout + t.g * co_n + co) * geom.ho + t.r0) * geom.wo;
-                // SAFETY: this block alone writes output rows r0..r1 of its channels.
-                let dst = unsafe {
-                    std::slice::from_raw_parts_mut(yp.get().add(base), (t.r1 - t.r0) * geom.wo)
-                };
-                for (oy, d) in dst.chunks_exact_mut(geom.wo).enumerate() {
+                for oy in 0..t.r1 - t.r0 {
                     let src = &tmp[co * m + oy * wp..][..geom.wo];
-                    d.iter_mut().zip(src).for_each(|(d, &s)| *d = s + b);
+                    for (ox, &s) in src.iter().enumerate() {
+                        // SAFETY: in bounds (`base` is row r0 of channel co, oy < r1 - r0, ox <
+                        // wo), and this block alone writes output rows r0..r1 of its channels.
+                        unsafe { yp.get().add(base + oy * geom.wo + ox).write(s + b) };
+                    }
                 }
             }
         });
+    // SAFETY: the blocks cover every (image, group, row) once, and each wrote all `cout_g`
+    // channels of its rows, every column: all `len` elements are initialized.
+    unsafe { y.set_len(len) };
     y
 }
 
@@ -273,7 +285,8 @@ pub(super) mod tests {
                 .into_raw_vec_and_offset()
                 .0;
             let plain = TapMajor::gather(&geom, &w, Orientation::Plain);
-            let y = forward(&geom, &x, &plain, Some(&b));
+            let planes = Planes::contiguous(&x, xs[1], xs[2] * xs[3]);
+            let y = forward(&geom, &planes, &plain, Some(&b));
             close(&y, &conv_gemm::forward_im2col(&geom, &x, &w, Some(&b)));
             // Padding wider than the kernel's span has no stride-1 adjoint (its input gradient
             // takes col2im); every other case has one.
@@ -285,7 +298,12 @@ pub(super) mod tests {
             if let Some(adj) = adjoint(&geom) {
                 let flipped = TapMajor::gather(&adj, &w, Orientation::Flipped);
                 close(
-                    &forward(&adj, &y, &flipped, None),
+                    &forward(
+                        &adj,
+                        &Planes::contiguous(&y, adj.cin, adj.h * adj.w),
+                        &flipped,
+                        None,
+                    ),
                     &conv_gemm::grad_input_col2im(&geom, &y, &w),
                 );
             }

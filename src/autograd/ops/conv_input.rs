@@ -16,6 +16,39 @@ use super::conv::contiguous;
 use super::shape::{cat, slice_owned};
 use crate::autograd::{Float, Var};
 
+/// The `H x W` planes of an NCHW conv input, read from the parts of a channel concatenation
+/// in place, each through an optional relu.
+pub(super) struct Planes<'a, F> {
+    /// Each part's elements (`[N, C_i, H, W]`, standard layout) and channel count `C_i`.
+    parts: Vec<(&'a [F], usize)>,
+    plane: usize,
+    /// Whether the input is `relu(parts)`.
+    pub relu: bool,
+}
+
+impl<'a, F: Float> Planes<'a, F> {
+    /// One standard-layout `[N, C, H, W]` buffer.
+    pub fn contiguous(x: &'a [F], channels: usize, plane: usize) -> Self {
+        Planes {
+            parts: vec![(x, channels)],
+            plane,
+            relu: false,
+        }
+    }
+
+    /// Channel `ci` of image `n` (channels counted across the parts).
+    pub fn plane(&self, n: usize, ci: usize) -> &'a [F] {
+        let mut ci = ci;
+        for &(x, c) in &self.parts {
+            if ci < c {
+                return &x[(n * c + ci) * self.plane..][..self.plane];
+            }
+            ci -= c;
+        }
+        panic!("conv input: channel {ci} past the last part");
+    }
+}
+
 /// Elements per parallel task of the relu.
 const CHUNK: usize = 1 << 16;
 
@@ -51,6 +84,21 @@ impl<F: Float> ConvInput<F> {
     /// The shape of the joined input.
     pub fn shape(&self) -> &[usize] {
         &self.shape
+    }
+
+    /// The input's planes read from the parts in place, if every part is in standard layout
+    /// (what the implicit GEMM's forward reads: no joined copy, the relu applied as it reads).
+    pub fn planes(&self) -> Option<Planes<'_, F>> {
+        let plane = self.shape[2] * self.shape[3];
+        let parts = self
+            .parts
+            .iter()
+            .map(|p| Some((p.as_slice()?, p.shape()[1])));
+        Some(Planes {
+            parts: parts.collect::<Option<_>>()?,
+            plane,
+            relu: self.relu,
+        })
     }
 
     /// The joined input as one standard-layout buffer (borrowed for one part and no relu).
@@ -161,5 +209,30 @@ mod tests {
         for p in [&x, &w, &b] {
             assert_eq!(got.get(p), want.get(p));
         }
+    }
+
+    /// With 8 or more input channels the forward is an implicit GEMM that reads the parts and
+    /// the relu in place ([`Planes`]): the same values as joining them first.
+    #[test]
+    fn implicit_forward_reads_parts_and_relu_in_place() {
+        let o = Conv2dOpts::new().padding(1);
+        let parts = [
+            random_input(&[2, 5, 6, 7], 40),
+            random_input(&[2, 4, 6, 7], 41),
+        ];
+        let (w, b) = (random_input(&[3, 9, 3, 3], 42), random_input(&[3], 43));
+        let geom =
+            super::super::conv::geometry("t", &[2, 9, 6, 7], w.shape(), (1, 1), (1, 1), (1, 1), 1);
+        assert!(super::super::conv_implicit::applies(&geom));
+        let [p0, p1, w, b] = [&parts[0], &parts[1], &w, &b].map(|a| Var::constant(a.clone()));
+        let joined = Var::concat(&[&p0, &p1], 1);
+        let want = joined.conv2d(&w, Some(&b), o);
+        let got = Var::conv2d_cat(&[&p0, &p1], &w, Some(&b), o);
+        assert_eq!(got.value(), want.value());
+        let want = joined.relu().conv2d(&w, Some(&b), o);
+        assert_eq!(
+            joined.conv2d_relu_input(&w, Some(&b), o).value(),
+            want.value()
+        );
     }
 }

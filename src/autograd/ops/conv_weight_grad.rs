@@ -16,7 +16,7 @@
 use rayon::prelude::*;
 
 use super::conv_gemm::{block_par, tiles, SendPtr, Tile};
-use super::conv_implicit::{block_in_rows, block_rows, fill_padded, padded_width, taps};
+use super::conv_implicit::{block_in_rows, block_rows, fill_padded, padded_width, taps, Planes};
 use super::conv_taps::TapMajor;
 use super::im2col::ConvGeom;
 use crate::autograd::gemm::{gemm_strided, Par, Strided};
@@ -35,7 +35,12 @@ pub(crate) fn grad_weight<F: Float>(geom: &ConvGeom, x: &[F], gy: &[F]) -> Vec<F
 /// A block's padded input rows (see `fill_padded`, via the scratch `xp`) pixel-major into
 /// `out`, `[p][ci]`.
 fn padded_pixels<F: Float>(geom: &ConvGeom, x: &[F], t: &Tile, xp: &mut Vec<F>, out: &mut [F]) {
-    fill_padded(geom, x, t, xp);
+    fill_padded(
+        geom,
+        &Planes::contiguous(x, geom.cin, geom.h * geom.w),
+        t,
+        xp,
+    );
     let (c, pixels) = (geom.cin_g(), block_in_rows(geom, t) * padded_width(geom));
     for c0 in (0..c).step_by(BLOCK) {
         for p0 in (0..pixels).step_by(BLOCK) {
