@@ -24,6 +24,7 @@ use rayon::prelude::*;
 use super::conv_implicit as implicit;
 use super::conv_taps::{Orientation, TapMajor};
 use super::im2col::ConvGeom;
+use super::norm::lane_sum;
 use crate::autograd::gemm::{gemm_strided, Par, Strided};
 use crate::autograd::Float;
 
@@ -360,9 +361,13 @@ pub(crate) fn grad_weight_im2col<F: Float>(geom: &ConvGeom, x: &[F], gy: &[F]) -
 /// `dL/db`: the output gradient summed over images and pixels, per channel.
 pub(crate) fn grad_bias<F: Float>(geom: &ConvGeom, gy: &[F]) -> Vec<F> {
     let plane = geom.ho * geom.wo;
-    let mut db = vec![F::zero(); geom.cout];
-    for (i, chunk) in gy.chunks_exact(plane).enumerate() {
-        db[i % geom.cout] += chunk.iter().copied().sum::<F>();
-    }
-    db
+    // Per channel in parallel, each plane with eight partial sums in f64 (one running sum is a
+    // chain of dependent adds that cannot vectorize: 0.4% of the perf samples of raft training).
+    (0..geom.cout)
+        .into_par_iter()
+        .map(|co| {
+            let planes = (0..geom.n).map(|n| &gy[(n * geom.cout + co) * plane..][..plane]);
+            F::cast(planes.map(|p| lane_sum(p, p, |v, _| v.as_f64())).sum())
+        })
+        .collect()
 }
