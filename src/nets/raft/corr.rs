@@ -15,7 +15,7 @@
 //! too. A level of size 0 (feature maps smaller than `2^(levels-1)`, where PyTorch's
 //! `avg_pool2d` raises) is likewise all zeros.
 
-use ndarray::{ArrayD, IxDyn};
+use ndarray::{Array3, ArrayD, Axis, IxDyn};
 use rayon::prelude::*;
 
 use crate::autograd::{Float, Var};
@@ -153,19 +153,35 @@ impl Lookup {
             wy: iy - y0,
         })
     }
-    /// Scatters rows `[n][kk]` into the `[b, k, h, w]` layout.
-    pub(super) fn to_nchw<F: Float>(self, rows: &[F]) -> ArrayD<F> {
+    /// The `[b, k, h, w]` lookup whose window values for query `n` `fill(n, row)` adds into
+    /// a zeroed row of `k`. Each task takes a run of [`QUERIES`] pixels and writes every plane
+    /// of it, so the planes are written along their rows (writing all rows first and then
+    /// transposing them read the rows `k` elements apart).
+    pub(super) fn gather_nchw<F: Float>(self, fill: impl Fn(usize, &mut [F]) + Sync) -> ArrayD<F> {
         let (hw, k) = (self.h * self.w, self.k());
-        let mut out = vec![F::zero(); self.b * k * hw];
-        out.par_chunks_mut(hw).enumerate().for_each(|(bk, plane)| {
-            let (bi, kk) = (bk / k, bk % k);
-            for (p, o) in plane.iter_mut().enumerate() {
-                *o = rows[(bi * hw + p) * k + kk];
-            }
-        });
-        ArrayD::from_shape_vec(IxDyn(&[self.b, k, self.h, self.w]), out).expect("lookup shape")
+        let mut out = Array3::<F>::zeros((self.b, k, hw));
+        out.axis_chunks_iter_mut(Axis(2), QUERIES)
+            .into_par_iter()
+            .enumerate()
+            .for_each(|(chunk, mut planes)| {
+                let mut row = vec![F::zero(); k];
+                for bi in 0..self.b {
+                    for j in 0..planes.shape()[2] {
+                        row.fill(F::zero());
+                        fill(bi * hw + chunk * QUERIES + j, &mut row);
+                        for (kk, &v) in row.iter().enumerate() {
+                            planes[[bi, kk, j]] = v;
+                        }
+                    }
+                }
+            });
+        let shape = IxDyn(&[self.b, k, self.h, self.w]);
+        out.into_shape_with_order(shape).expect("lookup shape")
     }
 }
+
+/// Query pixels per task of [`Lookup::gather_nchw`].
+const QUERIES: usize = 64;
 
 pub(super) fn coords_vec<F: Float>(coords: &ArrayD<F>, op: &str) -> (Vec<F>, usize, usize, usize) {
     let s = coords.shape();
@@ -202,15 +218,13 @@ pub fn lookup_level<F: Float>(corr: &Var<F>, coords: &ArrayD<F>, level: usize, r
         .as_slice()
         .expect("corr_lookup: volume must be standard layout");
     let k = g.k();
-    let mut rows = vec![F::zero(); b * h * w * k];
     let side = 2 * r + 1;
-    rows.par_chunks_mut(k).enumerate().for_each(|(n, row)| {
+    let out = g.gather_nchw(|n, row| {
         let pl = &vs[n * plane..(n + 1) * plane];
         if let Some(window) = g.window(&cv, n) {
             window.for_each(side, g.hl, g.wl, |kk, i, wt| row[kk] += pl[i] * wt);
         }
     });
-    let out = g.to_nchw(&rows);
     Var::from_op("corr_lookup", out, &[corr], move |gout, _| {
         let gs = gout.as_standard_layout();
         let gs = gs.as_slice().expect("standard layout");

@@ -68,8 +68,7 @@ pub fn lookup_on_the_fly<F: Float>(
     let scale = F::cast(1.0 / (c as f64).sqrt());
     let a1 = channel_last(f1.value());
     let a2 = channel_last(f2l.value());
-    let mut rows = vec![F::zero(); b * hw * k];
-    rows.par_chunks_mut(k).enumerate().for_each(|(n, row)| {
+    let out = g.gather_nchw(|n, row| {
         let q = &a1[n * c..(n + 1) * c];
         let base = (n / hw) * plane;
         for (kk, o) in row.iter_mut().enumerate() {
@@ -82,7 +81,6 @@ pub fn lookup_on_the_fly<F: Float>(
             *o = acc * scale;
         }
     });
-    let out = g.to_nchw(&rows);
     Var::from_op("corr_on_the_fly", out, &[f1, f2l], move |gout, need| {
         let gs = gout.as_standard_layout();
         let gs = gs.as_slice().expect("standard layout");
