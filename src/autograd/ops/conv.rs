@@ -9,11 +9,10 @@ use std::borrow::Cow;
 use std::rc::Rc;
 
 use ndarray::{ArrayD, IxDyn};
-use rayon::prelude::*;
 
 use super::conv_gemm;
 use super::conv_implicit;
-use super::conv_input::ConvInput;
+use super::conv_input::{relu_in_place, ConvInput};
 use super::im2col::ConvGeom;
 use crate::autograd::tensor::zip_map;
 use crate::autograd::{Float, Var};
@@ -235,8 +234,7 @@ fn conv2d_of<F: Float>(
         }
     };
     if relu {
-        y.par_chunks_mut(1 << 16)
-            .for_each(|c| c.iter_mut().for_each(|v| *v = v.max(F::zero())));
+        relu_in_place(&mut y);
     }
     let y = Rc::new(array(&[geom.n, geom.cout, geom.ho, geom.wo], y));
     // The relu's backward needs its output (d = [y > 0], as `Var::relu`'s).

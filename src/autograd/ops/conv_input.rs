@@ -52,6 +52,12 @@ impl<'a, F: Float> Planes<'a, F> {
 /// Elements per parallel task of the relu.
 const CHUNK: usize = 1 << 16;
 
+/// `x = max(x, 0)` in place, in parallel (the joined input's relu, and `conv2d_relu`'s output).
+pub(super) fn relu_in_place<F: Float>(x: &mut [F]) {
+    x.par_chunks_mut(CHUNK)
+        .for_each(|c| c.iter_mut().for_each(|v| *v = v.max(F::zero())));
+}
+
 /// The NCHW input `[relu](cat(parts, 1))` of a conv.
 pub(super) struct ConvInput<F: Float> {
     parts: Vec<Rc<ArrayD<F>>>,
@@ -114,8 +120,7 @@ impl<F: Float> ConvInput<F> {
             return joined;
         }
         let mut x = joined.into_owned();
-        x.par_chunks_mut(CHUNK)
-            .for_each(|c| c.iter_mut().for_each(|v| *v = v.max(F::zero())));
+        relu_in_place(&mut x);
         Cow::Owned(x)
     }
 

@@ -148,10 +148,14 @@ impl Geom {
         (k / 3, k % 3)
     }
 
+    /// The columns `lo..hi` of a row of `w` whose neighbour `x + dx - 1` is in the row too.
+    fn inside_columns(dx: usize, w: usize) -> (usize, usize) {
+        (usize::from(dx == 0), w - usize::from(dx == 2))
+    }
+
     /// `dst[x] += a[x] * b[x + dx - 1]` over the `x` whose neighbour `x + dx - 1` is in the row.
     fn shifted_mul_add<F: Float>(dst: &mut [F], a: &[F], b: &[F], dx: usize) {
-        let w = dst.len();
-        let (lo, hi) = (usize::from(dx == 0), w - usize::from(dx == 2));
+        let (lo, hi) = Self::inside_columns(dx, dst.len());
         let b = &b[lo + dx - 1..hi + dx - 1];
         for ((d, &a), &b) in dst[lo..hi].iter_mut().zip(&a[lo..hi]).zip(b) {
             *d += a * b;
@@ -221,7 +225,7 @@ impl Geom {
                 let Some(yy) = (y + dy).checked_sub(1).filter(|&v| v < self.h) else {
                     continue;
                 };
-                let (lo, hi) = (usize::from(dx == 0), w - usize::from(dx == 2));
+                let (lo, hi) = Self::inside_columns(dx, w);
                 let dst = &mut dflow[yy * w + lo + dx - 1..][..hi - lo];
                 let src = &v[y * w + lo..y * w + hi];
                 dst.iter_mut().zip(src).for_each(|(d, &s)| *d += eight * s);
