@@ -29,6 +29,27 @@ pub fn map<F: Float>(a: &ArrayD<F>, f: impl Fn(F) -> F + Sync + Send) -> ArrayD<
     }
 }
 
+/// `a` reshaped (row-major order) into a new array of `shape` (same element count, checked by
+/// the caller). A standard-layout `a` is copied in parallel chunks: the all-pairs volume of
+/// raft at 368x496 is 32 MB, whose single-threaded copy was 1.5% of inference.
+pub fn reshaped<F: Float>(a: &ArrayD<F>, shape: &[usize]) -> ArrayD<F> {
+    match a.as_slice() {
+        Some(x) => {
+            let out = collect_chunks(x.len(), |start, out| {
+                let src = &x[start..][..out.len()];
+                for (o, &v) in out.iter_mut().zip(src) {
+                    o.write(v);
+                }
+            });
+            ArrayD::from_shape_vec(IxDyn(shape), out).expect("element counts match")
+        }
+        None => a
+            .to_shape(IxDyn(shape))
+            .expect("element counts match")
+            .into_owned(),
+    }
+}
+
 /// A vector of `len` elements, every one written by `fill(start, chunk)` for the chunk of
 /// the output that begins at `start`: chunks in parallel for large lengths, with no zeroing
 /// pass before, and plain slice loops inside (which the compiler vectorizes).

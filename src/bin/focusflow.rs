@@ -39,6 +39,7 @@ enum Command {
 }
 
 fn main() {
+    reuse_freed_memory();
     let cli = Cli::parse();
     // Run the command on a worker of the rayon pool, not beside it: every parallel op then
     // starts on this worker (the other workers steal from it) instead of being sent to the
@@ -65,5 +66,28 @@ fn run(command: &Command) -> anyhow::Result<()> {
         Command::Viz(a) => cli::viz::run(a),
         Command::Convert(a) => cli::convert::run(a),
         Command::Bench(a) => cli::bench::run(a),
+    }
+}
+
+/// glibc's malloc serves blocks above a threshold (128 KiB, rising to at most 32 MiB) by `mmap`
+/// and unmaps them when freed, so every large tensor (a conv's output, RAFT's 32 MB correlation
+/// volume at 368x496) comes back as fresh pages and page-faults on first touch, the faults
+/// serialized in the kernel across our threads. Serving them from the heap and keeping freed
+/// memory there lets later tensors reuse the pages: raft infer 1x368x496 on 2 cores, 6 rounds
+/// in turns with the same settings as environment variables, median of medians 2.36 -> 2.23 s.
+/// A user's own `MALLOC_MMAP_THRESHOLD_` or `MALLOC_TRIM_THRESHOLD_` is left to rule.
+fn reuse_freed_memory() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    {
+        const LIMIT: libc::c_int = 1 << 30;
+        for (param, var) in [
+            (libc::M_MMAP_THRESHOLD, "MALLOC_MMAP_THRESHOLD_"),
+            (libc::M_TRIM_THRESHOLD, "MALLOC_TRIM_THRESHOLD_"),
+        ] {
+            if std::env::var_os(var).is_none() {
+                // SAFETY: mallopt only sets a malloc parameter; called before any thread starts.
+                unsafe { libc::mallopt(param, LIMIT) };
+            }
+        }
     }
 }

@@ -3,7 +3,7 @@
 
 use ndarray::{concatenate, ArrayD, ArrayViewD, Axis, IxDyn, Slice};
 
-use crate::autograd::tensor::{broadcast_shape, sum_to_shape};
+use crate::autograd::tensor::{broadcast_shape, reshaped, sum_to_shape};
 use crate::autograd::{Float, Var};
 
 /// `a` in standard (row-major) layout, copying only when it is not already.
@@ -101,17 +101,9 @@ impl<F: Float> Var<F> {
             shape.iter().product::<usize>(),
             "reshape: cannot reshape {from:?} to {shape:?}"
         );
-        let y = self
-            .value()
-            .to_shape(IxDyn(shape))
-            .expect("element counts match")
-            .into_owned();
+        let y = reshaped(self.value(), shape);
         Var::from_op("reshape", y, &[self], move |g, _| {
-            vec![Some(
-                g.to_shape(IxDyn(&from))
-                    .expect("element counts match")
-                    .into_owned(),
-            )]
+            vec![Some(reshaped(g, &from))]
         })
     }
 

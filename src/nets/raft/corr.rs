@@ -192,23 +192,30 @@ pub(super) fn coords_vec<F: Float>(coords: &ArrayD<F>, op: &str) -> (Vec<F>, usi
     (coords.iter().copied().collect(), s[0], s[2], s[3])
 }
 
-/// Looks up level `level` (`[B*H*W, hl, wl]`, already pooled `level` times) of the all-pairs
-/// pyramid around `coords` (`[B, 2, H, W]`, pixels, not differentiated: RAFT detaches it).
-/// Returns `[B, (2r+1)^2, H, W]`; the gradient flows to the volume.
+/// Looks up level `level` (`[B*H*W, hl, wl]`, or `[B*H*W, 1, hl, wl]` as PyTorch keeps it;
+/// already pooled `level` times) of the all-pairs pyramid around `coords` (`[B, 2, H, W]`,
+/// pixels, not differentiated: RAFT detaches it). Returns `[B, (2r+1)^2, H, W]`; the gradient
+/// flows to the volume.
 pub fn lookup_level<F: Float>(corr: &Var<F>, coords: &ArrayD<F>, level: usize, r: usize) -> Var<F> {
     let (cv, b, h, w) = coords_vec(coords, "corr_lookup");
-    let s = corr.shape();
-    assert!(
-        s.len() == 3 && s[0] == b * h * w,
-        "corr_lookup: volume {s:?} does not match coords {:?}",
-        coords.shape()
-    );
+    let s = corr.shape().to_vec();
+    let plane_dims = match s.len() {
+        3 => Some((s[1], s[2])),
+        4 if s[1] == 1 => Some((s[2], s[3])),
+        _ => None,
+    };
+    let Some((hl, wl)) = plane_dims.filter(|_| s[0] == b * h * w) else {
+        panic!(
+            "corr_lookup: volume {s:?} does not match coords {:?}",
+            coords.shape()
+        )
+    };
     let g = Lookup {
         b,
         h,
         w,
-        hl: s[1],
-        wl: s[2],
+        hl,
+        wl,
         r,
         level,
     };
@@ -239,7 +246,7 @@ pub fn lookup_level<F: Float>(corr: &Var<F>, coords: &ArrayD<F>, level: usize, r
             }
         });
         vec![Some(
-            ArrayD::from_shape_vec(IxDyn(&[g.b * hw, g.hl, g.wl]), grad).expect("shape"),
+            ArrayD::from_shape_vec(IxDyn(&s), grad).expect("shape"),
         )]
     })
 }
@@ -257,9 +264,13 @@ impl<F: Float> CorrPyramid<F> {
         assert_eq!(s, fmap2.shape(), "CorrPyramid: fmap shapes differ");
         let (b, c, h, w) = (s[0], s[1], s[2], s[3]);
         let f2 = fmap2.reshape(&[b, c, h * w]);
-        let f1 = fmap1.reshape(&[b, c, h * w]).transpose(1, 2);
-        let corr = f1.matmul(&f2).mul_scalar(1.0 / (c as f64).sqrt());
-        let mut cur = corr.reshape(&[b * h * w, 1, h, w]);
+        // The 1/sqrt(C) scale goes on fmap1 (C x HW) rather than on the (HW)^2 volume: the
+        // same product up to rounding, on 1/HW of the elements.
+        let f1 = fmap1
+            .mul_scalar(1.0 / (c as f64).sqrt())
+            .reshape(&[b, c, h * w])
+            .transpose(1, 2);
+        let mut cur = f1.matmul(&f2).reshape(&[b * h * w, 1, h, w]);
         let mut out = Vec::with_capacity(levels);
         for l in 0..levels {
             if l > 0 {
@@ -270,8 +281,7 @@ impl<F: Float> CorrPyramid<F> {
                     Var::constant(ArrayD::zeros(IxDyn(&[b * h * w, 1, hl / 2, wl / 2])))
                 };
             }
-            let sh = cur.shape().to_vec();
-            out.push(cur.reshape(&[sh[0], sh[2], sh[3]]));
+            out.push(cur.clone());
         }
         CorrPyramid {
             levels: out,
@@ -281,8 +291,7 @@ impl<F: Float> CorrPyramid<F> {
 
     /// Level `l` as `[B*H*W, 1, hl, wl]` (as PyTorch's `corr_pyramid[l]`).
     pub fn level(&self, l: usize) -> Var<F> {
-        let s = self.levels[l].shape().to_vec();
-        self.levels[l].reshape(&[s[0], 1, s[1], s[2]])
+        self.levels[l].clone()
     }
 
     /// `corr_fn(coords)`: `[B, levels * (2r+1)^2, H, W]`.
@@ -313,7 +322,21 @@ mod tests {
         let (b, h, w) = (2, 3, 4);
         let c = coords(b, h, w, 3);
         let vol = random_input(&[b * h * w, 5, 6], 4);
-        gradcheck("corr_lookup", &[vol], |v| lookup_level(&v[0], &c, 1, 2));
+        gradcheck("corr_lookup", std::slice::from_ref(&vol), |v| {
+            lookup_level(&v[0], &c, 1, 2)
+        });
+        // the same volume with PyTorch's channel axis of 1: the same lookup and gradient shape
+        let vol4 = vol
+            .clone()
+            .into_shape_with_order(IxDyn(&[b * h * w, 1, 5, 6]))
+            .unwrap();
+        let (three, four) = (Var::constant(vol), Var::constant(vol4.clone()));
+        let (l3, l4) = (
+            lookup_level(&three, &c, 1, 2),
+            lookup_level(&four, &c, 1, 2),
+        );
+        assert_eq!(*l3.value(), *l4.value());
+        gradcheck("corr_lookup", &[vol4], |v| lookup_level(&v[0], &c, 1, 2));
     }
 
     #[test]
