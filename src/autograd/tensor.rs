@@ -57,18 +57,35 @@ fn collect_chunks<F: Float>(
     len: usize,
     fill: impl Fn(usize, &mut [MaybeUninit<F>]) + Sync + Send,
 ) -> Vec<F> {
-    let mut out = Vec::with_capacity(len);
-    let spare = &mut out.spare_capacity_mut()[..len];
     if len >= PAR_THRESHOLD {
-        spare
-            .par_chunks_mut(PAR_THRESHOLD)
-            .enumerate()
-            .for_each(|(i, chunk)| fill(i * PAR_THRESHOLD, chunk));
+        collect_runs(len, PAR_THRESHOLD, |k, chunk| {
+            fill(k * PAR_THRESHOLD, chunk)
+        })
     } else {
-        fill(0, spare);
+        let mut out = Vec::with_capacity(len);
+        fill(0, &mut out.spare_capacity_mut()[..len]);
+        // SAFETY: `fill` writes its whole chunk, here all `len` elements.
+        unsafe { out.set_len(len) };
+        out
     }
-    // SAFETY: `fill` wrote every element of the `len` spare slots (each chunk is handed out
-    // once, and both `map` and `zip_map` write their whole chunk).
+}
+
+/// A vector of `len` elements written in parallel runs of `run` (the last may be shorter):
+/// `fill(k, chunk)` must write every element of run `k`. No zeroing pass comes first: with
+/// large blocks reused from the heap (see `src/bin/focusflow.rs`), a zeroed `vec!` is a
+/// single-threaded memset of the whole output.
+pub fn collect_runs<F: Float>(
+    len: usize,
+    run: usize,
+    fill: impl Fn(usize, &mut [MaybeUninit<F>]) + Sync + Send,
+) -> Vec<F> {
+    let mut out = Vec::with_capacity(len);
+    out.spare_capacity_mut()[..len]
+        .par_chunks_mut(run.max(1))
+        .enumerate()
+        .for_each(|(k, chunk)| fill(k, chunk));
+    // SAFETY: every run is handed out once and `fill` writes all of it (this function's
+    // contract, kept by each caller).
     unsafe { out.set_len(len) };
     out
 }

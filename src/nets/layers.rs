@@ -300,18 +300,18 @@ impl ResidualBlock {
     }
 
     /// Each `relu(norm(..))` is read by what follows it instead of being kept: the next conv
-    /// keeps the norm's output ([`Conv2d::forward_relu_input`]), the add keeps nothing.
+    /// keeps the norm's output ([`Conv2d::forward_relu_input`]); the last relu, the shortcut's
+    /// add and the block's relu are one op ([`Var::residual_relu`]).
     pub fn forward<F: Float>(&self, ctx: &Ctx<F>, x: &Var<F>) -> Var<F> {
         let y = self.norm1.forward(ctx, &self.conv1.forward(ctx, x));
         let y = self
             .norm2
             .forward(ctx, &self.conv2.forward_relu_input(ctx, &y));
-        let y = y.relu_keeping_input();
         let x = match &self.downsample {
             Some((conv, norm)) => norm.forward(ctx, &conv.forward(ctx, x)),
             None => x.clone(),
         };
-        x.add(&y).relu()
+        x.residual_relu(&y)
     }
 }
 
@@ -375,12 +375,11 @@ impl BottleneckBlock {
         for (conv, norm) in rest {
             y = norm.forward(ctx, &conv.forward_relu_input(ctx, &y));
         }
-        let y = y.relu_keeping_input();
         let x = match &self.downsample {
             Some((conv, norm)) => norm.forward(ctx, &conv.forward(ctx, x)),
             None => x.clone(),
         };
-        x.add(&y).relu()
+        x.residual_relu(&y)
     }
 }
 

@@ -10,6 +10,7 @@ use ndarray::{ArrayD, IxDyn};
 use rayon::prelude::*;
 
 use super::norm::{check_channel_param, lane_sum, three_axes};
+use crate::autograd::tensor::collect_runs;
 use crate::autograd::{Float, Var};
 
 /// Elements per parallel task, at least (rounded up to whole runs).
@@ -46,22 +47,20 @@ impl Layout {
 
     /// `out[i] = f(channel of i, x[i])`, in parallel.
     fn map<F: Float>(&self, x: &[F], f: impl Fn(usize, F) -> F + Sync) -> Vec<F> {
-        let mut out = vec![F::zero(); x.len()];
         let n = self.task_len();
-        out.par_chunks_mut(n)
-            .zip(x.par_chunks(n))
-            .enumerate()
-            .for_each(|(t, (o, x))| {
-                for (k, (o, x)) in o
-                    .chunks_mut(self.inner)
-                    .zip(x.chunks(self.inner))
-                    .enumerate()
-                {
-                    let ch = (t * self.runs_per_task + k) % self.c;
-                    o.iter_mut().zip(x).for_each(|(o, &v)| *o = f(ch, v));
-                }
-            });
-        out
+        collect_runs(x.len(), n, |t, o| {
+            let x = &x[t * n..];
+            for (k, (o, x)) in o
+                .chunks_mut(self.inner)
+                .zip(x.chunks(self.inner))
+                .enumerate()
+            {
+                let ch = (t * self.runs_per_task + k) % self.c;
+                o.iter_mut().zip(x).for_each(|(o, &v)| {
+                    o.write(f(ch, v));
+                });
+            }
+        })
     }
 
     /// Per channel, `sum g * x` (if `x` is given) and `sum g`, in f64.

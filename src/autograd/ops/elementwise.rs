@@ -214,16 +214,22 @@ impl<F: Float> Var<F> {
         )
     }
 
-    /// `max(x, 0)` whose backward keeps the input (d = [x > 0]) rather than the output: the
-    /// cheaper choice when something else keeps the input anyway (a norm, its output) and
-    /// nothing keeps the output (it feeds only an add).
-    pub fn relu_keeping_input(&self) -> Var<F> {
-        self.unary(
-            "relu",
-            Keep::Input,
-            |x| x.max(F::zero()),
-            |x| if x > F::zero() { F::one() } else { F::zero() },
-        )
+    /// `relu(self + relu(branch))`, the end of RAFT's residual block (`relu(x + y)` with
+    /// `y = relu(norm2(..))`), as one pass instead of three. Same shapes, no broadcasting.
+    /// d/dself = g [out > 0]; d/dbranch = g [out > 0] [branch > 0].
+    pub fn residual_relu(&self, branch: &Var<F>) -> Var<F> {
+        assert_eq!(self.shape(), branch.shape(), "residual_relu: shapes differ");
+        let zero = F::zero();
+        let out = Rc::new(zip_map(self.value(), branch.value(), |x, y| {
+            (x + y.max(zero)).max(zero)
+        }));
+        let (kept, y) = (Rc::clone(&out), branch.value_rc());
+        Var::from_op_shared("residual_relu", out, &[self, branch], move |g, need| {
+            let through = zip_map(g, &kept, |g, o| if o > zero { g } else { zero });
+            let to_branch =
+                need[1].then(|| zip_map(&through, &y, |g, y| if y > zero { g } else { zero }));
+            vec![need[0].then_some(through), to_branch]
+        })
     }
 
     /// `x` for x > 0, `slope * x` otherwise.
@@ -321,15 +327,23 @@ mod tests {
         });
         gradcheck("abs", std::slice::from_ref(&kinked), |v| v[0].abs());
         gradcheck("relu", std::slice::from_ref(&kinked), |v| v[0].relu());
-        gradcheck("relu", std::slice::from_ref(&kinked), |v| {
-            v[0].relu_keeping_input()
-        });
         gradcheck("leaky_relu", std::slice::from_ref(&kinked), |v| {
             v[0].leaky_relu(0.1)
         });
         gradcheck("sigmoid", std::slice::from_ref(&a), |v| v[0].sigmoid());
         gradcheck("tanh", std::slice::from_ref(&a), |v| v[0].tanh());
         gradcheck("gelu", std::slice::from_ref(&a), |v| v[0].gelu());
+        // x + relu(y) = s away from 0 as well: x = s - relu(y)
+        let s = random_away_from(&[2, 3, 5, 7], 9, 0.0, 0.05);
+        let x = &s - &kinked.mapv(|v| v.max(0.0));
+        gradcheck("residual_relu", &[x.clone(), kinked.clone()], |v| {
+            v[0].residual_relu(&v[1])
+        });
+        let (a, b) = (Var::constant(x), Var::constant(kinked.clone()));
+        assert_eq!(
+            *a.residual_relu(&b).value(),
+            *a.add(&b.relu()).relu().value()
+        );
         let in_or_out = random_away_from(&[2, 3, 5, 7], 8, 0.5, 0.05);
         gradcheck("clamp", &[in_or_out], |v| v[0].clamp(-0.5, 0.5));
     }

@@ -19,6 +19,7 @@ use std::rc::Rc;
 use ndarray::{Array1, ArrayBase, ArrayD, Data, Dimension, IxDyn};
 use rayon::prelude::*;
 
+use crate::autograd::tensor::collect_runs;
 use crate::autograd::{Float, Var};
 
 /// Which elements form a normalization group: runs of `run` consecutive elements, run `k`
@@ -140,16 +141,12 @@ impl<F: Float> Var<F> {
             .map(|&(_, v)| F::cast(1.0 / (v + eps).sqrt()))
             .collect();
         let mean: Vec<F> = stats.iter().map(|&(m, _)| F::cast(m)).collect();
-        let mut xhat = vec![F::zero(); len];
-        xhat.par_chunks_mut(run)
-            .zip(x.par_chunks(run))
-            .enumerate()
-            .for_each(|(k, (out, xs))| {
-                let (m, r) = (mean[k % groups], rstd[k % groups]);
-                for (o, &v) in out.iter_mut().zip(xs) {
-                    *o = (v - m) * r;
-                }
-            });
+        let xhat = collect_runs(len, run, |k, out| {
+            let (m, r) = (mean[k % groups], rstd[k % groups]);
+            for (o, &v) in out.iter_mut().zip(&x[k * run..]) {
+                o.write((v - m) * r);
+            }
+        });
         let xhat = Rc::new(ArrayD::from_shape_vec(IxDyn(self.shape()), xhat).expect("same shape"));
         let kept = Rc::clone(&xhat);
         let y = Var::from_op_shared(op, xhat, &[self], move |g, _| {
@@ -165,16 +162,13 @@ impl<F: Float> Var<F> {
                     (F::cast(mean_g), F::cast(mean_gx))
                 })
                 .collect();
-            let mut gx = vec![F::zero(); len];
-            gx.par_chunks_mut(run)
-                .zip(g.par_chunks(run).zip(xh.par_chunks(run)))
-                .enumerate()
-                .for_each(|(k, (out, (gr, xr)))| {
-                    let ((mean_g, mean_gx), r) = (means[k % groups], rstd[k % groups]);
-                    for ((o, &gi), &xi) in out.iter_mut().zip(gr).zip(xr) {
-                        *o = (gi - mean_g - xi * mean_gx) * r;
-                    }
-                });
+            let gx = collect_runs(len, run, |k, out| {
+                let ((mean_g, mean_gx), r) = (means[k % groups], rstd[k % groups]);
+                let (gr, xr) = (&g[k * run..], &xh[k * run..]);
+                for ((o, &gi), &xi) in out.iter_mut().zip(gr).zip(xr) {
+                    o.write((gi - mean_g - xi * mean_gx) * r);
+                }
+            });
             vec![Some(
                 ArrayD::from_shape_vec(kept.raw_dim(), gx).expect("same shape"),
             )]

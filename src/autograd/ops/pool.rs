@@ -7,6 +7,7 @@ use rayon::prelude::*;
 
 use super::conv::{array, contiguous};
 use super::im2col::ConvGeom;
+use crate::autograd::tensor::collect_runs;
 use crate::autograd::{Float, Var};
 
 fn dims4(op: &str, s: &[usize]) -> (usize, usize, usize, usize) {
@@ -29,21 +30,19 @@ impl<F: Float> Var<F> {
         let (ho, wo) = ((h - kh) / sh + 1, (w - kw) / sw + 1);
         let scale = F::cast(1.0 / (kh * kw) as f64);
         let x = contiguous(self.value());
-        let mut y = vec![F::zero(); n * c * ho * wo];
-        y.par_chunks_mut(ho * wo)
-            .zip(x.par_chunks(h * w))
-            .for_each(|(yp, xp)| {
-                for oy in 0..ho {
-                    for ox in 0..wo {
-                        let mut s = F::zero();
-                        for i in 0..kh {
-                            let row = &xp[(oy * sh + i) * w + ox * sw..][..kw];
-                            s += row.iter().copied().sum::<F>();
-                        }
-                        yp[oy * wo + ox] = s * scale;
+        let y = collect_runs(n * c * ho * wo, ho * wo, |p, yp| {
+            let xp = &x[p * h * w..][..h * w];
+            for oy in 0..ho {
+                for ox in 0..wo {
+                    let mut s = F::zero();
+                    for i in 0..kh {
+                        let row = &xp[(oy * sh + i) * w + ox * sw..][..kw];
+                        s += row.iter().copied().sum::<F>();
                     }
+                    yp[oy * wo + ox].write(s * scale);
                 }
-            });
+            }
+        });
         let shape = self.shape().to_vec();
         Var::from_op(
             "avg_pool2d",
