@@ -73,21 +73,24 @@ fn run(command: &Command) -> anyhow::Result<()> {
 /// and unmaps them when freed, so every large tensor (a conv's output, RAFT's 32 MB correlation
 /// volume at 368x496) comes back as fresh pages and page-faults on first touch, the faults
 /// serialized in the kernel across our threads. Serving them from the heap and keeping freed
-/// memory there lets later tensors reuse the pages: raft infer 1x368x496 on 2 cores, 6 rounds
-/// in turns with the same settings as environment variables, median of medians 2.36 -> 2.23 s.
-/// A user's own `MALLOC_MMAP_THRESHOLD_` or `MALLOC_TRIM_THRESHOLD_` is left to rule.
+/// memory there lets later tensors reuse the pages; one arena for all threads keeps the
+/// memory one thread frees reusable by the others (with an arena per thread, raft train
+/// 1x368x496 peaked at 1307 MB instead of 1096 MB).
+/// Measured on 2 cores with the same settings as environment variables, in turns: raft infer
+/// 1x368x496 median of medians 2.36 -> 2.23 s (6 rounds); the one arena changed neither raft
+/// infer nor raft train 2x96x128 (1.91 / 0.95 s either way).
+/// A user's own `MALLOC_MMAP_THRESHOLD_`, `MALLOC_TRIM_THRESHOLD_` or `MALLOC_ARENA_MAX` is
+/// left to rule.
 fn reuse_freed_memory() {
     #[cfg(all(target_os = "linux", target_env = "gnu"))]
-    {
-        const LIMIT: libc::c_int = 1 << 30;
-        for (param, var) in [
-            (libc::M_MMAP_THRESHOLD, "MALLOC_MMAP_THRESHOLD_"),
-            (libc::M_TRIM_THRESHOLD, "MALLOC_TRIM_THRESHOLD_"),
-        ] {
-            if std::env::var_os(var).is_none() {
-                // SAFETY: mallopt only sets a malloc parameter; called before any thread starts.
-                unsafe { libc::mallopt(param, LIMIT) };
-            }
+    for (param, value, var) in [
+        (libc::M_MMAP_THRESHOLD, 1 << 30, "MALLOC_MMAP_THRESHOLD_"),
+        (libc::M_TRIM_THRESHOLD, 1 << 30, "MALLOC_TRIM_THRESHOLD_"),
+        (libc::M_ARENA_MAX, 1, "MALLOC_ARENA_MAX"),
+    ] {
+        if std::env::var_os(var).is_none() {
+            // SAFETY: mallopt only sets a malloc parameter; called before any thread starts.
+            unsafe { libc::mallopt(param, value) };
         }
     }
 }

@@ -76,6 +76,17 @@ impl<F: Float> Var<F> {
     /// `torch.matmul(self, other)` for `[M, K] x [K, N]`, `[B.., M, K] x [B.., K, N]` (equal
     /// batch dims) and `[B.., M, K] x [K, N]`.
     pub fn matmul(&self, other: &Var<F>) -> Var<F> {
+        self.matmul_as(other, None)
+    }
+
+    /// [`Var::matmul`] with its result laid out as `shape` (the same elements in row-major
+    /// order), which a separate reshape would copy: RAFT's all-pairs volume `[B, HW, HW]` is
+    /// built as `[B*HW, 1, H, W]` (32 MB at 368x496).
+    pub fn matmul_reshaped(&self, other: &Var<F>, shape: &[usize]) -> Var<F> {
+        self.matmul_as(other, Some(shape))
+    }
+
+    fn matmul_as(&self, other: &Var<F>, shape: Option<&[usize]>) -> Var<F> {
         let (sa, sb) = (self.shape().to_vec(), other.shape().to_vec());
         let ok = sa.len() >= 2
             && sb.len() >= 2
@@ -87,11 +98,21 @@ impl<F: Float> Var<F> {
         let (a, b) = (standard(self), standard(other));
         let mut out_shape = sa.clone();
         *out_shape.last_mut().expect("2-D at least") = sb[sb.len() - 1];
+        let laid_out = shape.unwrap_or(&out_shape);
+        assert_eq!(
+            laid_out.iter().product::<usize>(),
+            out_shape.iter().product::<usize>(),
+            "matmul: the product {out_shape:?} cannot be laid out as {laid_out:?}"
+        );
         let y = batched(as3(a.view(), merge), false, as3(b.view(), false), false);
-        let y = reshaped(y, &out_shape);
+        let y = reshaped(y, laid_out);
         Var::from_op("matmul", y, &[self, other], move |g, need| {
             let g = g.as_standard_layout();
-            let g3 = as3(g.view(), merge);
+            let g = g
+                .view()
+                .into_shape_with_order(IxDyn(&out_shape))
+                .expect("standard layout");
+            let g3 = as3(g, merge);
             let (a3, b3) = (as3(a.view(), merge), as3(b.view(), false));
             vec![
                 need[0].then(|| reshaped(batched(g3, false, b3, true), &sa)),
@@ -186,7 +207,15 @@ mod tests {
         );
         gradcheck("matmul", &[a, b], |v| v[0].matmul(&v[1]));
         let (a, b) = (random_input(&[2, 3, 4, 5], 5), random_input(&[5, 3], 6));
-        gradcheck("matmul", &[a, b], |v| v[0].matmul(&v[1]));
+        gradcheck("matmul", &[a.clone(), b.clone()], |v| v[0].matmul(&v[1]));
+        // laid out as another shape: the same values, in row-major order
+        gradcheck("matmul", &[a.clone(), b.clone()], |v| {
+            v[0].matmul_reshaped(&v[1], &[6, 1, 2, 6])
+        });
+        let (a, b) = (Var::constant(a), Var::constant(b));
+        let (plain, laid_out) = (a.matmul(&b), a.matmul_reshaped(&b, &[6, 1, 2, 6]));
+        assert_eq!(laid_out.shape(), &[6, 1, 2, 6]);
+        assert!(plain.value().iter().eq(laid_out.value().iter()));
     }
 
     #[test]

@@ -270,7 +270,7 @@ impl<F: Float> CorrPyramid<F> {
             .mul_scalar(1.0 / (c as f64).sqrt())
             .reshape(&[b, c, h * w])
             .transpose(1, 2);
-        let mut cur = f1.matmul(&f2).reshape(&[b * h * w, 1, h, w]);
+        let mut cur = f1.matmul_reshaped(&f2, &[b * h * w, 1, h, w]);
         let mut out = Vec::with_capacity(levels);
         for l in 0..levels {
             if l > 0 {
