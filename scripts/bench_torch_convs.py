@@ -10,11 +10,16 @@ Run it in turns with `focusflow bench ops` (both print one JSON line per case):
 """
 import argparse
 import json
+import os
 import statistics
-import time
+import sys
 
 import torch
 import torch.nn.functional as F
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+
+from torch_timing import bench  # noqa: E402
 
 # name, input [N, C, H, W], weight [O, C, kh, kw], stride, padding: as src/cli/bench.rs
 CASES = [
@@ -27,16 +32,6 @@ CASES = [
     ("conv3x3_64_64_1x184x248", (1, 64, 184, 248), (64, 64, 3, 3), 1, (1, 1), False),
     ("conv7x7s2_3_64_368x496", (2, 3, 368, 496), (64, 3, 7, 7), 2, (3, 3), False),
 ]
-
-
-def timed(once, runs):
-    once()
-    times = []
-    for _ in range(runs):
-        start = time.perf_counter()
-        once()
-        times.append(time.perf_counter() - start)
-    return statistics.median(times), min(times)
 
 
 def main():
@@ -67,7 +62,8 @@ def main():
         for case, once, passes in cases:
             if args.only not in case:
                 continue
-            median, best = timed(once, args.runs)
+            times = bench(once, args.runs)
+            median, best = statistics.median(times), times[0]
             print(json.dumps({
                 "case": case, "gflops": passes * flops / median / 1e9,
                 "best_gflops": passes * flops / best / 1e9, "median_s": median,
