@@ -30,8 +30,8 @@ pub fn map<F: Float>(a: &ArrayD<F>, f: impl Fn(F) -> F + Sync + Send) -> ArrayD<
 }
 
 /// `a` reshaped (row-major order) into a new array of `shape` (same element count, checked by
-/// the caller). A standard-layout `a` is copied in parallel chunks: the all-pairs volume of
-/// raft at 368x496 is 32 MB, whose single-threaded copy was 1.5% of inference.
+/// the caller). A standard-layout `a` is copied in parallel chunks (single-threaded, the
+/// copies of RAFT's 32 MB all-pairs volume were 1.5% of its inference at 368x496).
 pub fn reshaped<F: Float>(a: &ArrayD<F>, shape: &[usize]) -> ArrayD<F> {
     match a.as_slice() {
         Some(x) => {

@@ -75,7 +75,7 @@ fn run(command: &Command) -> anyhow::Result<()> {
 /// serialized in the kernel across our threads. Serving them from the heap and keeping freed
 /// memory there lets later tensors reuse the pages; one arena for all threads keeps the
 /// memory one thread frees reusable by the others (with an arena per thread, raft train
-/// 1x368x496 peaked at 1307 MB instead of 1096 MB).
+/// 1x368x496 peaked at 1307 MB instead of 1102 MB).
 /// Measured on 2 cores with the same settings as environment variables, in turns: raft infer
 /// 1x368x496 median of medians 2.36 -> 2.23 s (6 rounds); the one arena changed neither raft
 /// infer nor raft train 2x96x128 (1.91 / 0.95 s either way).
