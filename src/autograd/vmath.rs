@@ -28,6 +28,41 @@ const LOG2_E: f32 = std::f32::consts::LOG2_E;
 const LN2_HI: f32 = 0.693_359_4;
 const LN2_LO: f32 = -2.121_944_4e-4;
 
+/// `c[0] + v (c[1] + v (c[2] + ...))`, innermost first (Horner's scheme); with a constant
+/// `c` the loop unrolls. (Written out as nested brackets, these polynomials took rustfmt over
+/// 30 s.)
+#[inline(always)]
+fn horner<const N: usize>(v: f32, c: &[f32; N]) -> f32 {
+    let (last, rest) = c.split_last().expect("a polynomial has a coefficient");
+    rest.iter().rev().fold(*last, |acc, &ci| ci + v * acc)
+}
+
+/// `exp(r) = sum r^k / k!` for `k = 0..=7`.
+const EXP_TAYLOR: [f32; 8] = [
+    1.0,
+    1.0,
+    0.5,
+    1.0 / 6.0,
+    1.0 / 24.0,
+    1.0 / 120.0,
+    1.0 / 720.0,
+    1.0 / 5040.0,
+];
+
+/// `expm1(y) / y = sum y^k / (k + 1)!` for `k = 0..=9`.
+const EXPM1_OVER_Y: [f32; 10] = [
+    1.0,
+    0.5,
+    1.0 / 6.0,
+    1.0 / 24.0,
+    1.0 / 120.0,
+    1.0 / 720.0,
+    1.0 / 5040.0,
+    1.0 / 40_320.0,
+    1.0 / 362_880.0,
+    1.0 / 3_628_800.0,
+];
+
 /// `(exp(r), n)` with `exp(y) = exp(r) * 2^n`, for `|y * log2(e)| <= 150`.
 #[inline(always)]
 fn exp_parts(y: f32) -> (f32, i32) {
@@ -35,12 +70,7 @@ fn exp_parts(y: f32) -> (f32, i32) {
     let n_f = t - ROUND_MAGIC;
     let n = t.to_bits() as i32 - ROUND_MAGIC.to_bits() as i32;
     let r = (y - n_f * LN2_HI) - n_f * LN2_LO;
-    let p = 1.0
-        + r * (1.0
-            + r * (0.5
-                + r * (1.0 / 6.0
-                    + r * (1.0 / 24.0
-                        + r * (1.0 / 120.0 + r * (1.0 / 720.0 + r * (1.0 / 5040.0)))))));
+    let p = horner(r, &EXP_TAYLOR);
     (p, n)
 }
 
@@ -71,16 +101,7 @@ pub fn tanh(x: f32) -> f32 {
     // tanh(20) is 1 in f32; the clamp keeps 2^n normal. NaN is handled at the end.
     let a = x.abs().min(20.0);
     let y = -2.0 * a;
-    let series = y
-        * (1.0
-            + y * (0.5
-                + y * (1.0 / 6.0
-                    + y * (1.0 / 24.0
-                        + y * (1.0 / 120.0
-                            + y * (1.0 / 720.0
-                                + y * (1.0 / 5040.0
-                                    + y * (1.0 / 40_320.0
-                                        + y * (1.0 / 362_880.0 + y * (1.0 / 3_628_800.0))))))))));
+    let series = y * horner(y, &EXPM1_OVER_Y);
     let (p, n) = exp_parts(y);
     let m = if a < 0.5 * std::f32::consts::LN_2 {
         series
