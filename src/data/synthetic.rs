@@ -2,7 +2,8 @@
 //! background, each moved by its own random affine transform, with exact per-pixel ground truth.
 //! Written in the real dataset's layout so [`crate::data::datasets::chairs`] reads it unchanged.
 //!
-//! Model (as in Dosovitskiy et al. 2015, with procedural instead of photographed content): the
+//! Model (as in Dosovitskiy et al. 2015, with procedural instead of photographed content; the
+//! textures are non-periodic, with natural-image statistics, see [`super::synthetic_texture`]): the
 //! background and every object carry a texture in their own coordinates; frame 1 places them
 //! with poses `P1`, frame 2 with `M ∘ P1`, where `M(p) = c + t + s·R(θ)·(p - c)` is the layer's
 //! affine motion about its centre `c`. Objects are drawn in z-order (later ones in front). Frame
@@ -78,6 +79,15 @@ impl Object {
     /// Does the object at its frame-1 pose cover point `p` (frame-1 coordinates)?
     fn covers(&self, p: [f32; 2]) -> bool {
         let (dx, dy) = (p[0] - self.centre[0], p[1] - self.centre[1]);
+        // the outline lies between R(1 - Σa) and R(1 + Σa): decide most points without trig
+        let d2 = dx * dx + dy * dy;
+        let spread: f32 = self.harmonics.iter().map(|h| h.1).sum();
+        if d2 > (self.radius * (1.0 + spread)).powi(2) {
+            return false;
+        }
+        if d2 < (self.radius * (1.0 - spread)).powi(2) {
+            return true;
+        }
         let phi = dy.atan2(dx);
         let r = self.radius
             * (1.0
@@ -86,7 +96,7 @@ impl Object {
                     .iter()
                     .map(|&(k, a, ph)| a * (k * phi + ph).cos())
                     .sum::<f32>());
-        dx * dx + dy * dy <= r * r
+        d2 <= r * r
     }
 
     fn colour(&self, p: [f32; 2]) -> [f32; 3] {
@@ -108,29 +118,34 @@ pub struct Scene {
     objects: Vec<Object>,
 }
 
-/// A uniformly random direction with a length drawn from `[lo, hi)`.
-fn random_shift(rng: &mut impl Rng, lo: f32, hi: f32) -> [f32; 2] {
-    let len = rng.gen_range(lo..hi);
+/// A uniformly random direction whose length is log-normal: `median * exp(0.6 z)`, `z ~ N(0, 1)`,
+/// clipped to `[lo, hi]`. FlyingChairs' displacements are heavy-tailed in the same way: most are
+/// small, a few are many times the median (Dosovitskiy et al. 2015, Fig. 4).
+fn random_shift(rng: &mut impl Rng, median: f32, lo: f32, hi: f32) -> [f32; 2] {
+    let z: f32 = rng.sample(rand_distr::StandardNormal);
+    let len = (median * (0.6 * z).exp()).clamp(lo, hi);
     let dir = rng.gen_range(-PI..PI);
     [len * dir.cos(), len * dir.sin()]
 }
 
 impl Scene {
-    /// A random scene of `height x width`: 3 to 6 objects with radii 12-30 % of the short side,
-    /// object translations of 2 px to 15 % of the width, rotations up to ±15°, scales 0.85-1.15;
-    /// the background moves by up to 6 % of the width, ±3°, 0.95-1.05.
+    /// A random scene of `height x width`. Sizes are fractions of the frame, so the statistics
+    /// are those of FlyingChairs (512x384) scaled to the frame:
+    /// - the background moves by a median 4 % of the width (at most 15 %), rotates up to ±4°
+    ///   and scales by 0.93-1.07;
+    /// - 3 to 7 objects with radii 12-30 % of the short side move by a median 7 % of the
+    ///   width (at least 1 px, at most 30 %), rotate up to ±15° and scale by 0.85-1.15.
     pub fn random(height: usize, width: usize, rng: &mut impl Rng) -> Self {
         let (h, w) = (height as f32, width as f32);
         let short = h.min(w);
-        let scale = (short / 8.0).max(2.0);
-        let background = Texture::random(rng, scale);
+        let background = Texture::random(rng, (short / 6.0).max(2.0));
         let bg_motion = Affine::about(
             [w / 2.0, h / 2.0],
-            random_shift(rng, 0.5, (0.06 * w).max(1.0)),
-            rng.gen_range(-3.0..3.0f32).to_radians(),
-            rng.gen_range(0.95..1.05),
+            random_shift(rng, 0.04 * w, 0.0, 0.15 * w),
+            rng.gen_range(-4.0..4.0f32).to_radians(),
+            rng.gen_range(0.93..1.07),
         );
-        let n = rng.gen_range(3..=6);
+        let n = rng.gen_range(3..=7);
         let objects = (0..n)
             .map(|_| {
                 let centre = [rng.gen_range(0.0..w), rng.gen_range(0.0..h)];
@@ -138,11 +153,11 @@ impl Scene {
                 let harmonics: Vec<(f32, f32, f32)> = (2..=5)
                     .map(|k| (k as f32, rng.gen_range(0.0..0.12), rng.gen_range(-PI..PI)))
                     .collect();
-                let texture = Texture::random(rng, (radius / 3.0).max(2.0));
+                let texture = Texture::random(rng, (radius / 2.0).max(2.0));
                 let tex_offset = [rng.gen_range(-500.0..500.0), rng.gen_range(-500.0..500.0)];
                 let motion = Affine::about(
                     centre,
-                    random_shift(rng, 2.0, (0.15 * w).max(3.0)),
+                    random_shift(rng, 0.07 * w, 1.0, 0.3 * w),
                     rng.gen_range(-15.0..15.0f32).to_radians(),
                     rng.gen_range(0.85..1.15),
                 );
@@ -186,6 +201,15 @@ impl Scene {
         }
     }
 
+    /// Where the point `p` of frame 1's visible layer is in frame 2 ([`Self::frame1_at`]
+    /// without the colour).
+    pub fn motion_at(&self, p: [f32; 2]) -> [f32; 2] {
+        match self.objects.iter().rev().find(|o| o.covers(p)) {
+            Some(o) => o.motion.apply(p),
+            None => self.bg_motion.apply(p),
+        }
+    }
+
     /// Frame 2 at point `p`: each layer is pulled back to its frame-1 pose; front-most wins.
     pub fn frame2_at(&self, p: [f32; 2]) -> (usize, [f32; 3]) {
         self.objects
@@ -201,8 +225,11 @@ impl Scene {
             })
     }
 
-    /// Renders frame 1, frame 2 and frame 1's flow.
+    /// Renders frame 1, frame 2 and frame 1's flow. A pixel's colour is the mean of 2x2
+    /// samples at `(x ± 1/4, y ± 1/4)` (anti-aliased edges, so sub-pixel motion shows in the
+    /// frames); its flow is the motion of the point `(x, y)`.
     pub fn render(&self) -> (Array3<u8>, Array3<u8>, Array3<f32>) {
+        const OFFSETS: [[f32; 2]; 4] = [[-0.25, -0.25], [0.25, -0.25], [-0.25, 0.25], [0.25, 0.25]];
         let (h, w) = (self.height, self.width);
         let mut img1 = Array3::<u8>::zeros((h, w, 3));
         let mut img2 = Array3::<u8>::zeros((h, w, 3));
@@ -210,8 +237,16 @@ impl Scene {
         for y in 0..h {
             for x in 0..w {
                 let p = [x as f32, y as f32];
-                let (_, c1, moved) = self.frame1_at(p);
-                let (_, c2) = self.frame2_at(p);
+                let (mut c1, mut c2) = ([0.0f32; 3], [0.0f32; 3]);
+                for o in OFFSETS {
+                    let q = [p[0] + o[0], p[1] + o[1]];
+                    let (a, b) = (self.frame1_at(q).1, self.frame2_at(q).1);
+                    for c in 0..3 {
+                        c1[c] += a[c] / 4.0;
+                        c2[c] += b[c] / 4.0;
+                    }
+                }
+                let moved = self.motion_at(p);
                 for c in 0..3 {
                     img1[[y, x, c]] = to_byte(c1[c]);
                     img2[[y, x, c]] = to_byte(c2[c]);

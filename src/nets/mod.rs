@@ -3,6 +3,7 @@
 pub mod cce;
 pub mod encoders;
 pub mod flowformer;
+pub mod fusion_init;
 pub mod layers;
 pub mod pwcnet;
 pub mod raft;

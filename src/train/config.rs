@@ -7,6 +7,8 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
+pub use super::config_augment::Augment;
+
 /// A whole experiment.
 #[derive(Clone, Debug, Default, Deserialize, Serialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
@@ -29,6 +31,9 @@ pub struct Config {
     /// `SCHEDULER`: OneCycleLR.
     #[serde(rename = "SCHEDULER")]
     pub scheduler: Scheduler,
+    /// `AUGMENT`: changes to the official augmentation (ours; absent in official configs).
+    #[serde(rename = "AUGMENT")]
+    pub augment: Augment,
 }
 
 /// `GLOBAL` section.
@@ -94,6 +99,9 @@ pub struct Train {
     pub loss_lamda: f64,
     /// CPCL definition: `official` or `paper`.
     pub cpcl_mode: String,
+    /// How key-point masks follow the augmentation's rescale: `official` (bilinear, as the
+    /// frames) or `points` (each key point moved as one pixel).
+    pub mask_aug: String,
     /// PWC-Net's EPE map (official `ff-pwcnet` YAML): `pretrain` (L2) or `ft` / `finetune`
     /// (the robust `(|d|_1 + LOSS_EPSILON)^LOSS_Q`).
     pub loss_mode: String,
@@ -134,6 +142,7 @@ impl Default for Train {
             loss_sigma: 0.01,
             loss_lamda: 1.0,
             cpcl_mode: "official".into(),
+            mask_aug: "official".into(),
             loss_mode: "pretrain".into(),
             loss_weights: vec![0.005, 0.01, 0.02, 0.08, 0.32],
             loss_q: 0.4,
@@ -165,6 +174,10 @@ pub struct Model {
     pub fuse_cnet: bool,
     /// Refinement iterations.
     pub iters: usize,
+    /// How the CCE's fusion convs start: `kaiming` (PyTorch's default init, as the official
+    /// code) or `zero` (ControlNet-style: each fusion unit starts as the identity on the frame
+    /// features, so a FocusRAFT loaded from RAFT computes RAFT's flow).
+    pub fusion_init: String,
     /// Dropout in the encoders.
     pub dropout: f64,
     /// RAFT / FocusRAFT: correlate on the fly instead of storing the all-pairs volume (the
@@ -186,6 +199,7 @@ impl Default for Model {
             small: false,
             fuse_cnet: true,
             iters: 12,
+            fusion_init: "kaiming".into(),
             dropout: 0.0,
             alternate_corr: false,
             pwc_convention: String::new(),
@@ -234,7 +248,7 @@ impl Default for Optimizer {
     }
 }
 
-/// `SCHEDULER` section (OneCycleLR, `total_steps = NUM_STEPS + 100`, `pct_start = 0.05`).
+/// `SCHEDULER` section (OneCycleLR, `total_steps = NUM_STEPS + EXTRA_STEPS`, `pct_start = 0.05`).
 #[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
 #[serde(deny_unknown_fields, default, rename_all = "SCREAMING_SNAKE_CASE")]
 pub struct Scheduler {
@@ -244,6 +258,10 @@ pub struct Scheduler {
     pub pct_start: f64,
     /// `linear` or `cos`.
     pub anneal_strategy: String,
+    /// Steps added to `NUM_STEPS` for OneCycleLR's total: the official code's 100 (a run then
+    /// ends before the learning rate has annealed: at about a third of the peak after 200
+    /// steps), or 0 (the schedule ends exactly at the last step).
+    pub extra_steps: usize,
 }
 
 impl Default for Scheduler {
@@ -252,6 +270,7 @@ impl Default for Scheduler {
             lr: 4e-4,
             pct_start: 0.05,
             anneal_strategy: "linear".into(),
+            extra_steps: 100,
         }
     }
 }
@@ -334,6 +353,13 @@ impl Config {
             &["point", "neighborE", "neighborG", "context", "frame"],
         )?;
         one_of("TRAIN.CPCL_MODE", &t.cpcl_mode, &["official", "paper"])?;
+        one_of("TRAIN.MASK_AUG", &t.mask_aug, &["official", "points"])?;
+        one_of(
+            "MODEL.FUSION_INIT",
+            &self.model.fusion_init,
+            &["kaiming", "zero"],
+        )?;
+        self.augment.validate()?;
         one_of(
             "TRAIN.LOSS_MODE",
             &t.loss_mode,

@@ -8,6 +8,7 @@ use anyhow::{anyhow, bail, Context, Result};
 
 use super::config::Config;
 use super::eval_checks::{check_masks, check_pairs};
+use crate::data::augment::MaskAug;
 use crate::data::datasets::kitti::kitti_2015;
 use crate::data::datasets::masks::{MaskKind, MaskSource};
 use crate::data::datasets::mixed::{stage_dataset, DataRoots};
@@ -57,13 +58,18 @@ pub fn training_set(config: &Config, with_masks: bool) -> Result<MixedDataset> {
         None
     };
     let crop = (t.image_size[0], t.image_size[1]);
-    stage_dataset(stage, &data_roots(&t.data_root), crop, kind).with_context(|| {
-        format!(
-            "building the {} training set under {}",
-            t.stage,
-            t.data_root.display()
-        )
-    })
+    let mut mix =
+        stage_dataset(stage, &data_roots(&t.data_root), crop, kind).with_context(|| {
+            format!(
+                "building the {} training set under {}",
+                t.stage,
+                t.data_root.display()
+            )
+        })?;
+    let mask_aug = MaskAug::parse(&t.mask_aug)
+        .with_context(|| format!("TRAIN.MASK_AUG: unknown value `{}`", t.mask_aug))?;
+    mix.override_augmentation(&config.augment.overrides(mask_aug));
+    Ok(mix)
 }
 
 /// A validation split with one mask set per detector of `CRITERION.VAL_MASKS`.

@@ -3,6 +3,7 @@
 pub mod atomic;
 pub mod checkpoint;
 pub mod config;
+mod config_augment;
 pub mod data;
 pub mod demo;
 pub mod demo_report;

@@ -90,6 +90,9 @@ impl FlowModel {
             }
             other => bail!("MODEL.NAME: unknown model `{other}` (raft, raft-small, focusraft, pwcnet, focuspwc, flowformer, flowformer-lite, focusflowformer-lite)"),
         };
+        if m.fusion_init == "zero" {
+            crate::nets::fusion_init::zero_init_fusions(&store)?;
+        }
         let pattern = PatternParams {
             modal: parse_modal(&config.train.mask_modal)?,
             mask_channel: config.train.mask_channel,

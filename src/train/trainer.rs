@@ -222,7 +222,10 @@ fn resolve(config: &Config, p: &str) -> PathBuf {
 }
 
 fn one_cycle(config: &Config) -> Result<OneCycleLr> {
+    // the official total is NUM_STEPS + 100 (`OneCycleLR(..., NUM_STEPS + 100, ...)` in
+    // `ff-raft/train.py`); SCHEDULER.EXTRA_STEPS = 0 ends the cycle at the last step
     let mut s = OneCycleLr::raft(config.scheduler.lr, config.train.num_steps);
+    s.total_steps = config.train.num_steps + config.scheduler.extra_steps;
     s.pct_start = config.scheduler.pct_start;
     s.anneal = if config.scheduler.anneal_strategy == "cos" {
         Anneal::Cos

@@ -5,6 +5,7 @@
 mod configs;
 mod conv_parity;
 mod flowformer_parity;
+mod fusion_init;
 mod gen;
 mod keypoints_cli;
 mod keypoints_parity;

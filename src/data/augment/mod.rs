@@ -15,18 +15,25 @@
 //! | flow resize | bilinear, times (sx, sy) | sparse re-gridding, validity not interpolated |
 //! | crop corner | U[0, size - crop) | y from [0, size-crop+20), x from [-50, size-crop+50), clipped |
 //!
-//! Masks: FocusFlow's official augmentor resizes masks with `INTER_LINEAR`, which smears a key
-//! point into a grey blob. Here masks follow the spatial transform as points (see
-//! [`spatial::resize_point_mask`]): after augmentation every mask pixel is 0 or 255 and sits
-//! where the image content under the key point went. Masks get no photometric change.
+//! Masks ([`MaskAug`]): FocusFlow's official augmentor resizes masks with `INTER_LINEAR`, which
+//! smears a key point into a grey blob (the losses and input patterns take `mask > 0`); that is
+//! the default. With [`MaskAug::Points`] masks follow the spatial transform as points (see
+//! [`spatial::resize_point_mask`]): every mask pixel is 0 or 255 and sits where the image
+//! content under the key point went. Masks get no photometric change.
+//!
+//! Every parameter can be changed per config ([`AugOverrides`]); the defaults are the official
+//! ones.
 
 pub mod color;
+mod overrides;
 pub mod spatial;
+
+pub use overrides::{AugOverrides, MaskAug};
 
 use crate::data::datasets::Sample;
 use crate::data::io::dense_valid;
 use color::ColorJitter;
-use ndarray::{Array3, Axis};
+use ndarray::{Array2, Array3, Axis};
 use rand::Rng;
 
 /// RAFT writes the hue strength as `0.5/3.14` with the literal `3.14`, not `math.pi`.
@@ -110,6 +117,8 @@ pub struct FlowAugmentor {
     pub params: AugParams,
     pub sparse: bool,
     pub photo_aug: ColorJitter,
+    /// Probability that the jitter runs at all (RAFT: 1).
+    pub color_aug_prob: f64,
     pub asymmetric_color_aug_prob: f64,
     pub eraser_aug_prob: f64,
     /// Side lengths of each erased rectangle, `U[lo, hi)` pixels.
@@ -123,6 +132,8 @@ pub struct FlowAugmentor {
     pub min_scale_pad: usize,
     /// `(margin_y, margin_x)` of the sparse crop; `(0, 0)` means RAFT's dense crop.
     pub crop_margin: (i64, i64),
+    /// How key-point masks follow the rescale.
+    pub mask_aug: MaskAug,
 }
 
 impl FlowAugmentor {
@@ -132,6 +143,7 @@ impl FlowAugmentor {
             params,
             sparse: false,
             photo_aug: ColorJitter::new(0.4, 0.4, 0.4, 0.5 / RAFT_PI),
+            color_aug_prob: 1.0,
             asymmetric_color_aug_prob: 0.2,
             eraser_aug_prob: 0.5,
             eraser_bounds: (50, 100),
@@ -142,6 +154,7 @@ impl FlowAugmentor {
             v_flip_prob: 0.1,
             min_scale_pad: 8,
             crop_margin: (0, 0),
+            mask_aug: MaskAug::Official,
         }
     }
 
@@ -174,6 +187,11 @@ impl FlowAugmentor {
     /// Photometric jitter: per frame with probability `asymmetric_color_aug_prob`, otherwise
     /// one draw for both frames.
     fn color_transform(&self, img1: &mut Array3<u8>, img2: &mut Array3<u8>, rng: &mut impl Rng) {
+        // RAFT draws no number here (it always jitters): only a config that lowers the
+        // probability changes the random stream
+        if self.color_aug_prob < 1.0 && rng.gen::<f64>() >= self.color_aug_prob {
+            return;
+        }
         if rng.gen::<f64>() < self.asymmetric_color_aug_prob {
             self.photo_aug.apply(&mut [img1], rng);
             self.photo_aug.apply(&mut [img2], rng);
@@ -253,8 +271,12 @@ impl FlowAugmentor {
                 s.flow = flow;
                 s.valid = dense_valid(&s.flow.view());
             }
-            s.mask1 = s.mask1.map(|m| spatial::resize_point_mask(&m, sx, sy));
-            s.mask2 = s.mask2.map(|m| spatial::resize_point_mask(&m, sx, sy));
+            let resize_mask = |m: Array2<u8>| match self.mask_aug {
+                MaskAug::Official => spatial::resize_linear_mask(&m, sx, sy),
+                MaskAug::Points => spatial::resize_point_mask(&m, sx, sy),
+            };
+            s.mask1 = s.mask1.map(resize_mask);
+            s.mask2 = s.mask2.map(resize_mask);
         }
 
         if self.params.do_flip {

@@ -118,6 +118,14 @@ pub fn resize_point_mask(mask: &Array2<u8>, fx: f64, fy: f64) -> Array2<u8> {
     out
 }
 
+/// The official FocusFlow mask resize, `cv2.resize(mask, None, fx, fy, INTER_LINEAR)` on the
+/// 8-bit mask like the frames: a 255 key point spreads into a small grey blob. The losses and
+/// input patterns then take `mask > 0` where they need a binary mask.
+pub fn resize_linear_mask(mask: &Array2<u8>, fx: f64, fy: f64) -> Array2<u8> {
+    let m3 = mask.view().insert_axis(Axis(2)).to_owned();
+    resize_linear_u8(&m3, fx, fy).index_axis_move(Axis(2), 0)
+}
+
 /// `a[:, ::-1]` (axis 1) or `a[::-1, :]` (axis 0), made contiguous.
 pub fn flip3<T: Clone>(a: &Array3<T>, axis: usize) -> Array3<T> {
     let mut v = a.view();

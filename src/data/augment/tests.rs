@@ -227,6 +227,7 @@ fn masks_stay_binary_points_on_their_key_points() {
         };
         aug.photo_aug = color::ColorJitter::new(0.0, 0.0, 0.0, 0.0); // colours identify patches
         aug.eraser_aug_prob = 0.0;
+        aug.mask_aug = MaskAug::Points;
         let mut total = 0;
         for seed in 0..20 {
             let out = aug
@@ -258,4 +259,48 @@ fn too_small_images_are_an_error_not_a_panic() {
             crop_w: 16
         }
     );
+}
+
+/// `MaskAug::Official` is `cv2.resize(mask, INTER_LINEAR)` of OpenCV 4.7
+/// (`scripts/fixtures/make_mask_resize_fixture.py`): the same grey blob around every key point.
+#[test]
+fn official_mask_resize_equals_opencv() {
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/fixtures/mask_resize_cv2.json"
+    );
+    let fx: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+    let dim = |v: &serde_json::Value, k: &str| v[k].as_u64().unwrap() as usize;
+    let mut mask = Array2::<u8>::zeros((dim(&fx, "height"), dim(&fx, "width")));
+    for p in fx["points"].as_array().unwrap() {
+        mask[[
+            p[0].as_u64().unwrap() as usize,
+            p[1].as_u64().unwrap() as usize,
+        ]] = 255;
+    }
+    for case in fx["cases"].as_array().unwrap() {
+        let (sx, sy) = (case["fx"].as_f64().unwrap(), case["fy"].as_f64().unwrap());
+        let got = spatial::resize_linear_mask(&mask, sx, sy);
+        let mut want = Array2::<u8>::zeros((dim(case, "height"), dim(case, "width")));
+        for v in case["nonzero"].as_array().unwrap() {
+            let at = |i: usize| v[i].as_u64().unwrap() as usize;
+            want[[at(0), at(1)]] = at(2) as u8;
+        }
+        assert_eq!(got.dim(), want.dim(), "size at {sx} x {sy}");
+        // OpenCV's 8-bit resize sums 11-bit fixed-point weights; ours rounds the f32 sum: the
+        // values may differ by one grey level, the blob (the pixels > 0 the losses see) not.
+        for ((y, x), &g) in got.indexed_iter() {
+            let w = want[[y, x]];
+            assert!(
+                (g as i32 - w as i32).abs() <= 1,
+                "({y}, {x}) at {sx} x {sy}: {g} vs {w}"
+            );
+            assert_eq!(
+                g > 0,
+                w > 0,
+                "blob differs at ({y}, {x}) at {sx} x {sy}: {g} vs {w}"
+            );
+        }
+    }
 }

@@ -15,7 +15,7 @@
 
 use super::{chairs, kitti, sintel, things};
 use super::{DatasetError, FlowDataset, MaskKind, MaskSource, Pass, Sample, Split};
-use crate::data::augment::AugParams;
+use crate::data::augment::{AugOverrides, AugParams};
 use rand::Rng;
 use std::path::PathBuf;
 
@@ -73,6 +73,13 @@ impl MixedDataset {
     /// Appends `repeat * dataset`.
     pub fn push(&mut self, d: FlowDataset, repeat: usize) {
         self.parts.push((d, repeat));
+    }
+
+    /// Replaces the set fields of `o` in every part's augmentor.
+    pub fn override_augmentation(&mut self, o: &AugOverrides) {
+        for (d, _) in &mut self.parts {
+            d.augmentor = d.augmentor.take().map(|a| a.with_overrides(o));
+        }
     }
 
     /// Total length with repetitions (`len(k * ds) = k * len(ds)`).
