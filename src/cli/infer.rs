@@ -121,6 +121,7 @@ pub fn run(args: &InferArgs) -> anyhow::Result<()> {
         image1: to_nchw(&im1, 3, pad),
         image2: to_nchw(&im2, 3, pad),
         mask1,
+        mask2: None,
         iters: args.iters,
         flow_init: None,
     };

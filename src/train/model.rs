@@ -152,6 +152,38 @@ impl FlowModel {
             .collect())
     }
 
+    /// `MODEL.FREEZE_MODULE` (prompt tuning) as the official `FF_RAFT_FUSION.freeze_self`
+    /// (`ff-raft/FF_RAFT_Core/ff_raft.py` -> `raft.py` -> `parallel_fusion.py`, `update.py`):
+    /// frozen are each encoder's `conv1`, `norm1`, `layer1..3`, `conv2` and the updater's
+    /// motion encoder and GRU; the CFE, the fusion units, the flow head and the upsampling-mask
+    /// head train ([`raft::training::PromptTune::Official`]). The official code freezes whether
+    /// or not `LOAD_MODULE` is set, and so does this. Two official crashes are given the same
+    /// rule here: with `FUSE_CNET = false` the plain `cnet` has no `freeze_self`
+    /// (AttributeError; here it is frozen whole), and RAFT-small's `SmallUpdateBlock` has none
+    /// either (here its encoder and GRU are frozen, its flow head trains). Returns the number
+    /// of tensors frozen; other nets are an error (the official `ff-pwcnet` and
+    /// `ff-flowformer` never read `FREEZE_MODULE`, and plain RAFT's `FF_RAFT_FUSION` ignores it).
+    pub fn freeze_for_prompt_tuning(&self) -> Result<usize> {
+        match &self.net {
+            Net::Raft(r) if r.config().cce.is_some() => {
+                Ok(raft::training::freeze_for_prompt_tuning(
+                    &self.store,
+                    raft::training::PromptTune::Official,
+                ))
+            }
+            _ => bail!(
+                "MODEL.FREEZE_MODULE: prompt tuning applies to focusraft and focusraft-small only \
+                 (the official code freezes only FF_RAFT_FUSION's parallel fusion; {} has {})",
+                self.name,
+                if self.uses_mask() {
+                    "no official freezing"
+                } else {
+                    "no condition encoder to train"
+                }
+            ),
+        }
+    }
+
     /// `MODEL.LOAD_MODULE_TO_BRANCH`: the condition branch starts as a copy of the frame
     /// encoder. RAFT: [`raft::training::copy_ffe_to_cfe`] (the official `copy_to_branch`:
     /// `conv1`, `layer1..3`, `conv2`, not `norm1`). FocusPWC: the same copy of
@@ -170,8 +202,36 @@ impl FlowModel {
         copied.with_context(|| format!("LOAD_MODULE_TO_BRANCH on {}", self.name))
     }
 
-    /// The forward pass: images `[N, 3, H, W]` in 0..255, frame 1's key-point mask
-    /// `[N, 1, H, W]` (0/255; required by FocusFlow variants, ignored otherwise).
+    /// The network's input for images `[N, 3, H, W]` in 0..255 and frame 1's key-point mask
+    /// `[N, 1, H, W]` (0/255; required by FocusFlow variants, ignored otherwise): both masks
+    /// of the official `init_mask` (`ff_raft.py`; FlowFormer's `transformer.py`), the reference
+    /// all 255 for the point patterns and image 2 for `context` and `frame`.
+    pub fn input(
+        &self,
+        img1: &Array4<f32>,
+        img2: &Array4<f32>,
+        mask1: Option<&Array4<f32>>,
+        iters: usize,
+    ) -> Result<RaftInput<f32>> {
+        let masks = if self.uses_mask() {
+            let m = mask1.context("this model needs key-point masks (TRAIN.MASK_TYPE)")?;
+            let (pattern, reference) = init_mask(img1, img2, m, &self.pattern)?;
+            Some((pattern.into_dyn(), reference.into_dyn()))
+        } else {
+            None
+        };
+        let (mask1, mask2) = masks.unzip();
+        Ok(RaftInput {
+            image1: img1.clone().into_dyn(),
+            image2: img2.clone().into_dyn(),
+            mask1,
+            mask2,
+            iters,
+            flow_init: None,
+        })
+    }
+
+    /// The forward pass on [`FlowModel::input`]'s input.
     pub fn predict(
         &self,
         ctx: &Ctx<f32>,
@@ -180,21 +240,7 @@ impl FlowModel {
         mask1: Option<&Array4<f32>>,
         iters: usize,
     ) -> Result<Prediction> {
-        let masks = if self.uses_mask() {
-            let m = mask1.context("this model needs key-point masks (TRAIN.MASK_TYPE)")?;
-            let (pattern, reference) = init_mask(img1, img2, m, &self.pattern)?;
-            Some((pattern.into_dyn(), reference.into_dyn()))
-        } else {
-            None
-        };
-        let mask = masks.as_ref().map(|m| m.0.clone());
-        let input = RaftInput {
-            image1: img1.clone().into_dyn(),
-            image2: img2.clone().into_dyn(),
-            mask1: mask,
-            iters,
-            flow_init: None,
-        };
+        let input = self.input(img1, img2, mask1, iters)?;
         match &self.net {
             Net::FlowFormer(f) => {
                 let out = f.forward(ctx, &input)?;
@@ -214,7 +260,7 @@ impl FlowModel {
                     ctx,
                     &input.image1,
                     &input.image2,
-                    masks.as_ref().map(|(a, b)| (a, b)),
+                    input.mask1.as_ref().zip(input.mask2.as_ref()),
                 )?;
                 Ok(Prediction {
                     flows: vec![Var::constant(full)],
@@ -263,3 +309,7 @@ pub fn parse_modal(s: &str) -> Result<MaskModal> {
 pub fn as4(a: ArrayD<f32>) -> Array4<f32> {
     a.into_dimensionality().expect("a 4-D array")
 }
+
+#[cfg(test)]
+#[path = "model_tests.rs"]
+mod tests;

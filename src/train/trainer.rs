@@ -103,6 +103,14 @@ pub fn train(config: &Config, opts: &TrainOptions) -> Result<TrainSummary> {
     } else {
         init_weights(config, &model)?;
     }
+    if config.model.freeze_module {
+        // after restoring too: a checkpoint does not record which tensors are frozen
+        let n = model.freeze_for_prompt_tuning()?;
+        println!(
+            "      FREEZE_MODULE: {n} tensors frozen, {} parameters train",
+            model.store.num_trainable()
+        );
+    }
     let mut schedule = one_cycle(config)?;
     schedule.step = first_step;
 
@@ -163,8 +171,8 @@ pub fn train(config: &Config, opts: &TrainOptions) -> Result<TrainSummary> {
 }
 
 /// `LOAD_MODULE` (a weights file, or a previous stage's run folder) in the paper's modes: fine-tune (load what matches), branch init
-/// (`LOAD_MODULE_TO_BRANCH`: also copy FFE into CFE), prompt-tune (`FREEZE_MODULE`: train only
-/// what was not loaded).
+/// (`LOAD_MODULE_TO_BRANCH`: also copy FFE into CFE). Prompt tuning (`FREEZE_MODULE`) is
+/// [`FlowModel::freeze_for_prompt_tuning`], applied by [`train`] whether or not weights load.
 fn init_weights(config: &Config, model: &FlowModel) -> Result<()> {
     let m = &config.model;
     if m.load_module.is_empty() {
@@ -197,11 +205,6 @@ fn init_weights(config: &Config, model: &FlowModel) -> Result<()> {
             "      LOAD_MODULE_TO_BRANCH: {} tensors copied",
             copied.len()
         );
-    }
-    if m.freeze_module {
-        for name in &loaded {
-            model.store.freeze(name);
-        }
     }
     Ok(())
 }

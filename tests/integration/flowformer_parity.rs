@@ -88,6 +88,7 @@ fn input<F: Float>(f: &SafetensorsFile) -> RaftInput<F> {
         image1: float(f, "image1"),
         image2: float(f, "image2"),
         mask1: None,
+        mask2: None,
         iters: meta(f, "iters"),
         flow_init: None,
     }

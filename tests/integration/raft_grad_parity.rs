@@ -51,6 +51,7 @@ fn focusraft_training_step_gradients_match_pytorch() {
         image1: float(&f, "image1"),
         image2: float(&f, "image2"),
         mask1: Some(float(&f, "mask1")),
+        mask2: None,
         iters,
         flow_init: None,
     };

@@ -21,6 +21,7 @@ fn forward_final_equals_the_last_prediction() {
         image1: img(1),
         image2: img(2),
         mask1: None,
+        mask2: None,
         iters: 3,
         flow_init: None,
     };

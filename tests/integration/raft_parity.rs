@@ -68,6 +68,7 @@ fn run(
         image1: float(f, "image1"),
         image2: float(f, "image2"),
         mask1: mask.then(|| float(f, "mask1")),
+        mask2: None,
         iters,
         flow_init,
     };
@@ -344,6 +345,7 @@ fn invalid_inputs_are_errors() {
         image1: a,
         image2: b,
         mask1: m,
+        mask2: None,
         iters: 2,
         flow_init: None,
     };

@@ -186,6 +186,7 @@ fn input(n: usize, h: usize, w: usize, iters: usize) -> RaftInput<f32> {
         image1: img(0),
         image2: img(5),
         mask1: None,
+        mask2: None,
         iters,
         flow_init: None,
     }
@@ -252,6 +253,7 @@ fn flowformer_lite_overfits_one_pair() {
         image1: nchw(&a),
         image2: nchw(&b),
         mask1: None,
+        mask2: None,
         iters: 3,
         flow_init: None,
     };

@@ -6,7 +6,9 @@
 //! `tanh(net)` and `relu(inp)`; `iters` refinements of `coords1` (detached at the start of
 //! every iteration, as the reference), each prediction upsampled (convex, or bilinear for
 //! raft-small). FocusRAFT replaces both encoders by Condition Control Encoders fed with the
-//! query mask (frame 1) and an all-255 reference mask (frame 2), both normalised to [-1, 1].
+//! query mask (frame 1) and the reference mask (frame 2), both normalised to [-1, 1]: all 255
+//! for the point patterns, image 2 for `context` and `frame` (the official `init_mask` in
+//! `ff-raft/FF_RAFT_Core/ff_raft.py`).
 //!
 //! Any image size that is a positive multiple of 8 is accepted (torchvision refuses sizes
 //! under 128x128): pyramid levels of side 1 or 0 contribute zero correlation features, which
@@ -65,6 +67,10 @@ pub struct RaftInput<F: Float> {
     /// FocusRAFT's key-point mask of frame 1, `[B, 1 or MASK_CHANNEL, H, W]`, 0..255, with the
     /// input pattern (point, neighbor-E, ...) already applied.
     pub mask1: Option<ArrayD<F>>,
+    /// The reference mask of frame 2 as the official `init_mask` builds it (0..255, same shape
+    /// rules as `mask1`): image 2 for the `context` and `frame` patterns. `None` is the all-255
+    /// mask of the `point`, `neighborE` and `neighborG` patterns.
+    pub mask2: Option<ArrayD<F>>,
     pub iters: usize,
     /// Warm start `[B, 2, H/8, W/8]` (added to `coords1`).
     pub flow_init: Option<ArrayD<F>>,
@@ -362,10 +368,10 @@ pub(crate) fn validate_input<F: Float>(
     }
     let Some(cce) = cce else {
         return match input.mask1 {
-            Some(_) => Err(RaftError::Mask(
+            None if input.mask2.is_none() => Ok(None),
+            _ => Err(RaftError::Mask(
                 "this model takes no mask (it has no CCE)".into(),
             )),
-            None => Ok(None),
         };
     };
     let Some(m) = &input.mask1 else {
@@ -373,19 +379,32 @@ pub(crate) fn validate_input<F: Float>(
             "FocusRAFT needs the key-point mask of frame 1".into(),
         ));
     };
+    let q = mask_channels(m, "mask1", n, cce.mask_channels, h, w)?;
+    let reference = match &input.mask2 {
+        Some(m2) => mask_channels(m2, "mask2", n, cce.mask_channels, h, w)?,
+        None => ArrayD::from_elem(IxDyn(&[n, cce.mask_channels, h, w]), F::cast(255.0)),
+    };
+    Ok(Some((normalize(&q), normalize(&reference))))
+}
+
+/// Checks a mask is `[n, 1 or c, h, w]` and repeats a single channel to `c`.
+fn mask_channels<F: Float>(
+    m: &ArrayD<F>,
+    what: &str,
+    n: usize,
+    c: usize,
+    h: usize,
+    w: usize,
+) -> Result<ArrayD<F>, RaftError> {
     let s = m.shape();
-    let c = cce.mask_channels;
     if s.len() != 4 || s[0] != n || s[2] != h || s[3] != w || (s[1] != 1 && s[1] != c) {
         return Err(RaftError::Mask(format!(
-            "mask1 must be [{n}, 1 or {c}, {h}, {w}], got {s:?}"
+            "{what} must be [{n}, 1 or {c}, {h}, {w}], got {s:?}"
         )));
     }
-    let q = if s[1] == c {
-        m.clone()
-    } else {
-        let views: Vec<_> = (0..c).map(|_| m.view()).collect();
-        ndarray::concatenate(Axis(1), &views).expect("repeat mask channels")
-    };
-    let reference = ArrayD::from_elem(IxDyn(&[n, c, h, w]), F::cast(255.0));
-    Ok(Some((normalize(&q), normalize(&reference))))
+    if s[1] == c {
+        return Ok(m.clone());
+    }
+    let views: Vec<_> = (0..c).map(|_| m.view()).collect();
+    Ok(ndarray::concatenate(Axis(1), &views).expect("repeat mask channels"))
 }
