@@ -1,5 +1,5 @@
 //! `focusflow eval --config C --weights W [--dataset chairs|sintel|kitti] [--split val|train]
-//! [--pass clean|final] [--out DIR] [--save-viz N] [--set KEY=VALUE]...`: the paper's tables
+//! [--pass clean|final] [--iters N] [--out DIR] [--save-viz N] [--set KEY=VALUE]...`: the paper's tables
 //! (Overall EPE, KITTI's Fl-all, per-detector key-point EPE, `L_c`) on the paper's validation
 //! splits, as a markdown table on stdout and, with `--out`, `DIR/eval.md`, `DIR/eval.json` and
 //! pictures of the first pairs in `DIR/viz/<dataset>/`.
@@ -12,7 +12,9 @@ use clap::{Args, ValueEnum};
 use crate::data::datasets::{Pass, Split};
 use crate::train::config::Config;
 use crate::train::data::{evaluation_set, EvalDataset};
-use crate::train::eval::{evaluate_with, markdown_table, predict_padded, PadMode, Predictor};
+use crate::train::eval::{
+    eval_iters, evaluate_with, markdown_table, predict_padded, PadMode, Predictor,
+};
 use crate::train::eval_viz::write_pair_viz;
 use crate::train::model::FlowModel;
 use crate::train::weights_check::load_strict;
@@ -60,6 +62,10 @@ pub struct EvalArgs {
     /// Write flow colours and key-point matches of the first N pairs to OUT/viz/.
     #[arg(long, value_name = "N", default_value_t = 0, requires = "out")]
     pub save_viz: usize,
+    /// Refinement iterations; default CRITERION.VAL_ITERS, or when that is 0 the official
+    /// `evaluate.py`'s: 12 on Chairs, 32 on Sintel and KITTI.
+    #[arg(long)]
+    pub iters: Option<usize>,
     /// Override a config value (repeatable), e.g. `--set CRITERION.VAL_MASKS=["orb","sift"]`.
     #[arg(long = "set", value_name = "SECTION.KEY=VALUE")]
     pub overrides: Vec<String>,
@@ -90,6 +96,12 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
         name: &model.name,
         uses_mask: model.uses_mask(),
     };
+    let iters = eval_iters(&config, args.dataset, args.iters);
+    ensure!(
+        iters > 0,
+        "--iters / CRITERION.VAL_ITERS must be at least 1"
+    );
+    eprintln!("{}: {iters} iterations", model.name);
     let mut reports = Vec::new();
     for pass in passes {
         let set = evaluation_set(&config, args.dataset, split, pass)?;
@@ -103,7 +115,7 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
             &set,
             net,
             true,
-            |s| predict_padded(&model, s, config.model.iters, pad),
+            |s| predict_padded(&model, s, iters, pad),
             |i, det, sample, out| {
                 if let (Some(dir), true) = (&viz_dir, i < args.save_viz) {
                     write_pair_viz(dir, i, det, sample, out)?;

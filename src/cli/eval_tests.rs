@@ -19,6 +19,7 @@ fn args(root: &Path, model: &str, weights: &Path, out: Option<PathBuf>, viz: usi
         out,
         json: None,
         save_viz: viz,
+        iters: None,
         overrides: Vec::new(),
     }
 }

@@ -201,6 +201,8 @@ pub struct Criterion {
     pub val_dataset: Vec<String>,
     /// Key-point detectors whose EPE is reported.
     pub val_masks: Vec<String>,
+    /// Evaluation iterations; 0: the official `evaluate.py`'s (12 Chairs, 32 Sintel and KITTI).
+    pub val_iters: usize,
 }
 
 impl Default for Criterion {
@@ -208,6 +210,7 @@ impl Default for Criterion {
         Criterion {
             val_dataset: vec!["chairs".into()],
             val_masks: vec!["orb".into()],
+            val_iters: 0,
         }
     }
 }

@@ -5,10 +5,11 @@
 use std::collections::BTreeMap;
 
 use anyhow::Result;
-use ndarray::{s, Array3, Array4, Axis};
+use ndarray::{s, Array3, Array4, ArrayView3, Axis};
 use serde::Serialize;
 
-use super::data::ValidationSet;
+use super::config::Config;
+use super::data::{EvalDataset, ValidationSet};
 use super::metrics::{centroid_distance, keypoint_selection, EpeStats, EpeSummary};
 use super::model::FlowModel;
 use crate::autograd::Tape;
@@ -84,6 +85,67 @@ pub fn predict_sample(model: &FlowModel, sample: &Sample, iters: usize) -> Resul
     predict_padded(model, sample, iters, PadMode::Centered)
 }
 
+/// A sample padded for the network: frames and key-point mask `[1, C, H8, W8]` (0..255) and
+/// the `(top, left)` offset of the original pixels.
+pub(crate) struct Padded {
+    pub img1: Array4<f32>,
+    pub img2: Array4<f32>,
+    pub mask1: Option<Array4<f32>>,
+    pub top: usize,
+    pub left: usize,
+}
+
+/// Pads a sample to multiples of 8 as RAFT's `InputPadder.pad` (official
+/// `ff-raft/FF_RAFT_Core/utils/utils.py`): `F.pad(x, ..., mode='replicate')` on every input,
+/// the key-point mask included, so a key point on the border is repeated into the padding.
+pub(crate) fn pad_sample(sample: &Sample, pad: PadMode) -> Padded {
+    let (h, w, _) = sample.img1.dim();
+    let (ph, pw) = (h.div_ceil(8) * 8, w.div_ceil(8) * 8);
+    let top = match pad {
+        PadMode::Centered => (ph - h) / 2,
+        PadMode::Kitti => 0,
+    };
+    let left = (pw - w) / 2;
+    let replicate = |img: ArrayView3<u8>| {
+        let c = img.dim().2;
+        Array4::from_shape_fn((1, c, ph, pw), |(_, k, y, x)| {
+            let yy = (y as isize - top as isize).clamp(0, h as isize - 1) as usize;
+            let xx = (x as isize - left as isize).clamp(0, w as isize - 1) as usize;
+            img[[yy, xx, k]] as f32
+        })
+    };
+    Padded {
+        img1: replicate(sample.img1.view()),
+        img2: replicate(sample.img2.view()),
+        mask1: sample
+            .mask1
+            .as_ref()
+            .map(|m| replicate(m.view().insert_axis(Axis(2)))),
+        top,
+        left,
+    }
+}
+
+/// The official evaluation's refinement iterations (`ff-raft/evaluate.py`: `raft_iters=12` in
+/// `validate_chairs`, 32 in `validate_sintel` and `validate_kitti`; MODEL.ITERS is the
+/// training setting).
+pub fn official_iters(dataset: EvalDataset) -> usize {
+    match dataset {
+        EvalDataset::Chairs => 12,
+        EvalDataset::Sintel | EvalDataset::Kitti => 32,
+    }
+}
+
+/// Iterations to evaluate `dataset` with: the `--iters` flag, else `CRITERION.VAL_ITERS` when
+/// not 0, else [`official_iters`].
+pub fn eval_iters(config: &Config, dataset: EvalDataset, flag: Option<usize>) -> usize {
+    match (flag, config.criterion.val_iters) {
+        (Some(n), _) => n,
+        (None, 0) => official_iters(dataset),
+        (None, n) => n,
+    }
+}
+
 /// [`predict_sample`] with a choice of [`PadMode`].
 pub fn predict_padded(
     model: &FlowModel,
@@ -92,29 +154,13 @@ pub fn predict_padded(
     pad: PadMode,
 ) -> Result<PairOutput> {
     let (h, w, _) = sample.img1.dim();
-    let (ph, pw) = (h.div_ceil(8) * 8, w.div_ceil(8) * 8);
-    let top = match pad {
-        PadMode::Centered => (ph - h) / 2,
-        PadMode::Kitti => 0,
-    };
-    let left = (pw - w) / 2;
-    let to_nchw = |img: &Array3<u8>| {
-        let c = img.dim().2;
-        Array4::from_shape_fn((1, c, ph, pw), |(_, k, y, x)| {
-            let yy = (y as isize - top as isize).clamp(0, h as isize - 1) as usize;
-            let xx = (x as isize - left as isize).clamp(0, w as isize - 1) as usize;
-            img[[yy, xx, k]] as f32
-        })
-    };
-    let img1 = to_nchw(&sample.img1);
-    let img2 = to_nchw(&sample.img2);
-    // masks are padded with zeros: padding holds no key points
-    let mask1 = sample.mask1.as_ref().map(|m| {
-        let mut out = Array4::zeros((1, 1, ph, pw));
-        out.slice_mut(s![0, 0, top..top + h, left..left + w])
-            .assign(&m.mapv(f32::from));
-        out
-    });
+    let Padded {
+        img1,
+        img2,
+        mask1,
+        top,
+        left,
+    } = pad_sample(sample, pad);
     let tape = Tape::no_grad();
     let ctx = model.store.ctx(&tape, false);
     let pred = model.predict(&ctx, &img1, &img2, mask1.as_ref(), iters)?;

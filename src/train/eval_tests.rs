@@ -190,3 +190,54 @@ fn bad_trees_fail_in_one_line_naming_the_file_and_the_fix() {
     );
     assert!(err.contains("same size"), "{err}");
 }
+
+#[test]
+fn iterations_per_dataset_as_the_official_evaluate_unless_set() {
+    let mut c = Config::default();
+    c.model.iters = 3; // the training setting: not used by evaluation
+    assert_eq!(eval_iters(&c, EvalDataset::Chairs, None), 12);
+    assert_eq!(eval_iters(&c, EvalDataset::Sintel, None), 32);
+    assert_eq!(eval_iters(&c, EvalDataset::Kitti, None), 32);
+    let c = Config::parse("[CRITERION]\nVAL_ITERS = 5\n", Path::new("t.toml"), &[]).unwrap();
+    assert_eq!(eval_iters(&c, EvalDataset::Sintel, None), 5);
+    assert_eq!(eval_iters(&c, EvalDataset::Chairs, Some(7)), 7);
+}
+
+/// `InputPadder.pad` replicates the border of every input, the key-point mask included.
+#[test]
+fn padded_mask_replicates_the_border() {
+    let (h, w) = (30, 44);
+    let mut mask = ndarray::Array2::<u8>::zeros((h, w));
+    mask[[0, 0]] = 255;
+    mask[[h - 1, 17]] = 255;
+    let img = Array3::from_shape_fn((h, w, 3), |(y, x, c)| ((y * 5 + x * 3 + c) % 256) as u8);
+    let sample = Sample {
+        img1: img.clone(),
+        img2: img,
+        flow: Array3::zeros((h, w, 2)),
+        valid: ndarray::Array2::from_elem((h, w), true),
+        mask1: Some(mask),
+        mask2: None,
+    };
+    for (mode, top) in [(PadMode::Centered, 1), (PadMode::Kitti, 0)] {
+        let p = pad_sample(&sample, mode);
+        let m = p.mask1.unwrap();
+        assert_eq!((m.dim(), p.top, p.left), ((1, 1, 32, 48), top, 2));
+        // the corner point fills the padded corner; the bottom point its padded column
+        for y in 0..=top {
+            for x in 0..=2 {
+                assert_eq!(m[[0, 0, y, x]], 255.0, "{mode:?} ({y}, {x})");
+            }
+        }
+        for y in top + h..32 {
+            assert_eq!(m[[0, 0, y, 2 + 17]], 255.0, "{mode:?} row {y}");
+            assert_eq!(m[[0, 0, y, 2 + 18]], 0.0);
+        }
+        assert_eq!(
+            m.iter().filter(|&&v| v > 0.0).count(),
+            (top + 1) * 3 + 32 - h - top + 1
+        );
+        // frames follow the same rule
+        assert_eq!(p.img1[[0, 1, 0, 0]], sample.img1[[0, 0, 1]] as f32);
+    }
+}

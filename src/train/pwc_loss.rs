@@ -24,6 +24,16 @@ use crate::nets::pwcnet::InputConvention;
 /// official FocusPWC: 1, its `losses.py` compares pixels with pixels).
 pub fn multiscale_loss(config: &Config, convention: InputConvention) -> Result<MultiscaleEpe> {
     let t = &config.train;
+    if t.cpcl_mode == "paper" && t.loss_type != "EPELoss" {
+        // the key-point term here is the official `ff-pwcnet/losses/losses.py` CPCL (get_kernel
+        // weights, `sum(alpha)` denominator, scaled by h * w); the paper defines no PWC form
+        bail!(
+            "TRAIN.CPCL_MODE = \"paper\" is defined for the RAFT and FlowFormer sequence losses \
+             only; PWC-Net's multi-scale {} follows the official ff-pwcnet losses.py: \
+             set TRAIN.CPCL_MODE = \"official\"",
+            t.loss_type
+        );
+    }
     let cpcl = Cpcl {
         kernel_size: t.loss_kernel_size,
         sigma: t.loss_sigma,
@@ -102,6 +112,26 @@ mod tests {
         c.train.stage = stage.into();
         c.train.loss_mode = mode.into();
         c
+    }
+
+    #[test]
+    fn paper_cpcl_mode_is_rejected_where_a_keypoint_term_is_used() {
+        for loss in ["CPCL", "MixLoss"] {
+            let mut c = config("chairs", "pretrain");
+            c.train.loss_type = loss.into();
+            c.train.cpcl_mode = "paper".into();
+            let e = multiscale_loss(&c, SNIKLAUS).unwrap_err().to_string();
+            assert!(
+                e.contains("TRAIN.CPCL_MODE") && e.contains("official"),
+                "{e}"
+            );
+            c.train.cpcl_mode = "official".into();
+            assert!(multiscale_loss(&c, SNIKLAUS).is_ok());
+        }
+        // without a key-point term the mode does not matter
+        let mut c = config("chairs", "pretrain");
+        c.train.cpcl_mode = "paper".into();
+        assert!(multiscale_loss(&c, SNIKLAUS).is_ok());
     }
 
     #[test]

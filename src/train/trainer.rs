@@ -18,8 +18,8 @@ use serde::Serialize;
 
 use super::checkpoint::{self, TrainState};
 use super::config::Config;
-use super::data::{training_set, validation_set};
-use super::eval::{evaluate, EvalReport};
+use super::data::{training_set, validation_set, EvalDataset};
+use super::eval::{eval_iters, evaluate, EvalReport};
 use super::model::{FlowModel, Prediction};
 use super::pwc_loss::pwc_training_loss;
 use crate::autograd::optim::{clip_grad_norm, AdamW, AdamWConfig, Anneal, OneCycleLr, Optimizer};
@@ -404,7 +404,10 @@ fn batch_epe(pred: &ArrayD<f32>, target: &FlowTarget<f32>) -> f64 {
 
 fn validate(config: &Config, model: &FlowModel) -> Result<Option<EvalReport>> {
     match validation_set(config)? {
-        Some(set) => Ok(Some(evaluate(model, &set, config.model.iters, false)?)),
+        Some(set) => {
+            let iters = eval_iters(config, EvalDataset::Chairs, None);
+            Ok(Some(evaluate(model, &set, iters, false)?))
+        }
         None => Ok(None),
     }
 }

@@ -151,3 +151,48 @@ fn resuming_with_another_model_is_refused() {
     );
     std::fs::remove_dir_all(&root).unwrap();
 }
+
+/// `FREEZE_MODULE` in `train`: the official `freeze_self` rule (frame encoders, motion encoder
+/// and GRU frozen; CFE, fusion and flow head trained), applied with no `LOAD_MODULE` too, as
+/// the official code does.
+#[test]
+fn prompt_tuning_updates_only_what_the_official_freezing_leaves() {
+    use focusflow::train::checkpoint;
+    use focusflow::train::model::FlowModel;
+    let root = temp_dir("prompt");
+    tiny_chairs(&root.join("data"));
+    let mut cfg = config(&root.join("data"), "focusraft", "MixLoss");
+    cfg.model.freeze_module = true;
+    cfg.train.num_steps = 2;
+    let run = root.join("run");
+    train(&cfg, &opts(&run, false, None)).unwrap();
+    let initial = FlowModel::from_config(&cfg).unwrap();
+    let trained = FlowModel::from_config(&cfg).unwrap();
+    let ckpt = checkpoint::latest(&run).unwrap().unwrap();
+    trained
+        .load(&ckpt.join("weights.safetensors"), true)
+        .unwrap();
+    for (name, frozen) in [
+        ("fnet.conv1.weight", true),
+        ("fnet.layer3.1.conv2.weight", true),
+        ("cnet.conv2.bias", true),
+        ("update_block.encoder.convc1.weight", true),
+        ("update_block.gru.convz.weight", true),
+        ("update_block.flow_head.conv2.weight", false),
+        ("fnet.mask_conv1.weight", false),
+        ("cnet.mask_layer1.0.conv1.weight", false),
+    ] {
+        let (a, b) = (initial.store.get(name), trained.store.get(name));
+        assert!(a.is_some(), "{name}");
+        assert_eq!(a == b, frozen, "{name}: frozen {frozen}");
+    }
+    // a net with no official freezing is refused before any step
+    let mut pwc = config(&root.join("data"), "focuspwc", "MixLoss");
+    pwc.model.freeze_module = true;
+    let err = train(&pwc, &opts(&root.join("pwc"), false, None))
+        .err()
+        .expect("focuspwc has no prompt tuning")
+        .to_string();
+    assert!(err.contains("FREEZE_MODULE"), "{err}");
+    std::fs::remove_dir_all(&root).unwrap();
+}
