@@ -12,7 +12,8 @@
 //!   parameter (the CFE and fusion units train: 2,404,736 parameters for 1x1conv);
 //!   [`PromptTune::Official`] reproduces the official `freeze_self`, which freezes the encoders'
 //!   FFE, the motion encoder and the GRU but leaves the flow head and the mask head trainable
-//!   (3,147,714 parameters).
+//!   (3,147,714 parameters). `MODEL.FREEZE_MODULE` uses `Official`
+//!   (`train::model::FlowModel::freeze_for_prompt_tuning`).
 
 use std::collections::BTreeMap;
 
