@@ -25,7 +25,7 @@ use super::model::FlowModel;
 use super::trainer::{train, StepRecord, TrainOptions};
 use crate::data::keypoints::detect::Detector;
 use crate::data::synthetic::{write_chairs, write_chairs_detector_masks, SynthConfig};
-use crate::viz::plot::{line_plot, scatter_plot, Series};
+use crate::viz::plot::{line_plot, scatter_plot, Plot, Series};
 
 /// The sizes of one demo run.
 #[derive(Clone, Copy, Debug)]
@@ -233,22 +233,23 @@ fn draw_pictures(
             .collect::<Vec<_>>()
     };
     let (a, b) = (curve(raft_steps), curve(focus_steps));
+    let window = crate::viz::smooth::default_window(a.len().max(b.len()));
     line_plot(
         &out.join("loss_curves.png"),
+        &Plot {
+            title: "training loss",
+            x_label: "step",
+            y_label: "loss",
+            log_y: false,
+        },
         &[
-            Series {
-                points: &a,
-                color: [40, 90, 200],
-            },
-            Series {
-                points: &b,
-                color: [220, 60, 40],
-            },
+            Series::new(&a, [40, 90, 200], "RAFT, L_p").smoothed(window),
+            Series::new(&b, [220, 60, 40], "FocusRAFT, L_mix").smoothed(window),
         ],
     )?;
     pics.push((
         "loss_curves.png".into(),
-        "training loss per step: RAFT L_p (blue), FocusRAFT L_mix (red)".into(),
+        "training loss per step: RAFT L_p (blue), FocusRAFT L_mix (red); faint: raw, bold: centred moving mean".into(),
     ));
     for (report, file) in [
         (raft_report, "pca_raft.png"),
@@ -257,17 +258,18 @@ fn draw_pictures(
         if let Some((kp, rnd)) = &report.pca {
             let kp: Vec<(f64, f64)> = kp.iter().map(|p| (p[0], p[1])).collect();
             let rnd: Vec<(f64, f64)> = rnd.iter().map(|p| (p[0], p[1])).collect();
+            let title = format!("{}: PCA of frame-1 features", report.model);
             scatter_plot(
                 &out.join(file),
+                &Plot {
+                    title: &title,
+                    x_label: "PC 1",
+                    y_label: "PC 2",
+                    log_y: false,
+                },
                 &[
-                    Series {
-                        points: &rnd,
-                        color: [150, 150, 150],
-                    },
-                    Series {
-                        points: &kp,
-                        color: [220, 60, 40],
-                    },
+                    Series::new(&rnd, [150, 150, 150], "random points"),
+                    Series::new(&kp, [220, 60, 40], "ORB key points"),
                 ],
             )?;
             pics.push((

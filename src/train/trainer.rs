@@ -417,10 +417,15 @@ fn draw_loss_curve(run: &Path) -> Result<()> {
         .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
         .filter_map(|v| Some((v["step"].as_f64()?, v["loss"].as_f64()?)))
         .collect();
-    let series = [crate::viz::plot::Series {
-        points: &points,
-        color: [40, 90, 200],
-    }];
-    crate::viz::plot::line_plot(&run.join("loss_curve.png"), &series)
+    use crate::viz::plot::{line_plot, Plot, Series};
+    let window = crate::viz::smooth::default_window(points.len());
+    let series = [Series::new(&points, [40, 90, 200], "loss").smoothed(window)];
+    let plot = Plot {
+        title: "training loss",
+        x_label: "step",
+        y_label: "loss",
+        log_y: false,
+    };
+    line_plot(&run.join("loss_curve.png"), &plot, &series)
         .with_context(|| format!("drawing {}", run.join("loss_curve.png").display()))
 }

@@ -1,6 +1,10 @@
-//! Pictures: flow colour wheel, key-point matches, loss curves, PCA scatter.
+//! Pictures: flow colour wheel, key-point matches, loss curves, PCA scatter, bar charts.
 
+pub mod bar;
+mod canvas;
 pub mod draw;
 pub mod flow_color;
+pub mod font;
 pub mod matches;
 pub mod plot;
+pub mod smooth;
