@@ -130,20 +130,22 @@ fn random_shift(rng: &mut impl Rng, median: f32, lo: f32, hi: f32) -> [f32; 2] {
 
 impl Scene {
     /// A random scene of `height x width`. Sizes are fractions of the frame, so the statistics
-    /// are those of FlyingChairs (512x384) scaled to the frame:
-    /// - the background moves by a median 4 % of the width (at most 15 %), rotates up to ±4°
-    ///   and scales by 0.93-1.07;
-    /// - 3 to 7 objects with radii 12-30 % of the short side move by a median 7 % of the
-    ///   width (at least 1 px, at most 30 %), rotate up to ±15° and scale by 0.85-1.15.
+    /// are FlyingChairs' (512x384, mean displacement about 11 px) scaled to the frame:
+    /// - the background moves by a median 1.5 % of the width (at most 10 %), rotates up to ±3°
+    ///   and scales by 0.95-1.05;
+    /// - 3 to 7 objects with radii 12-30 % of the short side move by a median 3 % of the
+    ///   width (at least 0.5 px, at most 20 %), rotate up to ±10° and scale by 0.9-1.1.
+    ///
+    /// At 96x128 the mean flow magnitude is about 3 px with a tail to about 20 px.
     pub fn random(height: usize, width: usize, rng: &mut impl Rng) -> Self {
         let (h, w) = (height as f32, width as f32);
         let short = h.min(w);
         let background = Texture::random(rng, (short / 6.0).max(2.0));
         let bg_motion = Affine::about(
             [w / 2.0, h / 2.0],
-            random_shift(rng, 0.04 * w, 0.0, 0.15 * w),
-            rng.gen_range(-4.0..4.0f32).to_radians(),
-            rng.gen_range(0.93..1.07),
+            random_shift(rng, 0.015 * w, 0.0, 0.10 * w),
+            rng.gen_range(-3.0..3.0f32).to_radians(),
+            rng.gen_range(0.95..1.05),
         );
         let n = rng.gen_range(3..=7);
         let objects = (0..n)
@@ -157,9 +159,9 @@ impl Scene {
                 let tex_offset = [rng.gen_range(-500.0..500.0), rng.gen_range(-500.0..500.0)];
                 let motion = Affine::about(
                     centre,
-                    random_shift(rng, 0.07 * w, 1.0, 0.3 * w),
-                    rng.gen_range(-15.0..15.0f32).to_radians(),
-                    rng.gen_range(0.85..1.15),
+                    random_shift(rng, 0.03 * w, 0.5, 0.2 * w),
+                    rng.gen_range(-10.0..10.0f32).to_radians(),
+                    rng.gen_range(0.9..1.1),
                 );
                 Object {
                     centre,

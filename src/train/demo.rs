@@ -1,17 +1,19 @@
-//! The paper's core experiment, end to end, on a fresh machine with no downloads:
+//! The paper's core comparison, end to end, on a fresh machine with no downloads:
 //!
-//! 1. a synthetic FlyingChairs in the real on-disk layout, and its ORB masks
+//! 1. a synthetic FlyingChairs in the real on-disk layout and its ORB masks
 //!    (`mask/FlyingChairs_release/orb/`, OpenCV-exact ORB);
-//! 2. pre-train RAFT (small) with the sequence loss `L_p`;
-//! 3. fine-tune two models from that checkpoint for the same steps: RAFT with `L_p` (the
-//!    baseline) and FocusRAFT (1x1-conv CCE, point masks) with the mix loss
-//!    (`mu = 1, sigma = 0.01, lambda = 1`), its FFE, context FFE and updater loaded from the
-//!    pre-trained RAFT;
-//! 4. evaluate both on the validation split: Overall EPE, ORB EPE, relative ORB improvement,
-//!    `L_c`; pictures and `report.md` in the run folder.
+//! 2. pre-train RAFT-small with the sequence loss `L_p` (the paper's baseline: RAFT as
+//!    released, here as pre-trained);
+//! 3. from that checkpoint, fine-tune for the same steps: RAFT with `L_p`, RAFT with the mix
+//!    loss `L_mix`, and FocusRAFT (1x1-conv CCE, point masks) with `L_mix` (`mu = 1,
+//!    sigma = 0.01, lambda = 1`), its FFE, context FFE and updater loaded from the pre-trained
+//!    RAFT and its fusion convs started at zero (`MODEL.FUSION_INIT = zero`);
+//! 4. evaluate every model and the zero-flow predictor on the validation split; pictures and
+//!    `report.md` in the run folder.
 //!
-//! The numbers are whatever the run measures; the report states whether the paper's claim
-//! (ORB EPE improves, Overall EPE stays competitive) held at this scale.
+//! All runs use the tiny-scale recipe ([`super::tiny`]). A killed demo continues where it
+//! stopped when run again with the same `--out`: finished runs are read back, an interrupted one
+//! resumes from its last checkpoint.
 
 use std::path::{Path, PathBuf};
 
@@ -19,306 +21,181 @@ use anyhow::{Context, Result};
 
 use super::config::Config;
 use super::data::validation_set;
-use super::eval::{markdown_table, predict_sample, EvalReport};
-use super::eval_viz::{gt_radius, write_flow_png, write_matches};
-use super::model::FlowModel;
-use super::trainer::{train, StepRecord, TrainOptions};
+use super::eval::{zero_flow_report, EvalReport};
+use super::runs::{execute, RunResult, RunSpec};
+use super::tiny::{tiny_config, TINY_SIZE};
 use crate::data::keypoints::detect::Detector;
 use crate::data::synthetic::{write_chairs, write_chairs_detector_masks, SynthConfig};
-use crate::viz::plot::{line_plot, scatter_plot, Plot, Series};
 
 /// The sizes of one demo run.
 #[derive(Clone, Copy, Debug)]
 pub struct DemoPlan {
-    /// Synthetic pairs (about 10% validation).
+    /// Synthetic pairs (5% validation).
     pub pairs: usize,
-    /// Frame size.
-    pub height: usize,
-    /// Frame size.
-    pub width: usize,
     /// Pre-training steps.
     pub pretrain_steps: usize,
     /// Fine-tuning steps of each model.
     pub finetune_steps: usize,
-    /// Pairs per step.
-    pub batch_size: usize,
-    /// Refinement iterations in training and evaluation.
+    /// Refinement iterations in training.
     pub iters: usize,
+    /// Refinement iterations in evaluation.
+    pub eval_iters: usize,
 }
 
 impl DemoPlan {
-    /// The default demo (about 15 minutes on 2 cores).
+    /// The default demo (about 12 minutes on 2 cores).
     pub fn full() -> Self {
         DemoPlan {
-            pairs: 400,
-            height: 96,
-            width: 128,
-            pretrain_steps: 400,
-            finetune_steps: 200,
-            batch_size: 2,
+            pairs: 800,
+            pretrain_steps: 1600,
+            finetune_steps: 300,
             iters: 6,
+            eval_iters: 12,
         }
     }
 
-    /// `--quick` (about 3 minutes; the CI smoke test).
+    /// `--quick` (about 2 minutes; the CI smoke test).
     pub fn quick() -> Self {
         DemoPlan {
-            pairs: 60,
-            height: 96,
-            width: 128,
+            pairs: 80,
             pretrain_steps: 30,
-            finetune_steps: 15,
-            batch_size: 2,
-            iters: 4,
+            finetune_steps: 10,
+            iters: 3,
+            eval_iters: 4,
         }
     }
 }
 
-/// A config for one stage of the demo.
-fn stage_config(
-    plan: &DemoPlan,
-    data: &Path,
-    name: &str,
-    model: &str,
-    loss: &str,
-    steps: usize,
-    load: &str,
-) -> Config {
-    let mut c = Config::default();
-    c.global.name = name.into();
-    c.train.data_root = data.to_path_buf();
-    c.train.num_steps = steps;
-    c.train.batch_size = plan.batch_size;
-    c.train.image_size = [plan.height, plan.width];
-    c.train.loss_type = loss.into();
-    c.train.mask_type = "orb".into();
-    c.model.name = model.into();
-    c.model.small = true;
-    c.model.iters = plan.iters;
-    c.model.load_module = load.into();
-    c.criterion.val_masks = vec!["orb".into()];
-    c
+/// A row of the demo's comparison: the run's folder name, what it is, and its config.
+pub struct DemoRow {
+    pub run: &'static str,
+    pub label: &'static str,
+}
+
+/// The fine-tuned rows, in report order (the pre-trained RAFT comes first).
+pub const FINETUNED: [DemoRow; 3] = [
+    DemoRow {
+        run: "raft-lp",
+        label: "RAFT fine-tuned with L_p",
+    },
+    DemoRow {
+        run: "raft-mix",
+        label: "RAFT fine-tuned with L_mix",
+    },
+    DemoRow {
+        run: "focusraft-mix",
+        label: "FocusRAFT fine-tuned with L_mix",
+    },
+];
+
+/// The four runs of `plan` on the data under `data`.
+pub fn demo_runs(plan: &DemoPlan, data: &Path) -> Vec<RunSpec> {
+    let stage = |model: &str, loss: &str, steps: usize| {
+        let mut c = tiny_config(data, model, loss, steps, 2023);
+        c.model.iters = plan.iters;
+        c.criterion.val_iters = plan.eval_iters;
+        c
+    };
+    let mut focus = stage("focusraft", "MixLoss", plan.finetune_steps);
+    focus.model.fusion_init = "zero".into();
+    vec![
+        RunSpec {
+            name: "pretrain".into(),
+            config: stage("raft", "EPELoss", plan.pretrain_steps),
+            parent: None,
+        },
+        RunSpec {
+            name: "raft-lp".into(),
+            config: stage("raft", "EPELoss", plan.finetune_steps),
+            parent: Some("pretrain".into()),
+        },
+        RunSpec {
+            name: "raft-mix".into(),
+            config: stage("raft", "MixLoss", plan.finetune_steps),
+            parent: Some("pretrain".into()),
+        },
+        RunSpec {
+            name: "focusraft-mix".into(),
+            config: focus,
+            parent: Some("pretrain".into()),
+        },
+    ]
+}
+
+/// Writes the synthetic chairs and their ORB masks under `data` unless a previous call wrote
+/// the same ones (its `synth.json` equal to this one).
+pub fn ensure_data(data: &Path, synth: &SynthConfig) -> Result<()> {
+    let stamp = data.join("synth.json");
+    let want = format!("{synth:?}");
+    if std::fs::read_to_string(&stamp).is_ok_and(|s| s == want) {
+        println!("      reusing {}", data.display());
+        return Ok(());
+    }
+    write_chairs(data, synth).with_context(|| format!("writing {}", data.display()))?;
+    let masks = write_chairs_detector_masks(data, Detector::Orb)?;
+    println!("      ORB masks for {masks} frames");
+    std::fs::write(&stamp, want).with_context(|| format!("writing {}", stamp.display()))
+}
+
+/// Everything the report needs.
+pub struct DemoResults {
+    /// The zero-flow predictor on the validation split.
+    pub zero: EvalReport,
+    /// The runs, in [`demo_runs`] order.
+    pub runs: Vec<(RunSpec, RunResult)>,
 }
 
 /// Runs the demo into `out` and returns the path of its report.
 pub fn run_demo(out: &Path, plan: &DemoPlan) -> Result<PathBuf> {
     let data = out.join("data");
     let started = std::time::Instant::now();
+    let [h, w] = TINY_SIZE;
     println!(
-        "[1/5] synthetic FlyingChairs: {} pairs of {}x{} -> {}",
+        "[1/4] synthetic FlyingChairs: {} pairs of {h}x{w} -> {}",
         plan.pairs,
-        plan.height,
-        plan.width,
         data.display()
     );
     let synth = SynthConfig {
         pairs: plan.pairs,
-        height: plan.height,
-        width: plan.width,
+        height: h,
+        width: w,
         seed: 2023,
-        val_fraction: 0.1,
+        val_fraction: 0.05,
     };
-    write_chairs(&data, &synth).with_context(|| format!("writing {}", data.display()))?;
-    let masks = write_chairs_detector_masks(&data, Detector::Orb)?;
-    println!("      ORB masks for {masks} frames");
-
-    let pre = stage_config(
-        plan,
-        &data,
-        "pretrain",
-        "raft",
-        "EPELoss",
-        plan.pretrain_steps,
-        "",
-    );
-    println!("[2/5] pre-train RAFT-small, {} steps", plan.pretrain_steps);
-    train(
-        &pre,
-        &TrainOptions {
-            run: &out.join("pretrain"),
-            resume: false,
-            progress: true,
-            max_steps_now: None,
-        },
-    )?;
-    let weights = super::checkpoint::latest(&out.join("pretrain"))?
-        .context("pre-training wrote no checkpoint")?
-        .join("weights.safetensors");
-    let weights = weights.to_string_lossy().to_string();
-
-    let base = stage_config(
-        plan,
-        &data,
-        "raft",
-        "raft",
-        "EPELoss",
-        plan.finetune_steps,
-        &weights,
-    );
-    println!(
-        "[3/5] fine-tune RAFT with L_p, {} steps",
-        plan.finetune_steps
-    );
-    let raft_run = train(
-        &base,
-        &TrainOptions {
-            run: &out.join("raft"),
-            resume: false,
-            progress: true,
-            max_steps_now: None,
-        },
-    )?;
-    let focus = stage_config(
-        plan,
-        &data,
-        "focusraft",
-        "focusraft",
-        "MixLoss",
-        plan.finetune_steps,
-        &weights,
-    );
-    println!(
-        "[4/5] fine-tune FocusRAFT with the mix loss, {} steps",
-        plan.finetune_steps
-    );
-    let focus_run = train(
-        &focus,
-        &TrainOptions {
-            run: &out.join("focusraft"),
-            resume: false,
-            progress: true,
-            max_steps_now: None,
-        },
-    )?;
-
-    println!("[5/5] evaluate on the validation split");
-    let raft_report = raft_run.validation.context("no validation report")?;
-    let focus_report = focus_run.validation.context("no validation report")?;
-    let pictures = draw_pictures(
-        out,
-        &base,
-        &focus,
-        &raft_run.records,
-        &focus_run.records,
-        &raft_report,
-        &focus_report,
-    )?;
+    ensure_data(&data, &synth)?;
+    let specs = demo_runs(plan, &data);
+    let mut runs = Vec::new();
+    for (i, spec) in specs.into_iter().enumerate() {
+        let what = match i {
+            0 => format!("[2/4] pre-train RAFT-small, {} steps", plan.pretrain_steps),
+            _ => format!(
+                "[3/4] {} ({}/3), {} steps",
+                FINETUNED[i - 1].label,
+                i,
+                plan.finetune_steps
+            ),
+        };
+        println!("{what}");
+        let result = execute(&spec, out, true)?;
+        println!("      {}", result.report.one_line());
+        runs.push((spec, result));
+    }
+    println!("[4/4] evaluate and draw");
+    let config: &Config = &runs[0].0.config;
+    let set = validation_set(config)?.context("the demo needs its validation split")?;
+    let results = DemoResults {
+        zero: zero_flow_report(&set)?,
+        runs,
+    };
+    let pictures = super::demo_pictures::draw(out, &results, &set)?;
     let report = super::demo_report::write_report(
         out,
         plan,
-        &raft_report,
-        &focus_report,
+        &results,
         &pictures,
         started.elapsed().as_secs_f64(),
     )?;
-    print!("{}", markdown_table(&[raft_report, focus_report]));
+    print!("{}", super::demo_report::result_table(&results));
     println!("report: {}", report.display());
     Ok(report)
-}
-
-/// Loss curves, PCA scatter, flow colours and key-point matches of the first validation pair.
-fn draw_pictures(
-    out: &Path,
-    base: &Config,
-    focus: &Config,
-    raft_steps: &[StepRecord],
-    focus_steps: &[StepRecord],
-    raft_report: &EvalReport,
-    focus_report: &EvalReport,
-) -> Result<Vec<(String, String)>> {
-    let mut pics = Vec::new();
-    let curve = |r: &[StepRecord]| {
-        r.iter()
-            .map(|s| (s.step as f64, s.loss))
-            .collect::<Vec<_>>()
-    };
-    let (a, b) = (curve(raft_steps), curve(focus_steps));
-    let window = crate::viz::smooth::default_window(a.len().max(b.len()));
-    line_plot(
-        &out.join("loss_curves.png"),
-        &Plot {
-            title: "training loss",
-            x_label: "step",
-            y_label: "loss",
-            log_y: false,
-        },
-        &[
-            Series::new(&a, [40, 90, 200], "RAFT, L_p").smoothed(window),
-            Series::new(&b, [220, 60, 40], "FocusRAFT, L_mix").smoothed(window),
-        ],
-    )?;
-    pics.push((
-        "loss_curves.png".into(),
-        "training loss per step: RAFT L_p (blue), FocusRAFT L_mix (red); faint: raw, bold: centred moving mean".into(),
-    ));
-    for (report, file) in [
-        (raft_report, "pca_raft.png"),
-        (focus_report, "pca_focusraft.png"),
-    ] {
-        if let Some((kp, rnd)) = &report.pca {
-            let kp: Vec<(f64, f64)> = kp.iter().map(|p| (p[0], p[1])).collect();
-            let rnd: Vec<(f64, f64)> = rnd.iter().map(|p| (p[0], p[1])).collect();
-            let title = format!("{}: PCA of frame-1 features", report.model);
-            scatter_plot(
-                &out.join(file),
-                &Plot {
-                    title: &title,
-                    x_label: "PC 1",
-                    y_label: "PC 2",
-                    log_y: false,
-                },
-                &[
-                    Series::new(&rnd, [150, 150, 150], "random points"),
-                    Series::new(&kp, [220, 60, 40], "ORB key points"),
-                ],
-            )?;
-            pics.push((
-                file.into(),
-                format!(
-                    "{}: PCA of frame-1 features at ORB key points (red) and random points (grey)",
-                    report.model
-                ),
-            ));
-        }
-    }
-    let set = validation_set(base)?.context("no validation set")?;
-    let sample = set.by_detector[0].1.load(0)?;
-    let scale = gt_radius(&sample);
-    let valid = sample.valid.view();
-    write_flow_png(
-        &out.join("flow_gt.png"),
-        &sample.flow.view(),
-        Some(&valid),
-        scale,
-    )?;
-    pics.push((
-        "flow_gt.png".into(),
-        "ground-truth flow of the first validation pair".into(),
-    ));
-    for (cfg, run) in [(base, "raft"), (focus, "focusraft")] {
-        let model = FlowModel::from_config(cfg)?;
-        let weights = super::checkpoint::latest(&out.join(run))?
-            .context("no checkpoint")?
-            .join("weights.safetensors");
-        model.load(&weights, true)?;
-        let pred = predict_sample(&model, &sample, cfg.model.iters)?;
-        let hw2 = pred.flow.view().permuted_axes([1, 2, 0]);
-        write_flow_png(&out.join(format!("flow_{run}.png")), &hw2, None, scale)?;
-        pics.push((
-            format!("flow_{run}.png"),
-            format!("{run}: predicted flow (colour scale of the ground truth)"),
-        ));
-        write_matches(
-            &out.join(format!("matches_{run}.png")),
-            &sample,
-            &pred.flow.view(),
-        )?;
-        pics.push((
-            format!("matches_{run}.png"),
-            format!(
-                "{run}: ORB key points, predicted (green) and true (blue) positions in frame 2"
-            ),
-        ));
-    }
-    Ok(pics)
 }

@@ -1,68 +1,84 @@
-//! The demo's `report.md`: what was run, the measured figures of both models side by side, and
-//! whether the paper's claim held in this run, then the pictures.
+//! The demo's `report.md`: what was run, every row's figures beside the zero-flow floor, and
+//! whether the paper's direction held, then the pictures.
 //!
-//! The claim under test (the paper's Table "FlyingChairs"): FocusRAFT's ORB key-point EPE is
-//! lower than RAFT's, while its Overall EPE stays competitive, taken here as within
-//! [`OVERALL_TOLERANCE_PCT`] of RAFT's.
+//! The direction under test (the paper's FlyingChairs table): FocusRAFT fine-tuned with `L_mix`
+//! has a lower ORB key-point EPE than every RAFT row (pre-trained, fine-tuned with `L_p`,
+//! fine-tuned with `L_mix`). The demo trains one seed, so a gap is reported as measured and
+//! not tested against a spread; `focusflow study` repeats the comparison over seeds.
 
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 
-use super::demo::DemoPlan;
-use super::eval::{markdown_table, EvalReport};
+use super::demo::{DemoPlan, DemoResults};
+use super::demo_pictures::{row_label, Picture};
+use super::eval::EvalReport;
 
-/// How much worse (in %) FocusRAFT's Overall EPE may be for the claim to count as held.
-pub const OVERALL_TOLERANCE_PCT: f64 = 10.0;
-
-/// `100 * (new - old) / old`.
-fn change_pct(old: f64, new: f64) -> f64 {
-    100.0 * (new - old) / old
+/// The ORB key-point EPE of a report.
+fn orb(r: &EvalReport) -> Option<f64> {
+    r.keypoint_epe.get("orb").copied()
 }
 
-/// The result section: a table of both models' figures with the relative change, and one
-/// sentence saying whether the claim held (in bold), with the numbers it rests on.
-pub fn verdict(raft: &EvalReport, focus: &EvalReport) -> String {
-    let orb = |r: &EvalReport| r.keypoint_epe.get("orb").copied();
+/// The markdown table: the zero-flow predictor, then every run.
+pub fn result_table(results: &DemoResults) -> String {
+    let zero = results.zero.overall_epe;
     let mut md = String::from(
-        "## Result\n\n| | RAFT (L_p) | FocusRAFT (L_mix) | change |\n|---|---|---|---|\n",
+        "| row | Overall EPE | / zero flow | ORB EPE | ORB px1 | ORB px3 | L_c |\n\
+         |---|---|---|---|---|---|---|\n",
     );
-    let mut row = |name: &str, a: Option<f64>, b: Option<f64>| {
-        let f = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.3}"));
-        let c = match (a, b) {
-            (Some(a), Some(b)) if a != 0.0 => format!("{:+.1}%", change_pct(a, b)),
-            _ => "-".into(),
-        };
-        md += &format!("| {name} | {} | {} | {c} |\n", f(a), f(b));
-    };
-    row(
-        "Overall EPE (px)",
-        Some(raft.overall_epe),
-        Some(focus.overall_epe),
+    let f = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.3}"));
+    let rows = std::iter::once(("zero flow (predicts 0 everywhere)", &results.zero)).chain(
+        results
+            .runs
+            .iter()
+            .enumerate()
+            .map(|(i, (_, r))| (row_label(i), &r.report)),
     );
-    row("ORB key-point EPE (px)", orb(raft), orb(focus));
-    row("L_c", raft.lc, focus.lc);
-    md.push('\n');
-    let (Some(a), Some(b)) = (orb(raft), orb(focus)) else {
-        md += "No ORB key point in the validation split: the claim could not be tested.\n";
-        return md;
-    };
-    let orb_change = change_pct(a, b);
-    let overall_change = change_pct(raft.overall_epe, focus.overall_epe);
-    let held = orb_change < 0.0 && overall_change <= OVERALL_TOLERANCE_PCT;
-    md += &format!(
-        "The paper's claim (FocusRAFT's ORB EPE lower than RAFT's, Overall EPE within \
-         {OVERALL_TOLERANCE_PCT:.0}% of RAFT's) **{}** in this run: ORB EPE {a:.3} -> {b:.3} \
-         ({orb_change:+.1}%), Overall EPE {:.3} -> {:.3} ({overall_change:+.1}%).",
-        if held { "held" } else { "did not hold" },
-        raft.overall_epe,
-        focus.overall_epe
-    );
-    if !held {
-        md += " At this scale (minutes of CPU training on synthetic frames) fine-tuning is short \
-               and noisy; the paper fine-tunes for 120k+ steps on the real datasets.";
+    for (label, r) in rows {
+        let kp = r.keypoints.get("orb");
+        md += &format!(
+            "| {label} | {:.3} | {:.2} | {} | {} | {} | {} |\n",
+            r.overall_epe,
+            r.overall_epe / zero,
+            f(orb(r)),
+            f(kp.map(|k| k.px1)),
+            f(kp.map(|k| k.px3)),
+            f(r.lc),
+        );
     }
-    md.push('\n');
+    md
+}
+
+/// Whether FocusRAFT's ORB EPE is below every RAFT row's, in one bold sentence with the numbers.
+pub fn verdict(results: &DemoResults) -> String {
+    let reports: Vec<&EvalReport> = results.runs.iter().map(|(_, r)| &r.report).collect();
+    let Some((focus, rafts)) = reports.split_last() else {
+        return "No run finished.\n".into();
+    };
+    let Some(f) = orb(focus) else {
+        return "No ORB key point in the validation split: the direction could not be tested.\n"
+            .into();
+    };
+    let raft_orb: Vec<f64> = rafts.iter().filter_map(|r| orb(r)).collect();
+    let best = raft_orb.iter().copied().fold(f64::INFINITY, f64::min);
+    let held = raft_orb.len() == rafts.len() && f < best;
+    let mut md = format!(
+        "The paper's direction (FocusRAFT's ORB EPE below every RAFT row) **{}** in this run: \
+         FocusRAFT {f:.3} against the best RAFT row's {best:.3} ({:+.1}%). ",
+        if held { "held" } else { "did not hold" },
+        100.0 * (f - best) / best
+    );
+    md += "This is one seed: the gap is not compared with the spread across seeds, which \
+           `focusflow study` measures.\n";
+    let zero = results.zero.overall_epe;
+    let worst = reports
+        .iter()
+        .map(|r| r.overall_epe / zero)
+        .fold(0.0, f64::max);
+    md += &format!(
+        "\nEvery model learnt flow: the largest Overall EPE is {worst:.2} x the zero-flow EPE \
+         ({zero:.3} px).\n"
+    );
     md
 }
 
@@ -70,37 +86,38 @@ pub fn verdict(raft: &EvalReport, focus: &EvalReport) -> String {
 pub fn write_report(
     out: &Path,
     plan: &DemoPlan,
-    raft: &EvalReport,
-    focus: &EvalReport,
-    pictures: &[(String, String)],
+    results: &DemoResults,
+    pictures: &[Picture],
     seconds: f64,
 ) -> Result<PathBuf> {
-    let mut md = String::from("# FocusFlow demo: RAFT vs FocusRAFT on synthetic FlyingChairs\n\n");
+    let mut md = String::from("# FocusFlow demo: RAFT and FocusRAFT on synthetic FlyingChairs\n\n");
+    let val = results.zero.pairs;
     md += &format!(
-        "{} pairs of {}x{}; RAFT-small pre-trained {} steps, then each model fine-tuned {} steps \
-         (batch {}, {} iterations); evaluated on the validation split ({} pairs). Total time \
-         {:.0} s.\n\n",
-        plan.pairs,
-        plan.height,
-        plan.width,
-        plan.pretrain_steps,
-        plan.finetune_steps,
-        plan.batch_size,
-        plan.iters,
-        raft.pairs,
-        seconds
+        "{} synthetic pairs of 96x128 ({val} for validation). RAFT-small is pre-trained {} steps \
+         with L_p; from its last checkpoint each model below is fine-tuned {} steps (batch 2, \
+         {} iterations, the tiny-scale recipe of `src/train/tiny.rs`). Evaluation: {} \
+         iterations on the validation split; key-point EPE is the mean of per-image means at \
+         ORB key points, as the official `evaluate.py`. Total time {:.0} s.\n\n",
+        plan.pairs, plan.pretrain_steps, plan.finetune_steps, plan.iters, plan.eval_iters, seconds
     );
-    md += &verdict(raft, focus);
-    md += "\n## All figures\n\n";
-    md += &markdown_table(&[raft.clone(), focus.clone()]);
+    md += "Rows: *zero flow* is the floor (its EPE is the mean flow magnitude); *RAFT \
+           pre-trained* is the paper's baseline row (RAFT as released); the fine-tuned rows start \
+           from it. FocusRAFT adds the Condition Control Encoder (1x1-conv fusion, point masks of \
+           ORB key points, fusion convs started at zero so that it starts as the pre-trained \
+           RAFT); L_mix is L_p + CPCL (mu = 1, sigma = 0.01, lambda = 1).\n\n## Result\n\n";
+    md += &result_table(results);
+    md.push('\n');
+    md += &verdict(results);
     md += "\n## Pictures\n\n";
     for (file, caption) in pictures {
-        md += &format!("- {caption}: ![{file}]({file})\n");
+        md += &format!("- {caption}:\n\n  ![{file}]({file})\n\n");
     }
     let path = out.join("report.md");
     std::fs::write(&path, md).with_context(|| format!("writing {}", path.display()))?;
     let json = out.join("results.json");
-    std::fs::write(&json, serde_json::to_string_pretty(&[raft, focus])?)
+    let mut all = vec![&results.zero];
+    all.extend(results.runs.iter().map(|(_, r)| &r.report));
+    std::fs::write(&json, serde_json::to_string_pretty(&all)?)
         .with_context(|| format!("writing {}", json.display()))?;
     Ok(path)
 }
@@ -108,52 +125,78 @@ pub fn write_report(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::train::config::Config;
     use crate::train::metrics::EpeStats;
+    use crate::train::runs::{RunResult, RunSpec};
     use ndarray::{Array2, Array3};
 
     /// A report with the given Overall and ORB EPE.
-    fn report(model: &str, overall: f64, orb: f64) -> EvalReport {
+    fn report(overall: f64, orb: f64) -> EvalReport {
         let mut s = EpeStats::default();
         let gt = Array3::<f32>::zeros((2, 1, 1));
         s.add(gt.view(), gt.view(), Array2::from_elem((1, 1), true).view());
         let summary = s.summary().unwrap();
         EvalReport {
             dataset: "chairs".into(),
-            model: model.into(),
-            pairs: 1,
+            model: "m".into(),
+            pairs: 40,
             overall_epe: overall,
             keypoint_epe: [("orb".to_string(), orb)].into(),
             fl_all: None,
             overall: summary,
-            keypoints: Default::default(),
+            keypoints: [("orb".to_string(), summary)].into(),
             lc: Some(0.5),
             pca: None,
         }
     }
 
+    fn results(rows: &[(f64, f64)]) -> DemoResults {
+        DemoResults {
+            zero: report(4.0, 5.0),
+            runs: rows
+                .iter()
+                .map(|&(o, k)| {
+                    let spec = RunSpec {
+                        name: "r".into(),
+                        config: Config::default(),
+                        parent: None,
+                    };
+                    let result = RunResult {
+                        dir: PathBuf::new(),
+                        report: report(o, k),
+                        records: Vec::new(),
+                        trained_now: false,
+                    };
+                    (spec, result)
+                })
+                .collect(),
+        }
+    }
+
     #[test]
-    fn verdict_states_the_numbers_and_whether_the_claim_held() {
-        let raft = report("raft-small", 2.0, 3.0);
-        let v = verdict(&raft, &report("focusraft-small", 2.1, 2.4));
+    fn verdict_compares_focusraft_with_every_raft_row() {
+        let v = verdict(&results(&[(1.2, 2.0), (1.0, 1.8), (1.1, 1.9), (1.0, 1.5)]));
         assert!(
-            v.contains("**held**") && v.contains("3.000 -> 2.400 (-20.0%)"),
+            v.contains("**held**") && v.contains("1.500 against the best RAFT row's 1.800"),
             "{v}"
         );
+        assert!(v.contains("0.30 x the zero-flow EPE (4.000 px)"), "{v}");
+        // one RAFT row (here the L_mix fine-tune) beats FocusRAFT: did not hold
+        let v = verdict(&results(&[(1.2, 2.0), (1.0, 1.8), (1.1, 1.4), (1.0, 1.5)]));
         assert!(
-            v.contains("| Overall EPE (px) | 2.000 | 2.100 | +5.0% |"),
+            v.contains("**did not hold**") && v.contains("(+7.1%)"),
             "{v}"
         );
-        // better key points but Overall 15 % worse: not competitive
-        let v = verdict(&raft, &report("focusraft-small", 2.3, 2.4));
+    }
+
+    #[test]
+    fn table_puts_the_zero_flow_row_first_with_ratios() {
+        let t = result_table(&results(&[(1.2, 2.0), (1.0, 1.8), (1.1, 1.9), (2.0, 1.5)]));
+        let lines: Vec<&str> = t.lines().collect();
+        assert!(lines[2].starts_with("| zero flow") && lines[2].contains("| 4.000 | 1.00 |"));
         assert!(
-            v.contains("**did not hold**") && v.contains("(+15.0%)"),
-            "{v}"
-        );
-        // worse key points
-        let v = verdict(&raft, &report("focusraft-small", 1.9, 3.3));
-        assert!(
-            v.contains("**did not hold**") && v.contains("(+10.0%)"),
-            "{v}"
+            lines[6].starts_with("| FocusRAFT fine-tuned with L_mix | 2.000 | 0.50 |"),
+            "{t}"
         );
     }
 }

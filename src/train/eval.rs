@@ -6,7 +6,7 @@ use std::collections::BTreeMap;
 
 use anyhow::Result;
 use ndarray::{s, Array3, Array4, ArrayView3, Axis};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use super::config::Config;
 use super::data::{EvalDataset, ValidationSet};
@@ -19,7 +19,7 @@ use crate::data::datasets::Sample;
 pub type PcaPoints = (Vec<[f64; 2]>, Vec<[f64; 2]>);
 
 /// The figures of one validation run.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct EvalReport {
     /// Dataset name (`chairs`, `sintel-clean`, `kitti`, ...).
     pub dataset: String,
@@ -200,6 +200,31 @@ pub fn evaluate(
         |s| predict_padded(model, s, iters, pad),
         |_, _, _, _| Ok(()),
     )
+}
+
+/// The zero-flow predictor on `set` (its Overall EPE is the mean ground-truth magnitude): the
+/// floor every trained model must beat. `L_c` and PCA are left out (no features).
+pub fn zero_flow_report(set: &ValidationSet) -> Result<EvalReport> {
+    let net = Predictor {
+        name: "zero flow",
+        uses_mask: false,
+    };
+    let mut report = evaluate_with(
+        set,
+        net,
+        false,
+        |s| {
+            let (h, w, _) = s.img1.dim();
+            Ok(PairOutput {
+                flow: Array3::zeros((2, h, w)),
+                features: Array3::zeros((1, h.div_ceil(8), w.div_ceil(8))),
+            })
+        },
+        |_, _, _, _| Ok(()),
+    )?;
+    report.lc = None;
+    report.pca = None;
+    Ok(report)
 }
 
 /// What [`evaluate_with`] needs to know of the network besides its predictions.

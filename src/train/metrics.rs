@@ -13,7 +13,7 @@ use ndarray::{Array2, ArrayView2, ArrayView3, Axis};
 use rand::seq::index::sample;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// Running end-point-error statistics over a set of pixels.
 #[derive(Clone, Debug, Default, PartialEq, Serialize)]
@@ -33,7 +33,7 @@ pub struct EpeStats {
 }
 
 /// The finished figures of an [`EpeStats`].
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct EpeSummary {
     /// Average end-point error (px), per pixel over the split.
     pub epe: f64,

@@ -14,7 +14,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use ndarray::{Array4, ArrayD, Axis};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use super::checkpoint::{self, TrainState};
 use super::config::Config;
@@ -28,20 +28,28 @@ use crate::data::loader::{Batch, Loader, LoaderConfig};
 use crate::losses::{Cpcl, CpclMode, FlowTarget, MixLoss, SequenceLoss};
 
 /// One line of `metrics.jsonl`.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct StepRecord {
     /// Step number (1-based: the number of updates done after it).
     pub step: usize,
     /// Training loss.
+    #[serde(deserialize_with = "nan_if_null")]
     pub loss: f64,
     /// End-point error of the last prediction on the batch.
+    #[serde(deserialize_with = "nan_if_null")]
     pub epe: f64,
     /// Learning rate used for this step.
     pub lr: f64,
-    /// Gradient norm before clipping.
+    /// Gradient norm before clipping (NaN for a skipped step; JSON `null`).
+    #[serde(deserialize_with = "nan_if_null")]
     pub grad_norm: f64,
     /// Whether the step was skipped (non-finite loss or gradient).
     pub skipped: bool,
+}
+
+/// JSON has no NaN: `serde_json` writes it as `null`, read back here as NaN.
+fn nan_if_null<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
 }
 
 /// How a run ended.

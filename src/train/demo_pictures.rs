@@ -1,0 +1,208 @@
+//! The demo's pictures: training curves, a bar chart of the result, flow colours, key-point
+//! matches and PCA scatter plots of the first validation pair.
+
+use std::path::Path;
+
+use anyhow::{Context, Result};
+
+use super::data::ValidationSet;
+use super::demo::{DemoResults, FINETUNED};
+use super::eval::predict_sample;
+use super::eval_viz::{gt_radius, write_flow_png, write_matches};
+use super::model::FlowModel;
+use crate::viz::bar::{bar_chart, Bar, BarGroup, BarSeries};
+use crate::viz::plot::{line_plot, scatter_plot, Plot, Series};
+use crate::viz::smooth::default_window;
+
+/// Colours of the rows: pre-trained RAFT, RAFT L_p, RAFT L_mix, FocusRAFT L_mix.
+const COLOURS: [[u8; 3]; 4] = [[120, 120, 120], [40, 90, 200], [40, 160, 90], [220, 60, 40]];
+
+/// A picture file and its caption.
+pub type Picture = (String, String);
+
+/// The label of run `i` of [`super::demo::demo_runs`].
+pub fn row_label(i: usize) -> &'static str {
+    match i {
+        0 => "RAFT pre-trained",
+        i => FINETUNED[i - 1].label,
+    }
+}
+
+/// Draws every picture into `out`; returns them with captions.
+pub fn draw(out: &Path, results: &DemoResults, set: &ValidationSet) -> Result<Vec<Picture>> {
+    let mut pics = vec![curves(out, results)?, bars(out, results)?];
+    let sample = set.by_detector[0].1.load(0)?;
+    let scale = gt_radius(&sample);
+    let valid = sample.valid.view();
+    write_flow_png(
+        &out.join("flow_gt.png"),
+        &sample.flow.view(),
+        Some(&valid),
+        scale,
+    )?;
+    pics.push((
+        "flow_gt.png".into(),
+        "ground-truth flow of the first validation pair".into(),
+    ));
+    for (i, (spec, result)) in results.runs.iter().enumerate() {
+        let model = FlowModel::from_config(&spec.config)?;
+        let weights = super::checkpoint::latest(&result.dir)?
+            .with_context(|| format!("{} has no checkpoint", result.dir.display()))?
+            .join("weights.safetensors");
+        model.load(&weights, true)?;
+        let iters = spec.config.criterion.val_iters.max(1);
+        let pred = predict_sample(&model, &sample, iters)?;
+        let hw2 = pred.flow.view().permuted_axes([1, 2, 0]);
+        let name = &spec.name;
+        write_flow_png(&out.join(format!("flow_{name}.png")), &hw2, None, scale)?;
+        pics.push((
+            format!("flow_{name}.png"),
+            format!(
+                "{}: predicted flow (colour scale of the ground truth)",
+                row_label(i)
+            ),
+        ));
+        write_matches(
+            &out.join(format!("matches_{name}.png")),
+            &sample,
+            &pred.flow.view(),
+        )?;
+        pics.push((
+            format!("matches_{name}.png"),
+            format!(
+                "{}: ORB key points of frame 1 and their predicted (green) and true (blue) \
+                 positions in frame 2",
+                row_label(i)
+            ),
+        ));
+        if i == 1 || i == 3 {
+            pics.extend(pca(out, name, row_label(i), &result.report)?);
+        }
+    }
+    Ok(pics)
+}
+
+/// Batch EPE per training step of every run; the fine-tunes continue the pre-training's axis.
+fn curves(out: &Path, results: &DemoResults) -> Result<Picture> {
+    let offset = results.runs[0].1.records.len() as f64;
+    let points: Vec<Vec<(f64, f64)>> = results
+        .runs
+        .iter()
+        .enumerate()
+        .map(|(i, (_, r))| {
+            let start = if i == 0 { 0.0 } else { offset };
+            r.records
+                .iter()
+                .map(|s| (start + s.step as f64, s.epe))
+                .collect()
+        })
+        .collect();
+    let series: Vec<Series> = points
+        .iter()
+        .enumerate()
+        .map(|(i, p)| Series::new(p, COLOURS[i], row_label(i)).smoothed(default_window(p.len())))
+        .collect();
+    line_plot(
+        &out.join("training_curves.png"),
+        &Plot {
+            title: "training EPE per step (batch of 2, augmented)",
+            x_label: "step (fine-tuning continues from the pre-training's last step)",
+            y_label: "end-point error (px)",
+            log_y: true,
+        },
+        &series,
+    )?;
+    Ok((
+        "training_curves.png".into(),
+        "end-point error of each training batch; faint: per step, bold: centred moving mean".into(),
+    ))
+}
+
+/// Overall and ORB EPE of every row, the zero-flow predictor first.
+fn bars(out: &Path, results: &DemoResults) -> Result<Picture> {
+    let orb = |r: &super::eval::EvalReport| r.keypoint_epe.get("orb").copied().unwrap_or(f64::NAN);
+    let reports: Vec<_> = std::iter::once(&results.zero)
+        .chain(results.runs.iter().map(|(_, r)| &r.report))
+        .collect();
+    let overall: Vec<Bar> = reports
+        .iter()
+        .map(|r| Bar {
+            mean: r.overall_epe,
+            spread: 0.0,
+        })
+        .collect();
+    let keypoint: Vec<Bar> = reports
+        .iter()
+        .map(|r| Bar {
+            mean: orb(r),
+            spread: 0.0,
+        })
+        .collect();
+    let mut series = vec![BarSeries {
+        label: "zero flow",
+        color: [200, 200, 200],
+    }];
+    series.extend((0..4).map(|i| BarSeries {
+        label: row_label(i),
+        color: COLOURS[i],
+    }));
+    bar_chart(
+        &out.join("result_bars.png"),
+        &Plot {
+            title: "validation end-point error (one seed)",
+            x_label: "",
+            y_label: "EPE (px)",
+            log_y: false,
+        },
+        &series,
+        &[
+            BarGroup {
+                category: "Overall EPE",
+                bars: &overall,
+            },
+            BarGroup {
+                category: "ORB key-point EPE",
+                bars: &keypoint,
+            },
+        ],
+    )?;
+    Ok((
+        "result_bars.png".into(),
+        "Overall and ORB key-point EPE on the validation split".into(),
+    ))
+}
+
+/// The PCA scatter of one model's frame-1 features (key points against random points).
+fn pca(
+    out: &Path,
+    name: &str,
+    label: &str,
+    report: &super::eval::EvalReport,
+) -> Result<Vec<Picture>> {
+    let Some((kp, rnd)) = &report.pca else {
+        return Ok(Vec::new());
+    };
+    let kp: Vec<(f64, f64)> = kp.iter().map(|p| (p[0], p[1])).collect();
+    let rnd: Vec<(f64, f64)> = rnd.iter().map(|p| (p[0], p[1])).collect();
+    let title = format!("{label}: PCA of frame-1 features");
+    let file = format!("pca_{name}.png");
+    scatter_plot(
+        &out.join(&file),
+        &Plot {
+            title: &title,
+            x_label: "PC 1",
+            y_label: "PC 2",
+            log_y: false,
+        },
+        &[
+            Series::new(&rnd, [150, 150, 150], "random points"),
+            Series::new(&kp, [220, 60, 40], "ORB key points"),
+        ],
+    )?;
+    Ok(vec![(
+        file,
+        format!(
+            "{label}: 2-D PCA of the 1/8-resolution features at ORB key points and random points"
+        ),
+    )])
+}

@@ -1,0 +1,118 @@
+//! Named training runs that build on each other (pre-train, then fine-tune from it), each a
+//! normal run folder under one root, executed so that an interrupted sequence continues where
+//! it stopped: a finished run (its `validation.json` written) is read back, not trained again;
+//! a run with a checkpoint resumes from it (`--resume`); any other run starts fresh. Used by
+//! `focusflow demo` and `focusflow study`.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context, Result};
+
+use super::config::Config;
+use super::eval::EvalReport;
+use super::trainer::{train, StepRecord, TrainOptions};
+
+/// One run: its folder name under the root, its config, and the run it starts from.
+#[derive(Clone, Debug)]
+pub struct RunSpec {
+    /// Folder name (unique within a plan).
+    pub name: String,
+    /// The run's config (`MODEL.LOAD_MODULE` is set from `parent`).
+    pub config: Config,
+    /// The run whose last checkpoint this one loads (`MODEL.LOAD_MODULE`), if any.
+    pub parent: Option<String>,
+}
+
+/// What a finished run left.
+#[derive(Clone, Debug)]
+pub struct RunResult {
+    /// The run folder.
+    pub dir: PathBuf,
+    /// The final validation.
+    pub report: EvalReport,
+    /// Every step's record (of all invocations), read from `metrics.jsonl`.
+    pub records: Vec<StepRecord>,
+    /// Whether this call trained (false: read back from an earlier call).
+    pub trained_now: bool,
+}
+
+/// The config a spec trains with: its own, with `LOAD_MODULE` pointing at the parent's folder.
+pub fn resolved_config(spec: &RunSpec, root: &Path) -> Config {
+    let mut c = spec.config.clone();
+    if let Some(p) = &spec.parent {
+        c.model.load_module = root.join(p).to_string_lossy().into_owned();
+    }
+    c
+}
+
+/// Trains `spec` under `root` unless it finished before; resumes it if it was interrupted.
+/// A folder that holds another config is an error (its results would not be this run's).
+pub fn execute(spec: &RunSpec, root: &Path, progress: bool) -> Result<RunResult> {
+    let dir = root.join(&spec.name);
+    let config = resolved_config(spec, root);
+    let done = dir.join("validation.json");
+    let saved = dir.join("config.toml");
+    if saved.exists() {
+        let text = std::fs::read_to_string(&saved)
+            .with_context(|| format!("reading {}", saved.display()))?;
+        if text != toml::to_string(&config)? {
+            bail!(
+                "{} holds a run with another config than `{}` has now; remove the folder or \
+                 choose another --out",
+                dir.display(),
+                spec.name
+            );
+        }
+    }
+    if done.exists() {
+        let text = std::fs::read_to_string(&done)
+            .with_context(|| format!("reading {}", done.display()))?;
+        let report = serde_json::from_str(&text)
+            .with_context(|| format!("{}: not a validation report", done.display()))?;
+        return Ok(RunResult {
+            records: read_records(&dir)?,
+            dir,
+            report,
+            trained_now: false,
+        });
+    }
+    // the trainer drops the records of steps after the checkpoint, which it trains again
+    let resume = super::checkpoint::latest(&dir)?.is_some();
+    let summary = train(
+        &config,
+        &TrainOptions {
+            run: &dir,
+            resume,
+            progress,
+            max_steps_now: None,
+        },
+    )
+    .with_context(|| format!("run `{}`", spec.name))?;
+    let report = summary
+        .validation
+        .with_context(|| format!("run `{}` has no validation split", spec.name))?;
+    Ok(RunResult {
+        records: read_records(&dir)?,
+        dir,
+        report,
+        trained_now: true,
+    })
+}
+
+/// The step records of `dir/metrics.jsonl` (empty when there is none).
+pub fn read_records(dir: &Path) -> Result<Vec<StepRecord>> {
+    let path = dir.join("metrics.jsonl");
+    if !path.exists() {
+        return Ok(Vec::new());
+    }
+    let text =
+        std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
+    text.lines()
+        .filter(|l| !l.trim().is_empty())
+        .enumerate()
+        .map(|(i, l)| {
+            serde_json::from_str(l)
+                .with_context(|| format!("{} line {}: not a step record", path.display(), i + 1))
+        })
+        .collect()
+}

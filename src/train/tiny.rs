@@ -1,0 +1,50 @@
+//! The recipe for training at tiny scale (2 CPU cores, minutes): the official RAFT/FocusFlow
+//! recipe with the departures a 96x128 synthetic crop needs. Shared by `focusflow demo` and
+//! `focusflow study`; each departure is a config key, so a run folder's `config.toml` states it.
+//!
+//! | setting | official (368x496 crops) | tiny | why |
+//! |---|---|---|---|
+//! | `SCHEDULER.EXTRA_STEPS` | 100 | 0 | a 300-step run would end at a third of the peak rate |
+//! | `AUGMENT.MIN_SCALE`, `MAX_SCALE` | -0.1, 1.0 (log2) | 0.0, 0.4 | frames are the crop size: no room to shrink, and 2x upscales leave a quarter of the scene |
+//! | `AUGMENT.MIN_SCALE_PAD` | 8 | 0 | `(crop + 8) / size` would upscale every sample by >= 1.08 |
+//! | `AUGMENT.MAX_STRETCH` | 0.2 | 0.1 | halved with the scale range |
+//! | `AUGMENT.ERASER_SIZE` | 50-100 px | 13-26 px | the official sides scaled by 96/368, the crop height ratio |
+//! | `TRAIN.IMAGE_SIZE` | 368x496 | 96x128 | the synthetic frames' size |
+//!
+//! Everything else (AdamW, 4e-4 peak, OneCycle with 5% warm-up, clip 1, gamma 0.8, photometric
+//! jitter and flips, `MASK_AUG = official`) is the official value.
+
+use std::path::Path;
+
+use super::config::Config;
+
+/// The frame and crop size of tiny runs.
+pub const TINY_SIZE: [usize; 2] = [96, 128];
+
+/// A tiny-scale run of `model` with `loss` for `steps` on the synthetic chairs under `data`.
+pub fn tiny_config(data: &Path, model: &str, loss: &str, steps: usize, seed: u64) -> Config {
+    let mut c = Config::default();
+    c.global.name = format!("tiny-{model}-{loss}");
+    c.global.seed = seed;
+    let t = &mut c.train;
+    t.data_root = data.to_path_buf();
+    t.num_steps = steps;
+    t.batch_size = 2;
+    t.image_size = TINY_SIZE;
+    t.loss_type = loss.into();
+    t.mask_type = "orb".into();
+    t.checkpoint_freq = 100;
+    c.model.name = model.into();
+    c.model.small = true;
+    c.model.iters = 6;
+    c.criterion.val_masks = vec!["orb".into()];
+    c.optimizer.weight_decay = 1e-4;
+    c.scheduler.extra_steps = 0;
+    let a = &mut c.augment;
+    a.min_scale = Some(0.0);
+    a.max_scale = Some(0.4);
+    a.min_scale_pad = Some(0);
+    a.max_stretch = Some(0.1);
+    a.eraser_size = Some([13, 26]);
+    c
+}
