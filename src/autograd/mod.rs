@@ -13,6 +13,7 @@ mod float;
 pub mod gemm;
 pub mod gradcheck;
 pub mod ops;
+pub(crate) mod ordered;
 pub mod profile;
 mod tape;
 pub mod tensor;

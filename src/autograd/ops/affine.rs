@@ -63,11 +63,13 @@ impl Layout {
         })
     }
 
-    /// Per channel, `sum g * x` (if `x` is given) and `sum g`, in f64.
+    /// Per channel, `sum g * x` (if `x` is given) and `sum g`, in f64: one partial sum per
+    /// task (fixed by the sizes), added in task order whatever thread ran which.
     fn channel_sums<F: Float>(&self, g: &[F], x: Option<&[F]>) -> (Vec<f64>, Vec<f64>) {
         let n = self.task_len();
         let zeros = || (vec![0.0; self.c], vec![0.0; self.c]);
-        g.par_chunks(n)
+        let parts: Vec<(Vec<f64>, Vec<f64>)> = g
+            .par_chunks(n)
             .enumerate()
             .map(|(t, gc)| {
                 let (mut gx, mut gs) = zeros();
@@ -83,11 +85,12 @@ impl Layout {
                 });
                 (gx, gs)
             })
-            .reduce(zeros, |(mut a, mut b), (c, d)| {
-                a.iter_mut().zip(c).for_each(|(a, c)| *a += c);
-                b.iter_mut().zip(d).for_each(|(b, d)| *b += d);
-                (a, b)
-            })
+            .collect();
+        parts.into_iter().fold(zeros(), |(mut a, mut b), (c, d)| {
+            a.iter_mut().zip(c).for_each(|(a, c)| *a += c);
+            b.iter_mut().zip(d).for_each(|(b, d)| *b += d);
+            (a, b)
+        })
     }
 }
 

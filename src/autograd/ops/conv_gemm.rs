@@ -26,6 +26,7 @@ use super::conv_taps::{Orientation, TapMajor};
 use super::im2col::ConvGeom;
 use super::norm::lane_sum;
 use crate::autograd::gemm::{gemm_strided, Par, Strided};
+use crate::autograd::ordered::{runs_per_part, sum_parts};
 use crate::autograd::Float;
 
 /// Pixels per block: its im2col buffer (`K x TILE_PIXELS`) then fits in L2 for typical K.
@@ -326,10 +327,13 @@ pub(crate) fn grad_weight_im2col<F: Float>(geom: &ConvGeom, x: &[F], gy: &[F]) -
     let len = geom.cout * k;
     let all = tiles(geom);
     let par = block_par(&all);
-    all.par_iter()
-        .fold(
-            || (vec![F::zero(); len], Vec::new()),
-            |(mut dw, mut buf), t| {
+    // One partial gradient per fixed run of blocks, added in run order (`ordered`): a `fold`
+    // here made one per rayon split, and the sum then depended on work stealing.
+    let parts: Vec<Vec<F>> = all
+        .par_chunks(runs_per_part(all.len()))
+        .map(|run| {
+            let (mut dw, mut buf) = (vec![F::zero(); len], Vec::new());
+            for t in run {
                 let (cols, col_rs) = t.columns(geom, x, &mut buf);
                 let p = t.pixels(geom);
                 let lhs = Strided {
@@ -343,19 +347,13 @@ pub(crate) fn grad_weight_im2col<F: Float>(geom: &ConvGeom, x: &[F], gy: &[F]) -
                     cs: plane as isize,
                 };
                 let dst = dw[t.g * cout_g * k..].as_mut_ptr();
-                // SAFETY: dst is this fold's own k x cout_g block of weights (`[co, k]` order).
+                // SAFETY: dst is this run's own k x cout_g block of weights (`[co, k]` order).
                 unsafe { gemm_strided(k, cout_g, p, dst, 1, k as isize, F::one(), lhs, rhs, par) };
-                (dw, buf)
-            },
-        )
-        .map(|(dw, _)| dw)
-        .reduce(
-            || vec![F::zero(); len],
-            |mut a, b| {
-                a.iter_mut().zip(&b).for_each(|(x, y)| *x += *y);
-                a
-            },
-        )
+            }
+            dw
+        })
+        .collect();
+    sum_parts(parts).unwrap_or_else(|| vec![F::zero(); len])
 }
 
 /// `dL/db`: the output gradient summed over images and pixels, per channel.

@@ -20,6 +20,7 @@ use super::conv_implicit::{block_in_rows, block_rows, fill_padded, padded_width,
 use super::conv_taps::TapMajor;
 use super::im2col::ConvGeom;
 use crate::autograd::gemm::{gemm_strided, Par, Strided};
+use crate::autograd::ordered::{runs_per_part, sum_parts};
 use crate::autograd::Float;
 
 /// `dL/dw` (PyTorch layout) of a stride-1 conv given its input `x` and output gradient `gy`.
@@ -109,14 +110,15 @@ fn tap_product<F: Float>(
     unsafe { gemm_strided(m, n, k, dst, 1, dst_cs as isize, beta, lhs, rhs, par) };
 }
 
-/// Split by block: a fold per worker, added at the end.
+/// Split by block: one partial gradient per run of blocks, added in run order at the end.
 fn by_block<F: Float>(geom: &ConvGeom, x: &[F], gy: &[F], all: &[Tile]) -> TapMajor<F> {
     let (c, par) = (geom.cin_g(), block_par(all));
     // Two runs of consecutive blocks per thread, one copy of the gradient each (rayon's `fold`
-    // makes one per split: PWC-Net's 565-channel estimator conv zeroed and added eight 2.6 MB
-    // copies per call, 78 GFLOP/s; now 151, and pwcnet train 2x96x128 0.294 -> 0.285 s).
-    let per_thread = all.len().div_ceil(2 * rayon::current_num_threads()).max(1);
-    all.par_chunks(per_thread)
+    // makes one per split: more copies, and which blocks share one depends on work stealing, so
+    // the sum did too). The runs are fixed by the block count and the thread count, and the
+    // copies are added in run order (`ordered`): the same bits on every run.
+    let parts: Vec<Vec<F>> = all
+        .par_chunks(runs_per_part(all.len()))
         .map(|run| {
             let mut acc = TapMajor::zeros(geom);
             let (mut xp, mut pixels, mut grad) = (Vec::new(), Vec::new(), Vec::new());
@@ -136,13 +138,14 @@ fn by_block<F: Float>(geom: &ConvGeom, x: &[F], gy: &[F], all: &[Tile]) -> TapMa
                     tap_product(geom, operands, (offset, m), part, dst, true, par);
                 }
             }
-            acc
+            acc.data
         })
-        .reduce_with(|mut a, b| {
-            a.data.iter_mut().zip(&b.data).for_each(|(x, y)| *x += *y);
-            a
-        })
-        .unwrap_or_else(|| TapMajor::zeros(geom))
+        .collect();
+    let mut out = TapMajor::zeros(geom);
+    if let Some(sum) = sum_parts(parts) {
+        out.data = sum;
+    }
+    out
 }
 
 /// Input channels per task of [`by_tap`] at least (the AVX-512 micro-kernel's 64 rows).
