@@ -6,7 +6,9 @@
 //! atomically to name it, then older checkpoint folders are removed. A kill before the swap
 //! leaves the previous checkpoint named by `latest`; a kill after it leaves the new one.
 //! Everything else a resumed run needs (which batch, which augmentation and noise draws, the
-//! learning rate) is derived from the step number, so it needs no saving.
+//! learning rate) is derived from the step number, so it needs no saving. `RUN/metrics.jsonl`
+//! is cut back to the checkpoint's step on resume ([`trim_metrics`]): the steps a killed run
+//! logged after its last checkpoint are run, and logged, again.
 
 use std::fs;
 use std::path::{Path, PathBuf};
@@ -68,6 +70,30 @@ pub fn save(
         }
     }
     Ok(dir)
+}
+
+/// Keeps the lines of `RUN/metrics.jsonl` of steps `1..=step` (all of them for a resumed run at
+/// `step`, none for a fresh one) and drops the rest, including a line cut short by a kill; the
+/// file is replaced atomically. Whether a run was interrupted then leaves no trace in it.
+pub fn trim_metrics(run: &Path, step: usize) -> Result<()> {
+    let path = run.join("metrics.jsonl");
+    let text = match fs::read_to_string(&path) {
+        Ok(text) => text,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => String::new(),
+        Err(e) => return Err(e).with_context(|| format!("reading {}", path.display())),
+    };
+    let mut kept = String::new();
+    for line in text.split_inclusive('\n').filter(|l| l.ends_with('\n')) {
+        let row: Option<serde_json::Value> = serde_json::from_str(line).ok();
+        let at = row
+            .as_ref()
+            .and_then(|r| r.get("step"))
+            .and_then(|s| s.as_u64());
+        if at.is_some_and(|s| s >= 1 && s <= step as u64) {
+            kept.push_str(line);
+        }
+    }
+    write_atomic(&path, kept.as_bytes()).with_context(|| format!("writing {}", path.display()))
 }
 
 /// The folder of the last complete checkpoint of `run`, if any.

@@ -96,13 +96,24 @@ pub fn train(config: &Config, opts: &TrainOptions) -> Result<TrainSummary> {
         ..AdamWConfig::default()
     });
     let mut first_step = 0;
-    if opts.resume {
-        let dir = checkpoint::latest(opts.run)?
-            .with_context(|| format!("--resume: {} has no checkpoint yet", opts.run.display()))?;
+    // A run killed before its first checkpoint resumes from the start.
+    let resume_from = if opts.resume {
+        checkpoint::latest(opts.run)?
+    } else {
+        None
+    };
+    if let Some(dir) = resume_from {
         first_step = checkpoint::restore(&dir, &model.store, &mut optimizer, &model.name)?.step;
     } else {
+        if opts.resume {
+            eprintln!(
+                "--resume: {} has no checkpoint yet; starting at step 0",
+                opts.run.display()
+            );
+        }
         init_weights(config, &model)?;
     }
+    checkpoint::trim_metrics(opts.run, first_step)?;
     let mut schedule = one_cycle(config)?;
     schedule.step = first_step;
 
