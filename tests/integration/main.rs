@@ -4,6 +4,8 @@
 
 mod configs;
 mod conv_parity;
+#[cfg(unix)]
+mod determinism;
 mod flowformer_parity;
 mod gen;
 mod keypoints_cli;
