@@ -1,6 +1,7 @@
 //! Training is reproducible with the built binary (see `docs/determinism.md`): on 2 threads,
 //! three runs of one config write byte-identical `metrics.jsonl` files, and a run killed with
-//! SIGKILL after its first checkpoint and continued with `--resume` writes that same file.
+//! SIGKILL after its first checkpoint and continued with `--resume` writes that same file; the
+//! final checkpoints (weights and AdamW state) are identical too.
 //! Separate processes, because what made runs differ (sums whose grouping followed rayon's
 //! work stealing, rows logged twice after a resume) never shows inside one test process.
 
@@ -55,6 +56,25 @@ fn train_args(data: &Path, run: &Path) -> Vec<String> {
     args
 }
 
+/// Panics unless the last checkpoints (weights and optimizer state) of `a` and `b` are the same
+/// bytes.
+fn same_checkpoint(a: &Path, b: &Path, what: &str) {
+    for file in ["weights.safetensors", "optimizer.safetensors", "state.json"] {
+        let read = |run: &Path| {
+            let path = run.join(format!("ckpt-{STEPS:08}")).join(file);
+            std::fs::read(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+        };
+        let (x, y) = (read(a), read(b));
+        let first = x.iter().zip(&y).position(|(p, q)| p != q);
+        assert!(
+            x == y,
+            "{what}: {file} differs ({} and {} bytes, first difference at {first:?})",
+            x.len(),
+            y.len()
+        );
+    }
+}
+
 fn metrics(run: &Path) -> String {
     std::fs::read_to_string(run.join("metrics.jsonl")).expect("metrics.jsonl")
 }
@@ -100,6 +120,7 @@ fn runs_and_a_killed_resumed_run_write_identical_metrics() {
     for (i, text) in texts.iter().enumerate().skip(1) {
         assert_eq!(losses(text), rows, "run {i}: losses differ from run 0");
         assert_eq!(text, first, "run {i}: metrics.jsonl differs from run 0");
+        same_checkpoint(&runs[i], &runs[0], &format!("run {i}"));
     }
 
     let killed = root.path().join("killed");
@@ -135,4 +156,5 @@ fn runs_and_a_killed_resumed_run_write_identical_metrics() {
     let resumed = metrics(&killed);
     assert_eq!(losses(&resumed), rows, "resumed run: losses differ");
     assert_eq!(&resumed, first, "resumed run: metrics.jsonl differs");
+    same_checkpoint(&killed, &runs[0], "resumed run");
 }

@@ -210,16 +210,53 @@ pub fn write_safetensors(
     let mut tmp_name = path.as_os_str().to_owned();
     tmp_name.push(".tmp");
     let tmp = std::path::PathBuf::from(tmp_name);
-    safetensors::serialize_to_file(raws.iter().map(|(k, r)| (k, r)), &meta, &tmp).map_err(
-        |source| ParamError::Safetensors {
-            path: path.to_path_buf(),
-            source,
-        },
-    )?;
-    std::fs::rename(&tmp, path).map_err(|source| ParamError::Io {
+    let bytes =
+        safetensors::serialize(raws.iter().map(|(k, r)| (k, r)), &meta).map_err(|source| {
+            ParamError::Safetensors {
+                path: path.to_path_buf(),
+                source,
+            }
+        })?;
+    let io = |source| ParamError::Io {
         path: path.to_path_buf(),
         source,
-    })
+    };
+    std::fs::write(&tmp, sorted_metadata(bytes)).map_err(io)?;
+    std::fs::rename(&tmp, path).map_err(io)
+}
+
+/// A serialized safetensors file with its `__metadata__` entries in name order. The crate
+/// writes them from a `HashMap`, whose order changes from process to process, so the same
+/// state saved twice gave different bytes. The header keeps its length (the same entries
+/// reordered), so the data offsets stay valid; anything unexpected leaves `bytes` unchanged.
+fn sorted_metadata(mut bytes: Vec<u8>) -> Vec<u8> {
+    let Some(len) = bytes
+        .get(..8)
+        .map(|b| u64::from_le_bytes(b.try_into().expect("8 bytes")))
+    else {
+        return bytes;
+    };
+    let Some(header) = usize::try_from(len).ok().and_then(|n| bytes.get(8..8 + n)) else {
+        return bytes;
+    };
+    let Ok(serde_json::Value::Object(mut top)) = serde_json::from_slice(header) else {
+        return bytes;
+    };
+    let Some(serde_json::Value::Object(meta)) = top.get("__metadata__") else {
+        return bytes;
+    };
+    let sorted: BTreeMap<String, serde_json::Value> = meta.clone().into_iter().collect();
+    let mut meta = serde_json::Map::new();
+    meta.extend(sorted);
+    top.insert("__metadata__".into(), serde_json::Value::Object(meta));
+    let Ok(text) = serde_json::to_string(&top) else {
+        return bytes;
+    };
+    let trimmed = header.len() - header.iter().rev().take_while(|&&b| b == b' ').count();
+    if text.len() == trimmed {
+        bytes[8..8 + trimmed].copy_from_slice(text.as_bytes());
+    }
+    bytes
 }
 
 impl<F: Float> super::ParamStore<F> {

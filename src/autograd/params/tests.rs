@@ -326,3 +326,34 @@ fn written_files_are_plain_safetensors() {
     assert!(!dir.join("m.safetensors.tmp").exists());
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn the_same_state_saved_twice_is_the_same_bytes() {
+    // The metadata passes through a `HashMap` in the safetensors crate; every map has its own
+    // random order, so without sorting the header these files differed in their first bytes.
+    let dir = tmp_dir("bytes");
+    let tensors = BTreeMap::from([
+        (
+            "b".to_string(),
+            StoredTensor::F32(arr1(&[1.0, 2.0]).into_dyn()),
+        ),
+        (
+            "a".to_string(),
+            StoredTensor::I64(arr1(&[3, 4, 5]).into_dyn()),
+        ),
+    ]);
+    let meta: BTreeMap<String, String> =
+        (0..12).map(|i| (format!("k{i}"), "v".repeat(i))).collect();
+    let files: Vec<Vec<u8>> = (0..6)
+        .map(|i| {
+            let path = dir.join(format!("s{i}.safetensors"));
+            write_safetensors(&path, &tensors, &meta).unwrap();
+            let back = read_safetensors(&path).unwrap();
+            assert_eq!(back.metadata, meta);
+            assert_eq!(back.tensors.len(), 2);
+            std::fs::read(&path).unwrap()
+        })
+        .collect();
+    assert!(files.iter().all(|f| f == &files[0]));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
