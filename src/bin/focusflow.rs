@@ -22,6 +22,8 @@ enum Command {
     Train(cli::train::TrainArgs),
     /// Evaluate weights on a validation split: Overall, key-point EPE per detector, L_c.
     Eval(cli::eval::EvalArgs),
+    /// The paper's tables (Overall, key-point EPE per detector) for any method's flow files.
+    EvalFlows(cli::eval_flows::EvalFlowsArgs),
     /// Optical flow of one image pair.
     Infer(cli::infer::InferArgs),
     /// Architecture summary and parameter count of a model.
@@ -59,6 +61,7 @@ fn run(command: &Command) -> anyhow::Result<()> {
         Command::Demo(a) => cli::demo::run(a),
         Command::Train(a) => cli::train::run(a),
         Command::Eval(a) => cli::eval::run(a),
+        Command::EvalFlows(a) => cli::eval_flows::run(a),
         Command::Infer(a) => cli::infer::run(a),
         Command::Info(a) => cli::info::run(a),
         Command::Keypoints(a) => cli::keypoints::run(a),

@@ -1,4 +1,6 @@
-//! `focusflow infer`: the final upsampled flow of RAFT / RAFT-small / FocusRAFT on one pair.
+//! `focusflow infer`: the final upsampled flow of RAFT / RAFT-small / FocusRAFT on one pair
+//! (`--img1 --img2 --out F.flo`), or over a sequence of frames (`--frames DIR|GLOB --out DIR`,
+//! see [`super::infer_frames`]).
 //!
 //! Weights: safetensors or PyTorch `.pth`, with official (princeton-vl / FocusFlow) or
 //! torchvision names, detected automatically. Images whose sides are not multiples of 8 are
@@ -12,10 +14,13 @@ use anyhow::Context;
 use clap::Args;
 use ndarray::{s, Array3, ArrayD, Axis, IxDyn};
 
+use super::infer_frames::{run_frames, PairsArg};
+
 use crate::autograd::params::ParamStore;
 use crate::autograd::Tape;
 use crate::data::io::flo::write_flo;
 use crate::data::io::image::{read_rgb, write_png_rgb};
+use crate::data::keypoints::detect::Detector;
 use crate::nets::cce::FusionType;
 use crate::nets::flowformer::{self, FlowFormer, FlowFormerConfig};
 use crate::nets::pwcnet::{estimate, PwcConfig, PwcNet};
@@ -39,27 +44,40 @@ pub struct InferArgs {
     /// Weights: .safetensors or .pth (official or torchvision names).
     #[arg(long)]
     pub weights: PathBuf,
-    #[arg(long)]
-    pub img1: PathBuf,
-    #[arg(long)]
-    pub img2: PathBuf,
+    /// Frame 1 of the pair.
+    #[arg(long, required_unless_present = "frames", conflicts_with = "frames")]
+    pub img1: Option<PathBuf>,
+    /// Frame 2 of the pair.
+    #[arg(long, required_unless_present = "frames", conflicts_with = "frames")]
+    pub img2: Option<PathBuf>,
     /// Key-point mask of frame 1 (FocusRAFT).
-    #[arg(long)]
+    #[arg(long, conflicts_with = "frames")]
     pub mask1: Option<PathBuf>,
+    /// A sequence: a folder of frames (png, ppm, pgm, jpg), or a pattern such as
+    /// `seq/frame_*.png` (`*` and `?` in the file name); sorted by name.
+    #[arg(long)]
+    pub frames: Option<String>,
+    /// With --frames: flow between consecutive frames, or from the first frame to each other.
+    #[arg(long, value_enum, default_value = "consecutive", requires = "frames")]
+    pub pairs: PairsArg,
+    /// With --frames: key-point mask of every frame with this detector, written beside the
+    /// flows (`<stem>_<type>.png`) and given to a FocusFlow model as frame 1's mask.
+    #[arg(long, value_enum, requires = "frames")]
+    pub detector: Option<Detector>,
     #[arg(long, default_value_t = 12)]
     pub iters: usize,
     /// Use the memory-light on-the-fly correlation.
     #[arg(long)]
     pub alternate_corr: bool,
-    /// Output .flo file.
     /// PWC-Net / FocusPWC: `sniklaus` (BGR / 255, flow x 20) or `official` (RGB 0..255,
     /// pixels); default: the model's own (pwcnet: sniklaus, focuspwc: official).
     #[arg(long)]
     pub pwc_convention: Option<String>,
+    /// Output .flo file; with --frames, the output folder.
     #[arg(long)]
     pub out: PathBuf,
-    /// Optional colour-coded PNG of the flow.
-    #[arg(long)]
+    /// Optional colour-coded PNG of the flow (one pair; --frames always writes them).
+    #[arg(long, conflicts_with = "frames")]
     pub viz: Option<PathBuf>,
 }
 
@@ -78,66 +96,159 @@ fn to_nchw(img: &Array3<u8>, channels: usize, pad: (usize, usize, usize, usize))
 enum Net {
     Raft(Box<Raft>),
     FlowFormer(Box<FlowFormer>),
+    /// PWC-Net, or FocusPWC-Net when `focus`.
+    Pwc {
+        net: Box<PwcNet>,
+        focus: bool,
+    },
+}
+
+/// A loaded network, run on one pair at a time.
+pub struct Engine {
+    store: ParamStore<f32>,
+    net: Net,
+    iters: usize,
+    /// A FocusFlow model: needs frame 1's key-point mask.
+    pub needs_mask: bool,
+}
+
+impl Engine {
+    /// Builds the network `args.model` and loads `args.weights` (printing what was loaded).
+    pub fn load(args: &InferArgs) -> anyhow::Result<Self> {
+        let fusion: FusionType = args.fusion.parse().map_err(anyhow::Error::msg)?;
+        let store = ParamStore::<f32>::new(0);
+        let needs_mask = args.model.starts_with("focus");
+        let net = match args.model.as_str() {
+            "pwcnet" | "focuspwc" => {
+                let focus = args.model == "focuspwc";
+                let convention = args
+                    .pwc_convention
+                    .as_deref()
+                    .map(str::parse)
+                    .transpose()
+                    .map_err(anyhow::Error::msg)?;
+                let cfg = if focus {
+                    PwcConfig::focuspwc(fusion)
+                } else {
+                    PwcConfig::pwcnet()
+                };
+                let net = PwcNet::new(&store.root(), cfg.with_convention(convention));
+                report_load(
+                    args,
+                    crate::nets::pwcnet::weights::load_weights(&store, &args.weights, true),
+                )?;
+                Net::Pwc {
+                    net: Box::new(net),
+                    focus,
+                }
+            }
+            m if FlowFormerConfig::is_flowformer(m) => {
+                let cfg = FlowFormerConfig::by_name(m, fusion).map_err(anyhow::Error::msg)?;
+                let net = FlowFormer::new(&store.root(), cfg);
+                report_load(args, flowformer::load_weights(&store, &args.weights))?;
+                Net::FlowFormer(Box::new(net))
+            }
+            m => {
+                let mut cfg =
+                    RaftConfig::by_name(m, fusion, !args.fnet_only).map_err(anyhow::Error::msg)?;
+                cfg.alternate_corr = args.alternate_corr;
+                let net = Raft::new(&store.root(), cfg);
+                report_load(args, load_weights(&store, net.config(), &args.weights))?;
+                Net::Raft(Box::new(net))
+            }
+        };
+        Ok(Engine {
+            store,
+            net,
+            iters: args.iters,
+            needs_mask,
+        })
+    }
+
+    /// The flow `[H, W, 2]` from `im1` to `im2` (`[H, W, 3]`, one size); `mask1` is frame 1's
+    /// key-point mask (`[H, W, C]`, first channel used), for FocusFlow models.
+    pub fn flow(
+        &self,
+        im1: &Array3<u8>,
+        im2: &Array3<u8>,
+        mask1: Option<&Array3<u8>>,
+    ) -> anyhow::Result<Array3<f32>> {
+        let (h, w, _) = im1.dim();
+        let tape = Tape::no_grad();
+        let ctx = self.store.ctx(&tape, false);
+        if let Net::Pwc { net, focus } = &self.net {
+            // FocusPWC's masks follow the official `point` pattern: frame 1's mask repeated to
+            // 3 channels, an all-255 mask for frame 2.
+            let masks = match (focus, mask1) {
+                (false, _) => None,
+                (true, None) => anyhow::bail!("focuspwc needs the key-point mask of frame 1"),
+                (true, Some(m)) => {
+                    let m1 = to_nchw(m, 1, (0, 0, 0, 0));
+                    let m1 = ndarray::concatenate(Axis(1), &[m1.view(), m1.view(), m1.view()])?;
+                    let m2 = ArrayD::from_elem(m1.raw_dim(), 255.0f32);
+                    Some((m1, m2))
+                }
+            };
+            let i1 = to_nchw(im1, 3, (0, 0, 0, 0));
+            let i2 = to_nchw(im2, 3, (0, 0, 0, 0));
+            let flow = estimate(net, &ctx, &i1, &i2, masks.as_ref().map(|(a, b)| (a, b)))?;
+            return Ok(flow
+                .index_axis_move(Axis(0), 0)
+                .into_dimensionality::<ndarray::Ix3>()?
+                .permuted_axes([1, 2, 0])
+                .to_owned());
+        }
+        let (ph, pw) = ((8 - h % 8) % 8, (8 - w % 8) % 8);
+        let pad = (ph / 2, ph - ph / 2, pw / 2, pw - pw / 2);
+        let input = RaftInput {
+            image1: to_nchw(im1, 3, pad),
+            image2: to_nchw(im2, 3, pad),
+            mask1: mask1.map(|m| to_nchw(m, 1, pad)),
+            mask2: None,
+            iters: self.iters,
+            flow_init: None,
+        };
+        let predictions = match &self.net {
+            Net::Raft(r) => r.forward_final(&ctx, &input)?.predictions,
+            Net::FlowFormer(f) => f.forward(&ctx, &input)?.predictions,
+            Net::Pwc { .. } => unreachable!("handled above"),
+        };
+        let flow = predictions
+            .last()
+            .context("the network returned no prediction")?
+            .value();
+        // [1, 2, H', W'] -> crop -> [H, W, 2]
+        Ok(flow
+            .index_axis(Axis(0), 0)
+            .slice(s![.., pad.0..pad.0 + h, pad.2..pad.2 + w])
+            .permuted_axes([1, 2, 0])
+            .to_owned())
+    }
 }
 
 /// Runs the model and writes the flow.
 pub fn run(args: &InferArgs) -> anyhow::Result<()> {
-    let fusion: FusionType = args.fusion.parse().map_err(anyhow::Error::msg)?;
-    match args.model.as_str() {
-        "pwcnet" => return run_pwc(args, None),
-        "focuspwc" => return run_pwc(args, Some(fusion)),
-        _ => {}
+    if let Some(frames) = &args.frames {
+        return run_frames(args, frames);
     }
-    let store = ParamStore::<f32>::new(0);
-    let net = if FlowFormerConfig::is_flowformer(&args.model) {
-        let cfg = FlowFormerConfig::by_name(&args.model, fusion).map_err(anyhow::Error::msg)?;
-        Net::FlowFormer(Box::new(FlowFormer::new(&store.root(), cfg)))
-    } else {
-        let mut cfg = RaftConfig::by_name(&args.model, fusion, !args.fnet_only)
-            .map_err(anyhow::Error::msg)?;
-        cfg.alternate_corr = args.alternate_corr;
-        Net::Raft(Box::new(Raft::new(&store.root(), cfg)))
+    let (Some(img1), Some(img2)) = (&args.img1, &args.img2) else {
+        anyhow::bail!("give --img1 and --img2, or --frames DIR|GLOB");
     };
-    report_load(
-        args,
-        match &net {
-            Net::Raft(r) => load_weights(&store, r.config(), &args.weights),
-            Net::FlowFormer(_) => flowformer::load_weights(&store, &args.weights),
-        },
-    )?;
-
-    let (im1, im2) = read_pair(args)?;
+    let engine = Engine::load(args)?;
+    let (im1, im2) = read_pair(img1, img2)?;
     let (h, w, _) = im1.dim();
-    let (ph, pw) = ((8 - h % 8) % 8, (8 - w % 8) % 8);
-    let pad = (ph / 2, ph - ph / 2, pw / 2, pw - pw / 2);
-    let mask1 = match &args.mask1 {
-        Some(p) => {
-            let m = read_mask(p, h, w)?;
-            Some(to_nchw(&m, 1, pad))
-        }
-        None => None,
-    };
-    let input = RaftInput {
-        image1: to_nchw(&im1, 3, pad),
-        image2: to_nchw(&im2, 3, pad),
-        mask1,
-        mask2: None,
-        iters: args.iters,
-        flow_init: None,
-    };
-    let tape = Tape::no_grad();
-    let ctx = store.ctx(&tape, false);
-    let predictions = match &net {
-        Net::Raft(r) => r.forward_final(&ctx, &input)?.predictions,
-        Net::FlowFormer(f) => f.forward(&ctx, &input)?.predictions,
-    };
-    let flow = predictions.last().expect("iters >= 1").value();
-    // [1, 2, H', W'] -> crop -> [H, W, 2]
-    let flow = flow
-        .index_axis(Axis(0), 0)
-        .slice(s![.., pad.0..pad.0 + h, pad.2..pad.2 + w])
-        .permuted_axes([1, 2, 0])
-        .to_owned();
+    let mask1 = args
+        .mask1
+        .as_ref()
+        .map(|p| read_mask(p, h, w))
+        .transpose()?;
+    if engine.needs_mask && mask1.is_none() {
+        anyhow::bail!(
+            "{} needs --mask1 (the key-point mask of frame 1)",
+            args.model
+        );
+    }
+    let flow = engine.flow(&im1, &im2, mask1.as_ref())?;
     write_flo(&args.out, &flow.view())?;
     if let Some(v) = &args.viz {
         write_png_rgb(v, &flow_to_color(&flow.view(), None, None).view())?;
@@ -145,10 +256,6 @@ pub fn run(args: &InferArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// PWC-Net / FocusPWC-Net: [`estimate`] in the net's input convention (sniklaus for
-/// `pwcnet`, the official FocusFlow one for `focuspwc`). Checkpoint names as [`crate::nets::pwcnet::weights`]. FocusPWC's masks follow the official `point`
-/// pattern: frame 1's mask (first channel, 0..255) repeated to 3 channels, an all-255 mask
-/// for frame 2.
 /// Reads the key-point mask `p` and checks it has the images' size `h x w`.
 fn read_mask(p: &std::path::Path, h: usize, w: usize) -> anyhow::Result<Array3<u8>> {
     let m = read_rgb(p)?;
@@ -182,64 +289,19 @@ where
     Ok(())
 }
 
-fn run_pwc(args: &InferArgs, fusion: Option<FusionType>) -> anyhow::Result<()> {
-    let store = ParamStore::<f32>::new(0);
-    let net = PwcNet::new(
-        &store.root(),
-        fusion
-            .map_or(PwcConfig::pwcnet(), PwcConfig::focuspwc)
-            .with_convention(
-                args.pwc_convention
-                    .as_deref()
-                    .map(str::parse)
-                    .transpose()
-                    .map_err(anyhow::Error::msg)?,
-            ),
-    );
-    report_load(
-        args,
-        crate::nets::pwcnet::weights::load_weights(&store, &args.weights, true),
-    )?;
-    let (im1, im2) = read_pair(args)?;
-    let (h, w, _) = im1.dim();
-    let masks = match (fusion, &args.mask1) {
-        (None, _) => None,
-        (Some(_), None) => anyhow::bail!("focuspwc needs --mask1 (the key-point mask of frame 1)"),
-        (Some(_), Some(p)) => {
-            let m = read_mask(p, h, w)?;
-            let m1 = to_nchw(&m, 1, (0, 0, 0, 0));
-            let m1 = ndarray::concatenate(Axis(1), &[m1.view(), m1.view(), m1.view()])?;
-            let m2 = ArrayD::from_elem(m1.raw_dim(), 255.0f32);
-            Some((m1, m2))
-        }
-    };
-    let i1 = to_nchw(&im1, 3, (0, 0, 0, 0));
-    let i2 = to_nchw(&im2, 3, (0, 0, 0, 0));
-    let tape = Tape::no_grad();
-    let ctx = store.ctx(&tape, false);
-    let flow = estimate(&net, &ctx, &i1, &i2, masks.as_ref().map(|(a, b)| (a, b)))?;
-    let flow = flow
-        .index_axis_move(Axis(0), 0)
-        .into_dimensionality::<ndarray::Ix3>()?
-        .permuted_axes([1, 2, 0])
-        .to_owned();
-    write_flo(&args.out, &flow.view())?;
-    if let Some(v) = &args.viz {
-        write_png_rgb(v, &flow_to_color(&flow.view(), None, None).view())?;
-    }
-    Ok(())
-}
-
-/// Reads `--img1` and `--img2`, which must have one size.
-fn read_pair(args: &InferArgs) -> anyhow::Result<(Array3<u8>, Array3<u8>)> {
-    let im1 = read_rgb(&args.img1)?;
-    let im2 = read_rgb(&args.img2)?;
+/// Reads two frames, which must have one size.
+pub fn read_pair(
+    img1: &std::path::Path,
+    img2: &std::path::Path,
+) -> anyhow::Result<(Array3<u8>, Array3<u8>)> {
+    let im1 = read_rgb(img1)?;
+    let im2 = read_rgb(img2)?;
     if im1.dim() != im2.dim() {
         anyhow::bail!(
             "{} is {:?} but {} is {:?} (H, W, C): the pair must have one size",
-            args.img1.display(),
+            img1.display(),
             im1.dim(),
-            args.img2.display(),
+            img2.display(),
             im2.dim()
         );
     }

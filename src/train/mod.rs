@@ -12,6 +12,8 @@ pub mod eval;
 pub mod eval_checks;
 #[cfg(test)]
 pub mod eval_fixtures;
+pub mod eval_flows;
+pub mod eval_flows_masks;
 pub mod eval_viz;
 pub mod metrics;
 pub mod model;

@@ -6,6 +6,7 @@ mod configs;
 mod conv_parity;
 #[cfg(unix)]
 mod determinism;
+mod eval_flows;
 mod flowformer_parity;
 mod fusion_init;
 mod gen;
