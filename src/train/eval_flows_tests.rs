@@ -25,10 +25,8 @@ fn job(dataset: EvalDataset, data_root: &Path, pred: &Path) -> FlowsJob {
         single_pass: true,
         pred: pred.to_path_buf(),
         kinds: vec![MaskKind::Orb],
-        masks: Some(data_root.join("mask").join(match dataset {
-            EvalDataset::Sintel => "Sintel",
-            _ => "KITTI",
-        })),
+        // where eval_fixtures writes them: `focusflow keypoints --dataset D --out DATA_ROOT/mask`
+        masks: Some(data_root.join("mask").join(tree_of(dataset).mask_folder())),
         mask_out: data_root.join("computed"),
         allow_missing: false,
         method: "files".into(),
