@@ -179,8 +179,10 @@ pub fn run_frames(args: &InferArgs, spec: &str) -> Result<()> {
             _ => read_frame(&frames[a], Some(size))?,
         };
         let im2 = read_frame(&frames[b], Some(size))?;
+        // masks are written for every model, but only FocusFlow models take one
+        let mask1 = masks[a].as_ref().filter(|_| engine.needs_mask);
         let flow = engine
-            .flow(&im1, &im2, masks[a].as_ref())
+            .flow(&im1, &im2, mask1)
             .with_context(|| format!("flow {} -> {}", frames[a].display(), frames[b].display()))?;
         for uv in flow.lanes(Axis(2)) {
             let r = (uv[0] * uv[0] + uv[1] * uv[1]).sqrt();
