@@ -18,6 +18,8 @@ struct Cli {
 enum Command {
     /// Synthetic FlyingChairs -> pre-train RAFT -> fine-tune RAFT and FocusRAFT -> compare.
     Demo(cli::demo::DemoArgs),
+    /// The paper's comparison and ablation tables at tiny scale, over seeds.
+    Study(cli::study::StudyArgs),
     /// Train a model from a config (progress bar, metrics.jsonl, atomic checkpoints, --resume).
     Train(cli::train::TrainArgs),
     /// Evaluate weights on a validation split: Overall, key-point EPE per detector, L_c.
@@ -57,6 +59,7 @@ fn main() {
 fn run(command: &Command) -> anyhow::Result<()> {
     match command {
         Command::Demo(a) => cli::demo::run(a),
+        Command::Study(a) => cli::study::run(a),
         Command::Train(a) => cli::train::run(a),
         Command::Eval(a) => cli::eval::run(a),
         Command::Infer(a) => cli::infer::run(a),

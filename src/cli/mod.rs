@@ -5,6 +5,7 @@ pub mod bench;
 pub mod bench_model;
 pub mod convert;
 pub mod demo;
+pub mod study;
 pub mod eval;
 pub mod infer;
 pub mod info;

@@ -28,25 +28,26 @@ fn flow_points_to_the_same_colour_where_the_layer_stays_visible() {
 }
 
 #[test]
-fn displacements_span_a_few_pixels_to_fifteen_percent_of_the_width() {
+fn displacements_follow_flyingchairs_scaled_to_the_frame() {
+    // FlyingChairs' mean displacement (about 11 px at 512 wide) scaled to 128 wide is about
+    // 3 px; ours, with rotations and scalings on top of the translations, is 3-5 px
     let (h, w) = (96, 128);
-    let mut maxima = Vec::new();
-    for i in 0..12 {
+    let (mut sum, mut n, mut top) = (0.0f64, 0usize, 0f32);
+    for i in 0..20 {
         let (_, _, flow) = synth_pair(h, w, 4, i);
-        let mag = |y, x| f32::hypot(flow[[y, x, 0]], flow[[y, x, 1]]);
-        let max = (0..h)
-            .flat_map(|y| (0..w).map(move |x| (y, x)))
-            .map(|(y, x)| mag(y, x))
-            .fold(0f32, f32::max);
-        maxima.push(max);
+        let mut pair_max = 0f32;
+        for v in flow.lanes(ndarray::Axis(2)) {
+            let m = v[0].hypot(v[1]);
+            sum += m as f64;
+            n += 1;
+            pair_max = pair_max.max(m);
+        }
+        assert!(pair_max > 1.0, "pair {i} barely moves: {pair_max}");
+        top = top.max(pair_max);
     }
-    let top = maxima.iter().cloned().fold(0f32, f32::max);
-    let low = maxima.iter().cloned().fold(f32::MAX, f32::min);
-    assert!(
-        top > 0.12 * w as f32 && top < 0.45 * w as f32,
-        "largest displacement {top}"
-    );
-    assert!(low > 2.0, "every pair has a moving object: {maxima:?}");
+    let mean = sum / n as f64;
+    assert!((2.5..5.0).contains(&mean), "mean displacement {mean}");
+    assert!(top > 8.0 && top < 0.35 * w as f32, "largest displacement {top}");
 }
 
 #[test]

@@ -1,0 +1,250 @@
+//! The study's `study.md`, `study.json` and one bar chart per table: each cell as mean ± spread
+//! over seeds (spread: the sample standard deviation), the paper's published number beside it,
+//! and, table by table, whether the paper's ordering of the rows held.
+//!
+//! The ordering is judged on the key-point EPE (the paper's subject): for every pair of rows
+//! the paper prints, do our means order them the same way, and is our gap larger than the sum
+//! of the two spreads? The paper's ordering *held* when every pair agrees beyond the spread,
+//! *did not hold* when a pair is reversed beyond the spread, and is *not resolved* otherwise.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use serde_json::json;
+
+use super::study::{seeds, CellRun};
+use super::study_paper::PAPER_CELLS;
+use super::study_plan::{tables, Setting, StudyPlan, Table};
+use crate::viz::bar::{bar_chart, Bar, BarGroup, BarSeries};
+use crate::viz::plot::Plot;
+
+/// Mean and sample standard deviation (0 for one value); `None` for none.
+pub fn mean_spread(v: &[f64]) -> Option<(f64, f64)> {
+    if v.is_empty() {
+        return None;
+    }
+    let n = v.len() as f64;
+    let mean = v.iter().sum::<f64>() / n;
+    let var = if v.len() > 1 {
+        v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0)
+    } else {
+        0.0
+    };
+    Some((mean, var.sqrt()))
+}
+
+/// The paper's column name of a detector's key-point EPE.
+fn keypoint_column(detector: &str) -> &'static str {
+    match detector {
+        "sift" => "SIFT EPE",
+        "goodfeature" => "GFTT EPE",
+        _ => "ORB EPE",
+    }
+}
+
+fn paper(table: &str, row: &str, column: &str) -> Option<f64> {
+    PAPER_CELLS
+        .iter()
+        .find(|c| c.table == table && c.row == row && c.column == column)
+        .map(|c| c.value)
+}
+
+/// A cell's figures over seeds: Overall EPE and its own detector's key-point EPE.
+struct Cell {
+    overall: Option<(f64, f64)>,
+    keypoint: Option<(f64, f64)>,
+    runs: usize,
+}
+
+fn cell(runs: &[CellRun], s: &Setting) -> Cell {
+    let mine: Vec<&CellRun> = runs.iter().filter(|r| r.setting == *s).collect();
+    let overall: Vec<f64> = mine.iter().map(|r| r.report.overall_epe).collect();
+    let keypoint: Vec<f64> = mine
+        .iter()
+        .filter_map(|r| r.report.keypoint_epe.get(s.detector).copied())
+        .collect();
+    Cell {
+        overall: mean_spread(&overall),
+        keypoint: mean_spread(&keypoint),
+        runs: mine.len(),
+    }
+}
+
+fn fmt(v: Option<(f64, f64)>) -> String {
+    v.map_or("-".into(), |(m, s)| format!("{m:.3} ± {s:.3}"))
+}
+
+fn fmt_paper(v: Option<f64>) -> String {
+    v.map_or("-".into(), |v| format!("{v:.3}"))
+}
+
+/// The verdict sentence on the paper's ordering of a table's rows.
+pub fn ordering(pairs: &[((f64, f64), (f64, f64), f64, f64)]) -> String {
+    if pairs.is_empty() {
+        return "The paper prints fewer than two comparable rows: no ordering to test.".into();
+    }
+    let (mut agree, mut beyond, mut reversed) = (0, 0, 0);
+    for &((m1, s1), (m2, s2), p1, p2) in pairs {
+        let same = (m1 - m2) * (p1 - p2) > 0.0;
+        let separated = (m1 - m2).abs() > s1 + s2;
+        agree += same as usize;
+        beyond += (same && separated) as usize;
+        reversed += (!same && separated) as usize;
+    }
+    let n = pairs.len();
+    let verdict = if beyond == n {
+        "**held**"
+    } else if reversed > 0 {
+        "**did not hold**"
+    } else {
+        "**is not resolved** at this scale"
+    };
+    format!(
+        "The paper's ordering (key-point EPE) {verdict}: {agree} of {n} row pairs in the \
+         paper's order, {beyond} of them by more than the spread, {reversed} reversed by more \
+         than the spread."
+    )
+}
+
+/// One table's markdown section.
+fn section(t: &Table, runs: &[CellRun], n_seeds: usize) -> String {
+    let mut md = format!("## {}\n\nRows differ in {}.\n\n", t.title, t.varies);
+    md += "| row | Overall EPE (ours) | key-point EPE (ours) | Overall EPE (paper) | key-point EPE (paper) | runs |\n|---|---|---|---|---|---|\n";
+    let mut comparable = Vec::new();
+    for (name, s) in &t.rows {
+        let c = cell(runs, s);
+        let col = keypoint_column(s.detector);
+        let p_overall = paper(t.key, name, "Overall EPE");
+        let p_kp = paper(t.key, name, col);
+        md += &format!(
+            "| {name} | {} | {} ({}) | {} | {} | {}/{n_seeds} |\n",
+            fmt(c.overall),
+            fmt(c.keypoint),
+            col.trim_end_matches(" EPE"),
+            fmt_paper(p_overall),
+            fmt_paper(p_kp),
+            c.runs
+        );
+        if let (Some(k), Some(p)) = (c.keypoint, p_kp) {
+            comparable.push((k, p));
+        }
+    }
+    let mut pairs = Vec::new();
+    for i in 0..comparable.len() {
+        for j in i + 1..comparable.len() {
+            let ((a, pa), (b, pb)) = (comparable[i], comparable[j]);
+            if pa != pb {
+                pairs.push((a, b, pa, pb));
+            }
+        }
+    }
+    md += &format!("\n{}\n\n![{}](study_{}.png)\n\n", ordering(&pairs), t.title, t.key);
+    md
+}
+
+/// The bar chart of one table: Overall and key-point EPE of every row, with spreads.
+fn chart(out: &Path, t: &Table, runs: &[CellRun]) -> Result<()> {
+    let bar = |v: Option<(f64, f64)>| v.map_or(Bar::MISSING, |(mean, spread)| Bar { mean, spread });
+    let bars: Vec<[Bar; 2]> = t
+        .rows
+        .iter()
+        .map(|(_, s)| {
+            let c = cell(runs, s);
+            [bar(c.overall), bar(c.keypoint)]
+        })
+        .collect();
+    let groups: Vec<BarGroup> = t
+        .rows
+        .iter()
+        .zip(&bars)
+        .map(|((name, _), b)| BarGroup {
+            category: name,
+            bars: b,
+        })
+        .collect();
+    let title = format!("{}: mean ± sample std over seeds", t.title);
+    bar_chart(
+        &out.join(format!("study_{}.png", t.key)),
+        &Plot {
+            title: &title,
+            x_label: t.varies,
+            y_label: "validation EPE (px)",
+            log_y: false,
+        },
+        &[
+            BarSeries {
+                label: "Overall EPE",
+                color: [120, 120, 120],
+            },
+            BarSeries {
+                label: "key-point EPE",
+                color: [220, 60, 40],
+            },
+        ],
+        &groups,
+    )
+    .with_context(|| format!("drawing the {} chart", t.key))
+}
+
+/// Writes `study.md`, `study.json` and the charts into `out`; returns the report's path.
+pub fn write(out: &Path, plan: &StudyPlan, runs: &[CellRun]) -> Result<PathBuf> {
+    let n = seeds(plan).len();
+    let mut md = format!("# FocusFlow at tiny scale: `focusflow study --plan {}`\n\n", plan.name);
+    md += &format!(
+        "Synthetic FlyingChairs, {} pairs of 96x128 (5% validation). One RAFT-small is \
+         pre-trained {} steps with L_p and shared by every seed; each cell is then fine-tuned {} \
+         steps from it (a scratch cell trains {} steps from random weights), once per seed \
+         (seeds 1-{n}: initialization of the new tensors, batch order, augmentation). Training \
+         uses {} refinement iterations, evaluation {}. The recipe is `src/train/tiny.rs`; the \
+         reference cell is FocusRAFT-small, L_mix (mu = 1, sigma = 0.01, lambda = 1), 1x1-conv \
+         fusion started at zero (`MODEL.FUSION_INIT = zero`, ours), point masks of ORB, \
+         official mask augmentation; each other FocusRAFT row changes one of these. Cells are \
+         mean ± sample standard deviation over seeds; the paper's numbers are its full-scale \
+         FlyingChairs results (`src/train/study_paper.rs`), printed for their ordering, not to \
+         be matched in value.\n\n",
+        plan.pairs,
+        plan.pretrain_steps,
+        plan.finetune_steps,
+        plan.pretrain_steps + plan.finetune_steps,
+        plan.iters,
+        plan.eval_iters
+    );
+    for t in tables() {
+        md += &section(&t, runs, n);
+        chart(out, &t, runs)?;
+    }
+    let path = out.join("study.md");
+    std::fs::write(&path, md).with_context(|| format!("writing {}", path.display()))?;
+    let all: Vec<_> = runs
+        .iter()
+        .map(|r| json!({"cell": r.setting.key(), "seed": r.seed, "report": r.report}))
+        .collect();
+    let json_path = out.join("study.json");
+    std::fs::write(&json_path, serde_json::to_string_pretty(&all)?)
+        .with_context(|| format!("writing {}", json_path.display()))?;
+    Ok(path)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn spread_is_the_sample_standard_deviation() {
+        let (m, s) = mean_spread(&[1.0, 2.0, 3.0]).unwrap();
+        assert_eq!((m, s), (2.0, 1.0));
+        assert_eq!(mean_spread(&[4.0]), Some((4.0, 0.0)));
+        assert_eq!(mean_spread(&[]), None);
+    }
+
+    #[test]
+    fn ordering_needs_every_pair_beyond_the_spread() {
+        // paper: row 1 (2.0) better than row 2 (3.0)
+        let held = ordering(&[((1.0, 0.1), (2.0, 0.1), 2.0, 3.0)]);
+        assert!(held.contains("**held**") && held.contains("1 of 1"), "{held}");
+        let unresolved = ordering(&[((1.0, 0.6), (2.0, 0.6), 2.0, 3.0)]);
+        assert!(unresolved.contains("not resolved"), "{unresolved}");
+        let reversed = ordering(&[((2.0, 0.1), (1.0, 0.1), 2.0, 3.0)]);
+        assert!(reversed.contains("did not hold") && reversed.contains("1 reversed"), "{reversed}");
+    }
+}
