@@ -316,7 +316,7 @@ mod tests {
     }
 
     #[test]
-    fn kitti_batches_keep_sparse_validity_and_binary_masks() {
+    fn kitti_batches_keep_sparse_validity_and_masks() {
         use crate::data::datasets::kitti;
         use crate::data::io;
         let tmp = tempfile::tempdir().unwrap();
@@ -387,6 +387,9 @@ mod tests {
             share > 0.05 && share < 0.35,
             "sparse share {share} (one pixel in five before resizing)"
         );
-        assert!(b.mask1.unwrap().iter().all(|&m| m == 0.0 || m == 255.0));
+        // the official mask augmentation (bilinear, as the frames) keeps 0..255 grey blobs
+        let m = b.mask1.unwrap();
+        assert!(m.iter().all(|&v| (0.0..=255.0).contains(&v) && v.fract() == 0.0));
+        assert!(m.iter().any(|&v| v > 0.0), "every key point was cropped away");
     }
 }

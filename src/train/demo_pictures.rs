@@ -20,6 +20,16 @@ const COLOURS: [[u8; 3]; 4] = [[120, 120, 120], [40, 90, 200], [40, 160, 90], [2
 /// A picture file and its caption.
 pub type Picture = (String, String);
 
+/// The short chart label of run `i` of [`super::demo::demo_runs`].
+fn short_label(i: usize) -> &'static str {
+    [
+        "RAFT pre-trained",
+        "RAFT L_p",
+        "RAFT L_mix",
+        "FocusRAFT L_mix",
+    ][i]
+}
+
 /// The label of run `i` of [`super::demo::demo_runs`].
 pub fn row_label(i: usize) -> &'static str {
     match i {
@@ -100,7 +110,7 @@ fn curves(out: &Path, results: &DemoResults) -> Result<Picture> {
     let series: Vec<Series> = points
         .iter()
         .enumerate()
-        .map(|(i, p)| Series::new(p, COLOURS[i], row_label(i)).smoothed(default_window(p.len())))
+        .map(|(i, p)| Series::new(p, COLOURS[i], short_label(i)).smoothed(default_window(p.len())))
         .collect();
     line_plot(
         &out.join("training_curves.png"),
@@ -143,7 +153,7 @@ fn bars(out: &Path, results: &DemoResults) -> Result<Picture> {
         color: [200, 200, 200],
     }];
     series.extend((0..4).map(|i| BarSeries {
-        label: row_label(i),
+        label: short_label(i),
         color: COLOURS[i],
     }));
     bar_chart(

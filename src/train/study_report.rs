@@ -78,13 +78,21 @@ fn fmt_paper(v: Option<f64>) -> String {
     v.map_or("-".into(), |v| format!("{v:.3}"))
 }
 
+/// Two rows of a table: our (mean, spread) of each and the paper's value of each.
+#[derive(Clone, Copy, Debug)]
+pub struct RowPair {
+    pub ours: [(f64, f64); 2],
+    pub paper: [f64; 2],
+}
+
 /// The verdict sentence on the paper's ordering of a table's rows.
-pub fn ordering(pairs: &[((f64, f64), (f64, f64), f64, f64)]) -> String {
+pub fn ordering(pairs: &[RowPair]) -> String {
     if pairs.is_empty() {
         return "The paper prints fewer than two comparable rows: no ordering to test.".into();
     }
     let (mut agree, mut beyond, mut reversed) = (0, 0, 0);
-    for &((m1, s1), (m2, s2), p1, p2) in pairs {
+    for p in pairs {
+        let ([(m1, s1), (m2, s2)], [p1, p2]) = (p.ours, p.paper);
         let same = (m1 - m2) * (p1 - p2) > 0.0;
         let separated = (m1 - m2).abs() > s1 + s2;
         agree += same as usize;
@@ -134,11 +142,19 @@ fn section(t: &Table, runs: &[CellRun], n_seeds: usize) -> String {
         for j in i + 1..comparable.len() {
             let ((a, pa), (b, pb)) = (comparable[i], comparable[j]);
             if pa != pb {
-                pairs.push((a, b, pa, pb));
+                pairs.push(RowPair {
+                    ours: [a, b],
+                    paper: [pa, pb],
+                });
             }
         }
     }
-    md += &format!("\n{}\n\n![{}](study_{}.png)\n\n", ordering(&pairs), t.title, t.key);
+    md += &format!(
+        "\n{}\n\n![{}](study_{}.png)\n\n",
+        ordering(&pairs),
+        t.title,
+        t.key
+    );
     md
 }
 
@@ -189,7 +205,10 @@ fn chart(out: &Path, t: &Table, runs: &[CellRun]) -> Result<()> {
 /// Writes `study.md`, `study.json` and the charts into `out`; returns the report's path.
 pub fn write(out: &Path, plan: &StudyPlan, runs: &[CellRun]) -> Result<PathBuf> {
     let n = seeds(plan).len();
-    let mut md = format!("# FocusFlow at tiny scale: `focusflow study --plan {}`\n\n", plan.name);
+    let mut md = format!(
+        "# FocusFlow at tiny scale: `focusflow study --plan {}`\n\n",
+        plan.name
+    );
     md += &format!(
         "Synthetic FlyingChairs, {} pairs of 96x128 (5% validation). One RAFT-small is \
          pre-trained {} steps with L_p and shared by every seed; each cell is then fine-tuned {} \
@@ -240,11 +259,21 @@ mod tests {
     #[test]
     fn ordering_needs_every_pair_beyond_the_spread() {
         // paper: row 1 (2.0) better than row 2 (3.0)
-        let held = ordering(&[((1.0, 0.1), (2.0, 0.1), 2.0, 3.0)]);
-        assert!(held.contains("**held**") && held.contains("1 of 1"), "{held}");
-        let unresolved = ordering(&[((1.0, 0.6), (2.0, 0.6), 2.0, 3.0)]);
+        let pair = |a, b, s| RowPair {
+            ours: [(a, s), (b, s)],
+            paper: [2.0, 3.0],
+        };
+        let held = ordering(&[pair(1.0, 2.0, 0.1)]);
+        assert!(
+            held.contains("**held**") && held.contains("1 of 1"),
+            "{held}"
+        );
+        let unresolved = ordering(&[pair(1.0, 2.0, 0.6)]);
         assert!(unresolved.contains("not resolved"), "{unresolved}");
-        let reversed = ordering(&[((2.0, 0.1), (1.0, 0.1), 2.0, 3.0)]);
-        assert!(reversed.contains("did not hold") && reversed.contains("1 reversed"), "{reversed}");
+        let reversed = ordering(&[pair(2.0, 1.0, 0.1)]);
+        assert!(
+            reversed.contains("did not hold") && reversed.contains("1 reversed"),
+            "{reversed}"
+        );
     }
 }
