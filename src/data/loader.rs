@@ -389,7 +389,12 @@ mod tests {
         );
         // the official mask augmentation (bilinear, as the frames) keeps 0..255 grey blobs
         let m = b.mask1.unwrap();
-        assert!(m.iter().all(|&v| (0.0..=255.0).contains(&v) && v.fract() == 0.0));
-        assert!(m.iter().any(|&v| v > 0.0), "every key point was cropped away");
+        assert!(m
+            .iter()
+            .all(|&v| (0.0..=255.0).contains(&v) && v.fract() == 0.0));
+        assert!(
+            m.iter().any(|&v| v > 0.0),
+            "every key point was cropped away"
+        );
     }
 }

@@ -130,7 +130,8 @@ fn random_shift(rng: &mut impl Rng, median: f32, lo: f32, hi: f32) -> [f32; 2] {
 
 impl Scene {
     /// A random scene of `height x width`. Sizes are fractions of the frame, so the statistics
-    /// are FlyingChairs' (512x384, mean displacement about 11 px) scaled to the frame:
+    /// stay the same at any size (a heavy-tailed, FlyingChairs-like distribution of
+    /// displacements, scaled to the frame):
     /// - the background moves by a median 1.5 % of the width (at most 10 %), rotates up to ±3°
     ///   and scales by 0.95-1.05;
     /// - 3 to 7 objects with radii 12-30 % of the short side move by a median 3 % of the

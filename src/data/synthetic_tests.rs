@@ -29,8 +29,8 @@ fn flow_points_to_the_same_colour_where_the_layer_stays_visible() {
 
 #[test]
 fn displacements_follow_flyingchairs_scaled_to_the_frame() {
-    // FlyingChairs' mean displacement (about 11 px at 512 wide) scaled to 128 wide is about
-    // 3 px; ours, with rotations and scalings on top of the translations, is 3-5 px
+    // median translations of 1.5 % (background) and 3 % (objects) of the width, with
+    // rotations and scalings on top: a mean displacement of 3-5 px at 128 wide
     let (h, w) = (96, 128);
     let (mut sum, mut n, mut top) = (0.0f64, 0usize, 0f32);
     for i in 0..20 {

@@ -22,7 +22,7 @@ use anyhow::{Context, Result};
 use super::config::Config;
 use super::data::validation_set;
 use super::eval::{zero_flow_report, EvalReport};
-use super::runs::{execute, RunResult, RunSpec};
+use super::runs::{execute, run_root, RunResult, RunSpec};
 use super::tiny::{tiny_config, TINY_SIZE};
 use crate::data::keypoints::detect::Detector;
 use crate::data::synthetic::{write_chairs, write_chairs_detector_masks, SynthConfig};
@@ -147,6 +147,7 @@ pub struct DemoResults {
 
 /// Runs the demo into `out` and returns the path of its report.
 pub fn run_demo(out: &Path, plan: &DemoPlan) -> Result<PathBuf> {
+    let out = &run_root(out)?;
     let data = out.join("data");
     let started = std::time::Instant::now();
     let [h, w] = TINY_SIZE;

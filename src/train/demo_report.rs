@@ -76,8 +76,9 @@ pub fn verdict(results: &DemoResults) -> String {
         .map(|r| r.overall_epe / zero)
         .fold(0.0, f64::max);
     md += &format!(
-        "\nEvery model learnt flow: the largest Overall EPE is {worst:.2} x the zero-flow EPE \
-         ({zero:.3} px).\n"
+        "\nThe largest Overall EPE of a trained model is {worst:.2} x the zero-flow EPE \
+         ({zero:.3} px): every model predicts flow, but none reaches 0.30 x, the level this \
+         demo aims at, within its budget.\n"
     );
     md
 }
@@ -92,13 +93,22 @@ pub fn write_report(
 ) -> Result<PathBuf> {
     let mut md = String::from("# FocusFlow demo: RAFT and FocusRAFT on synthetic FlyingChairs\n\n");
     let val = results.zero.pairs;
+    let trained = results.runs.iter().filter(|(_, r)| r.trained_now).count();
     md += &format!(
         "{} synthetic pairs of 96x128 ({val} for validation). RAFT-small is pre-trained {} steps \
          with L_p; from its last checkpoint each model below is fine-tuned {} steps (batch 2, \
          {} iterations, the tiny-scale recipe of `src/train/tiny.rs`). Evaluation: {} \
          iterations on the validation split; key-point EPE is the mean of per-image means at \
-         ORB key points, as the official `evaluate.py`. Total time {:.0} s.\n\n",
-        plan.pairs, plan.pretrain_steps, plan.finetune_steps, plan.iters, plan.eval_iters, seconds
+         ORB key points, as the official `evaluate.py`. This invocation took {:.0} s and \
+         trained {trained} of the {} runs (a run finished by an earlier invocation is read \
+         back).\n\n",
+        plan.pairs,
+        plan.pretrain_steps,
+        plan.finetune_steps,
+        plan.iters,
+        plan.eval_iters,
+        seconds,
+        results.runs.len()
     );
     md += "Rows: *zero flow* is the floor (its EPE is the mean flow magnitude); *RAFT \
            pre-trained* is the paper's baseline row (RAFT as released); the fine-tuned rows start \
@@ -181,6 +191,7 @@ mod tests {
             "{v}"
         );
         assert!(v.contains("0.30 x the zero-flow EPE (4.000 px)"), "{v}");
+        assert!(v.contains("of a trained model"), "{v}");
         // one RAFT row (here the L_mix fine-tune) beats FocusRAFT: did not hold
         let v = verdict(&results(&[(1.2, 2.0), (1.0, 1.8), (1.1, 1.4), (1.0, 1.5)]));
         assert!(

@@ -36,6 +36,15 @@ pub struct RunResult {
     pub trained_now: bool,
 }
 
+/// `dir` created and made absolute, so the paths stored in run configs do not depend on how
+/// the folder was spelled on the command line (a rerun with `./runs/demo` for `runs/demo`
+/// continues the same runs).
+pub fn run_root(dir: &Path) -> Result<PathBuf> {
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    dir.canonicalize()
+        .with_context(|| format!("resolving {}", dir.display()))
+}
+
 /// The config a spec trains with: its own, with `LOAD_MODULE` pointing at the parent's folder.
 pub fn resolved_config(spec: &RunSpec, root: &Path) -> Config {
     let mut c = spec.config.clone();

@@ -12,7 +12,7 @@ use anyhow::Result;
 
 use super::demo::ensure_data;
 use super::eval::EvalReport;
-use super::runs::{execute, RunSpec};
+use super::runs::{execute, run_root, RunSpec};
 use super::study_plan::{pretrain_run, settings, Setting, StudyPlan};
 use super::tiny::TINY_SIZE;
 use crate::data::keypoints::detect::Detector;
@@ -54,6 +54,7 @@ fn cost(spec: &RunSpec) -> f64 {
 
 /// Runs the study into `out`; returns the report's path.
 pub fn run_study(out: &Path, plan: &StudyPlan) -> Result<PathBuf> {
+    let out = &run_root(out)?;
     let data = out.join("data");
     let root = out.join("runs");
     let [h, w] = TINY_SIZE;
