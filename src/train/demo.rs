@@ -23,7 +23,7 @@ use super::config::Config;
 use super::data::validation_set;
 use super::eval::{zero_flow_report, EvalReport};
 use super::runs::{execute, run_root, RunResult, RunSpec};
-use super::tiny::{tiny_config, TINY_SIZE};
+use super::tiny::{tiny_config, tiny_synth, TINY_SIZE};
 use crate::data::keypoints::detect::Detector;
 use crate::data::synthetic::{write_chairs, write_chairs_detector_masks, SynthConfig};
 
@@ -156,13 +156,7 @@ pub fn run_demo(out: &Path, plan: &DemoPlan) -> Result<PathBuf> {
         plan.pairs,
         data.display()
     );
-    let synth = SynthConfig {
-        pairs: plan.pairs,
-        height: h,
-        width: w,
-        seed: 2023,
-        val_fraction: 0.05,
-    };
+    let synth = tiny_synth(plan.pairs);
     ensure_data(&data, &synth)?;
     let specs = demo_runs(plan, &data);
     let mut runs = Vec::new();

@@ -14,9 +14,9 @@ use super::demo::ensure_data;
 use super::eval::EvalReport;
 use super::runs::{execute, run_root, RunSpec};
 use super::study_plan::{pretrain_run, settings, Setting, StudyPlan};
-use super::tiny::TINY_SIZE;
+use super::tiny::{tiny_synth, TINY_SIZE};
 use crate::data::keypoints::detect::Detector;
-use crate::data::synthetic::{write_chairs_detector_masks, SynthConfig};
+use crate::data::synthetic::write_chairs_detector_masks;
 
 /// One finished cell run.
 pub struct CellRun {
@@ -65,13 +65,7 @@ pub fn run_study(out: &Path, plan: &StudyPlan) -> Result<PathBuf> {
         settings().len(),
         plan.pairs
     );
-    let synth = SynthConfig {
-        pairs: plan.pairs,
-        height: h,
-        width: w,
-        seed: 2023,
-        val_fraction: 0.05,
-    };
+    let synth = tiny_synth(plan.pairs);
     ensure_data(&data, &synth)?;
     for det in [Detector::Sift, Detector::Gftt] {
         let dir = data.join("mask/FlyingChairs_release").join(det.mask_type());

@@ -17,9 +17,22 @@
 use std::path::Path;
 
 use super::config::Config;
+use crate::data::synthetic::SynthConfig;
 
 /// The frame and crop size of tiny runs.
 pub const TINY_SIZE: [usize; 2] = [96, 128];
+
+/// The synthetic FlyingChairs of tiny runs: `pairs` pairs of [`TINY_SIZE`], 5% validation,
+/// one fixed seed (the data is the same for every seed of a study).
+pub fn tiny_synth(pairs: usize) -> SynthConfig {
+    SynthConfig {
+        pairs,
+        height: TINY_SIZE[0],
+        width: TINY_SIZE[1],
+        seed: 2023,
+        val_fraction: 0.05,
+    }
+}
 
 /// A tiny-scale run of `model` with `loss` for `steps` on the synthetic chairs under `data`.
 pub fn tiny_config(data: &Path, model: &str, loss: &str, steps: usize, seed: u64) -> Config {
