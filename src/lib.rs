@@ -7,6 +7,11 @@
 //! [`losses`] -> [`train`]. `autograd` knows nothing of nets; `nets` know nothing of files;
 //! `data` knows nothing of the tape.
 
+// Every `unsafe` block says why it holds, and an `unsafe fn` spells out each unsafe operation
+// in its own block with its own reason (checked by CI's `cargo clippy -- -D warnings`).
+#![deny(clippy::undocumented_unsafe_blocks)]
+#![deny(unsafe_op_in_unsafe_fn)]
+
 pub mod autograd;
 pub mod cli;
 pub mod data;

@@ -16,12 +16,16 @@ const PAR_THRESHOLD: usize = 1 << 15;
 pub fn map<F: Float>(a: &ArrayD<F>, f: impl Fn(F) -> F + Sync + Send) -> ArrayD<F> {
     match a.as_slice() {
         Some(x) => {
-            let out = collect_chunks(x.len(), |start, out| {
-                let x = &x[start..][..out.len()];
-                out.iter_mut().zip(x).for_each(|(o, &v)| {
-                    o.write(f(v));
-                });
-            });
+            // SAFETY: `x` has the `len` elements of the output, so the zip writes every element
+            // of each chunk.
+            let out = unsafe {
+                collect_chunks(x.len(), |start, out| {
+                    let x = &x[start..][..out.len()];
+                    out.iter_mut().zip(x).for_each(|(o, &v)| {
+                        o.write(f(v));
+                    });
+                })
+            };
             ArrayD::from_shape_vec(a.raw_dim(), out).expect("one output per element")
         }
         None if a.len() >= PAR_THRESHOLD => Zip::from(a).par_map_collect(|&x| f(x)),
@@ -35,12 +39,15 @@ pub fn map<F: Float>(a: &ArrayD<F>, f: impl Fn(F) -> F + Sync + Send) -> ArrayD<
 pub fn reshaped<F: Float>(a: &ArrayD<F>, shape: &[usize]) -> ArrayD<F> {
     match a.as_slice() {
         Some(x) => {
-            let out = collect_chunks(x.len(), |start, out| {
-                let src = &x[start..][..out.len()];
-                for (o, &v) in out.iter_mut().zip(src) {
-                    o.write(v);
-                }
-            });
+            // SAFETY: `src` is as long as the chunk, so every element of it is written.
+            let out = unsafe {
+                collect_chunks(x.len(), |start, out| {
+                    let src = &x[start..][..out.len()];
+                    for (o, &v) in out.iter_mut().zip(src) {
+                        o.write(v);
+                    }
+                })
+            };
             ArrayD::from_shape_vec(IxDyn(shape), out).expect("element counts match")
         }
         None => a
@@ -53,28 +60,41 @@ pub fn reshaped<F: Float>(a: &ArrayD<F>, shape: &[usize]) -> ArrayD<F> {
 /// A vector of `len` elements, every one written by `fill(start, chunk)` for the chunk of
 /// the output that begins at `start`: chunks in parallel for large lengths, with no zeroing
 /// pass before, and plain slice loops inside (which the compiler vectorizes).
-fn collect_chunks<F: Float>(
+///
+/// # Safety
+/// `fill(start, chunk)` must initialize every element of `chunk` (as [`collect_runs`]).
+unsafe fn collect_chunks<F: Float>(
     len: usize,
     fill: impl Fn(usize, &mut [MaybeUninit<F>]) + Sync + Send,
 ) -> Vec<F> {
     if len >= PAR_THRESHOLD {
-        collect_runs(len, PAR_THRESHOLD, |k, chunk| {
-            fill(k * PAR_THRESHOLD, chunk)
-        })
+        // SAFETY: run `k` begins at `k * PAR_THRESHOLD`, and `fill` writes all of it (this
+        // function's contract).
+        unsafe {
+            collect_runs(len, PAR_THRESHOLD, |k, chunk| {
+                fill(k * PAR_THRESHOLD, chunk)
+            })
+        }
     } else {
         let mut out = Vec::with_capacity(len);
         fill(0, &mut out.spare_capacity_mut()[..len]);
-        // SAFETY: `fill` writes its whole chunk, here all `len` elements.
+        // SAFETY: the capacity is at least `len`, and `fill` initialized its whole chunk, here
+        // all `len` elements (this function's contract).
         unsafe { out.set_len(len) };
         out
     }
 }
 
 /// A vector of `len` elements written in parallel runs of `run` (the last may be shorter):
-/// `fill(k, chunk)` must write every element of run `k`. No zeroing pass comes first: with
-/// large blocks reused from the heap (see `src/bin/focusflow.rs`), a zeroed `vec!` is a
-/// single-threaded memset of the whole output.
-pub fn collect_runs<F: Float>(
+/// `fill(k, chunk)` writes run `k`, elements `k * run ..` of the result. No zeroing pass comes
+/// first: with large blocks reused from the heap (see `src/bin/focusflow.rs`), a zeroed `vec!`
+/// is a single-threaded memset of the whole output.
+///
+/// # Safety
+/// `fill(k, chunk)` must initialize every element of `chunk` (with [`MaybeUninit::write`])
+/// before it returns: the result is read as `len` initialized values. A panic in `fill` is
+/// safe (the vector is dropped with length 0).
+pub unsafe fn collect_runs<F: Float>(
     len: usize,
     run: usize,
     fill: impl Fn(usize, &mut [MaybeUninit<F>]) + Sync + Send,
@@ -84,8 +104,8 @@ pub fn collect_runs<F: Float>(
         .par_chunks_mut(run.max(1))
         .enumerate()
         .for_each(|(k, chunk)| fill(k, chunk));
-    // SAFETY: every run is handed out once and `fill` writes all of it (this function's
-    // contract, kept by each caller).
+    // SAFETY: the capacity is at least `len`; the chunks partition `0..len`, each is handed to
+    // `fill` once, and `fill` initializes all of it (this function's contract).
     unsafe { out.set_len(len) };
     out
 }
@@ -126,14 +146,18 @@ pub fn zip_map<F: Float>(
     assert_eq!(a.shape(), b.shape(), "zip_map: shapes differ");
     match (a.as_slice(), b.as_slice()) {
         (Some(x), Some(y)) => {
-            let out = collect_chunks(x.len(), |start, out| {
-                let (x, y) = (&x[start..][..out.len()], &y[start..][..out.len()]);
-                out.iter_mut()
-                    .zip(x.iter().zip(y))
-                    .for_each(|(o, (&u, &v))| {
-                        o.write(f(u, v));
-                    });
-            });
+            // SAFETY: `x` and `y` have the output's `len` elements (same shape, asserted above),
+            // so both slices are as long as the chunk and the zip writes all of it.
+            let out = unsafe {
+                collect_chunks(x.len(), |start, out| {
+                    let (x, y) = (&x[start..][..out.len()], &y[start..][..out.len()]);
+                    out.iter_mut()
+                        .zip(x.iter().zip(y))
+                        .for_each(|(o, (&u, &v))| {
+                            o.write(f(u, v));
+                        });
+                })
+            };
             ArrayD::from_shape_vec(a.raw_dim(), out).expect("one output per element")
         }
         _ if a.len() >= PAR_THRESHOLD => Zip::from(a).and(b).par_map_collect(|&x, &y| f(x, y)),

@@ -27,7 +27,11 @@ pub struct StudyArgs {
 
 /// Runs the study.
 pub fn run(args: &StudyArgs) -> Result<()> {
-    let name = if args.quick { "quick" } else { args.plan.as_str() };
+    let name = if args.quick {
+        "quick"
+    } else {
+        args.plan.as_str()
+    };
     let Some(mut plan) = StudyPlan::by_name(name) else {
         bail!("--plan {name}: unknown plan (tiny, quick)");
     };

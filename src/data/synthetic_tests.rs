@@ -47,7 +47,10 @@ fn displacements_follow_flyingchairs_scaled_to_the_frame() {
     }
     let mean = sum / n as f64;
     assert!((2.5..5.0).contains(&mean), "mean displacement {mean}");
-    assert!(top > 8.0 && top < 0.35 * w as f32, "largest displacement {top}");
+    assert!(
+        top > 8.0 && top < 0.35 * w as f32,
+        "largest displacement {top}"
+    );
 }
 
 #[test]

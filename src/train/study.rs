@@ -44,7 +44,11 @@ fn all_runs(plan: &StudyPlan, data: &Path) -> Vec<(Option<(Setting, u64)>, RunSp
 /// Optimizer steps a run trains, weighted by its cost (a FocusRAFT step runs two encoders per
 /// frame: about 1.4 RAFT steps, measured with `focusflow bench`).
 fn cost(spec: &RunSpec) -> f64 {
-    let w = if spec.config.model.name == "focusraft" { 1.4 } else { 1.0 };
+    let w = if spec.config.model.name == "focusraft" {
+        1.4
+    } else {
+        1.0
+    };
     w * spec.config.train.num_steps as f64
 }
 

@@ -250,10 +250,28 @@ pub fn tables() -> Vec<Table> {
             title: "Training method",
             varies: "how FocusRAFT starts",
             rows: vec![
-                ("scratch", Setting { start: Start::Scratch, ..r }),
+                (
+                    "scratch",
+                    Setting {
+                        start: Start::Scratch,
+                        ..r
+                    },
+                ),
                 ("fine-tune", r),
-                ("fine-tune + branch init", Setting { start: Start::BranchInit, ..r }),
-                ("prompt tune", Setting { start: Start::PromptTune, ..r }),
+                (
+                    "fine-tune + branch init",
+                    Setting {
+                        start: Start::BranchInit,
+                        ..r
+                    },
+                ),
+                (
+                    "prompt tune",
+                    Setting {
+                        start: Start::PromptTune,
+                        ..r
+                    },
+                ),
             ],
         },
         Table {
@@ -270,7 +288,13 @@ pub fn tables() -> Vec<Table> {
             varies: "MODEL.FUSION_INIT",
             rows: vec![
                 ("zero", r),
-                ("kaiming", Setting { fusion_init: "kaiming", ..r }),
+                (
+                    "kaiming",
+                    Setting {
+                        fusion_init: "kaiming",
+                        ..r
+                    },
+                ),
             ],
         },
         Table {
@@ -279,7 +303,13 @@ pub fn tables() -> Vec<Table> {
             varies: "TRAIN.MASK_AUG",
             rows: vec![
                 ("official", r),
-                ("points", Setting { mask_aug: "points", ..r }),
+                (
+                    "points",
+                    Setting {
+                        mask_aug: "points",
+                        ..r
+                    },
+                ),
             ],
         },
     ]
@@ -310,7 +340,10 @@ mod tests {
         // 2 + 6 + 5 + 5 + 4 + 3 + 2 + 2 rows, minus the cells they share
         assert_eq!(s.len(), 21, "{keys:?}");
         assert_eq!(REFERENCE.key(), "focusraft-mix");
-        let sift = Setting { detector: "sift", ..REFERENCE };
+        let sift = Setting {
+            detector: "sift",
+            ..REFERENCE
+        };
         assert_eq!(sift.key(), "focusraft-mix-sift");
     }
 
@@ -319,10 +352,18 @@ mod tests {
         let plan = StudyPlan::quick();
         let data = Path::new("d");
         let reference = REFERENCE.run(&plan, data, 1).config;
-        let scratch = Setting { start: Start::Scratch, ..REFERENCE }.run(&plan, data, 1);
+        let scratch = Setting {
+            start: Start::Scratch,
+            ..REFERENCE
+        }
+        .run(&plan, data, 1);
         assert!(scratch.parent.is_none());
         assert_eq!(scratch.config.train.num_steps, 9);
-        let prompt = Setting { start: Start::PromptTune, ..REFERENCE }.run(&plan, data, 1);
+        let prompt = Setting {
+            start: Start::PromptTune,
+            ..REFERENCE
+        }
+        .run(&plan, data, 1);
         assert!(prompt.config.model.freeze_module && !reference.model.freeze_module);
         assert_eq!(prompt.parent.as_deref(), Some(PRETRAIN));
         let mut same = prompt.config.clone();

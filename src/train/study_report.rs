@@ -78,8 +78,11 @@ fn fmt_paper(v: Option<f64>) -> String {
     v.map_or("-".into(), |v| format!("{v:.3}"))
 }
 
+/// Two rows of a table compared: our (mean, std) of each, then the paper's value of each.
+pub type RowPair = ((f64, f64), (f64, f64), f64, f64);
+
 /// The verdict sentence on the paper's ordering of a table's rows.
-pub fn ordering(pairs: &[((f64, f64), (f64, f64), f64, f64)]) -> String {
+pub fn ordering(pairs: &[RowPair]) -> String {
     if pairs.is_empty() {
         return "The paper prints fewer than two comparable rows: no ordering to test.".into();
     }
@@ -138,7 +141,12 @@ fn section(t: &Table, runs: &[CellRun], n_seeds: usize) -> String {
             }
         }
     }
-    md += &format!("\n{}\n\n![{}](study_{}.png)\n\n", ordering(&pairs), t.title, t.key);
+    md += &format!(
+        "\n{}\n\n![{}](study_{}.png)\n\n",
+        ordering(&pairs),
+        t.title,
+        t.key
+    );
     md
 }
 
@@ -189,7 +197,10 @@ fn chart(out: &Path, t: &Table, runs: &[CellRun]) -> Result<()> {
 /// Writes `study.md`, `study.json` and the charts into `out`; returns the report's path.
 pub fn write(out: &Path, plan: &StudyPlan, runs: &[CellRun]) -> Result<PathBuf> {
     let n = seeds(plan).len();
-    let mut md = format!("# FocusFlow at tiny scale: `focusflow study --plan {}`\n\n", plan.name);
+    let mut md = format!(
+        "# FocusFlow at tiny scale: `focusflow study --plan {}`\n\n",
+        plan.name
+    );
     md += &format!(
         "Synthetic FlyingChairs, {} pairs of 96x128 (5% validation). One RAFT-small is \
          pre-trained {} steps with L_p and shared by every seed; each cell is then fine-tuned {} \
@@ -241,10 +252,16 @@ mod tests {
     fn ordering_needs_every_pair_beyond_the_spread() {
         // paper: row 1 (2.0) better than row 2 (3.0)
         let held = ordering(&[((1.0, 0.1), (2.0, 0.1), 2.0, 3.0)]);
-        assert!(held.contains("**held**") && held.contains("1 of 1"), "{held}");
+        assert!(
+            held.contains("**held**") && held.contains("1 of 1"),
+            "{held}"
+        );
         let unresolved = ordering(&[((1.0, 0.6), (2.0, 0.6), 2.0, 3.0)]);
         assert!(unresolved.contains("not resolved"), "{unresolved}");
         let reversed = ordering(&[((2.0, 0.1), (1.0, 0.1), 2.0, 3.0)]);
-        assert!(reversed.contains("did not hold") && reversed.contains("1 reversed"), "{reversed}");
+        assert!(
+            reversed.contains("did not hold") && reversed.contains("1 reversed"),
+            "{reversed}"
+        );
     }
 }

@@ -70,8 +70,10 @@ pub unsafe fn pack_rhs(k: usize, n: usize, b: Strided<f32>) -> Vec<f32> {
     let mut out = vec![0.0; k * n_pad + B_SLACK];
     for p0 in (0..k).step_by(KC) {
         let kc = KC.min(k - p0);
-        // SAFETY: the caller's guarantees, and the slice holds this slice's panels plus slack.
-        pack_b(b, p0, kc, n, &mut out[p0 * n_pad..]);
+        // SAFETY: `b` addresses `k x n` valid elements and the CPU has AVX2 and FMA (this
+        // function's contract); `out[p0 n_pad..]` holds this slice's `kc x n_pad` panels and
+        // the slack after them (`pack_b` asserts it).
+        unsafe { pack_b(b, p0, kc, n, &mut out[p0 * n_pad..]) };
     }
     out
 }
@@ -115,7 +117,8 @@ pub unsafe fn gemm_packed(
     };
     let threads = rayon::current_num_threads();
     if !parallel || threads < 2 {
-        return sequential(m, n, k, dst, accumulate, lhs, rhs);
+        // SAFETY: this function's contract is `sequential`'s, for the whole product.
+        return unsafe { sequential(m, n, k, dst, accumulate, lhs, rhs) };
     }
     let band = m.div_ceil(4 * threads).next_multiple_of(MR);
     let job = Shared((dst, lhs));
@@ -139,7 +142,9 @@ pub unsafe fn gemm_packed(
 
 /// Operands shared by the bands of [`gemm_packed`], which write disjoint parts of `C`.
 struct Shared<T>(T);
-unsafe impl<T> Sync for Shared<T> {}
+// SAFETY: only for `gemm_packed`'s raw operands: the bands copy them out (`get`), read `A`
+// and write disjoint row bands of `C`, and `gemm_packed` returns only after every band has.
+unsafe impl Sync for Shared<(Dst, Strided<f32>)> {}
 
 impl<T: Copy> Shared<T> {
     /// The operands (a method, so closures capture the whole `Sync` wrapper).
@@ -149,6 +154,10 @@ impl<T: Copy> Shared<T> {
 }
 
 /// The blocked product on the calling thread (see the module doc for the loop nest).
+///
+/// # Safety
+/// As [`gemm_packed`] (`lhs` `m x k` and `dst` `m x n` valid, `dst` exclusive, `rhs` from
+/// `pack_rhs(k, n, ..)`, AVX2 and FMA present).
 unsafe fn sequential(
     m: usize,
     n: usize,
@@ -158,23 +167,34 @@ unsafe fn sequential(
     lhs: Strided<f32>,
     rhs: &[f32],
 ) {
-    let n_pad = n.next_multiple_of(NR);
-    A_PACK.with(|a_pack| {
-        let a_pack = &mut *a_pack.borrow_mut();
-        a_pack.resize(MC * KC, 0.0);
-        for p0 in (0..k).step_by(KC) {
-            let kc = KC.min(k - p0);
-            for i0 in (0..m).step_by(MC) {
-                let mc = MC.min(m - i0);
-                pack_a(lhs, i0, mc, p0, kc, a_pack);
-                let add = accumulate || p0 > 0;
-                macro_block(mc, n, kc, a_pack, &rhs[p0 * n_pad..], dst, i0, add);
+    // SAFETY: the contract above. `pack_a` reads rows i0..i0 + mc < m and columns
+    // p0..p0 + kc <= k of `A` into `a_pack` (`MC KC` floats: `mc` rounded up to whole `MR`-row
+    // panels still fits, `MC` being a multiple of `MR`); `macro_block` gets slice p0's panels of
+    // `B` (`rhs[p0 n_pad..]`, `kc x n_pad`) and rows i0..i0 + mc of `dst`.
+    unsafe {
+        let n_pad = n.next_multiple_of(NR);
+        A_PACK.with(|a_pack| {
+            let a_pack = &mut *a_pack.borrow_mut();
+            a_pack.resize(MC * KC, 0.0);
+            for p0 in (0..k).step_by(KC) {
+                let kc = KC.min(k - p0);
+                for i0 in (0..m).step_by(MC) {
+                    let mc = MC.min(m - i0);
+                    pack_a(lhs, i0, mc, p0, kc, a_pack);
+                    let add = accumulate || p0 > 0;
+                    macro_block(mc, n, kc, a_pack, &rhs[p0 * n_pad..], dst, i0, add);
+                }
             }
-        }
-    });
+        });
+    }
 }
 
 /// Every micro-tile of the `mc x n` block of `C` at row `i0`, from packed panels.
+///
+/// # Safety
+/// `a_pack` holds `mc` rows of `A` as `MR x kc` panels (`pack_a`), `b_pack` `n` columns of `B`
+/// as `kc x NR` panels (`pack_b`), rows `i0..i0 + mc` and columns `0..n` of `dst` are valid and
+/// exclusive, and the CPU has AVX2 and FMA.
 #[allow(clippy::too_many_arguments)]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn macro_block(
@@ -187,27 +207,33 @@ unsafe fn macro_block(
     i0: usize,
     add: bool,
 ) {
-    let mut scratch = [0f32; MR * NR];
-    for ir in (0..mc).step_by(MR) {
-        let a = a_pack.as_ptr().add(ir * kc);
-        let rows = MR.min(mc - ir);
-        for jr in (0..n).step_by(NR) {
-            let b = b_pack.as_ptr().add(jr * kc);
-            let cols = NR.min(n - jr);
-            let c = dst
-                .ptr
-                .offset((i0 + ir) as isize * dst.rs + jr as isize * dst.cs);
-            if rows == MR && cols == NR && dst.rs == 1 {
-                micro_kernel(kc, a, b, c, dst.cs, add);
-            } else {
-                // Edge tiles and strided C: compute into scratch, then add or copy the
-                // valid part.
-                micro_kernel(kc, a, b, scratch.as_mut_ptr(), MR as isize, false);
-                for j in 0..cols {
-                    for i in 0..rows {
-                        let d = c.offset(i as isize * dst.rs + j as isize * dst.cs);
-                        let v = scratch[j * MR + i];
-                        *d = if add { *d + v } else { v };
+    // SAFETY: the contract above. `a` and `b` are the starts of whole panels, which
+    // `micro_kernel` reads `kc` steps of; `c` is element (i0 + ir, jr) of `dst`. The direct call
+    // writes the `MR x NR` tile at row stride 1 (both checked full), the edge branch only the
+    // tile's `rows x cols` valid elements; `scratch` is `MR x NR` at column stride `MR`.
+    unsafe {
+        let mut scratch = [0f32; MR * NR];
+        for ir in (0..mc).step_by(MR) {
+            let a = a_pack.as_ptr().add(ir * kc);
+            let rows = MR.min(mc - ir);
+            for jr in (0..n).step_by(NR) {
+                let b = b_pack.as_ptr().add(jr * kc);
+                let cols = NR.min(n - jr);
+                let c = dst
+                    .ptr
+                    .offset((i0 + ir) as isize * dst.rs + jr as isize * dst.cs);
+                if rows == MR && cols == NR && dst.rs == 1 {
+                    micro_kernel(kc, a, b, c, dst.cs, add);
+                } else {
+                    // Edge tiles and strided C: compute into scratch, then add or copy the
+                    // valid part.
+                    micro_kernel(kc, a, b, scratch.as_mut_ptr(), MR as isize, false);
+                    for j in 0..cols {
+                        for i in 0..rows {
+                            let d = c.offset(i as isize * dst.rs + j as isize * dst.cs);
+                            let v = scratch[j * MR + i];
+                            *d = if add { *d + v } else { v };
+                        }
                     }
                 }
             }
@@ -216,6 +242,10 @@ unsafe fn macro_block(
 }
 
 /// `C[0..MR, 0..NR] (+)= A_panel B_panel` with `C`'s columns `ldc` apart.
+///
+/// # Safety
+/// `a` addresses `kc MR` floats, `b` `kc NR`, `c` `NR` columns of `MR` contiguous floats
+/// (`ldc` apart, exclusive); the CPU has AVX2 and FMA.
 #[target_feature(enable = "avx2,fma")]
 unsafe fn micro_kernel(
     kc: usize,
@@ -225,66 +255,83 @@ unsafe fn micro_kernel(
     ldc: isize,
     add: bool,
 ) {
-    let mut acc = [[_mm256_setzero_ps(); 2]; NR];
-    for p in 0..kc {
-        let a0 = _mm256_loadu_ps(a.add(p * MR));
-        let a1 = _mm256_loadu_ps(a.add(p * MR + 8));
-        let bp = b.add(p * NR);
-        for (j, acc) in acc.iter_mut().enumerate() {
-            let bj = _mm256_broadcast_ss(&*bp.add(j));
-            acc[0] = _mm256_fmadd_ps(a0, bj, acc[0]);
-            acc[1] = _mm256_fmadd_ps(a1, bj, acc[1]);
+    // SAFETY: the contract above: step `p` loads floats `p MR .. p MR + 16` of `a`
+    // and `p NR + j`, `j < NR`, of `b`; column `j` loads and stores floats `j ldc .. j ldc + 16` of
+    // `c`; AVX2 and FMA are enabled on this function.
+    unsafe {
+        let mut acc = [[_mm256_setzero_ps(); 2]; NR];
+        for p in 0..kc {
+            let a0 = _mm256_loadu_ps(a.add(p * MR));
+            let a1 = _mm256_loadu_ps(a.add(p * MR + 8));
+            let bp = b.add(p * NR);
+            for (j, acc) in acc.iter_mut().enumerate() {
+                let bj = _mm256_broadcast_ss(&*bp.add(j));
+                acc[0] = _mm256_fmadd_ps(a0, bj, acc[0]);
+                acc[1] = _mm256_fmadd_ps(a1, bj, acc[1]);
+            }
         }
-    }
-    for (j, [lo, hi]) in acc.into_iter().enumerate() {
-        let cj = c.offset(j as isize * ldc);
-        let (lo, hi) = if add {
-            (
-                _mm256_add_ps(lo, _mm256_loadu_ps(cj)),
-                _mm256_add_ps(hi, _mm256_loadu_ps(cj.add(8))),
-            )
-        } else {
-            (lo, hi)
-        };
-        _mm256_storeu_ps(cj, lo);
-        _mm256_storeu_ps(cj.add(8), hi);
+        for (j, [lo, hi]) in acc.into_iter().enumerate() {
+            let cj = c.offset(j as isize * ldc);
+            let (lo, hi) = if add {
+                (
+                    _mm256_add_ps(lo, _mm256_loadu_ps(cj)),
+                    _mm256_add_ps(hi, _mm256_loadu_ps(cj.add(8))),
+                )
+            } else {
+                (lo, hi)
+            };
+            _mm256_storeu_ps(cj, lo);
+            _mm256_storeu_ps(cj.add(8), hi);
+        }
     }
 }
 
 /// Packs rows `i0..i0 + mc`, columns `p0..p0 + kc` of `A` into `MR`-row panels
 /// `out[panel][p][r]`, the last panel's missing rows zero.
+///
+/// # Safety
+/// `a` addresses those rows and columns; the CPU has AVX2 and FMA.
 #[target_feature(enable = "avx2,fma")]
 unsafe fn pack_a(a: Strided<f32>, i0: usize, mc: usize, p0: usize, kc: usize, out: &mut [f32]) {
-    let at = |i: usize, p: usize| *a.ptr.offset(i as isize * a.rs + p as isize * a.cs);
-    if a.rs == 1 {
-        // Columns contiguous (im2col, implicit conv): MR-long runs copied as they are.
-        for p in 0..kc {
-            let col =
-                std::slice::from_raw_parts(a.ptr.offset((p0 + p) as isize * a.cs).add(i0), mc);
-            for (q, run) in col.chunks(MR).enumerate() {
-                let o = out.as_mut_ptr().add((q * kc + p) * MR);
-                if run.len() == MR {
-                    _mm256_storeu_ps(o, _mm256_loadu_ps(run.as_ptr()));
-                    _mm256_storeu_ps(o.add(8), _mm256_loadu_ps(run.as_ptr().add(8)));
-                } else {
-                    let o = std::slice::from_raw_parts_mut(o, MR);
-                    o[..run.len()].copy_from_slice(run);
-                    o[run.len()..].fill(0.0);
+    assert!(
+        out.len() >= mc.div_ceil(MR) * MR * kc,
+        "pack_a: buffer too small"
+    );
+    // SAFETY: `a` addresses rows i0..i0 + mc and columns p0..p0 + kc (the contract); with
+    // `rs == 1` column p's rows are `mc` contiguous floats. Each 16-wide store goes to panel q,
+    // row p of `out`, inside it by the assert above.
+    unsafe {
+        let at = |i: usize, p: usize| *a.ptr.offset(i as isize * a.rs + p as isize * a.cs);
+        if a.rs == 1 {
+            // Columns contiguous (im2col, implicit conv): MR-long runs copied as they are.
+            for p in 0..kc {
+                let col =
+                    std::slice::from_raw_parts(a.ptr.offset((p0 + p) as isize * a.cs).add(i0), mc);
+                for (q, run) in col.chunks(MR).enumerate() {
+                    let o = out.as_mut_ptr().add((q * kc + p) * MR);
+                    if run.len() == MR {
+                        _mm256_storeu_ps(o, _mm256_loadu_ps(run.as_ptr()));
+                        _mm256_storeu_ps(o.add(8), _mm256_loadu_ps(run.as_ptr().add(8)));
+                    } else {
+                        let o = std::slice::from_raw_parts_mut(o, MR);
+                        o[..run.len()].copy_from_slice(run);
+                        o[run.len()..].fill(0.0);
+                    }
                 }
             }
+            return;
         }
-        return;
-    }
-    for q in 0..mc.div_ceil(MR) {
-        let rows = MR.min(mc - q * MR);
-        let panel = &mut out[q * kc * MR..][..kc * MR];
-        if rows < MR {
-            panel.fill(0.0);
-        }
-        // Row by row, so that a row-major A is read along its rows.
-        for r in 0..rows {
-            for p in 0..kc {
-                panel[p * MR + r] = at(i0 + q * MR + r, p0 + p);
+        for q in 0..mc.div_ceil(MR) {
+            let rows = MR.min(mc - q * MR);
+            let panel = &mut out[q * kc * MR..][..kc * MR];
+            if rows < MR {
+                panel.fill(0.0);
+            }
+            // Row by row, so that a row-major A is read along its rows.
+            for r in 0..rows {
+                for p in 0..kc {
+                    panel[p * MR + r] = at(i0 + q * MR + r, p0 + p);
+                }
             }
         }
     }
@@ -292,53 +339,64 @@ unsafe fn pack_a(a: Strided<f32>, i0: usize, mc: usize, p0: usize, kc: usize, ou
 
 /// Packs rows `p0..p0 + kc` of `B` (all `n` columns) into `NR`-column panels
 /// `out[panel][p][c]`, the last panel's missing columns zero.
+///
+/// # Safety
+/// `b` addresses those rows and columns; the CPU has AVX2 and FMA.
 #[target_feature(enable = "avx2,fma")]
 unsafe fn pack_b(b: Strided<f32>, p0: usize, kc: usize, n: usize, out: &mut [f32]) {
     assert!(out.len() >= n.next_multiple_of(NR) * kc + B_SLACK);
-    for q in 0..n.div_ceil(NR) {
-        let cols = NR.min(n - q * NR);
-        let panel = out.as_mut_ptr().add(q * kc * NR);
-        // The panel's columns, each read along p: NR sequential streams for a column-major
-        // B (a conv's tap weights), one contiguous row of NR for a row-major one.
-        let col = |c: usize| {
-            b.ptr
-                .offset(p0 as isize * b.rs + (q * NR + c) as isize * b.cs)
-        };
-        if cols == NR && b.rs == 1 {
-            // Contiguous columns: 8 rows at a time as an 8x8 transpose (columns 6 and 7
-            // zero), each row stored 8 wide at its place; the 2 extra floats land on the
-            // next row's start (rewritten next) or on the slack after the last panel.
-            let src: [*const f32; NR] = std::array::from_fn(col);
-            let mut p = 0;
-            while p + 8 <= kc {
-                let rows = transpose_6x8(std::array::from_fn(|c| _mm256_loadu_ps(src[c].add(p))));
-                for (i, row) in rows.into_iter().enumerate() {
-                    _mm256_storeu_ps(panel.add((p + i) * NR), row);
+    // Panel q's writes are rows `p < kc` of `NR` floats, or 8 for the transposed stores, whose
+    // 2 extra land on a later row (written after) or on the `B_SLACK` after the last panel.
+    // SAFETY: `b` addresses rows p0..p0 + kc of its `n` columns (the contract; with `rs == 1`
+    // a column's rows are contiguous, so the 8-wide loads at `p + 8 <= kc` stay in it), and the
+    // writes above stay inside `out` by the assert.
+    unsafe {
+        for q in 0..n.div_ceil(NR) {
+            let cols = NR.min(n - q * NR);
+            let panel = out.as_mut_ptr().add(q * kc * NR);
+            // The panel's columns, each read along p: NR sequential streams for a column-major
+            // B (a conv's tap weights), one contiguous row of NR for a row-major one.
+            let col = |c: usize| {
+                b.ptr
+                    .offset(p0 as isize * b.rs + (q * NR + c) as isize * b.cs)
+            };
+            if cols == NR && b.rs == 1 {
+                // Contiguous columns: 8 rows at a time as an 8x8 transpose (columns 6 and 7
+                // zero), each row stored 8 wide at its place; the 2 extra floats land on the
+                // next row's start (rewritten next) or on the slack after the last panel.
+                let src: [*const f32; NR] = std::array::from_fn(col);
+                let mut p = 0;
+                while p + 8 <= kc {
+                    let rows =
+                        transpose_6x8(std::array::from_fn(|c| _mm256_loadu_ps(src[c].add(p))));
+                    for (i, row) in rows.into_iter().enumerate() {
+                        _mm256_storeu_ps(panel.add((p + i) * NR), row);
+                    }
+                    p += 8;
                 }
-                p += 8;
-            }
-            for p in p..kc {
-                for (c, s) in src.iter().enumerate() {
-                    *panel.add(p * NR + c) = *s.add(p);
+                for p in p..kc {
+                    for (c, s) in src.iter().enumerate() {
+                        *panel.add(p * NR + c) = *s.add(p);
+                    }
                 }
-            }
-        } else if cols == NR {
-            let src: [*const f32; NR] = std::array::from_fn(col);
-            for p in 0..kc {
-                let row = panel.add(p * NR);
-                for (c, s) in src.iter().enumerate() {
-                    *row.add(c) = *s.offset(p as isize * b.rs);
+            } else if cols == NR {
+                let src: [*const f32; NR] = std::array::from_fn(col);
+                for p in 0..kc {
+                    let row = panel.add(p * NR);
+                    for (c, s) in src.iter().enumerate() {
+                        *row.add(c) = *s.offset(p as isize * b.rs);
+                    }
                 }
-            }
-        } else {
-            for p in 0..kc {
-                let row = panel.add(p * NR);
-                for c in 0..NR {
-                    *row.add(c) = if c < cols {
-                        *col(c).offset(p as isize * b.rs)
-                    } else {
-                        0.0
-                    };
+            } else {
+                for p in 0..kc {
+                    let row = panel.add(p * NR);
+                    for c in 0..NR {
+                        *row.add(c) = if c < cols {
+                            *col(c).offset(p as isize * b.rs)
+                        } else {
+                            0.0
+                        };
+                    }
                 }
             }
         }

@@ -74,7 +74,9 @@ pub unsafe fn gemm_strided<F: Float>(
         if !accumulate {
             for i in 0..m as isize {
                 for j in 0..n as isize {
-                    *dst.offset(i * dst_rs + j * dst_cs) = F::zero();
+                    // SAFETY: element (i, j) of the `m x n` `dst`, valid and writable by the
+                    // caller's contract.
+                    unsafe { *dst.offset(i * dst_rs + j * dst_cs) = F::zero() };
                 }
             }
         }
@@ -85,27 +87,32 @@ pub unsafe fn gemm_strided<F: Float>(
         _ => gemm::Parallelism::None,
     };
     // The crate computes dst = alpha * dst + beta * lhs * rhs (its names; ours are BLAS's).
-    gemm::gemm(
-        m,
-        n,
-        k,
-        dst,
-        dst_cs,
-        dst_rs,
-        accumulate,
-        lhs.ptr,
-        lhs.cs,
-        lhs.rs,
-        rhs.ptr,
-        rhs.cs,
-        rhs.rs,
-        F::one(),
-        F::one(),
-        false,
-        false,
-        false,
-        parallelism,
-    );
+    // SAFETY: the crate's contract is ours (every strided element valid, `dst` writable and
+    // unaliased, untouched by other threads), which the caller guarantees; its `read_dst`
+    // (`accumulate`) is false when `dst` may hold garbage.
+    unsafe {
+        gemm::gemm(
+            m,
+            n,
+            k,
+            dst,
+            dst_cs,
+            dst_rs,
+            accumulate,
+            lhs.ptr,
+            lhs.cs,
+            lhs.rs,
+            rhs.ptr,
+            rhs.cs,
+            rhs.rs,
+            F::one(),
+            F::one(),
+            false,
+            false,
+            false,
+            parallelism,
+        );
+    }
 }
 
 /// A right operand shared by many products (a conv's tap weights across its blocks): packed
@@ -119,8 +126,11 @@ pub struct PackedRhs<F> {
 }
 
 // SAFETY: read-only after construction; `rhs` points at memory the creator keeps alive and
-// unchanged while the products run (the contract of `PackedRhs::new`).
+// unchanged while the products run (the contract of `PackedRhs::new`), so the pointer is used
+// like a `&[F]`, which is `Sync` when `F` is.
 unsafe impl<F: Sync> Sync for PackedRhs<F> {}
+// SAFETY: as for `Sync`: the pointer is only read through, like a `&[F]`, which may move to
+// another thread when `F: Sync`; `panels` is an owned `Vec<f32>`.
 unsafe impl<F: Sync> Send for PackedRhs<F> {}
 
 impl<F: Float> PackedRhs<F> {
@@ -184,22 +194,28 @@ pub unsafe fn gemm_packed<F: Float>(
         };
         let parallel = par == Par::Auto && m * n * k >= PARALLEL_FLOPS;
         let accumulate = beta != F::zero();
-        // SAFETY: panels exist only for f32 with the own kernel; the rest is the caller's.
-        avx2::gemm_packed(
-            m,
-            n,
-            k,
-            dst as *mut f32,
-            dst_rs,
-            dst_cs,
-            accumulate,
-            lhs,
-            panels,
-            parallel,
-        );
+        // SAFETY: panels exist only for f32 (so the casts are the identity) with the own kernel
+        // (`own_kernel` checked the CPU), packed by `pack_rhs(k, n, ..)`; the operands' validity
+        // and `dst`'s exclusivity are the caller's contract.
+        unsafe {
+            avx2::gemm_packed(
+                m,
+                n,
+                k,
+                dst as *mut f32,
+                dst_rs,
+                dst_cs,
+                accumulate,
+                lhs,
+                panels,
+                parallel,
+            );
+        };
         return;
     }
-    gemm_strided(m, n, k, dst, dst_rs, dst_cs, beta, lhs, rhs.rhs, par)
+    // SAFETY: the caller's contract is `gemm_strided`'s, and `rhs.rhs` is the `k x n` view
+    // `PackedRhs::new` was given, valid by its contract.
+    unsafe { gemm_strided(m, n, k, dst, dst_rs, dst_cs, beta, lhs, rhs.rhs, par) }
 }
 
 /// Whether f32 products run [`avx2`]: the CPU prefers it and `FOCUSFLOW_GEMM` does not ask for

@@ -48,19 +48,25 @@ impl Layout {
     /// `out[i] = f(channel of i, x[i])`, in parallel.
     fn map<F: Float>(&self, x: &[F], f: impl Fn(usize, F) -> F + Sync) -> Vec<F> {
         let n = self.task_len();
-        collect_runs(x.len(), n, |t, o| {
-            let x = &x[t * n..];
-            for (k, (o, x)) in o
-                .chunks_mut(self.inner)
-                .zip(x.chunks(self.inner))
-                .enumerate()
-            {
-                let ch = (t * self.runs_per_task + k) % self.c;
-                o.iter_mut().zip(x).for_each(|(o, &v)| {
-                    o.write(f(ch, v));
-                });
-            }
-        })
+        // SAFETY: task `t`'s chunk is elements `t n ..` of the output and `x` has as many
+        // elements, so `x[t n ..]` is at least as long as the chunk; their runs of `inner`
+        // pair up from the same start, each `x` run at least as long as its output run, and
+        // every output element is written.
+        unsafe {
+            collect_runs(x.len(), n, |t, o| {
+                let x = &x[t * n..];
+                for (k, (o, x)) in o
+                    .chunks_mut(self.inner)
+                    .zip(x.chunks(self.inner))
+                    .enumerate()
+                {
+                    let ch = (t * self.runs_per_task + k) % self.c;
+                    o.iter_mut().zip(x).for_each(|(o, &v)| {
+                        o.write(f(ch, v));
+                    });
+                }
+            })
+        }
     }
 
     /// Per channel, `sum g * x` (if `x` is given) and `sum g`, in f64: one partial sum per

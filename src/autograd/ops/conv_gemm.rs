@@ -35,8 +35,13 @@ const TILE_PIXELS: usize = 1024;
 /// A raw pointer that may cross threads; each use says why its writes are disjoint.
 #[derive(Clone, Copy)]
 pub(super) struct SendPtr<F>(pub *mut F);
-unsafe impl<F> Send for SendPtr<F> {}
-unsafe impl<F> Sync for SendPtr<F> {}
+// SAFETY: the wrapper only moves the address between threads; every dereference is an
+// `unsafe` block of its own that says why no two threads touch the same element (disjoint
+// blocks of the output) and why the buffer outlives the parallel loop (it is borrowed by the
+// enclosing function, which waits for the loop).
+unsafe impl<F: Send + Sync> Send for SendPtr<F> {}
+// SAFETY: as for `Send`: sharing `&SendPtr` only shares the address, never an access.
+unsafe impl<F: Send + Sync> Sync for SendPtr<F> {}
 
 impl<F> SendPtr<F> {
     /// The pointer (a method, so closures capture the whole `Send` wrapper).
@@ -222,6 +227,8 @@ pub(crate) fn forward_im2col<F: Float>(
             Some(b) => {
                 for co in 0..cout_g {
                     let v = b[t.g * cout_g + co];
+                    // SAFETY: channel co's `p` pixels of this block (rows r0..r1 of its plane)
+                    // lie inside `y`, and only this block reads or writes them.
                     let row = unsafe { std::slice::from_raw_parts_mut(dst.add(co * plane), p) };
                     row.fill(v);
                 }
@@ -239,7 +246,9 @@ pub(crate) fn forward_im2col<F: Float>(
             rs: 1,
             cs: k as isize,
         };
-        // SAFETY: dst is the block's p x cout_g pixels (row stride 1, column stride one plane).
+        // SAFETY: dst is the block's p x cout_g pixels (row stride 1, column stride one plane),
+        // written by this block alone; lhs is the block's `[K, P]` matrix read as `P x K`
+        // (`columns`: `buf` or the input planes) and rhs the group's `cout_g x K` weights.
         unsafe { gemm_strided(p, cout_g, k, dst, 1, plane as isize, beta, lhs, rhs, par) };
     });
     y
@@ -277,11 +286,17 @@ pub(crate) fn grad_input_col2im<F: Float>(geom: &ConvGeom, gy: &[F], w: &[F]) ->
                     rs: k as isize,
                     cs: 1,
                 };
-                // SAFETY (both branches): this round's blocks of one image and group write input
-                // rows at least `halo` apart (see `colors`), other images and groups other planes.
+                // SAFETY: the image and group's first input plane, inside `dx`. Below: this
+                // round's blocks of one image and group write input rows at least `halo` apart
+                // (see `colors`), other images and groups other planes.
                 let planes = unsafe { dxp.get().add(t.in_offset(geom)) };
                 if geom.pointwise() {
+                    // SAFETY: row r0 of plane 0 of this image and group, inside `dx`.
                     let dst = unsafe { planes.add(t.r0 * wd) };
+                    // SAFETY: a pointwise conv's block reads and writes only its own input rows
+                    // r0..r1 (= its output rows) of the group's `k` planes: `p` pixels at
+                    // stride 1 per plane, planes `h w` apart, all inside `dx`; lhs is `gy`'s
+                    // block and rhs the group's weights, neither aliasing `dx`.
                     unsafe {
                         gemm_strided(
                             p,
@@ -299,6 +314,8 @@ pub(crate) fn grad_input_col2im<F: Float>(geom: &ConvGeom, gy: &[F], w: &[F]) ->
                     return;
                 }
                 buf.resize(k * p, F::zero());
+                // SAFETY: `buf` is this task's own `k x p` buffer (p pixels, k rows); lhs reads
+                // the block's `p x cout_g` output gradient and rhs the group's weights.
                 unsafe {
                     gemm_strided(
                         p,
@@ -313,6 +330,9 @@ pub(crate) fn grad_input_col2im<F: Float>(geom: &ConvGeom, gy: &[F], w: &[F]) ->
                         par,
                     )
                 };
+                // SAFETY: row (ci, iy) of this image and group lies inside `dx`; in this round no
+                // other block writes it (see `colors`), and col2im is done with each row before
+                // it asks for the next.
                 geom.col2im(buf, t.r0, t.r1, |ci, iy| unsafe {
                     std::slice::from_raw_parts_mut(planes.add((ci * h + iy) * wd), wd)
                 });

@@ -151,7 +151,8 @@ pub(crate) fn forward<F: Float>(
     let rows = all.first().map_or(0, |t| block_rows(geom, t));
     let packed: Vec<PackedRhs<F>> = (0..geom.groups * taps.len())
         .into_par_iter()
-        // SAFETY: `w` outlives this call and is not written during it.
+        // SAFETY: tap t of group g is `w`'s `[c, co_n]` matrix at row stride 1, column stride
+        // `c` (inside `w.data`); `w` outlives this call and is not written during it.
         .map(|i| unsafe {
             PackedRhs::new(rows, c, co_n, w.tap(i / taps.len(), taps[i % taps.len()].1))
         })

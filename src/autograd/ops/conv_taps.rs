@@ -74,7 +74,7 @@ impl<F: Float> TapMajor<F> {
     /// `geom` is (`Flipped`: `geom` is that adjoint conv), copied tap-major. `w` is read once,
     /// in order; each worker takes [`BLOCK`] of its output channels at a time.
     pub fn gather(geom: &ConvGeom, w: &[F], orientation: Orientation) -> Self {
-        let out = Self::zeros(geom);
+        let mut out = Self::zeros(geom);
         let (n, k, taps) = (out.cout_g, out.cin_g, out.taps);
         // The stored weights' channels per group: (rows, columns) of each tap's matrix.
         let (w_rows, w_cols) = match orientation {
@@ -82,14 +82,17 @@ impl<F: Float> TapMajor<F> {
             Orientation::Flipped => (k, n),
         };
         let groups = out.data.len() / (n * k * taps);
-        let dst = SendPtr(out.data.as_ptr() as *mut F);
+        // A pointer from the `&mut` (writes through one from `as_ptr` would be undefined).
+        let dst = SendPtr(out.data.as_mut_ptr());
         let blocks = w_rows.div_ceil(BLOCK);
         (0..groups * blocks).into_par_iter().for_each(|gb| {
             let (g, r0) = (gb / blocks, gb % blocks * BLOCK);
             let src = &w[g * n * k * taps..][..n * k * taps];
             let dst = |t: usize, row: usize, col: usize| {
-                // SAFETY: (t, row, col) is inside group g's taps; workers write disjoint
-                // stored rows r0..r0 + BLOCK, so no element is written twice.
+                // SAFETY: (t, row, col) is inside group g's taps (t < taps, row < n, col < k,
+                // g < groups: inside `out.data`, which outlives the loop); workers own disjoint
+                // (group, stored rows r0..r0 + BLOCK) and each reference is dropped at once, so
+                // no element is written twice or referenced by two threads.
                 unsafe { &mut *dst.get().add(((g * taps + t) * n + row) * k + col) }
             };
             // One BLOCK x BLOCK block of stored channels (all taps) at a time: it stays in L1
@@ -213,8 +216,10 @@ mod tests {
                 let t = ki * 3 + kj;
                 for co in 0..2 {
                     for ci in 0..3 {
+                        // SAFETY: element (ci, co) of a 3 x 2 tap matrix, inside `plain.data`.
                         let p = unsafe { *plain.tap(grp, t).ptr.add(co * 3 + ci) };
                         assert_eq!(p, at(grp * 2 + co, ci, ki, kj));
+                        // SAFETY: element (co, ci) of a 2 x 3 tap matrix, inside `flipped.data`.
                         let f = unsafe { *flipped.tap(grp, t).ptr.add(ci * 2 + co) };
                         assert_eq!(f, at(grp * 2 + co, ci, 1 - ki, 2 - kj));
                     }

@@ -275,6 +275,8 @@ mod tests {
             let mut dx = vec![0.0; x.len()];
             let (w, h) = (g.w, g.h);
             let base = dx.as_mut_ptr();
+            // SAFETY: row (ci, iy) of the `[cin_g, h, w]` planes lies inside `dx`, and col2im
+            // is done with each row before it asks for the next.
             g.col2im(&c, 0, g.ho, |ci, iy| unsafe {
                 std::slice::from_raw_parts_mut(base.add((ci * h + iy) * w), w)
             });

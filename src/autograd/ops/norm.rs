@@ -141,12 +141,16 @@ impl<F: Float> Var<F> {
             .map(|&(_, v)| F::cast(1.0 / (v + eps).sqrt()))
             .collect();
         let mean: Vec<F> = stats.iter().map(|&(m, _)| F::cast(m)).collect();
-        let xhat = collect_runs(len, run, |k, out| {
-            let (m, r) = (mean[k % groups], rstd[k % groups]);
-            for (o, &v) in out.iter_mut().zip(&x[k * run..]) {
-                o.write((v - m) * r);
-            }
-        });
+        // SAFETY: `x` has the `len` elements of the output, so `x[k run ..]` is at least as
+        // long as run `k` and the zip writes all of it.
+        let xhat = unsafe {
+            collect_runs(len, run, |k, out| {
+                let (m, r) = (mean[k % groups], rstd[k % groups]);
+                for (o, &v) in out.iter_mut().zip(&x[k * run..]) {
+                    o.write((v - m) * r);
+                }
+            })
+        };
         let xhat = Rc::new(ArrayD::from_shape_vec(IxDyn(self.shape()), xhat).expect("same shape"));
         let kept = Rc::clone(&xhat);
         let y = Var::from_op_shared(op, xhat, &[self], move |g, _| {
@@ -162,13 +166,22 @@ impl<F: Float> Var<F> {
                     (F::cast(mean_g), F::cast(mean_gx))
                 })
                 .collect();
-            let gx = collect_runs(len, run, |k, out| {
-                let ((mean_g, mean_gx), r) = (means[k % groups], rstd[k % groups]);
-                let (gr, xr) = (&g[k * run..], &xh[k * run..]);
-                for ((o, &gi), &xi) in out.iter_mut().zip(gr).zip(xr) {
-                    o.write((gi - mean_g - xi * mean_gx) * r);
-                }
-            });
+            assert!(
+                g.len() == len && xh.len() == len,
+                "{op}: gradient of {} elements for {len}",
+                g.len()
+            );
+            // SAFETY: `g` and `xh` have the `len` elements of the output (asserted just
+            // above), so the zip writes every element of each run.
+            let gx = unsafe {
+                collect_runs(len, run, |k, out| {
+                    let ((mean_g, mean_gx), r) = (means[k % groups], rstd[k % groups]);
+                    let (gr, xr) = (&g[k * run..], &xh[k * run..]);
+                    for ((o, &gi), &xi) in out.iter_mut().zip(gr).zip(xr) {
+                        o.write((gi - mean_g - xi * mean_gx) * r);
+                    }
+                })
+            };
             vec![Some(
                 ArrayD::from_shape_vec(kept.raw_dim(), gx).expect("same shape"),
             )]

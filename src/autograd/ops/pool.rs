@@ -30,19 +30,23 @@ impl<F: Float> Var<F> {
         let (ho, wo) = ((h - kh) / sh + 1, (w - kw) / sw + 1);
         let scale = F::cast(1.0 / (kh * kw) as f64);
         let x = contiguous(self.value());
-        let y = collect_runs(n * c * ho * wo, ho * wo, |p, yp| {
-            let xp = &x[p * h * w..][..h * w];
-            for oy in 0..ho {
-                for ox in 0..wo {
-                    let mut s = F::zero();
-                    for i in 0..kh {
-                        let row = &xp[(oy * sh + i) * w + ox * sw..][..kw];
-                        s += row.iter().copied().sum::<F>();
+        // SAFETY: each run is one `ho x wo` output plane, and the loops write all of its
+        // `oy * wo + ox` (a shorter last run cannot occur: the length is a multiple of it).
+        let y = unsafe {
+            collect_runs(n * c * ho * wo, ho * wo, |p, yp| {
+                let xp = &x[p * h * w..][..h * w];
+                for oy in 0..ho {
+                    for ox in 0..wo {
+                        let mut s = F::zero();
+                        for i in 0..kh {
+                            let row = &xp[(oy * sh + i) * w + ox * sw..][..kw];
+                            s += row.iter().copied().sum::<F>();
+                        }
+                        yp[oy * wo + ox].write(s * scale);
                     }
-                    yp[oy * wo + ox].write(s * scale);
                 }
-            }
-        });
+            })
+        };
         let shape = self.shape().to_vec();
         Var::from_op(
             "avg_pool2d",
