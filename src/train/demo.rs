@@ -66,26 +66,11 @@ impl DemoPlan {
     }
 }
 
-/// A row of the demo's comparison: the run's folder name, what it is, and its config.
-pub struct DemoRow {
-    pub run: &'static str,
-    pub label: &'static str,
-}
-
-/// The fine-tuned rows, in report order (the pre-trained RAFT comes first).
-pub const FINETUNED: [DemoRow; 3] = [
-    DemoRow {
-        run: "raft-lp",
-        label: "RAFT fine-tuned with L_p",
-    },
-    DemoRow {
-        run: "raft-mix",
-        label: "RAFT fine-tuned with L_mix",
-    },
-    DemoRow {
-        run: "focusraft-mix",
-        label: "FocusRAFT fine-tuned with L_mix",
-    },
+/// The labels of the fine-tuned rows, in [`demo_runs`] order after the pre-training.
+pub const FINETUNED: [&str; 3] = [
+    "RAFT fine-tuned with L_p",
+    "RAFT fine-tuned with L_mix",
+    "FocusRAFT fine-tuned with L_mix",
 ];
 
 /// The four runs of `plan` on the data under `data`.
@@ -165,7 +150,7 @@ pub fn run_demo(out: &Path, plan: &DemoPlan) -> Result<PathBuf> {
             0 => format!("[2/4] pre-train RAFT-small, {} steps", plan.pretrain_steps),
             _ => format!(
                 "[3/4] {} ({}/3), {} steps",
-                FINETUNED[i - 1].label,
+                FINETUNED[i - 1],
                 i,
                 plan.finetune_steps
             ),

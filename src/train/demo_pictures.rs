@@ -34,7 +34,7 @@ fn short_label(i: usize) -> &'static str {
 pub fn row_label(i: usize) -> &'static str {
     match i {
         0 => "RAFT pre-trained",
-        i => FINETUNED[i - 1].label,
+        i => FINETUNED[i - 1],
     }
 }
 

@@ -42,7 +42,8 @@ fn all_runs(plan: &StudyPlan, data: &Path) -> Vec<(Option<(Setting, u64)>, RunSp
 }
 
 /// Optimizer steps a run trains, weighted by its cost (a FocusRAFT step runs two encoders per
-/// frame: about 1.4 RAFT steps, measured with `focusflow bench`).
+/// frame: in the demo's runs a FocusRAFT-small step took about 0.27 s against 0.19 s for
+/// RAFT-small, about 1.4 times as long). Only the ETA uses it.
 fn cost(spec: &RunSpec) -> f64 {
     let w = if spec.config.model.name == "focusraft" {
         1.4

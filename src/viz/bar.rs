@@ -7,7 +7,7 @@ use std::path::Path;
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 
-use super::canvas::{render, rgb, text_style, tick_label, LegendItem, INK};
+use super::canvas::{legend, render, rgb, text_style, tick_label, INK};
 pub use super::canvas::{Plot, PlotError};
 
 /// One bar: its height and the half-length of its error bar.
@@ -88,13 +88,7 @@ pub fn bar_chart(
     }
     let pad = (hi - lo) * 0.08;
     let yr = if lo < 0.0 { lo - pad } else { 0.0 }..if hi > 0.0 { hi + pad } else { 0.0 };
-    let legend: Vec<LegendItem> = series
-        .iter()
-        .map(|s| LegendItem {
-            label: s.label,
-            color: s.color,
-        })
-        .collect();
+    let legend = legend(series.iter().map(|s| (s.label, s.color)));
     let n = groups.len().max(1) as f64;
     render(path, plot, &legend, |area| {
         let mut chart = ChartBuilder::on(area)

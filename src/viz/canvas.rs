@@ -59,6 +59,14 @@ pub struct LegendItem<'a> {
     pub color: [u8; 3],
 }
 
+/// The legend of `(label, colour)` pairs, in order.
+pub fn legend<'a>(items: impl IntoIterator<Item = (&'a str, [u8; 3])>) -> Vec<LegendItem<'a>> {
+    items
+        .into_iter()
+        .map(|(label, color)| LegendItem { label, color })
+        .collect()
+}
+
 /// The plotters colour of `c`.
 pub fn rgb(c: [u8; 3]) -> RGBColor {
     RGBColor(c[0], c[1], c[2])

@@ -8,7 +8,7 @@ use std::path::Path;
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 
-use super::canvas::{faint, render, rgb, text_style, tick_label, LegendItem, INK};
+use super::canvas::{faint, legend, render, rgb, text_style, tick_label, INK};
 pub use super::canvas::{Plot, PlotError};
 use super::smooth::smooth_points;
 
@@ -94,13 +94,7 @@ fn xy_plot(path: &Path, plot: &Plot, series: &[Series], kind: Kind) -> Result<()
     }
     let xr = padded(x0, x1, if kind == Kind::Dots { 0.05 } else { 0.0 });
     let yr = padded(y0, y1, 0.05);
-    let legend: Vec<LegendItem> = series
-        .iter()
-        .map(|s| LegendItem {
-            label: s.label,
-            color: s.color,
-        })
-        .collect();
+    let legend = legend(series.iter().map(|s| (s.label, s.color)));
     render(path, plot, &legend, |area| {
         let mut chart = ChartBuilder::on(area)
             .margin_left(8)
