@@ -11,6 +11,7 @@ pub mod infer;
 pub mod infer_frames;
 pub mod info;
 pub mod keypoints;
+pub mod study;
 pub mod synth;
 pub mod train;
 pub mod viz;
