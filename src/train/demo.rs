@@ -23,7 +23,7 @@ use super::config::Config;
 use super::data::validation_set;
 use super::eval::{zero_flow_report, EvalReport};
 use super::runs::{execute, run_root, RunResult, RunSpec};
-use super::tiny::{tiny_config, tiny_synth, TINY_SIZE};
+use super::tiny::{from_scratch, tiny_config, tiny_synth, TINY_SIZE};
 use crate::data::keypoints::detect::Detector;
 use crate::data::synthetic::{write_chairs, write_chairs_detector_masks, SynthConfig};
 
@@ -47,7 +47,7 @@ impl DemoPlan {
     pub fn full() -> Self {
         DemoPlan {
             pairs: 800,
-            pretrain_steps: 1600,
+            pretrain_steps: 2400,
             finetune_steps: 300,
             iters: 6,
             eval_iters: 12,
@@ -86,7 +86,7 @@ pub fn demo_runs(plan: &DemoPlan, data: &Path) -> Vec<RunSpec> {
     vec![
         RunSpec {
             name: "pretrain".into(),
-            config: stage("raft", "EPELoss", plan.pretrain_steps),
+            config: from_scratch(stage("raft", "EPELoss", plan.pretrain_steps)),
             parent: None,
         },
         RunSpec {

@@ -12,7 +12,7 @@ use std::path::Path;
 
 use super::config::Config;
 use super::runs::RunSpec;
-use super::tiny::tiny_config;
+use super::tiny::{from_scratch, tiny_config};
 
 /// The sizes of a study.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -167,6 +167,9 @@ impl Setting {
         c.train.mask_type = self.detector.into();
         c.train.mask_aug = self.mask_aug.into();
         c.criterion.val_masks = vec![self.detector.into()];
+        if self.start == Start::Scratch {
+            c = from_scratch(c);
+        }
         RunSpec {
             name: format!("seed{seed}/{}", self.key()),
             config: c,
@@ -180,7 +183,13 @@ pub const PRETRAIN: &str = "pretrain";
 
 /// The shared RAFT pre-training.
 pub fn pretrain_run(plan: &StudyPlan, data: &Path) -> RunSpec {
-    let mut c: Config = tiny_config(data, "raft", "EPELoss", plan.pretrain_steps, 2023);
+    let mut c: Config = from_scratch(tiny_config(
+        data,
+        "raft",
+        "EPELoss",
+        plan.pretrain_steps,
+        2023,
+    ));
     c.model.iters = plan.iters;
     c.criterion.val_iters = plan.eval_iters;
     RunSpec {

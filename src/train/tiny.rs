@@ -10,8 +10,13 @@
 //! | `AUGMENT.MAX_STRETCH` | 0.2 | 0.1 | halved with the scale range |
 //! | `AUGMENT.ERASER_SIZE` | 50-100 px | 13-26 px | the official sides scaled by 96/368, the crop height ratio |
 //! | `TRAIN.IMAGE_SIZE` | 368x496 | 96x128 | the synthetic frames' size |
+//! | `OPTIMIZER.LR`, `SCHEDULER.LR` of runs from scratch | 4e-4 | 1e-3 ([`from_scratch`]) | see below |
 //!
-//! Everything else (AdamW, 4e-4 peak, OneCycle with 5% warm-up, clip 1, gamma 0.8, photometric
+//! The from-scratch peak rate was chosen on synthetic data of another seed (7) than the demo's
+//! and the study's (2023), raft-small, 1200 steps, 12-iteration validation EPE: 4e-4 gave 2.097,
+//! 1e-3 gave 1.935 (zero flow 3.6); fine-tuning runs keep the official 4e-4.
+//!
+//! Everything else (AdamW, 4e-4 peak for fine-tuning, OneCycle with 5% warm-up, clip 1, gamma 0.8, photometric
 //! jitter and flips, `MASK_AUG = official`) is the official value.
 
 use std::path::Path;
@@ -32,6 +37,16 @@ pub fn tiny_synth(pairs: usize) -> SynthConfig {
         seed: 2023,
         val_fraction: 0.05,
     }
+}
+
+/// The peak learning rate of tiny runs that start from random weights (see the module docs).
+pub const TINY_SCRATCH_LR: f64 = 1e-3;
+
+/// `c` as a run from random weights: the peak learning rate [`TINY_SCRATCH_LR`].
+pub fn from_scratch(mut c: Config) -> Config {
+    c.optimizer.lr = TINY_SCRATCH_LR;
+    c.scheduler.lr = TINY_SCRATCH_LR;
+    c
 }
 
 /// A tiny-scale run of `model` with `loss` for `steps` on the synthetic chairs under `data`.
