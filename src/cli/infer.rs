@@ -51,11 +51,16 @@ pub struct InferArgs {
     /// Use the memory-light on-the-fly correlation.
     #[arg(long)]
     pub alternate_corr: bool,
-    /// Output .flo file.
     /// PWC-Net / FocusPWC: `sniklaus` (BGR / 255, flow x 20) or `official` (RGB 0..255,
     /// pixels); default: the model's own (pwcnet: sniklaus, focuspwc: official).
     #[arg(long)]
     pub pwc_convention: Option<String>,
+    /// PWC-Net / FocusPWC feature warp: `exact` (x + flow, NVlabs) or `focusflow`
+    /// (x + flow W / (W - 1), the official FocusPWC code); default: the model's own
+    /// (pwcnet: exact, focuspwc: focusflow).
+    #[arg(long)]
+    pub pwc_warp: Option<String>,
+    /// Output .flo file.
     #[arg(long)]
     pub out: PathBuf,
     /// Optional colour-coded PNG of the flow.
@@ -145,10 +150,6 @@ pub fn run(args: &InferArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// PWC-Net / FocusPWC-Net: [`estimate`] in the net's input convention (sniklaus for
-/// `pwcnet`, the official FocusFlow one for `focuspwc`). Checkpoint names as [`crate::nets::pwcnet::weights`]. FocusPWC's masks follow the official `point`
-/// pattern: frame 1's mask (first channel, 0..255) repeated to 3 channels, an all-255 mask
-/// for frame 2.
 /// Reads the key-point mask `p` and checks it has the images' size `h x w`.
 fn read_mask(p: &std::path::Path, h: usize, w: usize) -> anyhow::Result<Array3<u8>> {
     let m = read_rgb(p)?;
@@ -182,19 +183,21 @@ where
     Ok(())
 }
 
+/// PWC-Net / FocusPWC-Net: [`estimate`] in the net's input convention and warp (sniklaus
+/// and exact for `pwcnet`, the official FocusFlow ones for `focuspwc`). Checkpoint names as
+/// [`crate::nets::pwcnet::weights`]. FocusPWC's masks follow the official `point` pattern:
+/// frame 1's mask (first channel, 0..255) repeated to 3 channels, an all-255 mask for
+/// frame 2.
 fn run_pwc(args: &InferArgs, fusion: Option<FusionType>) -> anyhow::Result<()> {
     let store = ParamStore::<f32>::new(0);
+    let convention = args.pwc_convention.as_deref().map(str::parse).transpose();
+    let warp = args.pwc_warp.as_deref().map(str::parse).transpose();
     let net = PwcNet::new(
         &store.root(),
         fusion
             .map_or(PwcConfig::pwcnet(), PwcConfig::focuspwc)
-            .with_convention(
-                args.pwc_convention
-                    .as_deref()
-                    .map(str::parse)
-                    .transpose()
-                    .map_err(anyhow::Error::msg)?,
-            ),
+            .with_convention(convention.map_err(anyhow::Error::msg)?)
+            .with_warp(warp.map_err(anyhow::Error::msg)?),
     );
     report_load(
         args,

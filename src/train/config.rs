@@ -187,6 +187,10 @@ pub struct Model {
     /// PWC-Net / FocusPWC: `sniklaus` or `official` input and flow convention; empty: the
     /// model's own (pwcnet: sniklaus, as network-default.pytorch; focuspwc: official).
     pub pwc_convention: String,
+    /// PWC-Net / FocusPWC: the feature warp, `exact` (x + flow, NVlabs) or `focusflow`
+    /// (x + flow W / (W - 1), the official FocusPWC code); empty: the model's own (pwcnet:
+    /// exact, focuspwc: focusflow). See `docs/pwcnet.md`.
+    pub pwc_warp: String,
 }
 
 impl Default for Model {
@@ -204,6 +208,7 @@ impl Default for Model {
             dropout: 0.0,
             alternate_corr: false,
             pwc_convention: String::new(),
+            pwc_warp: String::new(),
         }
     }
 }

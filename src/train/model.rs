@@ -85,8 +85,12 @@ impl FlowModel {
                     "" => None,
                     c => Some(c.parse().map_err(|e| anyhow::anyhow!("MODEL.PWC_CONVENTION: {e}"))?),
                 };
+                let warp = match m.pwc_warp.as_str() {
+                    "" => None,
+                    w => Some(w.parse().map_err(|e| anyhow::anyhow!("MODEL.PWC_WARP: {e}"))?),
+                };
                 let cfg = if name == "pwcnet" { PwcConfig::pwcnet() } else { PwcConfig::focuspwc(fusion) };
-                Net::Pwc(Box::new(PwcNet::new(&store.root(), cfg.with_convention(convention))))
+                Net::Pwc(Box::new(PwcNet::new(&store.root(), cfg.with_convention(convention).with_warp(warp))))
             }
             other => bail!("MODEL.NAME: unknown model `{other}` (raft, raft-small, focusraft, pwcnet, focuspwc, flowformer, flowformer-lite, focusflowformer-lite)"),
         };

@@ -16,6 +16,7 @@ mod ops_parity;
 mod pwc_checkpoints;
 mod pwc_parity;
 mod pwc_train;
+mod pwc_warp;
 mod raft_grad_parity;
 mod raft_inference;
 mod raft_parity;

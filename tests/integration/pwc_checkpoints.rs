@@ -4,7 +4,10 @@
 //!
 //! Fixtures (`scripts/fixtures/make_pwc_pth_fixtures.py`): sniklaus/pytorch-pwc's
 //! `module*`-named bare state_dict in both torch.save formats, and the official FocusFlow
-//! DDP training checkpoint (`{'step', 'model': {'module.net...'}, 'optimizer', ...}`).
+//! DDP training checkpoint (`{'step', 'model': {'module.net...'}, 'optimizer', ...}`). Their
+//! references warp with the focusflow warp (sniklaus `run.py` before 2023, the official
+//! `ff_pwcnet.py`), so `pwcnet` runs with `MODEL.PWC_WARP = focusflow` here (its default
+//! exact warp on NVlabs-named weights: `pwc_warp.rs`).
 
 use std::path::PathBuf;
 
@@ -29,9 +32,11 @@ fn float(f: &SafetensorsFile, key: &str) -> ArrayD<f32> {
     t.to_float::<f32>().expect("float tensor")
 }
 
+/// `name` with the fixtures' focusflow warp.
 fn model(name: &str) -> FlowModel {
     let mut config = Config::default();
     config.model.name = name.into();
+    config.model.pwc_warp = "focusflow".into();
     FlowModel::from_config(&config).expect("builds")
 }
 

@@ -2,14 +2,17 @@
 //! FocusFlow convention: RGB 0..255, flows in pixels, 50x70 resized to 64x128) against the
 //! PyTorch references (`scripts/fixtures/make_pwc_fixtures.py`): every level's flow and the
 //! test-mode estimate within 1e-4 of the reference's largest value. The weights are not stored in the
-//! fixture (37 MB); both sides fill them from the same formula (see the script).
+//! fixture (37 MB); both sides fill them from the same formula (see the script). Both
+//! references warp with the focusflow warp (`x + flow W / (W - 1)`: sniklaus `run.py` before
+//! 2023, the official `ff_pwcnet.py`), FocusPWC's default; PWC-Net runs it by `with_warp`
+//! (its default, NVlabs's exact warp, is checked by `pwc_warp.rs`).
 
 use std::path::PathBuf;
 
 use focusflow::autograd::params::{read_safetensors, ParamStore, SafetensorsFile};
 use focusflow::autograd::Tape;
 use focusflow::nets::cce::FusionType;
-use focusflow::nets::pwcnet::{estimate_with_outputs, PwcConfig, PwcNet};
+use focusflow::nets::pwcnet::{estimate_with_outputs, PwcConfig, PwcNet, Warp};
 use ndarray::{ArrayD, Axis, IxDyn};
 
 fn fixture(name: &str) -> SafetensorsFile {
@@ -57,6 +60,8 @@ fn check(name: &str, fusion: Option<FusionType>) {
     let fx = fixture(name);
     let store = ParamStore::<f32>::new(0);
     let config = fusion.map_or(PwcConfig::pwcnet(), PwcConfig::focuspwc);
+    assert_eq!(config.warp, fusion.map_or(Warp::Exact, |_| Warp::FocusFlow));
+    let config = config.with_warp(Some(Warp::FocusFlow));
     let net = PwcNet::new(&store.root(), config);
     for name in store.param_names() {
         let shape = store.get(&name).expect("registered").shape().to_vec();

@@ -405,6 +405,7 @@ fn infer_cli_reproduces_torchvision_raft_small() {
         iters: 12,
         alternate_corr: false,
         pwc_convention: None,
+        pwc_warp: None,
         out: dir.join("flow.flo"),
         viz: Some(dir.join("flow.png")),
     };

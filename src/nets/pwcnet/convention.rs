@@ -14,6 +14,7 @@ use ndarray::{ArrayD, Axis};
 
 use crate::autograd::Float;
 use crate::nets::cce::FusionType;
+use crate::nets::pwcnet::backwarp::Warp;
 
 /// How a PWC-Net sees its images and in what unit it predicts flow.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -78,22 +79,35 @@ pub struct PwcConfig {
     /// `Some`: FocusPWC-Net (the CFE pyramid and its fusion units).
     pub fusion: Option<FusionType>,
     pub convention: InputConvention,
+    /// How frame two's features are warped (`MODEL.PWC_WARP`, `infer --pwc-warp`).
+    pub warp: Warp,
 }
 
 impl PwcConfig {
-    /// `pwcnet`: sniklaus's network and convention.
+    /// `pwcnet`: sniklaus's network and convention, NVlabs's exact warp (the definition the
+    /// released weights, `network-default.pytorch` included, were trained under).
     pub fn pwcnet() -> Self {
         PwcConfig {
             fusion: None,
             convention: InputConvention::Sniklaus,
+            warp: Warp::Exact,
         }
     }
 
-    /// `focuspwc`: the official `FF_PWCNET` and its convention.
+    /// `focuspwc`: the official `FF_PWCNET`, its convention and its warp.
     pub fn focuspwc(fusion: FusionType) -> Self {
         PwcConfig {
             fusion: Some(fusion),
             convention: InputConvention::FocusFlowOfficial,
+            warp: Warp::FocusFlow,
+        }
+    }
+
+    /// The same net with `warp`, if given.
+    pub fn with_warp(self, warp: Option<Warp>) -> Self {
+        PwcConfig {
+            warp: warp.unwrap_or(self.warp),
+            ..self
         }
     }
 
@@ -137,5 +151,15 @@ mod tests {
             PwcConfig::pwcnet().with_convention(None),
             PwcConfig::pwcnet()
         );
+    }
+
+    #[test]
+    fn each_net_defaults_to_its_reference_warp_and_overrides() {
+        assert_eq!(PwcConfig::pwcnet().warp, Warp::Exact);
+        let focus = PwcConfig::focuspwc(FusionType::Conv1x1);
+        assert_eq!(focus.warp, Warp::FocusFlow);
+        assert_eq!(focus.with_warp(None), focus);
+        let exact = focus.with_warp(Some(Warp::Exact));
+        assert_eq!((exact.warp, exact.fusion), (Warp::Exact, focus.fusion));
     }
 }

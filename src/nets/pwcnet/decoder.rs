@@ -5,7 +5,7 @@
 //! backward-warps frame two's features by `flow * fltBackwarp` (0.625, 1.25, 2.5, 5.0 for
 //! levels 5..2, i.e. `20 / 2^l`: right for sniklaus's flows in units of 20 px at full
 //! resolution; the official FocusPWC keeps these factors while it trains its flows in
-//! pixels, and so does this port), correlates, and feeds
+//! pixels, and so does this port) under the net's [`Warp`], correlates, and feeds
 //! `cat[volume, first, flow, feat]` to a DenseNet of five 3x3 convolutions (128, 128, 96, 64,
 //! 32, each output concatenated in front of its input) and a final 3x3 conv to 2 channels.
 
@@ -14,7 +14,7 @@ use crate::autograd::ops::ConvTranspose2dOpts;
 use crate::autograd::params::{Ctx, VarBuilder};
 use crate::autograd::{Float, Var};
 use crate::nets::layers::Conv2d;
-use crate::nets::pwcnet::backwarp::backwarp;
+use crate::nets::pwcnet::backwarp::{backwarp, Warp};
 use crate::nets::pwcnet::correlation::{correlation, CHANNELS};
 use crate::nets::pwcnet::extractor::{conv3, LEVEL_CHANNELS, SLOPE};
 
@@ -113,19 +113,20 @@ impl Decoder {
         self.level
     }
 
-    /// `forward(tenFirst, tenSecond, objPrevious)`.
+    /// `forward(tenFirst, tenSecond, objPrevious)`, warping with `warp`.
     pub fn forward<F: Float>(
         &self,
         ctx: &Ctx<F>,
         first: &Var<F>,
         second: &Var<F>,
         previous: Option<&Estimate<F>>,
+        warp: Warp,
     ) -> Estimate<F> {
         let mut feat = match (&self.up, previous) {
             (Some((upflow, upfeat, scale)), Some(prev)) => {
                 let flow = upflow.forward(ctx, &prev.flow);
                 let up = upfeat.forward(ctx, &prev.feat);
-                let warped = backwarp(second, &flow.mul_scalar(*scale));
+                let warped = backwarp(second, &flow.mul_scalar(*scale), warp);
                 let volume = correlation(first, &warped).leaky_relu(SLOPE);
                 Var::concat(&[&volume, first, &flow, &up], 1)
             }

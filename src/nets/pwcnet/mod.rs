@@ -1,7 +1,9 @@
 //! PWC-Net (Sun et al. 2018) as sniklaus/pytorch-pwc `run.py`, and FocusPWC-Net as the
 //! official FocusFlow `core/models/ff-pwcnet/PWCNet_Core/ff_pwcnet.py`, with their state_dict
 //! names (`netExtractor.netOne.0.weight`, `netSix.netOne.0.weight`, ...,
-//! `netRefiner.netMain.0.weight`), so `network-default.pytorch` and FocusPWC checkpoints load.
+//! `netRefiner.netMain.0.weight`), so `network-default.pytorch` and FocusPWC checkpoints load
+//! (and NVlabs `PWCDCNet` checkpoints, renamed by [`weights`]). The feature warp is the
+//! net's [`Warp`]: NVlabs's exact one for `pwcnet`, the official FocusPWC one for `focuspwc`.
 //!
 //! [`PwcNet::forward`] takes images already in the net's [`InputConvention`] (sniklaus: BGR
 //! / 255, flows in units of 20 px; official FocusPWC: RGB 0..255, flows in pixels), height
@@ -17,6 +19,7 @@ pub mod weights;
 
 use ndarray::{Array4, ArrayD, Axis};
 
+pub use backwarp::Warp;
 pub use convention::{InputConvention, PwcConfig};
 
 use crate::autograd::params::{Ctx, VarBuilder};
@@ -113,7 +116,13 @@ impl PwcNet {
         let mut flows = Vec::with_capacity(5);
         for dec in self.decoders.iter().rev() {
             let l = dec.level();
-            let e = dec.forward(ctx, &f1[l - 1], &f2[l - 1], estimate.as_ref());
+            let e = dec.forward(
+                ctx,
+                &f1[l - 1],
+                &f2[l - 1],
+                estimate.as_ref(),
+                self.config.warp,
+            );
             flows.insert(0, e.flow.clone());
             estimate = Some(e);
         }
