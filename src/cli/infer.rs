@@ -73,6 +73,11 @@ pub struct InferArgs {
     /// pixels); default: the model's own (pwcnet: sniklaus, focuspwc: official).
     #[arg(long)]
     pub pwc_convention: Option<String>,
+    /// PWC-Net / FocusPWC feature warp: `exact` (x + flow, NVlabs) or `focusflow`
+    /// (x + flow W / (W - 1), the official FocusPWC code); default: the model's own
+    /// (pwcnet: exact, focuspwc: focusflow).
+    #[arg(long)]
+    pub pwc_warp: Option<String>,
     /// Output .flo file; with --frames, the output folder.
     #[arg(long)]
     pub out: PathBuf,
@@ -127,12 +132,21 @@ impl Engine {
                     .map(str::parse)
                     .transpose()
                     .map_err(anyhow::Error::msg)?;
+                let warp = args
+                    .pwc_warp
+                    .as_deref()
+                    .map(str::parse)
+                    .transpose()
+                    .map_err(anyhow::Error::msg)?;
                 let cfg = if focus {
                     PwcConfig::focuspwc(fusion)
                 } else {
                     PwcConfig::pwcnet()
                 };
-                let net = PwcNet::new(&store.root(), cfg.with_convention(convention));
+                let net = PwcNet::new(
+                    &store.root(),
+                    cfg.with_convention(convention).with_warp(warp),
+                );
                 report_load(
                     args,
                     crate::nets::pwcnet::weights::load_weights(&store, &args.weights, true),
