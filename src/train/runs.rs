@@ -55,24 +55,14 @@ pub fn resolved_config(spec: &RunSpec, root: &Path) -> Config {
 }
 
 /// Trains `spec` under `root` unless it finished before; resumes it if it was interrupted.
-/// A folder that holds another config is an error (its results would not be this run's).
+/// A folder that holds another config is an error (its results would not be this run's);
+/// the configs are compared as values, so a key added since with its default (a newer binary)
+/// still matches.
 pub fn execute(spec: &RunSpec, root: &Path, progress: bool) -> Result<RunResult> {
     let dir = root.join(&spec.name);
     let config = resolved_config(spec, root);
     let done = dir.join("validation.json");
-    let saved = dir.join("config.toml");
-    if saved.exists() {
-        let text = std::fs::read_to_string(&saved)
-            .with_context(|| format!("reading {}", saved.display()))?;
-        if text != toml::to_string(&config)? {
-            bail!(
-                "{} holds a run with another config than `{}` has now; remove the folder or \
-                 choose another --out",
-                dir.display(),
-                spec.name
-            );
-        }
-    }
+    ensure_same_config(&dir, &config, &spec.name)?;
     if done.exists() {
         let text = std::fs::read_to_string(&done)
             .with_context(|| format!("reading {}", done.display()))?;
@@ -108,6 +98,24 @@ pub fn execute(spec: &RunSpec, root: &Path, progress: bool) -> Result<RunResult>
     })
 }
 
+/// An error unless `dir` holds no `config.toml` or one whose values are `config`'s.
+fn ensure_same_config(dir: &Path, config: &Config, name: &str) -> Result<()> {
+    let saved = dir.join("config.toml");
+    if !saved.exists() {
+        return Ok(());
+    }
+    let text =
+        std::fs::read_to_string(&saved).with_context(|| format!("reading {}", saved.display()))?;
+    if toml::from_str::<Config>(&text).ok().as_ref() != Some(config) {
+        bail!(
+            "{} holds a run with another config than `{name}` has now; remove the folder or \
+             choose another --out",
+            dir.display()
+        );
+    }
+    Ok(())
+}
+
 /// The step records of `dir/metrics.jsonl` (empty when there is none).
 pub fn read_records(dir: &Path) -> Result<Vec<StepRecord>> {
     let path = dir.join("metrics.jsonl");
@@ -124,4 +132,33 @@ pub fn read_records(dir: &Path) -> Result<Vec<StepRecord>> {
                 .with_context(|| format!("{} line {}: not a step record", path.display(), i + 1))
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_saved_config_matches_by_value_and_another_is_refused() {
+        let dir = tempfile::tempdir().expect("temp dir");
+        let mut config = Config::default();
+        config.train.num_steps = 7;
+        assert!(
+            ensure_same_config(dir.path(), &config, "r").is_ok(),
+            "no saved config"
+        );
+        let text = toml::to_string(&config).expect("toml");
+        // a key written by a newer binary with its default, missing from an older run's file
+        let line = text
+            .lines()
+            .find(|l| l.starts_with("EXTRA_STEPS"))
+            .expect("a SCHEDULER.EXTRA_STEPS line");
+        let older = text.replace(&format!("{line}\n"), "");
+        assert_ne!(older, text);
+        std::fs::write(dir.path().join("config.toml"), older).expect("write");
+        assert!(ensure_same_config(dir.path(), &config, "r").is_ok());
+        config.train.num_steps = 8;
+        let e = ensure_same_config(dir.path(), &config, "r").unwrap_err();
+        assert!(format!("{e}").contains("another config than `r`"), "{e}");
+    }
 }
