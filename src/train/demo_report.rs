@@ -96,15 +96,18 @@ pub fn write_report(
     let trained = results.runs.iter().filter(|(_, r)| r.trained_now).count();
     md += &format!(
         "{} synthetic pairs of 96x128 ({val} for validation). RAFT-small is pre-trained {} steps \
-         with L_p; from its last checkpoint each model below is fine-tuned {} steps (batch 2, \
-         {} iterations, the tiny-scale recipe of `src/train/tiny.rs`). Evaluation: {} \
+         with L_p (peak learning rate {:e}); from its last checkpoint each model below is \
+         fine-tuned {} steps ({:e}; batch 2, {} iterations, the tiny-scale recipe of \
+         `src/train/tiny.rs`). Evaluation: {} \
          iterations on the validation split; key-point EPE is the mean of per-image means at \
          ORB key points, as the official `evaluate.py`. This invocation took {:.0} s and \
          trained {trained} of the {} runs (a run finished by an earlier invocation is read \
          back).\n\n",
         plan.pairs,
         plan.pretrain_steps,
+        super::tiny::TINY_SCRATCH_LR,
         plan.finetune_steps,
+        super::config::Optimizer::default().lr,
         plan.iters,
         plan.eval_iters,
         seconds,

@@ -214,7 +214,8 @@ pub fn write(out: &Path, plan: &StudyPlan, runs: &[CellRun]) -> Result<PathBuf> 
          pre-trained {} steps with L_p and shared by every seed; each cell is then fine-tuned {} \
          steps from it (a scratch cell trains {} steps from random weights), once per seed \
          (seeds 1-{n}: initialization of the new tensors, batch order, augmentation). Training \
-         uses {} refinement iterations, evaluation {}. The recipe is `src/train/tiny.rs`; the \
+         uses {} refinement iterations, evaluation {}; the learning rate peaks at {:e} from \
+         random weights and at {:e} when fine-tuning. The recipe is `src/train/tiny.rs`; the \
          reference cell is FocusRAFT-small, L_mix (mu = 1, sigma = 0.01, lambda = 1), 1x1-conv \
          fusion started at zero (`MODEL.FUSION_INIT = zero`, ours), point masks of ORB, \
          official mask augmentation; each other FocusRAFT row changes one of these. Cells are \
@@ -226,7 +227,9 @@ pub fn write(out: &Path, plan: &StudyPlan, runs: &[CellRun]) -> Result<PathBuf> 
         plan.finetune_steps,
         plan.pretrain_steps + plan.finetune_steps,
         plan.iters,
-        plan.eval_iters
+        plan.eval_iters,
+        super::tiny::TINY_SCRATCH_LR,
+        super::config::Optimizer::default().lr
     );
     for t in tables() {
         md += &section(&t, runs, n);
