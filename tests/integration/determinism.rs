@@ -38,7 +38,7 @@ fn run_ok<S: AsRef<OsStr> + std::fmt::Debug>(args: &[S]) {
 
 /// The `train` arguments of every run: the repository's tiny RAFT config on 64x96 crops.
 fn train_args(data: &Path, run: &Path) -> Vec<String> {
-    let config = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/tiny_raft.toml");
+    let config = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/tiny/raft.toml");
     let mut args: Vec<String> = ["train", "--config", config, "--out"]
         .map(String::from)
         .into();
