@@ -10,8 +10,9 @@ use crate::autograd::{Float, Var};
 /// `L_p + lambda * L_cpcl` per prediction.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct MixLoss {
-    /// The photometric part (RAFT's L1 sequence loss; gamma and max_flow are shared).
-    pub photometric: SequenceLoss,
+    /// The supervised part `L_p` (RAFT's L1 sequence loss; its gamma and max_flow are shared
+    /// with the key-point part).
+    pub sequence: SequenceLoss,
     /// The key-point part.
     pub cpcl: Cpcl,
     /// `lambda` (official `LOSS_LAMDA`; paper: 1).
@@ -22,7 +23,7 @@ impl Default for MixLoss {
     /// The paper's setting: `mu = 1, sigma = 0.01, lambda = 1`.
     fn default() -> Self {
         MixLoss {
-            photometric: SequenceLoss::default(),
+            sequence: SequenceLoss::default(),
             cpcl: Cpcl::default(),
             lambda: 1.0,
         }
@@ -37,13 +38,13 @@ impl MixLoss {
         target: &FlowTarget<F>,
         mask: &ArrayD<F>,
     ) -> Var<F> {
-        let supervised = target.supervised(self.photometric.max_flow);
+        let supervised = target.supervised(self.sequence.max_flow);
         let alpha = self.cpcl.weights(&super::cpcl::as_nchw_mask(mask));
         let gt = target.flow_var();
         let supervised_var = Var::constant(supervised.clone());
         let terms = preds
             .iter()
-            .zip(sequence_weights(preds.len(), self.photometric.gamma))
+            .zip(sequence_weights(preds.len(), self.sequence.gamma))
             .map(|(p, w)| {
                 let lp = l1_error(p, &gt).mul(&supervised_var).mean_all();
                 let lc = self.cpcl.term(p, &gt, &alpha, &supervised);
@@ -73,7 +74,7 @@ mod tests {
     }
 
     #[test]
-    fn lambda_zero_is_the_photometric_loss() {
+    fn lambda_zero_is_the_sequence_loss() {
         let (t, mask, preds) = setup();
         let preds: Vec<Var<f64>> = preds.into_iter().map(Var::constant).collect();
         let mix = MixLoss {
@@ -86,7 +87,7 @@ mod tests {
     }
 
     #[test]
-    fn is_photometric_plus_lambda_cpcl() {
+    fn is_sequence_plus_lambda_cpcl() {
         let (t, mask, preds) = setup();
         let preds: Vec<Var<f64>> = preds.into_iter().map(Var::constant).collect();
         let mix = MixLoss {

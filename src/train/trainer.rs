@@ -299,7 +299,7 @@ pub fn training_loss(
         "EPELoss" => sequence.loss(preds, target),
         "CPCL" => cpcl.loss(preds, target, &mask()?, &sequence),
         "MixLoss" => MixLoss {
-            photometric: sequence,
+            sequence,
             cpcl,
             lambda: t.loss_lamda,
         }
