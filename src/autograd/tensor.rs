@@ -203,13 +203,6 @@ pub fn sum_to_shape<F: Float>(g: &ArrayD<F>, shape: &[usize]) -> ArrayD<F> {
     out
 }
 
-/// Broadcasts `a` to `shape` and returns an owned standard-layout copy.
-pub fn broadcast_owned<F: Float>(a: &ArrayD<F>, shape: &[usize]) -> ArrayD<F> {
-    a.broadcast(IxDyn(shape))
-        .unwrap_or_else(|| panic!("cannot broadcast {:?} to {:?}", a.shape(), shape))
-        .to_owned()
-}
-
 /// An array of the given shape with elements drawn uniformly from `[lo, hi)`.
 pub fn uniform<F: Float>(shape: &[usize], lo: f64, hi: f64, rng: &mut impl Rng) -> ArrayD<F> {
     ArrayD::from_shape_simple_fn(IxDyn(shape), || F::cast(rng.gen_range(lo..hi)))

@@ -56,14 +56,6 @@ impl StoredTensor {
             StoredTensor::I64(_) => None,
         }
     }
-
-    /// The values as integers, or `None` for a float tensor.
-    pub fn to_int(&self) -> Option<ArrayD<i64>> {
-        match self {
-            StoredTensor::I64(a) => Some(a.clone()),
-            _ => None,
-        }
-    }
 }
 
 /// The contents of a safetensors file: tensors by name and the free-form string metadata.

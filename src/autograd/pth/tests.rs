@@ -142,9 +142,7 @@ fn a_store_loads_a_pth_with_renaming() {
         store.get_int("net.bn.num_batches_tracked").unwrap().sum(),
         7
     );
-    let err = store
-        .load_pth_mapped(&fixture("small.pth"), true, |n| Some(n.to_string()))
-        .unwrap_err();
+    let err = store.load_pth(&fixture("small.pth"), true).unwrap_err();
     assert!(err.to_string().contains("small.pth"), "{err}");
 }
 

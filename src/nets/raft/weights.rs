@@ -1,14 +1,12 @@
-//! Loading and saving RAFT-family weights: official or torchvision names (detected), from
-//! safetensors or PyTorch `.pth` files.
+//! Loading RAFT-family weights: official or torchvision names (detected), from safetensors or
+//! PyTorch `.pth` files; and the store's tensors under the official names.
 
 use std::collections::BTreeMap;
 use std::path::Path;
 
 use super::torchvision_names::{is_torchvision, official_state_dict_names, store_name};
 use super::RaftConfig;
-use crate::autograd::params::{
-    read_safetensors, write_safetensors, LoadReport, ParamError, ParamStore, StoredTensor,
-};
+use crate::autograd::params::{read_safetensors, LoadReport, ParamError, ParamStore, StoredTensor};
 use crate::autograd::Float;
 
 /// Loads a state_dict (official or torchvision names) into `store`. Strict: every tensor of the
@@ -96,15 +94,6 @@ pub fn official_state_dict<F: Float>(
         }
     }
     out
-}
-
-/// Writes [`official_state_dict`] as safetensors.
-pub fn save_official<F: Float>(
-    store: &ParamStore<F>,
-    cfg: &RaftConfig,
-    path: &Path,
-) -> Result<(), ParamError> {
-    write_safetensors(path, &official_state_dict(store, cfg), &BTreeMap::new())
 }
 
 #[cfg(test)]
