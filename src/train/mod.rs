@@ -11,8 +11,9 @@ pub mod demo_pictures;
 pub mod demo_report;
 pub mod eval;
 pub mod eval_checks;
+// test-only fixtures, shared with `cli::eval_tests`
 #[cfg(test)]
-pub mod eval_fixtures;
+pub(crate) mod eval_fixtures;
 pub mod eval_flows;
 pub mod eval_flows_masks;
 pub mod eval_viz;
