@@ -8,9 +8,10 @@ use anyhow::{Context, Result};
 use super::data::ValidationSet;
 use super::demo::{DemoResults, FINETUNED};
 use super::eval::predict_sample;
-use super::eval_viz::{gt_radius, write_flow_png, write_matches};
+use super::eval_viz::{gt_radius, write_matches};
 use super::model::FlowModel;
 use crate::viz::bar::{bar_chart, Bar, BarGroup, BarSeries};
+use crate::viz::flow_png::write_flow_png;
 use crate::viz::plot::{line_plot, scatter_plot, Plot, Series};
 use crate::viz::smooth::default_window;
 

@@ -1,53 +1,21 @@
-//! Pictures of evaluated pairs: flow colours (prediction and ground truth on one colour scale)
-//! and the paper's key-point match picture (frame 1's key points, their predicted matches in
-//! green and their true matches in blue).
+//! Pictures of evaluated pairs, drawn with `crate::viz`: flow colours (prediction and ground
+//! truth on one colour scale) and the paper's key-point match picture (frame 1's key points,
+//! their predicted matches in green and their true matches in blue). Which files, named how.
 
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
-use ndarray::{Array2, ArrayView2, ArrayView3};
+use ndarray::ArrayView3;
 
 use super::eval::PairOutput;
 use crate::data::datasets::Sample;
-use crate::data::io::write_png_rgb;
-use crate::viz::flow_color::flow_to_color;
-use crate::viz::matches::{matches_from_flow, write_matches_png};
-
-/// `(x, y)` of every positive pixel of a key-point mask, row by row.
-pub fn mask_points(mask: &Array2<u8>) -> Vec<[f32; 2]> {
-    mask.indexed_iter()
-        .filter(|(_, &v)| v > 0)
-        .map(|((y, x), _)| [x as f32, y as f32])
-        .collect()
-}
+use crate::viz::flow_png::{valid_radius, write_flow_png};
+use crate::viz::matches::{mask_points, matches_from_flow, write_matches_png};
 
 /// The largest ground-truth flow radius over valid pixels (a shared colour scale), `None` for
 /// an all-zero or all-invalid flow.
 pub fn gt_radius(sample: &Sample) -> Option<f32> {
-    let r = sample
-        .flow
-        .outer_iter()
-        .zip(sample.valid.outer_iter())
-        .flat_map(|(row, valid)| {
-            row.outer_iter()
-                .zip(valid)
-                .filter(|(_, &ok)| ok)
-                .map(|(uv, _)| uv[0].hypot(uv[1]))
-                .collect::<Vec<_>>()
-        })
-        .fold(0.0f32, f32::max);
-    (r > 0.0).then_some(r)
-}
-
-/// Writes a `[H, W, 2]` flow as a colour PNG (`valid` blacks out unknown pixels).
-pub fn write_flow_png(
-    path: &Path,
-    flow: &ArrayView3<f32>,
-    valid: Option<&ArrayView2<bool>>,
-    max_flow: Option<f32>,
-) -> Result<()> {
-    write_png_rgb(path, &flow_to_color(flow, valid, max_flow).view())
-        .with_context(|| format!("writing {}", path.display()))
+    valid_radius(&sample.flow.view(), &sample.valid.view())
 }
 
 /// Writes the match picture of `sample`'s frame-1 key points under the predicted flow

@@ -6,7 +6,7 @@
 
 use super::draw::{draw_disc, draw_line, side_by_side, Rgb};
 use crate::data::io::{write_png_rgb, Result};
-use ndarray::{Array3, ArrayView2, ArrayView3};
+use ndarray::{Array2, Array3, ArrayView2, ArrayView3};
 use std::path::Path;
 
 /// Predicted matches, key points and lines (the paper's green).
@@ -25,6 +25,14 @@ pub struct Match {
     pub predicted: [f32; 2],
     /// (x, y) in frame 2 according to the ground truth, when it is known there.
     pub ground_truth: Option<[f32; 2]>,
+}
+
+/// `(x, y)` of every positive pixel of a key-point mask, row by row.
+pub fn mask_points(mask: &Array2<u8>) -> Vec<[f32; 2]> {
+    mask.indexed_iter()
+        .filter(|(_, &v)| v > 0)
+        .map(|((y, x), _)| [x as f32, y as f32])
+        .collect()
 }
 
 /// Builds matches for `points` (x, y) from a predicted flow and an optional ground-truth flow,
@@ -99,7 +107,6 @@ pub fn write_matches_png(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use ndarray::Array2;
 
     #[test]
     fn matches_sample_flow_at_the_truncated_pixel_and_respect_validity() {

@@ -1,9 +1,10 @@
-//! Pictures: flow colour wheel, key-point matches, loss curves, PCA scatter, bar charts.
+//! Pictures: flow colour wheel and flow PNGs, key-point matches, loss curves, PCA scatter, bar charts.
 
 pub mod bar;
 mod canvas;
 pub mod draw;
 pub mod flow_color;
+pub mod flow_png;
 pub mod font;
 pub mod matches;
 pub mod plot;
