@@ -9,7 +9,8 @@ use std::rc::Rc;
 use ndarray::{ArrayD, IxDyn};
 use rayon::prelude::*;
 
-use super::norm::{check_channel_param, lane_sum, three_axes};
+use super::lane_sum::lane_sum;
+use super::norm::{check_channel_param, three_axes};
 use crate::autograd::tensor::collect_runs;
 use crate::autograd::{Float, Var};
 

@@ -24,31 +24,14 @@ use rayon::prelude::*;
 use super::conv_implicit as implicit;
 use super::conv_taps::{Orientation, TapMajor};
 use super::im2col::ConvGeom;
-use super::norm::lane_sum;
+use super::lane_sum::lane_sum;
+use super::send_ptr::SendPtr;
 use crate::autograd::gemm::{gemm_strided, Par, Strided};
 use crate::autograd::ordered::{runs_per_part, sum_parts};
 use crate::autograd::Float;
 
 /// Pixels per block: its im2col buffer (`K x TILE_PIXELS`) then fits in L2 for typical K.
 const TILE_PIXELS: usize = 1024;
-
-/// A raw pointer that may cross threads; each use says why its writes are disjoint.
-#[derive(Clone, Copy)]
-pub(super) struct SendPtr<F>(pub *mut F);
-// SAFETY: the wrapper only moves the address between threads; every dereference is an
-// `unsafe` block of its own that says why no two threads touch the same element (disjoint
-// blocks of the output) and why the buffer outlives the parallel loop (it is borrowed by the
-// enclosing function, which waits for the loop).
-unsafe impl<F: Send + Sync> Send for SendPtr<F> {}
-// SAFETY: as for `Send`: sharing `&SendPtr` only shares the address, never an access.
-unsafe impl<F: Send + Sync> Sync for SendPtr<F> {}
-
-impl<F> SendPtr<F> {
-    /// The pointer (a method, so closures capture the whole `Send` wrapper).
-    pub fn get(&self) -> *mut F {
-        self.0
-    }
-}
 
 /// One block of work: output rows `r0..r1` of image `n`, channel group `g`.
 #[derive(Clone, Copy, Debug)]

@@ -15,10 +15,11 @@
 
 use rayon::prelude::*;
 
-use super::conv_gemm::{block_par, tiles, SendPtr, Tile};
+use super::conv_gemm::{block_par, tiles, Tile};
 pub(super) use super::conv_input::Planes;
 use super::conv_taps::TapMajor;
 use super::im2col::ConvGeom;
+use super::send_ptr::SendPtr;
 use crate::autograd::gemm::{gemm_packed, PackedRhs, Strided};
 use crate::autograd::Float;
 

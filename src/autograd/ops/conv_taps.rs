@@ -16,8 +16,8 @@ use ndarray::ArrayD;
 use rayon::prelude::*;
 
 use super::conv::contiguous;
-use super::conv_gemm::SendPtr;
 use super::im2col::ConvGeom;
+use super::send_ptr::SendPtr;
 use crate::autograd::gemm::Strided;
 use crate::autograd::Float;
 

@@ -15,10 +15,11 @@
 
 use rayon::prelude::*;
 
-use super::conv_gemm::{block_par, tiles, SendPtr, Tile};
+use super::conv_gemm::{block_par, tiles, Tile};
 use super::conv_implicit::{block_in_rows, block_rows, fill_padded, padded_width, taps, Planes};
 use super::conv_taps::TapMajor;
 use super::im2col::ConvGeom;
+use super::send_ptr::SendPtr;
 use crate::autograd::gemm::{gemm_strided, Par, Strided};
 use crate::autograd::ordered::{runs_per_part, sum_parts};
 use crate::autograd::Float;

@@ -13,11 +13,13 @@ mod conv_weight_grad;
 mod dropout;
 mod elementwise;
 mod im2col;
+mod lane_sum;
 mod linalg;
 mod norm;
 mod pool;
 mod reduce;
 mod sample;
+mod send_ptr;
 mod shape;
 
 pub use conv::Conv2dOpts;
