@@ -1,5 +1,9 @@
-//! `conv2d`, as `torch.nn.functional.conv2d`: cross-correlation of an NCHW input with
-//! `[Cout, Cin/groups, kh, kw]` weights, zero padding, stride, dilation and channel groups;
+//! `conv2d`, as `torch.nn.functional.conv2d`. Read [`reference`](super::reference) first: the
+//! definition as plain nested loops (forward and every gradient, `conv_transpose2d` too),
+//! which every fast path below is property-tested against (`reference_tests.rs`).
+//!
+//! Cross-correlation of an NCHW input with `[Cout, Cin/groups, kh, kw]` weights, zero
+//! padding, stride, dilation and channel groups;
 //! `y[n, co, oy, ox] = b[co] + sum_{ci, ki, kj} w[co, ci, ki, kj] x[n, g Cin_g + ci,
 //! oy s_h - p_h + ki d_h, ox s_w - p_w + kj d_w]` with `g = co / Cout_g`.
 //! The work is GEMMs over blocks of output rows: implicit GEMM for stride 1 (`conv_implicit`),

@@ -245,4 +245,74 @@ mod tests {
         let want = w.as_slice().unwrap().to_vec();
         assert_eq!(second.to_pytorch(), want);
     }
+
+    /// The cache is never stale, whichever way the optimizers and the store change a weight:
+    /// after AdamW and SGD steps (`Rc::make_mut`), `ParamStore::set` (a new `Rc`) and a load
+    /// from a safetensors file (`set` again), each once with the previous pass (its tape holds
+    /// the old weights) alive and once with it dropped, the conv's output and input gradient
+    /// (both tap-major copies, `Plain` and `Flipped`, come from the cache) equal the reference
+    /// on the store's current value, and a pass without a change reuses the cached copy.
+    #[test]
+    fn cache_is_never_stale_after_optimizer_and_store_updates() {
+        use crate::autograd::init::Init;
+        use crate::autograd::ops::{conv_implicit, reference, Conv2dOpts};
+        use crate::autograd::optim::{AdamW, AdamWConfig, Optimizer, Sgd, SgdConfig};
+        use crate::autograd::params::ParamStore;
+        use crate::autograd::{Tape, Var};
+
+        let (store, other) = (ParamStore::<f64>::new(1), ParamStore::<f64>::new(2));
+        let shape = [4, 8, 3, 3];
+        let name = store.root().param("conv.weight", &shape, Init::Normal(0.3));
+        other.root().param("conv.weight", &shape, Init::Normal(0.3));
+        let dir = tempfile::tempdir().unwrap();
+        let file = dir.path().join("other.safetensors");
+        other.save_safetensors(&file).unwrap();
+        let (x, seed) = (random_input(&[2, 8, 6, 7], 3), random_input(&[2, 4, 6, 7], 4));
+        let o = Conv2dOpts::new().padding(1);
+        let g = super::super::conv::geometry("t", x.shape(), &shape, (1, 1), (1, 1), (1, 1), 1);
+        assert!(conv_implicit::adjoint(&g).is_some(), "both tap-major copies in use");
+        let (mut adamw, mut sgd) = (AdamW::new(AdamWConfig::default()), Sgd::new(SgdConfig::new(0.1, 0.9)));
+        // One training pass: checks it against the reference; returns it (its output keeps
+        // the tape and the weights it read alive) and the weight gradient.
+        let pass = || {
+            let tape = Tape::new();
+            let ctx = store.ctx(&tape, true);
+            let (xv, wv) = (tape.leaf(x.clone()), ctx.param(&name));
+            let y = xv.conv2d(&wv, None, o);
+            let grads = y.backward_with(seed.clone());
+            let w = store.get(&name).unwrap();
+            let close = |a: &ndarray::ArrayD<f64>, b: &ndarray::ArrayD<f64>| {
+                a.iter().zip(b).all(|(a, b)| (a - b).abs() < 1e-12)
+            };
+            assert!(close(y.value(), &reference::conv2d(&x, &w, None, o)), "stale forward");
+            let want = reference::conv2d_backward(&x, &w, &seed, o);
+            assert!(close(grads.get(&xv).unwrap(), &want.x), "stale input gradient");
+            let cached = TapMajor::cached(&g, &wv.value_rc(), Orientation::Plain);
+            assert_eq!(cached.to_pytorch(), w.as_slice().unwrap(), "stale copy");
+            let dw = ctx.gradients(&grads);
+            (y, cached, dw)
+        };
+        let (mut changes, mut kept): (usize, Vec<Var<f64>>) = (0, Vec::new());
+        for keep_old in [true, false] {
+            for how in 0..4 {
+                let (y, cached, dw) = pass();
+                // Unchanged weights: the same copy.
+                assert!(Rc::ptr_eq(&cached, &pass().1), "the cache is not used");
+                if keep_old {
+                    kept.push(y);
+                } else {
+                    drop(y);
+                }
+                match how {
+                    0 => adamw.step(&store, &dw),
+                    1 => sgd.step(&store, &dw),
+                    2 => store.set(&name, store.get(&name).unwrap().mapv(|v| 0.5 - v)).unwrap(),
+                    _ => assert_eq!(store.load_safetensors(&file, true).unwrap().loaded, 1),
+                }
+                changes += 1;
+            }
+        }
+        pass();
+        assert_eq!((changes, kept.len()), (8, 4));
+    }
 }

@@ -26,11 +26,17 @@ use crate::autograd::Float;
 /// `dL/dw` (PyTorch layout) of a stride-1 conv given its input `x` and output gradient `gy`.
 pub(crate) fn grad_weight<F: Float>(geom: &ConvGeom, x: &[F], gy: &[F]) -> Vec<F> {
     let all = tiles(geom);
-    if all.len() <= 2 * rayon::current_num_threads() && geom.cin_g() >= MIN_TAP_ROWS {
+    if splits_by_tap(geom, all.len()) {
         by_tap(geom, x, gy)
     } else {
         by_block(geom, x, gy, &all).to_pytorch()
     }
+}
+
+/// Whether [`grad_weight`] splits by tap ([`by_tap`]: few blocks on the current pool, at least
+/// [`MIN_TAP_ROWS`] input channels per group) rather than by block.
+pub(crate) fn splits_by_tap(geom: &ConvGeom, blocks: usize) -> bool {
+    blocks <= 2 * rayon::current_num_threads() && geom.cin_g() >= MIN_TAP_ROWS
 }
 
 /// A block's padded input rows (see `fill_padded`, via the scratch `xp`) pixel-major into

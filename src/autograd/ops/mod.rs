@@ -17,6 +17,7 @@ mod linalg;
 mod norm;
 mod pool;
 mod reduce;
+pub mod reference;
 mod sample;
 mod shape;
 
