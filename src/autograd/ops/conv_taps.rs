@@ -267,11 +267,20 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let file = dir.path().join("other.safetensors");
         other.save_safetensors(&file).unwrap();
-        let (x, seed) = (random_input(&[2, 8, 6, 7], 3), random_input(&[2, 4, 6, 7], 4));
+        let (x, seed) = (
+            random_input(&[2, 8, 6, 7], 3),
+            random_input(&[2, 4, 6, 7], 4),
+        );
         let o = Conv2dOpts::new().padding(1);
         let g = super::super::conv::geometry("t", x.shape(), &shape, (1, 1), (1, 1), (1, 1), 1);
-        assert!(conv_implicit::adjoint(&g).is_some(), "both tap-major copies in use");
-        let (mut adamw, mut sgd) = (AdamW::new(AdamWConfig::default()), Sgd::new(SgdConfig::new(0.1, 0.9)));
+        assert!(
+            conv_implicit::adjoint(&g).is_some(),
+            "both tap-major copies in use"
+        );
+        let (mut adamw, mut sgd) = (
+            AdamW::new(AdamWConfig::default()),
+            Sgd::new(SgdConfig::new(0.1, 0.9)),
+        );
         // One training pass: checks it against the reference; returns it (its output keeps
         // the tape and the weights it read alive) and the weight gradient.
         let pass = || {
@@ -284,9 +293,15 @@ mod tests {
             let close = |a: &ndarray::ArrayD<f64>, b: &ndarray::ArrayD<f64>| {
                 a.iter().zip(b).all(|(a, b)| (a - b).abs() < 1e-12)
             };
-            assert!(close(y.value(), &reference::conv2d(&x, &w, None, o)), "stale forward");
+            assert!(
+                close(y.value(), &reference::conv2d(&x, &w, None, o)),
+                "stale forward"
+            );
             let want = reference::conv2d_backward(&x, &w, &seed, o);
-            assert!(close(grads.get(&xv).unwrap(), &want.x), "stale input gradient");
+            assert!(
+                close(grads.get(&xv).unwrap(), &want.x),
+                "stale input gradient"
+            );
             let cached = TapMajor::cached(&g, &wv.value_rc(), Orientation::Plain);
             assert_eq!(cached.to_pytorch(), w.as_slice().unwrap(), "stale copy");
             let dw = ctx.gradients(&grads);
@@ -306,7 +321,9 @@ mod tests {
                 match how {
                     0 => adamw.step(&store, &dw),
                     1 => sgd.step(&store, &dw),
-                    2 => store.set(&name, store.get(&name).unwrap().mapv(|v| 0.5 - v)).unwrap(),
+                    2 => store
+                        .set(&name, store.get(&name).unwrap().mapv(|v| 0.5 - v))
+                        .unwrap(),
                     _ => assert_eq!(store.load_safetensors(&file, true).unwrap().loaded, 1),
                 }
                 changes += 1;
