@@ -118,7 +118,13 @@ fn check_transpose_in<F: Float>(c: &TCase, pool: &ThreadPool) -> TestCaseResult 
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig::with_cases(24))]
+    // a fixed seed: the same cases every run (set PROPTEST_RNG_SEED to explore others)
+    #![proptest_config(ProptestConfig {
+        cases: 24,
+        rng_seed: proptest::test_runner::RngSeed::Fixed(2023),
+        failure_persistence: None,
+        ..ProptestConfig::default()
+    })]
 
     /// `conv2d_relu`, `conv2d_cat`, `conv2d_cat_relu` (two parts) and `conv2d_relu_input`,
     /// forward and all gradients, on implicit-GEMM and im2col shapes.

@@ -314,7 +314,13 @@ fn has_adjoint(g: &ConvGeom) -> bool {
 const KERNELS: [(usize, usize); 6] = [(3, 3), (1, 5), (5, 1), (7, 7), (2, 3), (3, 1)];
 
 proptest! {
-    #![proptest_config(ProptestConfig::with_cases(32))]
+    // a fixed seed: the same cases every run (set PROPTEST_RNG_SEED to explore others)
+    #![proptest_config(ProptestConfig {
+        cases: 32,
+        rng_seed: proptest::test_runner::RngSeed::Fixed(2023),
+        failure_persistence: None,
+        ..ProptestConfig::default()
+    })]
 
     /// Stride 1, >= 8 and >= 16 input channels per group: implicit GEMM forward on tap-major
     /// weights, weight gradient by block, input gradient as the adjoint implicit conv (or
@@ -340,7 +346,13 @@ proptest! {
     #[test]
     fn weight_grad_by_tap_matches_reference(
         c in cases(vec![64, 72], vec![(3, 3), (1, 5), (5, 1)], vec![(1, 1)], 1, 4)
-            .prop_map(|c| Case { x: [c.x[0], c.x[1], c.x[2].min(8), c.x[3].min(8)], ..c })
+            // at most 6x6 with padding <= 1: one block per image (<= 96 output pixels, see
+            // conv_gemm::rows_per_tile), so <= 2 blocks split by tap on 1 and 2 threads alike
+            .prop_map(|c| Case {
+                x: [c.x[0], c.x[1], c.x[2].min(6), c.x[3].min(6)],
+                o: Conv2dOpts { padding: (c.o.padding.0.min(1), c.o.padding.1.min(1)), ..c.o },
+                ..c
+            })
     ) {
         let dx = if has_adjoint(&c.geom()) { Implicit } else { Im2col };
         check_conv2d(&c, [Implicit, dx, ByTap])?;

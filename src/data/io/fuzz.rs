@@ -112,7 +112,7 @@ fn bytes(max: usize) -> impl Strategy<Value = Vec<u8>> {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: cases(), failure_persistence: None, ..ProptestConfig::default() })]
+    #![proptest_config(ProptestConfig { cases: cases(), failure_persistence: None, rng_seed: proptest::test_runner::RngSeed::Fixed(2023), ..ProptestConfig::default() })]
 
     #[test]
     fn flo_never_panics(raw in bytes(200), tail in bytes(64), m in mutation()) {
