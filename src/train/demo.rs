@@ -22,8 +22,8 @@ use anyhow::{Context, Result};
 use super::config::Config;
 use super::data::validation_set;
 use super::eval::{zero_flow_report, EvalReport};
-use super::runs::{execute, RunResult, RunSpec};
-use super::tiny::{tiny_config, TINY_SIZE};
+use super::runs::{execute, run_root, RunResult, RunSpec};
+use super::tiny::{tiny_config, tiny_synth, TINY_SIZE};
 use crate::data::keypoints::detect::Detector;
 use crate::data::synthetic::{write_chairs, write_chairs_detector_masks, SynthConfig};
 
@@ -66,26 +66,11 @@ impl DemoPlan {
     }
 }
 
-/// A row of the demo's comparison: the run's folder name, what it is, and its config.
-pub struct DemoRow {
-    pub run: &'static str,
-    pub label: &'static str,
-}
-
-/// The fine-tuned rows, in report order (the pre-trained RAFT comes first).
-pub const FINETUNED: [DemoRow; 3] = [
-    DemoRow {
-        run: "raft-lp",
-        label: "RAFT fine-tuned with L_p",
-    },
-    DemoRow {
-        run: "raft-mix",
-        label: "RAFT fine-tuned with L_mix",
-    },
-    DemoRow {
-        run: "focusraft-mix",
-        label: "FocusRAFT fine-tuned with L_mix",
-    },
+/// The labels of the fine-tuned rows, in [`demo_runs`] order after the pre-training.
+pub const FINETUNED: [&str; 3] = [
+    "RAFT fine-tuned with L_p",
+    "RAFT fine-tuned with L_mix",
+    "FocusRAFT fine-tuned with L_mix",
 ];
 
 /// The four runs of `plan` on the data under `data`.
@@ -147,6 +132,7 @@ pub struct DemoResults {
 
 /// Runs the demo into `out` and returns the path of its report.
 pub fn run_demo(out: &Path, plan: &DemoPlan) -> Result<PathBuf> {
+    let out = &run_root(out)?;
     let data = out.join("data");
     let started = std::time::Instant::now();
     let [h, w] = TINY_SIZE;
@@ -155,13 +141,7 @@ pub fn run_demo(out: &Path, plan: &DemoPlan) -> Result<PathBuf> {
         plan.pairs,
         data.display()
     );
-    let synth = SynthConfig {
-        pairs: plan.pairs,
-        height: h,
-        width: w,
-        seed: 2023,
-        val_fraction: 0.05,
-    };
+    let synth = tiny_synth(plan.pairs);
     ensure_data(&data, &synth)?;
     let specs = demo_runs(plan, &data);
     let mut runs = Vec::new();
@@ -170,7 +150,7 @@ pub fn run_demo(out: &Path, plan: &DemoPlan) -> Result<PathBuf> {
             0 => format!("[2/4] pre-train RAFT-small, {} steps", plan.pretrain_steps),
             _ => format!(
                 "[3/4] {} ({}/3), {} steps",
-                FINETUNED[i - 1].label,
+                FINETUNED[i - 1],
                 i,
                 plan.finetune_steps
             ),

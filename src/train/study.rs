@@ -12,11 +12,11 @@ use anyhow::Result;
 
 use super::demo::ensure_data;
 use super::eval::EvalReport;
-use super::runs::{execute, RunSpec};
+use super::runs::{execute, run_root, RunSpec};
 use super::study_plan::{pretrain_run, settings, Setting, StudyPlan};
-use super::tiny::TINY_SIZE;
+use super::tiny::{tiny_synth, TINY_SIZE};
 use crate::data::keypoints::detect::Detector;
-use crate::data::synthetic::{write_chairs_detector_masks, SynthConfig};
+use crate::data::synthetic::write_chairs_detector_masks;
 
 /// One finished cell run.
 pub struct CellRun {
@@ -42,7 +42,8 @@ fn all_runs(plan: &StudyPlan, data: &Path) -> Vec<(Option<(Setting, u64)>, RunSp
 }
 
 /// Optimizer steps a run trains, weighted by its cost (a FocusRAFT step runs two encoders per
-/// frame: about 1.4 RAFT steps, measured with `focusflow bench`).
+/// frame: in the demo's runs a FocusRAFT-small step took about 0.27 s against 0.19 s for
+/// RAFT-small, about 1.4 times as long). Only the ETA uses it.
 fn cost(spec: &RunSpec) -> f64 {
     let w = if spec.config.model.name == "focusraft" {
         1.4
@@ -54,6 +55,7 @@ fn cost(spec: &RunSpec) -> f64 {
 
 /// Runs the study into `out`; returns the report's path.
 pub fn run_study(out: &Path, plan: &StudyPlan) -> Result<PathBuf> {
+    let out = &run_root(out)?;
     let data = out.join("data");
     let root = out.join("runs");
     let [h, w] = TINY_SIZE;
@@ -64,13 +66,7 @@ pub fn run_study(out: &Path, plan: &StudyPlan) -> Result<PathBuf> {
         settings().len(),
         plan.pairs
     );
-    let synth = SynthConfig {
-        pairs: plan.pairs,
-        height: h,
-        width: w,
-        seed: 2023,
-        val_fraction: 0.05,
-    };
+    let synth = tiny_synth(plan.pairs);
     ensure_data(&data, &synth)?;
     for det in [Detector::Sift, Detector::Gftt] {
         let dir = data.join("mask/FlyingChairs_release").join(det.mask_type());
