@@ -19,6 +19,7 @@ mod linalg;
 mod norm;
 mod pool;
 mod reduce;
+pub mod reference;
 mod sample;
 mod send_ptr;
 mod shape;
