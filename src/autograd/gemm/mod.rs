@@ -1,26 +1,17 @@
 //! The one matrix-product kernel every op calls: `C = beta * C + A B`.
 //!
-//! Products run the [`gemm`](https://docs.rs/gemm) crate (0.19, AVX-512 micro-kernels through
-//! `gemm/x86-v4`), measured faster than `matrixmultiply` on an AVX-512 machine (`focusflow
-//! bench ops`), except one kind: on an x86-64 CPU with AVX2 and FMA but no AVX-512, f32
-//! products with a [`PackedRhs`] (a stride-1 conv's tap weights, shared by all its blocks) run
-//! this crate's own kernel ([`avx2`]). `FOCUSFLOW_GEMM=gemm-crate` sends those to the crate
-//! too, to compare the two.
+//! Every product runs the [`gemm`](https://docs.rs/gemm) crate (0.19, with its AVX2 and
+//! AVX-512 micro-kernels chosen at run time); `docs/performance.md` says why there is no kernel
+//! of our own.
 //! Operands are strided views, so a transposed operand (`a.t()`) or a channel-major image
 //! (im2col's `[K, pixels]` layout read as `[pixels, K]`) costs no copy.
 //!
 //! Products above [`PARALLEL_FLOPS`] spread over the rayon pool unless the caller already runs
 //! in parallel (the conv kernels call [`Par::Seq`] from inside their own parallel loop over tiles).
 
-#[cfg(target_arch = "x86_64")]
-use std::any::TypeId;
-
 use ndarray::{Array2, ArrayView2, ArrayViewMut2};
 
 use super::Float;
-
-#[cfg(target_arch = "x86_64")]
-pub mod avx2;
 
 /// Products with fewer multiply-adds than this run on one thread even with [`Par::Auto`].
 pub const PARALLEL_FLOPS: usize = 1 << 21;
@@ -113,119 +104,6 @@ pub unsafe fn gemm_strided<F: Float>(
             parallelism,
         );
     }
-}
-
-/// A right operand shared by many products (a conv's tap weights across its blocks): packed
-/// once here when the own kernel runs them, kept as the strided view otherwise.
-pub struct PackedRhs<F> {
-    k: usize,
-    n: usize,
-    rhs: Strided<F>,
-    #[cfg(target_arch = "x86_64")]
-    panels: Option<Vec<f32>>,
-}
-
-// SAFETY: read-only after construction; `rhs` points at memory the creator keeps alive and
-// unchanged while the products run (the contract of `PackedRhs::new`), so the pointer is used
-// like a `&[F]`, which is `Sync` when `F` is.
-unsafe impl<F: Sync> Sync for PackedRhs<F> {}
-// SAFETY: as for `Sync`: the pointer is only read through, like a `&[F]`, which may move to
-// another thread when `F: Sync`; `panels` is an owned `Vec<f32>`.
-unsafe impl<F: Sync> Send for PackedRhs<F> {}
-
-impl<F: Float> PackedRhs<F> {
-    /// Packs the `k x n` operand `rhs` for products of about `m` rows (which decide the back end).
-    ///
-    /// # Safety
-    /// `rhs` must address `k x n` valid elements that stay alive and unchanged while this
-    /// value is used.
-    pub unsafe fn new(m: usize, k: usize, n: usize, rhs: Strided<F>) -> Self {
-        #[cfg(not(target_arch = "x86_64"))]
-        let _ = m; // only the x86-64 back-end choice depends on it
-        #[cfg(target_arch = "x86_64")]
-        let own = TypeId::of::<F>() == TypeId::of::<f32>() && own_kernel() && avx2::fits(m, n);
-        #[cfg(target_arch = "x86_64")]
-        let panels = own.then(|| {
-            let r = Strided {
-                ptr: rhs.ptr as *const f32,
-                rs: rhs.rs,
-                cs: rhs.cs,
-            };
-            // SAFETY: `rhs` is valid (this function's contract); `own_kernel` checked the CPU.
-            unsafe { avx2::pack_rhs(k, n, r) }
-        });
-        PackedRhs {
-            k,
-            n,
-            rhs,
-            #[cfg(target_arch = "x86_64")]
-            panels,
-        }
-    }
-}
-
-/// [`gemm_strided`] with a packed right operand (its `k x n` shape). Products of other sizes
-/// than the one it was packed for run as plain strided products.
-///
-/// # Safety
-/// As [`gemm_strided`], with `rhs` valid as [`PackedRhs::new`] requires.
-#[allow(clippy::too_many_arguments)]
-pub unsafe fn gemm_packed<F: Float>(
-    m: usize,
-    dst: *mut F,
-    dst_rs: isize,
-    dst_cs: isize,
-    beta: F,
-    lhs: Strided<F>,
-    rhs: &PackedRhs<F>,
-    par: Par,
-) {
-    let (n, k) = (rhs.n, rhs.k);
-    #[cfg(target_arch = "x86_64")]
-    if let (Some(panels), true) = (&rhs.panels, m > 0 && n > 0 && k > 0) {
-        assert!(
-            beta == F::zero() || beta == F::one(),
-            "gemm: beta must be 0 or 1"
-        );
-        let lhs = Strided {
-            ptr: lhs.ptr as *const f32,
-            rs: lhs.rs,
-            cs: lhs.cs,
-        };
-        let parallel = par == Par::Auto && m * n * k >= PARALLEL_FLOPS;
-        let accumulate = beta != F::zero();
-        // SAFETY: panels exist only for f32 (so the casts are the identity) with the own kernel
-        // (`own_kernel` checked the CPU), packed by `pack_rhs(k, n, ..)`; the operands' validity
-        // and `dst`'s exclusivity are the caller's contract.
-        unsafe {
-            avx2::gemm_packed(
-                m,
-                n,
-                k,
-                dst as *mut f32,
-                dst_rs,
-                dst_cs,
-                accumulate,
-                lhs,
-                panels,
-                parallel,
-            );
-        };
-        return;
-    }
-    // SAFETY: the caller's contract is `gemm_strided`'s, and `rhs.rhs` is the `k x n` view
-    // `PackedRhs::new` was given, valid by its contract.
-    unsafe { gemm_strided(m, n, k, dst, dst_rs, dst_cs, beta, lhs, rhs.rhs, par) }
-}
-
-/// Whether f32 products run [`avx2`]: the CPU prefers it and `FOCUSFLOW_GEMM` does not ask for
-/// the `gemm` crate.
-#[cfg(target_arch = "x86_64")]
-fn own_kernel() -> bool {
-    static OWN: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
-    *OWN.get_or_init(|| {
-        avx2::preferred() && std::env::var("FOCUSFLOW_GEMM").as_deref() != Ok("gemm-crate")
-    })
 }
 
 fn strided<F>(a: &ArrayView2<F>) -> Strided<F> {

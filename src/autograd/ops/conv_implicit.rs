@@ -20,7 +20,7 @@ pub(super) use super::conv_input::Planes;
 use super::conv_taps::TapMajor;
 use super::im2col::ConvGeom;
 use super::send_ptr::SendPtr;
-use crate::autograd::gemm::{gemm_packed, PackedRhs, Strided};
+use crate::autograd::gemm::{gemm_strided, Strided};
 use crate::autograd::Float;
 
 /// Whether the implicit formulation applies: stride 1, not the cheaper 1x1 case, at least
@@ -147,17 +147,7 @@ pub(crate) fn forward<F: Float>(
     let init = || (Vec::new(), Vec::new());
     let all = tiles(geom);
     let par = block_par(&all);
-    // Each tap's weights, packed once for every block: `[g][tap]`.
     let taps = taps(geom);
-    let rows = all.first().map_or(0, |t| block_rows(geom, t));
-    let packed: Vec<PackedRhs<F>> = (0..geom.groups * taps.len())
-        .into_par_iter()
-        // SAFETY: tap t of group g is `w`'s `[c, co_n]` matrix at row stride 1, column stride
-        // `c` (inside `w.data`); `w` outlives this call and is not written during it.
-        .map(|i| unsafe {
-            PackedRhs::new(rows, c, co_n, w.tap(i / taps.len(), taps[i % taps.len()].1))
-        })
-        .collect();
     all.par_iter()
         .for_each_init(init, |(xp, tmp): &mut (Vec<F>, Vec<F>), t| {
             fill_padded(geom, x, t, xp);
@@ -170,12 +160,27 @@ pub(crate) fn forward<F: Float>(
                     rs: 1,
                     cs: chan,
                 };
-                let rhs = &packed[t.g * taps.len() + i];
+                // tap i of group g: `w`'s `[c, co_n]` matrix (row stride 1, column stride c)
+                let rhs = w.tap(t.g, taps[i].1);
                 let beta = if i == 0 { F::zero() } else { F::one() };
                 // SAFETY: tmp is m x co_n column-major; lhs reads at most up to the last pixel of
                 // each channel's padded rows (see `block_rows`) plus the rounding, which stays in
-                // the slack of `fill_padded`; rhs stays in this group's weights.
-                unsafe { gemm_packed(m, tmp.as_mut_ptr(), 1, m as isize, beta, lhs, rhs, par) };
+                // the slack of `fill_padded`; rhs is this tap's weights inside `w.data`, which
+                // outlives the call and is not written during it.
+                unsafe {
+                    gemm_strided(
+                        m,
+                        co_n,
+                        c,
+                        tmp.as_mut_ptr(),
+                        1,
+                        m as isize,
+                        beta,
+                        lhs,
+                        rhs,
+                        par,
+                    )
+                };
             }
             for co in 0..co_n {
                 let b = bias.map_or(F::zero(), |b| b[t.g * co_n + co]);

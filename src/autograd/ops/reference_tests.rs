@@ -3,9 +3,7 @@
 //!
 //! Each property draws shapes meant for one family of paths and asserts, on each pool, that
 //! the dispatchers' own selectors (`conv_implicit::applies` / `adjoint`,
-//! `conv_weight_grad::splits_by_tap`) send them there. On an x86-64 CPU with AVX2 and no
-//! AVX-512, the f32 implicit cases with `Cout_g >= 12` (and the >= 64 GEMM rows every such
-//! block has here) run the crate's own AVX2 kernel.
+//! `conv_weight_grad::splits_by_tap`) send them there.
 //!
 //! Tolerance: `|fast - reference| <= TOL * magnitude` per element, where the magnitude is
 //! the same sum over absolute values (the op applied to `|x|`, `|w|`, `|b|`, `|dL/dy|`), the
