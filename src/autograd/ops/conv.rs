@@ -176,7 +176,7 @@ impl<F: Float> Var<F> {
 
     /// `F.relu(F.conv2d(self, weight, bias, ...))` as one op: the relu is applied to the
     /// conv's output buffer in place, so no second tensor is made (RAFT's motion encoder and
-    /// flow head; the separate relus were 2.6% of raft inference).
+    /// flow head; `docs/performance.md`, *Why the conv code is shaped so*).
     pub fn conv2d_relu(&self, weight: &Var<F>, bias: Option<&Var<F>>, opts: Conv2dOpts) -> Var<F> {
         Var::conv2d_cat_relu(&[self], weight, bias, opts)
     }

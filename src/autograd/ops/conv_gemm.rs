@@ -3,7 +3,7 @@
 //! image and group, `W` the group's `[Cout_g, K]` weights and `Y` its `[Cout_g, P]` output:
 //!
 //! - forward: `Y = W X`, computed as `Y^T = X^T W^T` so that pixels are the GEMM's M dimension
-//!   (measured faster: M is the long side, and `Y^T` is column-major = NCHW in place);
+//!   (M is the long side, and `Y^T` is column-major = NCHW in place);
 //! - input gradient: `dX = W^T dY`, then `col2im(dX)` adds it onto the input gradient;
 //! - weight gradient: `dW += dY X^T`, summed over blocks.
 //!
@@ -45,9 +45,8 @@ pub(super) struct Tile {
 }
 
 /// Fewest pixels per block when the map allows: a block's GEMM has about this many rows, and
-/// thinner blocks waste the 64-row AVX-512 micro-kernel. Measured with `focusflow bench model`
-/// (96x128 images, 12x16 maps at 1/8): 96 lets a batch-1 map split into one block per core
-/// (flowformer-lite infer 0.42 s -> 0.23 s) and keeps batch 2 at one block per image.
+/// thinner blocks waste the 64-row AVX-512 micro-kernel. At 96 a batch-1 12x16 map (a 96x128
+/// image at 1/8) splits into one block per core and batch 2 keeps one block per image.
 const MIN_TILE_PIXELS: usize = 96;
 
 /// Output rows per block: about [`TILE_PIXELS`] pixels, small enough that every thread
@@ -363,7 +362,7 @@ pub(crate) fn grad_weight_im2col<F: Float>(geom: &ConvGeom, x: &[F], gy: &[F]) -
 pub(crate) fn grad_bias<F: Float>(geom: &ConvGeom, gy: &[F]) -> Vec<F> {
     let plane = geom.ho * geom.wo;
     // Per channel in parallel, each plane with eight partial sums in f64 (one running sum is a
-    // chain of dependent adds that cannot vectorize: 0.4% of the perf samples of raft training).
+    // chain of dependent adds that cannot vectorize).
     (0..geom.cout)
         .into_par_iter()
         .map(|co| {

@@ -8,8 +8,8 @@
 //! `ki dh wp + kj dw`: pixel stride 1, channel stride one padded plane. The conv is `kh kw`
 //! such GEMMs (`K = cin_g` each) accumulated into a block buffer, and the output pixels with
 //! `ox >= wo` (which read past the row) are dropped when the block is copied out. This moves
-//! `1 / (kh kw)` of the data im2col moves, and its column-major left operand was measured
-//! faster with the `gemm` crate than a channels-last one (fewer, longer GEMMs).
+//! `1 / (kh kw)` of the data im2col moves, and its column-major left operand suits the `gemm`
+//! crate better than a channels-last one (fewer, longer GEMMs).
 //! The input gradient of a stride-1 conv is the stride-1 conv of the output gradient with
 //! flipped, transposed weights ([`adjoint`]), so it runs here too.
 
@@ -74,8 +74,7 @@ pub(super) fn fill_padded<F: Float>(geom: &ConvGeom, x: &Planes<F>, t: &Tile, bu
     let (ph, pw) = geom.padding;
     let rows = block_in_rows(geom, t);
     // Every element is written once: the pixels copied, the padding zeroed (zeroing the whole
-    // buffer first was a second pass over it: its memset was 0.8% of the perf samples of raft
-    // inference at 368x496).
+    // buffer first would be a second pass over it).
     let len = c * rows * wp;
     buf.clear();
     buf.reserve(len + slack(geom));
@@ -121,8 +120,8 @@ pub(super) fn block_rows(geom: &ConvGeom, t: &Tile) -> usize {
 }
 
 /// The forward GEMMs' row count is rounded up to a multiple of this (one AVX-512 register of
-/// f32): the `gemm` crate then reads the left operand in place instead of copying it first
-/// (measured 152 -> 164 GFLOP/s per core on RAFT's 3x3 256->192 conv at 12x16). The extra rows
+/// f32): the `gemm` crate then reads the left operand in place instead of copying it first.
+/// The extra rows
 /// read the next channel's padded rows (or the slack of [`fill_padded`]) and are dropped.
 const GEMM_ROWS: usize = 16;
 
@@ -139,8 +138,8 @@ pub(crate) fn forward<F: Float>(
         padded_width(geom),
         geom.cin_g(),
     );
-    // Not zeroed first (a memset of the whole output was 0.8% of the perf samples of raft
-    // inference at 368x496): every element is written below, once.
+    // Not zeroed first (a memset would be a second pass over the output): every element is
+    // written below, once.
     let len = geom.n * geom.cout * plane;
     let mut y: Vec<F> = Vec::with_capacity(len);
     let yp = SendPtr(y.as_mut_ptr());

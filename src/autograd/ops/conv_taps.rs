@@ -4,9 +4,8 @@
 //! `[ci, co]` weight matrix. PyTorch stores weights `[co, ci, kh, kw]`, so a tap's matrix has
 //! row stride `kh kw`, and the `gemm` crate then packs it for every block of every call.
 //! Copied once per call into `[g][tap][co][ci]` (`ci` contiguous: row stride 1) it is read in
-//! place: measured 108 -> 152 GFLOP/s per core on RAFT's 3x3 256->192 conv at 12x16 (one tap
-//! GEMM per image), and 115 -> 153 for its weight gradient written into the same layout instead
-//! of straight into PyTorch's (`focusflow bench ops --only 2x12x16` shows the whole conv).
+//! place, and the weight gradient is written into the same layout before PyTorch's
+//! (`docs/performance.md`, *Why the conv code is shaped so*).
 
 use std::any::Any;
 use std::cell::RefCell;
@@ -97,7 +96,7 @@ impl<F: Float> TapMajor<F> {
             };
             // One BLOCK x BLOCK block of stored channels (all taps) at a time: it stays in L1
             // while every tap of it is written (a plain pass over `w` per tap, or one pass
-            // writing every tap at once, was measured 5-10x slower: the taps' matrices are a
+            // writing every tap at once, thrashes the cache: the taps' matrices are a
             // multiple of 4 KiB apart, so their writes evict each other).
             let r1 = (r0 + BLOCK).min(w_rows);
             for c0 in (0..w_cols).step_by(BLOCK) {

@@ -7,11 +7,11 @@
 //!   the gradient, and the copies are added at the end; a block's rows stay in cache for all taps;
 //! - by tap ([`by_tap`], few blocks, as on RAFT's 1/8-resolution maps): each worker owns some
 //!   taps and output channels of the gradient and sums every block into them, with no copies to
-//!   add. Measured on the SepConvGRU's 1x5 conv at 2x12x16 (`focusflow bench ops --only conv1x5`).
+//!   add (`focusflow bench ops --only conv1x5` runs the SepConvGRU's 1x5 conv at 2x12x16).
 //!
 //! The padded rows are transposed once per block to pixel-major `[p][ci]`, so every tap's left
 //! operand is column-major; read channel-major it is row-major and the `gemm` crate transposes
-//! it into its packing buffer once per tap (measured 137 -> 154 GFLOP/s per core on that conv).
+//! it into its packing buffer once per tap.
 
 use rayon::prelude::*;
 
@@ -160,8 +160,8 @@ const MIN_TAP_ROWS: usize = 64;
 
 /// Split by tap and input channel range, for small maps. The images of each group are laid end
 /// to end on the padded grid (`P = (h + 2 ph) wp` pixels each), so that one GEMM per task sums
-/// the whole batch (a GEMM's reduction is then `n P` pixels long, not one block's: measured
-/// 83 -> 150 GFLOP/s per core on RAFT's 1x5 GRU conv at 2x12x16). Each task owns a
+/// the whole batch (a GEMM's reduction is then `n P` pixels long, not one block's). Each task
+/// owns a
 /// `[ci range, co]` part of one tap's gradient and writes it into the PyTorch-layout result while
 /// it is in cache. Splitting the input channels (the GEMM's rows) keeps the left operand packed
 /// once per tap in total.

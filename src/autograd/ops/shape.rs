@@ -23,8 +23,8 @@ fn around_axis(shape: &[usize], axis: usize) -> (usize, usize) {
 }
 
 /// `torch.cat(parts, axis)`. Standard-layout parts are joined by block copies (one per part and
-/// outer index): measured 6x faster than `ndarray::concatenate` on RAFT's `[2, C, 12, 16]` GRU
-/// inputs, whose generic element-wise path was 6% of a raft training step.
+/// outer index), not `ndarray::concatenate`'s generic element-wise path (RAFT's GRU inputs are
+/// joined every iteration; `docs/performance.md`).
 pub(super) fn cat<F: Float>(parts: &[ArrayViewD<'_, F>], axis: usize) -> ArrayD<F> {
     let Some(slices) = parts
         .iter()
