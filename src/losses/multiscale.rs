@@ -16,8 +16,8 @@
 use ndarray::{Array4, ArrayD, Axis};
 
 use super::cpcl::{as_nchw_mask, Cpcl};
+use crate::autograd::ops::resize_bilinear;
 use crate::autograd::{Float, Var};
-use crate::nets::pwcnet::resize_bilinear;
 
 /// `LOSS_MODE`: the EPE map's definition.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -153,7 +153,7 @@ impl MultiscaleEpe {
                 epe = epe.mul(&Var::constant(valid));
             }
             let keypoint = |cpcl: &Cpcl| {
-                let m = resize_bilinear(mask.as_ref().expect("mask checked above"), h, w);
+                let m = resize_bilinear(mask.as_ref().expect("mask checked above"), h, w, false);
                 let alpha = cpcl.weights(&m).index_axis_move(Axis(1), 0);
                 let denom = alpha.sum();
                 (denom > F::zero()).then(|| {

@@ -26,6 +26,7 @@ mod shape;
 
 pub use conv::Conv2dOpts;
 pub use conv_transpose::ConvTranspose2dOpts;
+pub use sample::resize_bilinear;
 
 #[cfg(test)]
 mod registry;

@@ -4,7 +4,7 @@
 
 use std::rc::Rc;
 
-use ndarray::{ArrayD, IxDyn};
+use ndarray::{ArrayD, ArrayViewD, IxDyn};
 use rayon::prelude::*;
 
 use crate::autograd::{Float, Var};
@@ -102,6 +102,48 @@ fn batch_chunks<F>(v: &mut Option<Vec<F>>, size: usize, n: usize) -> Vec<Option<
 }
 
 /// The value as a shared standard-layout buffer (no copy when it already is one).
+/// `F.interpolate(x, size=(out_h, out_w), mode='bilinear', align_corners)` on an array
+/// `[N, C, H, W]` without a tape (inference-time resizing of inputs, outputs and masks): the
+/// forward of [`Var::resize_bilinear`].
+pub fn resize_bilinear<F: Float>(
+    x: &ArrayD<F>,
+    out_h: usize,
+    out_w: usize,
+    align_corners: bool,
+) -> ArrayD<F> {
+    let s = x.shape();
+    assert!(
+        s.len() == 4 && s[2] > 0 && s[3] > 0 && out_h > 0 && out_w > 0,
+        "resize_bilinear: cannot resize input shape {s:?} to {out_h}x{out_w}"
+    );
+    let rows: Vec<(usize, usize, F)> = resize_taps(s[2], out_h, align_corners);
+    let cols: Vec<(usize, usize, F)> = resize_taps(s[3], out_w, align_corners);
+    resize_forward(x.as_standard_layout().view(), &rows, &cols)
+}
+
+/// The resize of a standard-layout `[N, C, H, W]` `x` by the taps of its rows and columns.
+fn resize_forward<F: Float>(
+    x: ArrayViewD<'_, F>,
+    rows: &[(usize, usize, F)],
+    cols: &[(usize, usize, F)],
+) -> ArrayD<F> {
+    let s = x.shape();
+    let (w, out_h, out_w) = (s[3], rows.len(), cols.len());
+    let mut out = vec![F::zero(); s[0] * s[1] * out_h * out_w];
+    out.par_chunks_mut(out_h * out_w)
+        .zip(x.as_slice().expect("standard").par_chunks(s[2] * w))
+        .for_each(|(dst, src)| {
+            for (oy, &(y0, y1, ly)) in rows.iter().enumerate() {
+                for (ox, &(x0, x1, lx)) in cols.iter().enumerate() {
+                    let top = (F::one() - lx) * src[y0 * w + x0] + lx * src[y0 * w + x1];
+                    let bottom = (F::one() - lx) * src[y1 * w + x0] + lx * src[y1 * w + x1];
+                    dst[oy * out_w + ox] = (F::one() - ly) * top + ly * bottom;
+                }
+            }
+        });
+    ArrayD::from_shape_vec(IxDyn(&[s[0], s[1], out_h, out_w]), out).expect("shape")
+}
+
 fn standard_rc<F: Float>(v: &Var<F>) -> Rc<ArrayD<F>> {
     if v.value().is_standard_layout() {
         v.value_rc()
@@ -209,20 +251,7 @@ impl<F: Float> Var<F> {
         let (h, w) = (s[2], s[3]);
         let rows: Vec<(usize, usize, F)> = resize_taps(h, out_h, align_corners);
         let cols: Vec<(usize, usize, F)> = resize_taps(w, out_w, align_corners);
-        let x = standard_rc(self);
-        let mut out = vec![F::zero(); s[0] * s[1] * out_h * out_w];
-        out.par_chunks_mut(out_h * out_w)
-            .zip(x.as_slice().expect("standard").par_chunks(h * w))
-            .for_each(|(dst, src)| {
-                for (oy, &(y0, y1, ly)) in rows.iter().enumerate() {
-                    for (ox, &(x0, x1, lx)) in cols.iter().enumerate() {
-                        let top = (F::one() - lx) * src[y0 * w + x0] + lx * src[y0 * w + x1];
-                        let bottom = (F::one() - lx) * src[y1 * w + x0] + lx * src[y1 * w + x1];
-                        dst[oy * out_w + ox] = (F::one() - ly) * top + ly * bottom;
-                    }
-                }
-            });
-        let out = ArrayD::from_shape_vec(IxDyn(&[s[0], s[1], out_h, out_w]), out).expect("shape");
+        let out = resize_forward(standard_rc(self).view(), &rows, &cols);
         Var::from_op("resize_bilinear", out, &[self], move |g, _| {
             let g = g.as_standard_layout();
             let mut gx = vec![F::zero(); s[0] * s[1] * h * w];
@@ -339,5 +368,21 @@ mod tests {
         let up = Var::constant(x).resize_bilinear(1, 4, false);
         let row: Vec<f64> = up.value().iter().copied().collect();
         assert_eq!(row, vec![1.0, 1.25, 1.75, 2.0]);
+    }
+
+    #[test]
+    fn array_resize_is_the_op_s_forward_and_pytorch_s_half_pixel_rule() {
+        // F.interpolate(arange(4).view(1,1,1,4), (1, 8), bilinear, align_corners=False).
+        let x = ndarray::Array4::from_shape_fn((1, 1, 1, 4), |(_, _, _, i)| i as f64).into_dyn();
+        let y = super::resize_bilinear(&x, 1, 8, false);
+        assert_eq!(
+            y.as_slice().unwrap(),
+            &[0.0, 0.25, 0.75, 1.25, 1.75, 2.25, 2.75, 3.0]
+        );
+        let x = random_input(&[2, 3, 5, 7], 56);
+        for align in [true, false] {
+            let op = Var::constant(x.clone()).resize_bilinear(4, 9, align);
+            assert_eq!(&super::resize_bilinear(&x, 4, 9, align), op.value());
+        }
     }
 }

@@ -17,11 +17,12 @@ pub mod extractor;
 pub mod refiner;
 pub mod weights;
 
-use ndarray::{Array4, ArrayD, Axis};
+use ndarray::{ArrayD, Axis};
 
 pub use backwarp::Warp;
 pub use convention::{InputConvention, PwcConfig};
 
+use crate::autograd::ops::resize_bilinear;
 use crate::autograd::params::{Ctx, VarBuilder};
 use crate::autograd::{Float, Var};
 use decoder::{Decoder, Estimate};
@@ -135,30 +136,6 @@ impl PwcNet {
     }
 }
 
-/// `F.interpolate(x, (oh, ow), mode='bilinear', align_corners=False)` on an array
-/// `[B, C, H, W]` (inference-time resizing of inputs and outputs; no gradient).
-pub fn resize_bilinear<F: Float>(x: &ArrayD<F>, oh: usize, ow: usize) -> ArrayD<F> {
-    let s = x.shape();
-    let (b, c, h, w) = (s[0], s[1], s[2], s[3]);
-    let src = |o: usize, out: usize, len: usize| -> (usize, usize, F) {
-        let scale = len as f64 / out as f64;
-        let p = ((o as f64 + 0.5) * scale - 0.5).max(0.0);
-        let i0 = (p.floor() as usize).min(len - 1);
-        let i1 = (i0 + 1).min(len - 1);
-        (i0, i1, F::cast(p - i0 as f64))
-    };
-    let ys: Vec<_> = (0..oh).map(|o| src(o, oh, h)).collect();
-    let xs: Vec<_> = (0..ow).map(|o| src(o, ow, w)).collect();
-    let one = F::one();
-    Array4::from_shape_fn((b, c, oh, ow), |(n, ch, oy, ox)| {
-        let ((y0, y1, fy), (x0, x1, fx)) = (ys[oy], xs[ox]);
-        let v = |y: usize, xx: usize| x[[n, ch, y, xx]];
-        (one - fy) * ((one - fx) * v(y0, x0) + fx * v(y0, x1))
-            + fy * ((one - fx) * v(y1, x0) + fx * v(y1, x1))
-    })
-    .into_dyn()
-}
-
 /// The references' test mode on RGB images 0..255 `[B, 3, H, W]` (masks as `init_mask`
 /// makes them, `[B, 3, H, W]` 0..255): the images put in the net's [`InputConvention`],
 /// images and masks resized bilinearly to multiples of 64, the network run, then
@@ -200,7 +177,7 @@ pub fn estimate_with_outputs<F: Float>(
         Var::constant(if (h, w) == (h64, w64) {
             a.clone()
         } else {
-            resize_bilinear(a, h64, w64)
+            resize_bilinear(a, h64, w64, false)
         })
     };
     let masks = masks.map(|(a, b)| (prep(a), prep(b)));
@@ -210,7 +187,7 @@ pub fn estimate_with_outputs<F: Float>(
         &prep(&convention.prepare_image(image2)),
         masks.as_ref().map(|(a, b)| (a, b)),
     )?;
-    let mut flow = resize_bilinear(out.flows[0].value(), h, w);
+    let mut flow = resize_bilinear(out.flows[0].value(), h, w, false);
     let unit = convention.flow_unit();
     let (sx, sy) = (unit * w as f64 / w64 as f64, unit * h as f64 / h64 as f64);
     flow.index_axis_mut(Axis(1), 0)

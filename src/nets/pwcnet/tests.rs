@@ -60,17 +60,6 @@ fn pwc_forward_64x64_runs_with_five_levels() {
     ));
 }
 
-#[test]
-fn pwc_resize_bilinear_matches_pytorch_half_pixel_rule() {
-    // F.interpolate(arange(4).view(1,1,1,4), (1, 8), bilinear, align_corners=False).
-    let x = ndarray::Array4::from_shape_fn((1, 1, 1, 4), |(_, _, _, i)| i as f64).into_dyn();
-    let y = resize_bilinear(&x, 1, 8);
-    let want = [0.0, 0.25, 0.75, 1.25, 1.75, 2.25, 2.75, 3.0];
-    for (a, b) in y.iter().zip(want) {
-        assert!((a - b).abs() < 1e-12);
-    }
-}
-
 /// PWC-Net + the mirrored `mask_netOne..Six` + the
 /// 1x1-conv FusionUnits (bidirectional x 5, one-way at level six), counted from the official
 /// `ff_pwcnet.py` / `parallel_fusion.py` module structure (paper: 11.14M).
