@@ -28,11 +28,30 @@ pub enum SplitArg {
     Train,
 }
 
+impl From<SplitArg> for Split {
+    fn from(s: SplitArg) -> Split {
+        match s {
+            SplitArg::Val => Split::Val,
+            SplitArg::Train => Split::Train,
+        }
+    }
+}
+
 /// Sintel's rendering pass.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum PassArg {
     Clean,
     Final,
+}
+
+/// The passes `--pass` asks for on `dataset`: both of Sintel's when it is omitted (one row
+/// each, as the official `validate_sintel`), else the one given (Clean for the others).
+pub fn passes(dataset: EvalDataset, pass: Option<PassArg>) -> Vec<Pass> {
+    match (dataset, pass) {
+        (EvalDataset::Sintel, None) => vec![Pass::Clean, Pass::Final],
+        (_, Some(PassArg::Final)) => vec![Pass::Final],
+        _ => vec![Pass::Clean],
+    }
 }
 
 /// Arguments of `focusflow eval`.
@@ -83,15 +102,8 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
         model.name
     );
     load_strict(&model, &args.weights)?;
-    let split = match args.split {
-        SplitArg::Val => Split::Val,
-        SplitArg::Train => Split::Train,
-    };
-    let passes = match (args.dataset, args.pass) {
-        (EvalDataset::Sintel, None) => vec![Pass::Clean, Pass::Final],
-        (_, Some(PassArg::Final)) => vec![Pass::Final],
-        _ => vec![Pass::Clean],
-    };
+    let split = Split::from(args.split);
+    let passes = passes(args.dataset, args.pass);
     let net = Predictor {
         name: &model.name,
         uses_mask: model.uses_mask(),

@@ -12,8 +12,8 @@ use std::path::PathBuf;
 use anyhow::{ensure, Context};
 use clap::Args;
 
-use super::eval::{PassArg, SplitArg};
-use crate::data::datasets::{Pass, Split};
+use super::eval::{passes, PassArg, SplitArg};
+use crate::data::datasets::Split;
 use crate::train::data::EvalDataset;
 use crate::train::eval::markdown_table;
 use crate::train::eval_flows::{evaluate_flows, per_image_csv, FlowsJob};
@@ -88,15 +88,8 @@ pub fn run(args: &EvalFlowsArgs) -> anyhow::Result<()> {
         }
         (false, None, true) => parse_kinds(&["orb".into(), "sift".into(), "gftt".into()])?,
     };
-    let split = match args.split {
-        SplitArg::Val => Split::Val,
-        SplitArg::Train => Split::Train,
-    };
-    let passes = match (args.dataset, args.pass) {
-        (EvalDataset::Sintel, None) => vec![Pass::Clean, Pass::Final],
-        (_, Some(PassArg::Final)) => vec![Pass::Final],
-        _ => vec![Pass::Clean],
-    };
+    let split = Split::from(args.split);
+    let passes = passes(args.dataset, args.pass);
     let method = args.name.clone().unwrap_or_else(|| {
         args.pred
             .canonicalize()

@@ -11,7 +11,7 @@
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 
-use focusflow::autograd::params::{read_safetensors, ParamStore, SafetensorsFile, StoredTensor};
+use focusflow::autograd::params::{read_safetensors, ParamStore, SafetensorsFile};
 use focusflow::autograd::{Float, Tape};
 use focusflow::losses::sequence::SequenceLoss;
 use focusflow::losses::FlowTarget;
@@ -20,6 +20,7 @@ use focusflow::nets::raft::update::UpdateConfig;
 use focusflow::nets::raft::RaftInput;
 use ndarray::{ArrayD, Axis};
 
+use crate::fixture::float;
 use crate::gen::{generated_for, meta};
 
 const PLAIN: &str = "flowformer_official";
@@ -31,17 +32,6 @@ fn fixture(name: &str) -> SafetensorsFile {
     let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
         .join(format!("tests/fixtures/{name}.safetensors"));
     read_safetensors(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
-}
-
-fn float<F: Float>(f: &SafetensorsFile, key: &str) -> ArrayD<F> {
-    let t = f
-        .tensors
-        .get(key)
-        .unwrap_or_else(|| panic!("fixture has no {key}"));
-    match t {
-        StoredTensor::I64(a) => a.mapv(|v| F::cast(v as f64)),
-        t => t.to_float::<F>().expect("float tensor"),
-    }
 }
 
 /// The fixture's `FIXTURE` dims: E 16, K 4, D 32, query 16, vert_c_dim 16, one encoder layer;

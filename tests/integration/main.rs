@@ -8,6 +8,7 @@ mod conv_parity;
 #[cfg(unix)]
 mod determinism;
 mod eval_flows;
+mod fixture;
 mod flowformer_parity;
 mod fusion_init;
 mod gen;

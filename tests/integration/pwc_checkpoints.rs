@@ -11,6 +11,7 @@
 
 use std::path::PathBuf;
 
+use crate::fixture::float;
 use focusflow::autograd::params::{read_safetensors, SafetensorsFile};
 use focusflow::autograd::Tape;
 use focusflow::train::config::Config;
@@ -25,11 +26,6 @@ fn path(name: &str) -> PathBuf {
 
 fn expected() -> SafetensorsFile {
     read_safetensors(&path("expected.safetensors")).expect("expected.safetensors")
-}
-
-fn float(f: &SafetensorsFile, key: &str) -> ArrayD<f32> {
-    let t = f.tensors.get(key).unwrap_or_else(|| panic!("no {key}"));
-    t.to_float::<f32>().expect("float tensor")
 }
 
 /// `name` with the fixtures' focusflow warp.

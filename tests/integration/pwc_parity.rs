@@ -9,6 +9,7 @@
 
 use std::path::PathBuf;
 
+use crate::fixture::float;
 use focusflow::autograd::params::{read_safetensors, ParamStore, SafetensorsFile};
 use focusflow::autograd::Tape;
 use focusflow::nets::cce::FusionType;
@@ -20,14 +21,6 @@ fn fixture(name: &str) -> SafetensorsFile {
         .join("tests/fixtures")
         .join(name);
     read_safetensors(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
-}
-
-fn float(f: &SafetensorsFile, key: &str) -> ArrayD<f32> {
-    let t = f
-        .tensors
-        .get(key)
-        .unwrap_or_else(|| panic!("fixture has no {key}"));
-    t.to_float::<f32>().expect("float tensor")
 }
 
 /// The script's `formula(name, shape)`.

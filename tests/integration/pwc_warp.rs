@@ -10,6 +10,7 @@
 
 use std::path::PathBuf;
 
+use crate::fixture::{fixture_png, float};
 use focusflow::autograd::params::{read_safetensors, SafetensorsFile};
 use focusflow::autograd::Tape;
 use focusflow::train::config::Config;
@@ -24,11 +25,6 @@ fn path(name: &str) -> PathBuf {
 
 fn expected() -> SafetensorsFile {
     read_safetensors(&path("nvlabs_expected.safetensors")).expect("nvlabs_expected.safetensors")
-}
-
-fn float(f: &SafetensorsFile, key: &str) -> ArrayD<f32> {
-    let t = f.tensors.get(key).unwrap_or_else(|| panic!("no {key}"));
-    t.to_float::<f32>().expect("float tensor")
 }
 
 /// Largest and mean absolute difference.
@@ -124,22 +120,12 @@ fn a_bad_pwc_warp_is_an_error_naming_the_key() {
 #[test]
 fn infer_cli_pwcnet_on_nvlabs_weights_reproduces_nvlabs() {
     use focusflow::cli::infer::{run, InferArgs};
-    use focusflow::data::io::{flo::read_flo, image::write_png_rgb};
+    use focusflow::data::io::flo::read_flo;
 
     let fx = expected();
     let dir = std::env::temp_dir().join(format!("focusflow_pwc_warp_{}", std::process::id()));
     std::fs::create_dir_all(&dir).expect("temp dir");
-    let png = |key: &str| {
-        let hwc = float(&fx, key)
-            .index_axis(Axis(0), 0)
-            .permuted_axes(IxDyn(&[1, 2, 0]))
-            .mapv(|v| v as u8)
-            .into_dimensionality::<ndarray::Ix3>()
-            .expect("3-D");
-        let p = dir.join(format!("{key}.png"));
-        write_png_rgb(&p, &hwc.view()).expect("write png");
-        p
-    };
+    let png = |key: &str| fixture_png(&fx, key, &dir);
     let args = InferArgs {
         model: "pwcnet".into(),
         fusion: "1x1conv".into(),

@@ -6,20 +6,14 @@
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 
-use focusflow::autograd::params::{read_safetensors, ParamStore, SafetensorsFile, StoredTensor};
+use focusflow::autograd::params::{read_safetensors, ParamStore, StoredTensor};
 use focusflow::autograd::{Tape, Var};
 use focusflow::nets::raft::weights::load_state_dict;
 use focusflow::nets::raft::{CceConfig, Raft, RaftConfig, RaftInput};
 use ndarray::ArrayD;
 
+use crate::fixture::float;
 use crate::gen;
-
-fn float(f: &SafetensorsFile, key: &str) -> ArrayD<f64> {
-    match &f.tensors[key] {
-        StoredTensor::I64(a) => a.mapv(|v| v as f64),
-        t => t.to_float::<f64>().expect("float"),
-    }
-}
 
 /// max |a - b| / max |b|.
 fn rel(a: &ArrayD<f64>, b: &ArrayD<f64>) -> f64 {
@@ -67,7 +61,7 @@ fn focusraft_training_step_gradients_match_pytorch() {
         });
     }
     let loss = loss.expect("iters >= 1");
-    let want_loss = float(&f, "loss")[[0]];
+    let want_loss = float::<f64>(&f, "loss")[[0]];
     let got_loss = loss.value().iter().next().copied().expect("scalar");
     eprintln!("loss {got_loss} vs {want_loss}");
     assert!((got_loss - want_loss).abs() <= 1e-5 * want_loss.abs());
@@ -83,7 +77,7 @@ fn focusraft_training_step_gradients_match_pytorch() {
         }
     }
     let names: Vec<String> = serde_json::from_str(&f.metadata["gradnorm_names"]).expect("names");
-    let norms = float(&f, "gradnorms");
+    let norms = float::<f64>(&f, "gradnorms");
     assert_eq!(names.len(), grads.len(), "every parameter gets a gradient");
     for (i, n) in names.iter().enumerate() {
         let g = &grads[n];

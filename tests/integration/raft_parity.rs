@@ -18,6 +18,7 @@ use focusflow::nets::raft::weights::load_state_dict;
 use focusflow::nets::raft::{CceConfig, CorrPyramid, Raft, RaftConfig, RaftInput, RaftOutput};
 use ndarray::{ArrayD, IxDyn};
 
+use crate::fixture::{fixture_png, float};
 use crate::gen::{generated_for, meta};
 
 fn generated(f: &SafetensorsFile, store: &ParamStore<f32>) -> BTreeMap<String, StoredTensor> {
@@ -29,17 +30,6 @@ fn fixture(name: &str) -> SafetensorsFile {
         .join("tests/fixtures")
         .join(name);
     read_safetensors(&p).unwrap_or_else(|e| panic!("{name}: {e}"))
-}
-
-fn float(f: &SafetensorsFile, key: &str) -> ArrayD<f32> {
-    match f
-        .tensors
-        .get(key)
-        .unwrap_or_else(|| panic!("fixture has no {key}"))
-    {
-        StoredTensor::I64(a) => a.mapv(|v| v as f32),
-        t => t.to_float::<f32>().expect("float"),
-    }
 }
 
 fn build(
@@ -373,7 +363,7 @@ fn invalid_inputs_are_errors() {
 fn infer_cli_reproduces_torchvision_raft_small() {
     use focusflow::autograd::params::write_safetensors;
     use focusflow::cli::infer::{run, InferArgs};
-    use focusflow::data::io::{flo::read_flo, image::write_png_rgb};
+    use focusflow::data::io::flo::read_flo;
 
     let f = fixture("raft_tv_small.safetensors");
     let dir = std::env::temp_dir().join(format!("focusflow_infer_{}", std::process::id()));
@@ -382,18 +372,7 @@ fn infer_cli_reproduces_torchvision_raft_small() {
     Raft::new(&store.root(), RaftConfig::raft_small());
     let weights = dir.join("tv_small.safetensors");
     write_safetensors(&weights, &generated(&f, &store), &BTreeMap::new()).expect("write weights");
-    let png = |key: &str| {
-        let a = float(&f, key);
-        let hwc = a
-            .index_axis(ndarray::Axis(0), 0)
-            .permuted_axes(IxDyn(&[1, 2, 0]))
-            .mapv(|v| v as u8)
-            .into_dimensionality::<ndarray::Ix3>()
-            .expect("3-D");
-        let p = dir.join(format!("{key}.png"));
-        write_png_rgb(&p, &hwc.view()).expect("write png");
-        p
-    };
+    let png = |key: &str| fixture_png(&f, key, &dir);
     let args = InferArgs {
         model: "raft-small".into(),
         fusion: "1x1conv".into(),

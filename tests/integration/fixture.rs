@@ -1,0 +1,33 @@
+//! Reading the committed PyTorch fixtures, shared by the parity tests.
+
+use std::path::{Path, PathBuf};
+
+use focusflow::autograd::params::{SafetensorsFile, StoredTensor};
+use focusflow::autograd::Float;
+use focusflow::data::io::image::write_png_rgb;
+use ndarray::{ArrayD, Axis, Ix3, IxDyn};
+
+/// Tensor `key` of a fixture as floats (integer tensors converted); panics naming a missing key.
+pub fn float<F: Float>(f: &SafetensorsFile, key: &str) -> ArrayD<F> {
+    let t = f
+        .tensors
+        .get(key)
+        .unwrap_or_else(|| panic!("fixture has no {key}"));
+    match t {
+        StoredTensor::I64(a) => a.mapv(|v| F::cast(v as f64)),
+        t => t.to_float::<F>().expect("float tensor"),
+    }
+}
+
+/// Image 0 of the `[N, 3, H, W]` 0..255 tensor `key` written as the RGB PNG `dir/key.png`.
+pub fn fixture_png(f: &SafetensorsFile, key: &str, dir: &Path) -> PathBuf {
+    let hwc = float::<f32>(f, key)
+        .index_axis(Axis(0), 0)
+        .permuted_axes(IxDyn(&[1, 2, 0]))
+        .mapv(|v| v as u8)
+        .into_dimensionality::<Ix3>()
+        .expect("3-D");
+    let p = dir.join(format!("{key}.png"));
+    write_png_rgb(&p, &hwc.view()).expect("write png");
+    p
+}
