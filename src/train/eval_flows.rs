@@ -8,10 +8,10 @@
 //! | dataset | ground truth | prediction |
 //! |---|---|---|
 //! | chairs | `data/NNNNN_flow.flo` | `PRED/NNNNN_flow`, `PRED/NNNNN_img1`, `PRED/NNNNN` |
-//! | sintel | `training/flow/<scene>/frame_XXXX.flo` | `PRED/<pass>/<scene>/frame_XXXX`, `PRED/<pass>/<scene>/frameXXXX`, and with one pass also `PRED/<scene>/...` |
+//! | sintel | `training/flow/<scene>/frame_NNNN.flo` | `PRED/<pass>/<scene>/frame_NNNN`, `PRED/<pass>/<scene>/frameNNNN`, and with one pass also `PRED/<scene>/...` |
 //! | kitti | `training/flow_occ/NNNNNN_10.png` | `PRED/NNNNNN_10`, `PRED/flow/NNNNNN_10` |
 //!
-//! `frameXXXX` is what RAFT's `create_sintel_submission` writes, `PRED/<pass>/<scene>/` the
+//! `frameNNNN` is what RAFT's `create_sintel_submission` writes, `PRED/<pass>/<scene>/` the
 //! Sintel submission layout; `NNNNNN_10.png` what `create_kitti_submission` writes and
 //! `flow/NNNNNN_10.png` the KITTI devkit's submission layout. A prediction's own validity
 //! (KITTI png's third channel) is ignored: its stored value is scored.

@@ -48,7 +48,7 @@ fn sintel_submission_names_give_the_official_figures() {
     let j = job(EvalDataset::Sintel, &root, &pred);
     let set = list_pairs(&j).unwrap();
     assert_eq!(set.len(), 2, "only ambush_5 is in Sintel-val");
-    // RAFT's create_sintel_submission names: PRED/<scene>/frameXXXX.flo (one pass given)
+    // RAFT's create_sintel_submission names: PRED/<scene>/frameNNNN.flo (one pass given)
     for (e, o) in set.entries.iter().zip([[0.6, 0.8], [3.0, 4.0]]) {
         let n = e.img1.file_stem().unwrap().to_string_lossy()[6..].to_string();
         let p = pred.join("ambush_5").join(format!("frame{n}.flo"));
