@@ -26,7 +26,7 @@ mod shape;
 
 pub use conv::Conv2dOpts;
 pub use conv_transpose::ConvTranspose2dOpts;
-pub use sample::resize_bilinear;
+pub use sample::{bilinear_taps, resize_bilinear, Tap as BilinearTap};
 
 #[cfg(test)]
 mod registry;

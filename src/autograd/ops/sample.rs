@@ -11,17 +11,20 @@ use crate::autograd::{Float, Var};
 
 /// One tap of bilinear sampling: a flat index into an `h x w` plane, its weight, and the
 /// weight's derivatives with respect to the pixel coordinates `x` and `y`.
-#[derive(Clone, Copy)]
-struct Tap<F> {
-    index: usize,
-    weight: F,
-    dw_dx: F,
-    dw_dy: F,
+#[derive(Clone, Copy, Debug)]
+pub struct Tap<F> {
+    pub index: usize,
+    pub weight: F,
+    pub dw_dx: F,
+    pub dw_dy: F,
 }
 
-/// The taps of bilinear sampling at pixel position `(x, y)`; taps outside the plane are
-/// `None` (zeros padding: they contribute nothing, to the value or to the gradients).
-fn bilinear_taps<F: Float>(x: F, y: F, h: usize, w: usize) -> [Option<Tap<F>>; 4] {
+/// The taps of bilinear sampling at pixel position `(x, y)`, in the order `(x0, y0)`,
+/// `(x0 + 1, y0)`, `(x0, y0 + 1)`, `(x0 + 1, y0 + 1)` with `x0 = floor(x)`, `y0 = floor(y)`;
+/// taps outside the plane are `None` (zeros padding: they contribute nothing, to the value or
+/// to the gradients), and so are all four at a non-finite or unrepresentable position. The one
+/// bilinear tap of the crate: `grid_sample`, RAFT's correlation lookup and PWC-Net's warp.
+pub fn bilinear_taps<F: Float>(x: F, y: F, h: usize, w: usize) -> [Option<Tap<F>>; 4] {
     let (x0, y0) = (x.floor(), y.floor());
     let (fx, fy) = (x - x0, y - y0);
     let (Some(x0), Some(y0)) = (x0.to_i64(), y0.to_i64()) else {

@@ -10,6 +10,7 @@
 use ndarray::{ArrayD, IxDyn};
 use rayon::prelude::*;
 
+use crate::autograd::ops::{bilinear_taps, BilinearTap};
 use crate::autograd::{Float, Var};
 
 fn dense<F: Float>(a: &ArrayD<F>) -> Vec<F> {
@@ -80,11 +81,11 @@ impl std::str::FromStr for Warp {
     }
 }
 
-/// One output pixel's bilinear footprint: corner `(x0, y0)`, fractions, validity mask.
+/// One output pixel's bilinear footprint: its four taps (`None` outside the frame), the
+/// fractions of its position, and the validity mask.
 #[derive(Clone, Copy)]
-struct Tap<F> {
-    x0: isize,
-    y0: isize,
+struct Footprint<F> {
+    taps: [Option<BilinearTap<F>>; 4],
     fx: F,
     fy: F,
     mask: F,
@@ -105,17 +106,6 @@ fn pixel<F: Float>(warp: Warp, i: usize, len: usize, flow: F) -> F {
     }
 }
 
-/// The four corner weights `[(dy, dx, weight)]` of a tap.
-fn corners<F: Float>(t: &Tap<F>) -> [(isize, isize, F); 4] {
-    let (one, fx, fy) = (F::one(), t.fx, t.fy);
-    [
-        (0, 0, (one - fx) * (one - fy)),
-        (0, 1, fx * (one - fy)),
-        (1, 0, (one - fx) * fy),
-        (1, 1, fx * fy),
-    ]
-}
-
 /// `backwarp(tenInput=input, tenFlow=flow)` / `warp(x, flo)` under `warp`:
 /// `[N, C, H, W]`, `[N, 2, H, W]` -> `[N, C, H, W]`.
 pub fn backwarp<F: Float>(input: &Var<F>, flow: &Var<F>, warp: Warp) -> Var<F> {
@@ -129,30 +119,24 @@ pub fn backwarp<F: Float>(input: &Var<F>, flow: &Var<F>, warp: Warp) -> Var<F> {
     let (n, c, h, w) = (s[0], s[1], s[2], s[3]);
     let hw = h * w;
     let fl = dense(flow.value());
-    let taps: Vec<Tap<F>> = (0..n * hw)
+    let taps: Vec<Footprint<F>> = (0..n * hw)
         .map(|i| {
             let (b, p) = (i / hw, i % hw);
             let ix = pixel(warp, p % w, w, fl[(b * 2) * hw + p]);
             let iy = pixel(warp, p / w, h, fl[(b * 2 + 1) * hw + p]);
-            let (x0, y0) = (ix.floor(), iy.floor());
-            let mut t = Tap {
-                x0: x0.as_f64() as isize,
-                y0: y0.as_f64() as isize,
-                fx: ix - x0,
-                fy: iy - y0,
-                mask: F::zero(),
-            };
-            let inside: F = corners(&t)
-                .iter()
-                .filter(|(dy, dx, _)| in_bounds(t.y0 + dy, t.x0 + dx, h, w))
-                .map(|&(_, _, wt)| wt)
-                .sum();
-            t.mask = if warp.keeps(inside) {
-                F::one()
-            } else {
-                F::zero()
-            };
-            t
+            let taps = bilinear_taps(ix, iy, h, w);
+            // the sampled all-ones channel: the weights of the taps inside the frame
+            let inside: F = taps.iter().flatten().map(|t| t.weight).sum();
+            Footprint {
+                taps,
+                fx: ix - ix.floor(),
+                fy: iy - iy.floor(),
+                mask: if warp.keeps(inside) {
+                    F::one()
+                } else {
+                    F::zero()
+                },
+            }
         })
         .collect();
     let x = dense(input.value());
@@ -164,10 +148,11 @@ pub fn backwarp<F: Float>(input: &Var<F>, flow: &Var<F>, warp: Warp) -> Var<F> {
             if t.mask == F::zero() {
                 continue;
             }
-            plane[p] = corners(t)
+            plane[p] = t
+                .taps
                 .iter()
-                .filter(|(dy, dx, _)| in_bounds(t.y0 + dy, t.x0 + dx, h, w))
-                .map(|&(dy, dx, wt)| wt * src[at(t.y0 + dy, t.x0 + dx, w)])
+                .flatten()
+                .map(|k| k.weight * src[k.index])
                 .sum();
         }
     });
@@ -183,10 +168,8 @@ pub fn backwarp<F: Float>(input: &Var<F>, flow: &Var<F>, warp: Warp) -> Var<F> {
                     if t.mask == F::zero() {
                         continue;
                     }
-                    for (dy, dx, wt) in corners(t) {
-                        if in_bounds(t.y0 + dy, t.x0 + dx, h, w) {
-                            dp[at(t.y0 + dy, t.x0 + dx, w)] += wt * gp[p];
-                        }
+                    for k in t.taps.iter().flatten() {
+                        dp[k.index] += k.weight * gp[p];
                     }
                 }
             });
@@ -201,20 +184,16 @@ pub fn backwarp<F: Float>(input: &Var<F>, flow: &Var<F>, warp: Warp) -> Var<F> {
                     if t.mask == F::zero() {
                         continue;
                     }
-                    let v = |ci: usize, dy: isize, dx: isize| {
-                        let (yy, xx) = (t.y0 + dy, t.x0 + dx);
-                        if in_bounds(yy, xx, h, w) {
-                            x[(b * c + ci) * hw + at(yy, xx, w)]
-                        } else {
-                            F::zero()
-                        }
+                    // the value at tap `k` of channel `ci` (zero outside the frame)
+                    let v = |ci: usize, k: usize| {
+                        t.taps[k].map_or(F::zero(), |k| x[(b * c + ci) * hw + k.index])
                     };
                     let one = F::one();
                     let (mut gx, mut gy) = (F::zero(), F::zero());
                     for ci in 0..c {
                         let gv = g[(b * c + ci) * hw + p];
-                        let (v00, v01, v10, v11) =
-                            (v(ci, 0, 0), v(ci, 0, 1), v(ci, 1, 0), v(ci, 1, 1));
+                        // taps in bilinear_taps' order: (x0, y0), (x0+1, y0), (x0, y0+1), ...
+                        let (v00, v01, v10, v11) = (v(ci, 0), v(ci, 1), v(ci, 2), v(ci, 3));
                         gx += gv * ((v01 - v00) * (one - t.fy) + (v11 - v10) * t.fy);
                         gy += gv * ((v10 - v00) * (one - t.fx) + (v11 - v01) * t.fx);
                     }
@@ -226,14 +205,6 @@ pub fn backwarp<F: Float>(input: &Var<F>, flow: &Var<F>, warp: Warp) -> Var<F> {
         });
         vec![d_input, d_flow]
     })
-}
-
-fn in_bounds(y: isize, x: isize, h: usize, w: usize) -> bool {
-    y >= 0 && x >= 0 && (y as usize) < h && (x as usize) < w
-}
-
-fn at(y: isize, x: isize, w: usize) -> usize {
-    y as usize * w + x as usize
 }
 
 #[cfg(test)]

@@ -18,9 +18,9 @@
 use ndarray::{Array3, ArrayD, Axis, IxDyn};
 use rayon::prelude::*;
 
+use crate::autograd::ops::bilinear_taps;
 use crate::autograd::{Float, Var};
 
-/// Four bilinear taps (flat index in the plane, weight); out-of-bounds taps have weight 0.
 /// The pixel position `grid_sample` samples for `(px, py)`, through RAFT's normalisation.
 fn unnormalized<F: Float>(px: F, py: F, hl: usize, wl: usize) -> (F, F) {
     let one = F::one();
@@ -32,31 +32,10 @@ fn unnormalized<F: Float>(px: F, py: F, hl: usize, wl: usize) -> (F, F) {
     ((gx + one) * half_w, (gy + one) * half_h)
 }
 
+/// Four bilinear taps (flat index in the plane, weight); out-of-bounds taps have weight 0.
 fn taps<F: Float>(px: F, py: F, hl: usize, wl: usize) -> [(usize, F); 4] {
-    let one = F::one();
     let (ix, iy) = unnormalized(px, py, hl, wl);
-    let (x0, y0) = (ix.floor(), iy.floor());
-    let (wx, ny) = (ix - x0, iy - y0);
-    let (ex, sy) = (one - wx, one - ny);
-    let inside = |x: F, y: F| {
-        x >= F::zero() && y >= F::zero() && x < F::cast(wl as f64) && y < F::cast(hl as f64)
-    };
-    let tap = |x: F, y: F, w: F| {
-        if inside(x, y) {
-            (
-                y.to_usize().unwrap_or(0) * wl + x.to_usize().unwrap_or(0),
-                w,
-            )
-        } else {
-            (0, F::zero())
-        }
-    };
-    [
-        tap(x0, y0, sy * ex),
-        tap(x0 + one, y0, sy * wx),
-        tap(x0, y0 + one, ny * ex),
-        tap(x0 + one, y0 + one, ny * wx),
-    ]
+    bilinear_taps(ix, iy, hl, wl).map(|t| t.map_or((0, F::zero()), |t| (t.index, t.weight)))
 }
 
 /// Geometry of one lookup: query grid `[b, h, w]`, level `[hl, wl]`, radius, level scale.
