@@ -51,6 +51,9 @@ pub struct ModelBenchArgs {
     /// RAFT: the on-the-fly correlation (`MODEL.ALTERNATE_CORR`) instead of the all-pairs volume.
     #[arg(long)]
     pub alternate_corr: bool,
+    /// FlowFormer / FocusFlowFormer encoders (`MODEL.ENCODER`): basic or twins.
+    #[arg(long, default_value = "basic")]
+    pub encoder: String,
 }
 
 /// Peak resident set size of this process in MB (Linux `VmHWM`), if known.
@@ -77,6 +80,7 @@ pub fn run(a: &ModelBenchArgs) -> Result<()> {
     config.model.small = small;
     config.model.iters = a.iters;
     config.model.alternate_corr = a.alternate_corr;
+    config.model.encoder = a.encoder.clone();
     let model = FlowModel::from_config(&config)?;
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     let (n, h, w) = (a.batch, a.height, a.width);
@@ -129,8 +133,9 @@ pub fn run(a: &ModelBenchArgs) -> Result<()> {
         "train"
     };
     println!(
-        "{{\"model\":\"{}\",\"mode\":\"{mode}\",\"batch\":{n},\"height\":{h},\"width\":{w},\"iters\":{},\"median_s\":{:.4},\"min_s\":{:.4},\"max_s\":{:.4},\"peak_rss_mb\":{:.0}}}",
+        "{{\"model\":\"{}\",\"encoder\":\"{}\",\"mode\":\"{mode}\",\"batch\":{n},\"height\":{h},\"width\":{w},\"iters\":{},\"median_s\":{:.4},\"min_s\":{:.4},\"max_s\":{:.4},\"peak_rss_mb\":{:.0}}}",
         a.model,
+        a.encoder,
         a.iters,
         t[t.len() / 2],
         t[0],

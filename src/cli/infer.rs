@@ -22,7 +22,7 @@ use crate::data::io::flo::write_flo;
 use crate::data::io::image::{read_rgb, write_png_rgb};
 use crate::data::keypoints::detect::Detector;
 use crate::nets::cce::FusionType;
-use crate::nets::flowformer::{self, FlowFormer, FlowFormerConfig};
+use crate::nets::flowformer::{self, EncoderKind, FlowFormer, FlowFormerConfig};
 use crate::nets::pwcnet::{estimate, PwcConfig, PwcNet};
 use crate::nets::raft::weights::load_weights;
 use crate::nets::raft::{Raft, RaftConfig, RaftInput};
@@ -41,6 +41,9 @@ pub struct InferArgs {
     /// FocusRAFT with a CCE feature net only.
     #[arg(long)]
     pub fnet_only: bool,
+    /// FlowFormer / FocusFlowFormer encoders: basic or twins (the official checkpoints').
+    #[arg(long, default_value = "basic")]
+    pub encoder: String,
     /// Weights: .safetensors or .pth (official or torchvision names).
     #[arg(long)]
     pub weights: PathBuf,
@@ -157,7 +160,10 @@ impl Engine {
                 }
             }
             m if FlowFormerConfig::is_flowformer(m) => {
-                let cfg = FlowFormerConfig::by_name(m, fusion).map_err(anyhow::Error::msg)?;
+                let encoder: EncoderKind = args.encoder.parse().map_err(anyhow::Error::msg)?;
+                let cfg = FlowFormerConfig::by_name(m, fusion)
+                    .and_then(|c| c.with_encoder(encoder))
+                    .map_err(anyhow::Error::msg)?;
                 let net = FlowFormer::new(&store.root(), cfg);
                 report_load(args, flowformer::load_weights(&store, &args.weights))?;
                 Net::FlowFormer(Box::new(net))

@@ -4,7 +4,7 @@ use clap::Args;
 
 use crate::autograd::params::ParamStore;
 use crate::nets::cce::FusionType;
-use crate::nets::flowformer::{FlowFormer, FlowFormerConfig};
+use crate::nets::flowformer::{EncoderKind, FlowFormer, FlowFormerConfig};
 use crate::nets::pwcnet::{PwcConfig, PwcNet};
 use crate::nets::raft::{Raft, RaftConfig};
 
@@ -21,16 +21,27 @@ pub struct InfoArgs {
     /// FocusRAFT with a CCE feature net only (plain context net).
     #[arg(long)]
     pub fnet_only: bool,
+    /// FlowFormer / FocusFlowFormer encoders: basic or twins (the official configs').
+    #[arg(long, default_value = "basic")]
+    pub encoder: String,
 }
 
 /// Builds the model (randomly initialised) and prints its summary and `params: N`.
 pub fn run(args: &InfoArgs) -> anyhow::Result<()> {
     let fusion: FusionType = args.fusion.parse().map_err(anyhow::Error::msg)?;
+    anyhow::ensure!(
+        args.encoder == "basic" || FlowFormerConfig::is_flowformer(&args.model),
+        "--encoder {}: only FlowFormer and FocusFlowFormer have other encoders than basic",
+        args.encoder
+    );
     if FlowFormerConfig::is_flowformer(&args.model) {
-        let cfg = FlowFormerConfig::by_name(&args.model, fusion).map_err(anyhow::Error::msg)?;
+        let encoder: EncoderKind = args.encoder.parse().map_err(anyhow::Error::msg)?;
+        let cfg = FlowFormerConfig::by_name(&args.model, fusion)
+            .and_then(|c| c.with_encoder(encoder))
+            .map_err(anyhow::Error::msg)?;
         let store = ParamStore::<f32>::new(0);
         FlowFormer::new(&store.root(), cfg.clone());
-        println!("model: {}", args.model);
+        println!("model: {} (encoder {encoder})", args.model);
         print!("{}", cfg.summary());
         print_parts(
             &store,

@@ -195,6 +195,17 @@ pub struct Cce<E> {
 impl<E: StagedEncoder> Cce<E> {
     /// Wraps two encoders with identical stage widths; registers `fusion{i}` under `vb`.
     pub fn new<F: Float>(vb: &VarBuilder<F>, ffe: E, cfe: E, fusion_type: FusionType) -> Self {
+        Self::with_fusion_names(vb, ffe, cfe, fusion_type, |i| format!("fusion{}", i + 1))
+    }
+
+    /// As [`Cce::new`], the unit after stage `i` (from 0) registered as `name(i)` under `vb`.
+    pub fn with_fusion_names<F: Float>(
+        vb: &VarBuilder<F>,
+        ffe: E,
+        cfe: E,
+        fusion_type: FusionType,
+        name: impl Fn(usize) -> String,
+    ) -> Self {
         let ch = ffe.stage_channels();
         assert_eq!(
             ch,
@@ -205,9 +216,7 @@ impl<E: StagedEncoder> Cce<E> {
         let fusions = ch
             .iter()
             .enumerate()
-            .map(|(i, &c)| {
-                FusionUnit::new(&vb.pp(format!("fusion{}", i + 1)), c, fusion_type, i < last)
-            })
+            .map(|(i, &c)| FusionUnit::new(&vb.pp(name(i)), c, fusion_type, i < last))
             .collect();
         Cce {
             ffe,

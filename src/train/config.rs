@@ -173,6 +173,10 @@ pub struct Model {
     pub small: bool,
     /// Make the context encoder a CCE too.
     pub fuse_cnet: bool,
+    /// FlowFormer / FocusFlowFormer: both encoders (the official `cnet` and `fnet`), `basic`
+    /// (RAFT's) or `twins` (Twins-SVT-large, the official configs' choice); other models
+    /// accept only `basic`.
+    pub encoder: String,
     /// Refinement iterations.
     pub iters: usize,
     /// How the CCE's fusion convs start: `kaiming` (PyTorch's default init, as the official
@@ -203,6 +207,7 @@ impl Default for Model {
             freeze_module: false,
             small: false,
             fuse_cnet: true,
+            encoder: "basic".into(),
             iters: 12,
             fusion_init: "kaiming".into(),
             dropout: 0.0,

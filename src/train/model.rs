@@ -11,7 +11,7 @@ use crate::autograd::params::{Ctx, ParamStore};
 use crate::autograd::Var;
 use crate::data::keypoints::patterns::{init_mask, MaskModal, PatternParams};
 use crate::nets::cce::FusionType;
-use crate::nets::flowformer::{self, FlowFormer, FlowFormerConfig};
+use crate::nets::flowformer::{self, EncoderKind, FlowFormer, FlowFormerConfig};
 use crate::nets::pwcnet::{self, InputConvention, PwcConfig, PwcNet};
 use crate::nets::raft::weights::{load_weights, load_weights_with};
 use crate::nets::raft::{self, Raft, RaftConfig, RaftInput};
@@ -57,6 +57,13 @@ impl FlowModel {
             (true, "focusraft") => "focusraft-small",
             (_, n) => n,
         };
+        let encoder: EncoderKind = m
+            .encoder
+            .parse()
+            .map_err(|e| anyhow::anyhow!("MODEL.ENCODER: {e}"))?;
+        if encoder != EncoderKind::Basic && !FlowFormerConfig::is_flowformer(name) {
+            bail!("MODEL.ENCODER = {encoder}: only FlowFormer and FocusFlowFormer have other encoders than basic");
+        }
         let store = ParamStore::new(config.global.seed);
         let net = match name {
             "raft" | "raft-small" | "focusraft" | "focusraft-small" => {
@@ -74,7 +81,9 @@ impl FlowModel {
                 Net::Raft(Box::new(Raft::new(&store.root(), cfg)))
             }
             n if FlowFormerConfig::is_flowformer(n) => {
-                let mut cfg = FlowFormerConfig::by_name(n, fusion).map_err(anyhow::Error::msg)?;
+                let mut cfg = FlowFormerConfig::by_name(n, fusion)
+                    .and_then(|c| c.with_encoder(encoder))
+                    .map_err(|e| anyhow::anyhow!("MODEL: {e}"))?;
                 if let Some(cce) = cfg.cce.as_mut() {
                     cce.mask_channels = config.train.mask_channel;
                 }

@@ -80,19 +80,9 @@ const ABSENT: &[(&str, Rule, &str)] = &[
         "names the official run folder only",
     ),
     (
-        "MODEL.cnet",
-        Rule::Only("\"twins\""),
-        "no Twins-SVT here: basic encoders (reported)",
-    ),
-    (
-        "MODEL.fnet",
-        Rule::Only("\"twins\""),
-        "no Twins-SVT here: basic encoders (reported)",
-    ),
-    (
         "MODEL.pretrain",
         Rule::Only("true"),
-        "ImageNet Twins-SVT weights: no Twins-SVT here",
+        "timm's ImageNet Twins-SVT weights: not downloaded (MODEL.LOAD_MODULE loads a checkpoint)",
     ),
     (
         "MODEL.cost_latent_input_dim",
@@ -175,6 +165,8 @@ const ALIASES: &[(&str, &[&str])] = &[
     ("MODEL.MASK_DILATE", &["TRAIN.MASK_DILATE"]),
     ("MODEL.dropout", &["MODEL.DROPOUT"]),
     ("MODEL.decoder_depth", &["MODEL.ITERS"]),
+    ("MODEL.cnet", &["MODEL.ENCODER"]),
+    ("MODEL.fnet", &["MODEL.ENCODER"]),
     ("TRAINER.canonical_lr", &["OPTIMIZER.LR", "SCHEDULER.LR"]),
     ("TRAINER.adamw_decay", &["OPTIMIZER.WEIGHT_DECAY"]),
     ("TRAINER.epsilon", &["OPTIMIZER.EPSILON"]),

@@ -10,6 +10,7 @@ mod determinism;
 mod eval_flows;
 mod fixture;
 mod flowformer_parity;
+mod flowformer_twins_parity;
 mod fusion_init;
 mod gen;
 mod keypoints_cli;

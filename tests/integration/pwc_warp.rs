@@ -130,6 +130,7 @@ fn infer_cli_pwcnet_on_nvlabs_weights_reproduces_nvlabs() {
         model: "pwcnet".into(),
         fusion: "1x1conv".into(),
         fnet_only: false,
+        encoder: "basic".into(),
         weights: path("pwc_nvlabs.pth.tar"),
         img1: Some(png("rgb1")),
         img2: Some(png("rgb2")),

@@ -377,6 +377,7 @@ fn infer_cli_reproduces_torchvision_raft_small() {
         model: "raft-small".into(),
         fusion: "1x1conv".into(),
         fnet_only: false,
+        encoder: "basic".into(),
         weights,
         img1: Some(png("image1")),
         img2: Some(png("image2")),

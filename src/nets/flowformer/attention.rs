@@ -17,9 +17,24 @@ pub struct Linear {
 
 impl Linear {
     pub fn new<F: Float>(vb: &VarBuilder<F>, cin: usize, cout: usize) -> Self {
+        let (w, b) = (
+            Init::KaimingUniform { fan_in: cin },
+            Init::default_bias(cin),
+        );
+        Self::with_init(vb, cin, cout, w, b)
+    }
+
+    /// As [`Linear::new`] with other initial weights and bias.
+    pub fn with_init<F: Float>(
+        vb: &VarBuilder<F>,
+        cin: usize,
+        cout: usize,
+        weight: Init,
+        bias: Init,
+    ) -> Self {
         Linear {
-            weight: vb.param("weight", &[cout, cin], Init::KaimingUniform { fan_in: cin }),
-            bias: vb.param("bias", &[cout], Init::default_bias(cin)),
+            weight: vb.param("weight", &[cout, cin], weight),
+            bias: vb.param("bias", &[cout], bias),
         }
     }
 
@@ -29,24 +44,32 @@ impl Linear {
     }
 }
 
-/// `nn.LayerNorm(dim)` (eps 1e-5, affine): `weight` ones, `bias` zeros.
+/// `nn.LayerNorm(dim)` (eps 1e-5 unless [`LayerNorm::with_eps`], affine): `weight` ones,
+/// `bias` zeros.
 #[derive(Clone, Debug)]
 pub struct LayerNorm {
     weight: String,
     bias: String,
+    eps: f64,
 }
 
 impl LayerNorm {
     pub fn new<F: Float>(vb: &VarBuilder<F>, dim: usize) -> Self {
+        Self::with_eps(vb, dim, 1e-5)
+    }
+
+    /// `nn.LayerNorm(dim, eps=eps)`.
+    pub fn with_eps<F: Float>(vb: &VarBuilder<F>, dim: usize, eps: f64) -> Self {
         LayerNorm {
             weight: vb.param("weight", &[dim], Init::Const(1.0)),
             bias: vb.param("bias", &[dim], Init::Const(0.0)),
+            eps,
         }
     }
 
     pub fn forward<F: Float>(&self, ctx: &Ctx<F>, x: &Var<F>) -> Var<F> {
         let (w, b) = (ctx.param(&self.weight), ctx.param(&self.bias));
-        x.layer_norm(Some(&w), Some(&b), 1e-5)
+        x.layer_norm(Some(&w), Some(&b), self.eps)
     }
 }
 

@@ -1,8 +1,9 @@
 //! Configurations of FlowFormer (Huang et al. 2022): `flowformer` at the dimensions of
-//! drinkingcoder/FlowFormer-Official's `configs/things.py` (with `basicencoder` for both
-//! encoders instead of the ImageNet-pretrained Twins-SVT), the CPU-sized `flowformer-lite`,
-//! and FocusFlowFormer (both encoders Condition Control Encoders).
+//! drinkingcoder/FlowFormer-Official's `configs/things.py` (`basicencoder` for both encoders by
+//! default, the official `twins` with [`FlowFormerConfig::with_encoder`]), the CPU-sized
+//! `flowformer-lite`, and FocusFlowFormer (both encoders Condition Control Encoders).
 
+use super::encoder::EncoderKind;
 use crate::nets::cce::FusionType;
 use crate::nets::encoders::EncoderConfig;
 use crate::nets::layers::NormKind;
@@ -12,6 +13,9 @@ use crate::nets::raft::CceConfig;
 /// Every width of a FlowFormer (the official `cfg.latentcostformer` names).
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct FlowFormerConfig {
+    /// `cnet` and `fnet`: both basic encoders ([`FlowFormerConfig::feature`], `context`) or
+    /// both Twins-SVT-large (`feature` and `context` then unused).
+    pub encoder: EncoderKind,
     /// `memory_encoder.feat_encoder` (`BasicEncoder(output_dim=256, norm_fn='instance')`).
     pub feature: EncoderConfig,
     /// `context_encoder` (the same, on frame 1).
@@ -61,6 +65,7 @@ impl FlowFormerConfig {
     /// `flowformer`: the official things/sintel dimensions (GMA on) with basic encoders.
     pub fn official() -> Self {
         FlowFormerConfig {
+            encoder: EncoderKind::Basic,
             feature: EncoderConfig::basic(3, 256, NormKind::Instance),
             context: EncoderConfig::basic(3, 256, NormKind::Instance),
             cost_latent_input_dim: 64,
@@ -118,6 +123,37 @@ impl FlowFormerConfig {
         }
     }
 
+    /// The same with both encoders of `kind`; errors where the combination is not built
+    /// ([`FlowFormerConfig::validate`]).
+    pub fn with_encoder(self, kind: EncoderKind) -> Result<Self, String> {
+        let cfg = FlowFormerConfig {
+            encoder: kind,
+            ..self
+        };
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// Errors for a combination the official code does not have: a Twins CCE fuses with
+    /// `1x1conv` or `1x1conv-unidirection` only (`encoders.py` `FusionUnit`).
+    pub fn validate(&self) -> Result<(), String> {
+        match (&self.cce, self.encoder) {
+            (Some(c), EncoderKind::Twins)
+                if !matches!(
+                    c.fusion,
+                    FusionType::Conv1x1 | FusionType::Conv1x1Unidirection
+                ) =>
+            {
+                Err(format!(
+                    "fusion type {} is not available with the Twins encoder (the official \
+                     twins_svt_large_CCE's FusionUnit has 1x1conv and 1x1conv-unidirection)",
+                    c.fusion
+                ))
+            }
+            _ => Ok(()),
+        }
+    }
+
     /// Whether `name` is one of [`FlowFormerConfig::by_name`]'s names.
     pub fn is_flowformer(name: &str) -> bool {
         name.contains("flowformer")
@@ -125,10 +161,16 @@ impl FlowFormerConfig {
 
     /// A one-paragraph architecture summary (for `focusflow info`).
     pub fn summary(&self) -> String {
-        let mut s = format!(
-            "feature net / context net: basic encoders {:?}, {:?} norm\n",
-            self.feature.layers, self.feature.norm
-        );
+        let mut s = match self.encoder {
+            EncoderKind::Basic => format!(
+                "feature net / context net: basic encoders {:?}, {:?} norm\n",
+                self.feature.layers, self.feature.norm
+            ),
+            EncoderKind::Twins => "feature net / context net: Twins-SVT-large stages 1-2 \
+                 (patch 4 -> 128, LSA 7x7 + GSA sr 8; patch 2 -> 256, LSA 7x7 + GSA sr 4; \
+                 PosConv after each stage's first block)\n"
+                .to_string(),
+        };
         s += &format!(
             "cost encoder: patch 8 -> {} (+ position code), {} latent tokens of {}, \
              {} self-attention layer(s) each with a vertical (7x7 window + 4x4 sub-sampled) \

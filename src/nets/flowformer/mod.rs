@@ -33,18 +33,23 @@ pub mod attention;
 mod config;
 pub mod cost_encoder;
 pub mod decoder;
+mod encoder;
 pub mod gma;
+pub mod twins;
 pub mod vertical;
 
 pub use config::FlowFormerConfig;
+pub use encoder::EncoderKind;
 
 use std::path::Path;
 
 use crate::autograd::params::{Ctx, LoadReport, ParamError, ParamStore, VarBuilder};
 use crate::autograd::{Float, Var};
-use crate::nets::raft::{normalize, validate_input, Encoder, RaftError, RaftInput};
+use crate::nets::raft::{normalize, validate_input_sized, RaftError, RaftInput};
 use cost_encoder::CostEncoder;
 use decoder::MemoryDecoder;
+use encoder::FlowEncoder;
+use twins::TwinsConfig;
 
 /// Everything a forward pass produces.
 pub struct FlowFormerOutput<F: Float> {
@@ -64,8 +69,8 @@ pub struct FlowFormerOutput<F: Float> {
 #[derive(Clone, Debug)]
 pub struct FlowFormer {
     cfg: FlowFormerConfig,
-    feat_encoder: Encoder,
-    context_encoder: Encoder,
+    feat_encoder: FlowEncoder,
+    context_encoder: FlowEncoder,
     cost_encoder: CostEncoder,
     decoder: MemoryDecoder,
 }
@@ -74,12 +79,18 @@ impl FlowFormer {
     /// Registers every tensor under `vb` with the official names (`context_encoder.*`,
     /// `memory_encoder.feat_encoder.*`, `memory_encoder.channel_convertor.weight`,
     /// `memory_encoder.cost_perceiver_encoder.*`, `memory_decoder.*`).
+    ///
+    /// Panics on a config that [`FlowFormerConfig::validate`] refuses (the constructors that
+    /// take user input validate first).
     pub fn new<F: Float>(vb: &VarBuilder<F>, cfg: FlowFormerConfig) -> Self {
+        if let Err(e) = cfg.validate() {
+            panic!("FlowFormer: {e}");
+        }
         let me = vb.pp("memory_encoder");
-        let cce = cfg.cce.as_ref();
+        let (cce, kind) = (cfg.cce.as_ref(), cfg.encoder);
         FlowFormer {
-            feat_encoder: Encoder::new(&me.pp("feat_encoder"), &cfg.feature, cce),
-            context_encoder: Encoder::new(&vb.pp("context_encoder"), &cfg.context, cce),
+            feat_encoder: FlowEncoder::new(&me.pp("feat_encoder"), kind, &cfg.feature, cce),
+            context_encoder: FlowEncoder::new(&vb.pp("context_encoder"), kind, &cfg.context, cce),
             cost_encoder: CostEncoder::new(&me, &cfg),
             decoder: MemoryDecoder::new(&vb.pp("memory_decoder"), &cfg),
             cfg,
@@ -96,7 +107,11 @@ impl FlowFormer {
         ctx: &Ctx<F>,
         input: &RaftInput<F>,
     ) -> Result<FlowFormerOutput<F>, RaftError> {
-        let masks = validate_input(input, self.cfg.cce.as_ref())?;
+        // the Twins encoders floor any size to the 1/8 grid (as the official code); the
+        // basic encoder needs multiples of 8
+        let min_side =
+            (self.cfg.encoder == EncoderKind::Twins).then(|| TwinsConfig::svt_large(3).min_side());
+        let masks = validate_input_sized(input, self.cfg.cce.as_ref(), min_side)?;
         let n = input.image1.shape()[0];
         let im1 = Var::constant(normalize(&input.image1));
         let im2 = Var::constant(normalize(&input.image2));

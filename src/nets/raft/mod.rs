@@ -53,6 +53,8 @@ pub enum RaftError {
     PairMismatch { a: Vec<usize>, b: Vec<usize> },
     #[error("image height and width must be positive multiples of 8, got {h}x{w}")]
     NotDivisibleBy8 { h: usize, w: usize },
+    #[error("image height and width must be at least {min} for this encoder, got {h}x{w}")]
+    TooSmall { h: usize, w: usize, min: usize },
     #[error("{0}")]
     Mask(String),
     #[error("iters must be at least 1")]
@@ -336,6 +338,17 @@ pub(crate) fn validate_input<F: Float>(
     input: &RaftInput<F>,
     cce: Option<&CceConfig>,
 ) -> Result<Masks<F>, RaftError> {
+    validate_input_sized(input, cce, None)
+}
+
+/// As [`validate_input`]; with `min_side = Some(m)` any height and width of at least `m` is
+/// accepted instead of multiples of 8 (FlowFormer's Twins encoders floor the 1/8 grid, so
+/// `flow_init` is then `[B, 2, floor(H / 8), floor(W / 8)]`).
+pub(crate) fn validate_input_sized<F: Float>(
+    input: &RaftInput<F>,
+    cce: Option<&CceConfig>,
+    min_side: Option<usize>,
+) -> Result<Masks<F>, RaftError> {
     let (a, b) = (input.image1.shape(), input.image2.shape());
     if a.len() != 4 || a[1] != 3 {
         return Err(RaftError::BadShape {
@@ -351,8 +364,14 @@ pub(crate) fn validate_input<F: Float>(
         });
     }
     let (n, h, w) = (a[0], a[2], a[3]);
-    if h == 0 || w == 0 || h % 8 != 0 || w % 8 != 0 || n == 0 {
-        return Err(RaftError::NotDivisibleBy8 { h, w });
+    match min_side {
+        Some(min) if h < min || w < min || n == 0 => {
+            return Err(RaftError::TooSmall { h, w, min });
+        }
+        None if h == 0 || w == 0 || h % 8 != 0 || w % 8 != 0 || n == 0 => {
+            return Err(RaftError::NotDivisibleBy8 { h, w });
+        }
+        _ => {}
     }
     if input.iters == 0 {
         return Err(RaftError::NoIterations);
