@@ -237,3 +237,22 @@ fn prompt_tuning_elsewhere_is_an_error_or_the_same_rule() {
         assert!(e.to_string().contains("FREEZE_MODULE"), "{name}: {e}");
     }
 }
+
+#[test]
+fn model_encoder_twins_only_for_flowformer() {
+    let mut c = Config::default();
+    c.model.encoder = "twins".into();
+    let e = FlowModel::from_config(&c).err().expect("twins on RAFT");
+    assert!(e.to_string().contains("MODEL.ENCODER"), "{e}");
+    c.model.encoder = "resnet".into();
+    c.model.name = "flowformer-lite".into();
+    let e = FlowModel::from_config(&c).err().expect("unknown encoder");
+    assert!(e.to_string().contains("unknown encoder"), "{e}");
+    c.model.encoder = "twins".into();
+    let m = FlowModel::from_config(&c).unwrap();
+    assert!(m
+        .store
+        .names()
+        .iter()
+        .any(|n| n == "context_encoder.svt.pos_block.0.proj.0.weight"));
+}

@@ -7,27 +7,40 @@
 //! `coords1` `iters` times. FocusFlowFormer makes both encoders Condition Control Encoders
 //! fed with frame 1's key-point mask and an all-255 reference mask, as FocusRAFT.
 //!
+//! Encoders (`cfg.encoder`, `MODEL.ENCODER`): `basic` (RAFT's `basicencoder`, the official
+//! alternative; images must be multiples of 8) or `twins` (the official default: the first
+//! two stages of timm's Twins-SVT-large, [`twins`]; any size of at least 32, floored to the
+//! 1/8 grid as the official code, so the flow is `8 floor(H / 8)` x `8 floor(W / 8)`). With
+//! a CCE, `twins` is FocusFlow's `twins_svt_large_CCE` ([`encoder`]).
+//!
 //! Parameter names are the official state-dict names (`module.` dropped on load), so official
-//! checkpoints trained with `cnet = fnet = basicencoder` load strictly (`gma = "GMA"` into
-//! `flowformer`, `gma = False` into a config with `gma: false`; GMA's constant
-//! `pos_emb.rel_ind` index buffer is skipped).
+//! checkpoints load strictly: FlowFormer-Official's and FocusFlow's (Twins, `gma = "GMA"`)
+//! into `flowformer` / `focusflowformer` with `twins`, those trained with `basicencoder` into
+//! `basic` (`gma = False` into a config with `gma: false`); GMA's constant `pos_emb.rel_ind`
+//! index buffer is skipped.
 //!
 //! Parity (tests/integration/flowformer_parity.rs, fixtures by scripts/fixtures/make_flowformer_fixtures.py
 //! from the official code with small dims, batch 2 at 80x72, GMA off and on): context
 //! features, cost memory and all iterations' flow agree to 3e-13 in float64 and 1.2e-4 px in
 //! float32; one training step's loss and gradients (encoders, cost encoder, vertical layers,
-//! decoder, GMA's attention, aggregator and widened GRU) to 1e-13.
+//! decoder, GMA's attention, aggregator and widened GRU) to 1e-13. With Twins
+//! (tests/integration/flowformer_twins_parity.rs, make_flowformer_twins_fixtures.py: the
+//! full-size Twins stages, small transformer dims, 98x78): FlowFormer-Official and FocusFlow's
+//! `FF_FlowFormer` to 1.7e-12 px in float64 and 2.2e-4 px in float32, gradients to 1e-13
+//! (relative).
 //!
 //! Parameters (equal to the official code's count for the same config, asserted there):
 //! `flowformer` (things.py dims, basicencoder, GMA on as the official default) 9,864,561
 //! (9,242,224 with GMA off; GMA's count includes its relative position tables, registered
 //! but unused, as in the official code); `flowformer-lite` (GMA off) 5,714,360;
 //! `focusflowformer-lite` (both encoders CCEs, 1x1-conv fusion) 8,116,216; `focusflowformer`
-//! (GMA on) 12,266,417. (The paper's 16.16M / 24.80M use Twins-SVT encoders.)
+//! (GMA on) 12,266,417. With `twins` (the paper's models): `flowformer` 16,168,113 (the
+//! paper's 16.16M; 15,545,776 without GMA), `focusflowformer` 24,802,993 (24.80M); each
+//! Twins encoder 4,218,624, each Twins CCE 8,536,064.
 //!
-//! Not reproduced: the Twins-SVT encoders (replaced by `basicencoder`, the official
-//! alternative). `cost_heads_num` is 1, `pe = linear`, `use_mlp` and `vertical_conv` off, as
-//! every official config.
+//! Not reproduced: timm's ImageNet weights (the official `pretrain = True` downloads them;
+//! load a checkpoint instead). `cost_heads_num` is 1, `pe = linear`, `use_mlp` and
+//! `vertical_conv` off, `context_concat` off, as every official config.
 
 pub mod attention;
 mod config;
@@ -170,3 +183,5 @@ pub fn load_weights<F: Float>(
 
 #[cfg(test)]
 mod tests;
+#[cfg(test)]
+mod twins_tests;

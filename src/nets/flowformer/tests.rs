@@ -24,6 +24,7 @@ fn tiny() -> FlowFormerConfig {
         norm: NormKind::Instance,
     };
     FlowFormerConfig {
+        encoder: EncoderKind::Basic,
         feature: enc(32),
         context: enc(32),
         cost_latent_input_dim: 8,
