@@ -278,5 +278,9 @@ mod tests {
         // A subcommand and the model flags together are refused, not silently merged.
         assert!(parse("bench --model raft ops").is_err());
         assert!(parse("bench --mode train").is_err());
+        let twins = parse("bench --model flowformer --encoder twins").unwrap();
+        assert_eq!(twins.model.unwrap().encoder, "twins");
+        let basic = parse("bench --model flowformer").unwrap();
+        assert_eq!(basic.model.unwrap().encoder, "basic");
     }
 }

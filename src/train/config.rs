@@ -401,6 +401,11 @@ impl Config {
             &["1x1conv", "1x1conv-unidirection", "concat", "SA", "CA"],
         )?;
         one_of(
+            "MODEL.ENCODER",
+            &self.model.encoder,
+            &["basic", "basicencoder", "twins"],
+        )?;
+        one_of(
             "SCHEDULER.ANNEAL_STRATEGY",
             &self.scheduler.anneal_strategy,
             &["linear", "cos"],
