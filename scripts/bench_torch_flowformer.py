@@ -1,5 +1,6 @@
 #!/usr/bin/env python3
-"""Times the official FlowFormer (drinkingcoder/FlowFormer-Official, basicencoder) at the
+"""Times the official FlowFormer (drinkingcoder/FlowFormer-Official, basicencoder, or with
+`--encoder twins` timm's Twins-SVT-large built with `pretrained=False`) at the
 configurations of focusflow's `flowformer` (GMA on) / `flowformer-lite` (GMA off), on CPU, and prints the JSON
 line of `focusflow bench model` (median / min / max seconds of `--runs` runs after one
 warm-up; peak RSS of the process in MB).
@@ -7,6 +8,7 @@ warm-up; peak RSS of the process in MB).
 Usage:
     python3 scripts/bench_torch_flowformer.py --official /path/to/FlowFormer-Official \
         --model flowformer-lite --mode infer --batch 1 --height 96 --width 128 --iters 12
+        [--encoder twins]
 
 infer: one forward pass under `torch.no_grad()` in eval mode. train: train mode, forward,
 RAFT's sequence loss (gamma 0.8, L1, all pixels valid) and backward. Inputs: uniform random
@@ -37,11 +39,17 @@ def main():
     ap.add_argument("--iters", type=int, default=12)
     ap.add_argument("--runs", type=int, default=5)
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--encoder", choices=["basic", "twins"], default="basic")
     a = ap.parse_args()
     torch.set_num_threads(a.threads)
     FlowFormer = import_official(os.path.abspath(a.official))
     dims = dict(LITE) if a.model == "flowformer-lite" else {}  # flowformer: GMA on
     dims["decoder_depth"] = a.iters
+    if a.encoder == "twins":
+        from make_flowformer_twins_fixtures import no_download  # noqa: E402
+
+        no_download()
+        dims.update(cnet="twins", fnet="twins")
     torch.manual_seed(0)
     model = FlowFormer(make_cfg(**dims))
     n, h, w = a.batch, a.height, a.width
@@ -62,7 +70,8 @@ def main():
             model.zero_grad(set_to_none=True)
             loss.backward()
 
-    print_json(f"torch-official-{a.model}", a.mode, n, h, w, a.iters, bench(once, a.runs))
+    name = f"torch-official-{a.model}" + ("-twins" if a.encoder == "twins" else "")
+    print_json(name, a.mode, n, h, w, a.iters, bench(once, a.runs))
 
 
 if __name__ == "__main__":

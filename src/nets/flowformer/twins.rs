@@ -9,6 +9,9 @@
 //! locally-grouped attention in 7x7 windows (LSA), the second a global sub-sampled attention
 //! (GSA); the `PosConv` position code after the first block; the tokens back to `[B, C, h, w]`.
 //! Output: 256 channels at `floor(floor(H / 4) / 2)` x the same of `W`.
+//!
+//! (Both official codes also define `twins_svt_large_context`, built on a timm model of that
+//! name that timm does not have; neither instantiates it, so it is not reproduced.)
 
 use crate::autograd::init::Init;
 use crate::autograd::ops::Conv2dOpts;
