@@ -365,7 +365,14 @@ pub(crate) fn validate_input_sized<F: Float>(
     }
     let (n, h, w) = (a[0], a[2], a[3]);
     match min_side {
-        Some(min) if h < min || w < min || n == 0 => {
+        Some(_) if n == 0 => {
+            return Err(RaftError::BadShape {
+                what: "image1",
+                channels: "3 (B >= 1)".into(),
+                shape: a.to_vec(),
+            });
+        }
+        Some(min) if h < min || w < min => {
             return Err(RaftError::TooSmall { h, w, min });
         }
         None if h == 0 || w == 0 || h % 8 != 0 || w % 8 != 0 || n == 0 => {
