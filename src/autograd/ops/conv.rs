@@ -17,6 +17,7 @@ use ndarray::{ArrayD, IxDyn};
 use super::conv_gemm;
 use super::conv_implicit;
 use super::conv_input::{relu_in_place, ConvInput};
+use super::conv_weight_grad;
 use super::im2col::ConvGeom;
 use crate::autograd::tensor::zip_map;
 use crate::autograd::{Float, Var};
@@ -264,11 +265,21 @@ fn conv2d_of<F: Float>(
             .then(|| conv_gemm::grad_input_taps(&geom, &w))
             .flatten();
         let taps = taps.as_deref();
-        let x = need_w.then(|| input.joined());
+        // The implicit weight gradient reads the parts (through the relu) in place, as the
+        // forward does; joining them first was a copy of the input per backward (the GRU's
+        // `cat[h, x]`).
+        let planes = need_w
+            .then(|| input.planes())
+            .flatten()
+            .filter(|_| conv_implicit::applies(&geom));
+        let x = (need_w && planes.is_none()).then(|| input.joined());
         // The two gradients are independent: run them side by side on the pool.
         let (dx, dw) = rayon::join(
             || need_x.then(|| conv_gemm::grad_input(&geom, &gy, &ws, taps)),
-            || x.map(|x| conv_gemm::grad_weight(&geom, &x, &gy)),
+            || match (&planes, &x) {
+                (Some(planes), _) => Some(conv_weight_grad::grad_weight(&geom, planes, &gy)),
+                (None, x) => x.as_ref().map(|x| conv_gemm::grad_weight(&geom, x, &gy)),
+            },
         );
         let mut grads = match dx {
             Some(dx) => input.part_grads(dx, &need[..n_parts]),

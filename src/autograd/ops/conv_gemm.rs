@@ -44,20 +44,25 @@ pub(super) struct Tile {
     pub index: usize,
 }
 
-/// Fewest pixels per block when the map allows: a block's GEMM has about this many rows, and
-/// thinner blocks waste the 64-row AVX-512 micro-kernel. At 96 a batch-1 12x16 map (a 96x128
-/// image at 1/8) splits into one block per core and batch 2 keeps one block per image.
-const MIN_TILE_PIXELS: usize = 96;
+/// Fewest pixels per block when the map allows, unless that would leave a thread without a
+/// block: a block's GEMM has about this many rows, and every block pays for its own halo rows,
+/// its GEMM rows rounded up to `conv_implicit`'s `GEMM_ROWS` and one packing of its
+/// left operand per tap. At 256 a batch-1 12x16 map (a 96x128 image at 1/8) still splits into
+/// one block per core, and batch 2 on two threads makes one block per image (two 6-row blocks
+/// per image computed 112 GEMM rows for 96 pixels each, one 12-row block 208 for 192).
+const MIN_TILE_PIXELS: usize = 256;
 
 /// Output rows per block: about [`TILE_PIXELS`] pixels, small enough that every thread
-/// gets several blocks, but at least [`MIN_TILE_PIXELS`].
+/// gets several blocks, but at least [`MIN_TILE_PIXELS`] (or a thread's share of the rows,
+/// if that is less).
 fn rows_per_tile(geom: &ConvGeom) -> usize {
     let wo = geom.wo.max(1);
     let by_size = (TILE_PIXELS / wo).max(1);
     let threads = rayon::current_num_threads();
     let images = geom.n * geom.groups;
     let by_balance = (geom.ho * images).div_ceil(4 * threads);
-    let by_balance = by_balance.max(MIN_TILE_PIXELS.div_ceil(wo));
+    let per_thread = (geom.ho * images).div_ceil(threads);
+    let by_balance = by_balance.max(MIN_TILE_PIXELS.div_ceil(wo).min(per_thread));
     by_size.min(by_balance).min(geom.ho.max(1))
 }
 
@@ -181,7 +186,8 @@ pub(crate) fn grad_input<F: Float>(
 /// `dL/dw` of `conv2d` given the input `x` and `dL/dy`.
 pub(crate) fn grad_weight<F: Float>(geom: &ConvGeom, x: &[F], gy: &[F]) -> Vec<F> {
     if implicit::applies(geom) {
-        super::conv_weight_grad::grad_weight(geom, x, gy)
+        let planes = implicit::Planes::contiguous(x, geom.cin, geom.h * geom.w);
+        super::conv_weight_grad::grad_weight(geom, &planes, gy)
     } else {
         grad_weight_im2col(geom, x, gy)
     }

@@ -314,7 +314,7 @@ pub(super) mod tests {
                 );
             }
             close(
-                &super::super::conv_weight_grad::grad_weight(&geom, &x, &y),
+                &super::super::conv_weight_grad::grad_weight(&geom, &planes, &y),
                 &conv_gemm::grad_weight_im2col(&geom, &x, &y),
             );
         }

@@ -24,8 +24,9 @@ use crate::autograd::gemm::{gemm_strided, Par, Strided};
 use crate::autograd::ordered::{runs_per_part, sum_parts};
 use crate::autograd::Float;
 
-/// `dL/dw` (PyTorch layout) of a stride-1 conv given its input `x` and output gradient `gy`.
-pub(crate) fn grad_weight<F: Float>(geom: &ConvGeom, x: &[F], gy: &[F]) -> Vec<F> {
+/// `dL/dw` (PyTorch layout) of a stride-1 conv given its input `x` (read in place from the
+/// parts of a concatenation, through a relu: [`Planes`]) and output gradient `gy`.
+pub(crate) fn grad_weight<F: Float>(geom: &ConvGeom, x: &Planes<F>, gy: &[F]) -> Vec<F> {
     let all = tiles(geom);
     if splits_by_tap(geom, all.len()) {
         by_tap(geom, x, gy)
@@ -40,20 +41,22 @@ pub(crate) fn splits_by_tap(geom: &ConvGeom, blocks: usize) -> bool {
     blocks <= 2 * rayon::current_num_threads() && geom.cin_g() >= MIN_TAP_ROWS
 }
 
-/// A block's padded input rows (see `fill_padded`, via the scratch `xp`) pixel-major into
-/// `out`, `[p][ci]`.
-fn padded_pixels<F: Float>(geom: &ConvGeom, x: &[F], t: &Tile, xp: &mut Vec<F>, out: &mut [F]) {
-    fill_padded(
-        geom,
-        &Planes::contiguous(x, geom.cin, geom.h * geom.w),
-        t,
-        xp,
-    );
+/// The first `keep` pixels of a block's padded input rows (see `fill_padded`, via the scratch
+/// `xp`) pixel-major into `out`, `[p][ci]`.
+fn padded_pixels<F: Float>(
+    geom: &ConvGeom,
+    x: &Planes<F>,
+    t: &Tile,
+    xp: &mut Vec<F>,
+    (out, keep): (&mut [F], usize),
+) {
+    fill_padded(geom, x, t, xp);
     let (c, pixels) = (geom.cin_g(), block_in_rows(geom, t) * padded_width(geom));
+    assert!(keep <= pixels && out.len() >= keep * c);
     for c0 in (0..c).step_by(BLOCK) {
-        for p0 in (0..pixels).step_by(BLOCK) {
+        for p0 in (0..keep).step_by(BLOCK) {
             for ci in c0..(c0 + BLOCK).min(c) {
-                let src = &xp[ci * pixels + p0..][..BLOCK.min(pixels - p0)];
+                let src = &xp[ci * pixels + p0..][..BLOCK.min(keep - p0)];
                 for (j, &v) in src.iter().enumerate() {
                     out[(p0 + j) * c + ci] = v;
                 }
@@ -87,14 +90,14 @@ fn grad_rows<F: Float>(geom: &ConvGeom, gy: &[F], t: &Tile, co: usize, dst: &mut
 
 /// `dst (+)= xp_tap[ci range]^T dY'[co range]` over `k` pixels, `xp` pixel-major (`cin_g` per
 /// pixel) from the tap's offset, `grad` `[co][k]` with column stride `grad_cs`: `dst` is
-/// `[ci, co]` with column stride `dst_cs`, `accumulate` picks beta 1 (else 0).
+/// `[ci, co]` with row and column strides `dst_rs`, `dst_cs`; `accumulate` picks beta 1 (else 0).
 #[allow(clippy::too_many_arguments)]
 fn tap_product<F: Float>(
     geom: &ConvGeom,
     (xp, grad, grad_cs): (&[F], &[F], usize),
     (offset, k): (usize, usize),
     (ci, co): (std::ops::Range<usize>, std::ops::Range<usize>),
-    (dst, dst_cs): (*mut F, usize),
+    (dst, dst_rs, dst_cs): (*mut F, usize, usize),
     accumulate: bool,
     par: Par,
 ) {
@@ -112,13 +115,14 @@ fn tap_product<F: Float>(
     };
     let beta = if accumulate { F::one() } else { F::zero() };
     let (m, n) = (ci.len(), co.len());
+    let (rs, cs) = (dst_rs as isize, dst_cs as isize);
     // SAFETY: lhs reads channels `ci` of pixels offset..offset + k and rhs k pixels of channels
-    // `co` (both checked above); the caller owns `dst` (m x n, column stride dst_cs).
-    unsafe { gemm_strided(m, n, k, dst, 1, dst_cs as isize, beta, lhs, rhs, par) };
+    // `co` (both checked above); the caller owns `dst` (m x n, strides dst_rs and dst_cs).
+    unsafe { gemm_strided(m, n, k, dst, rs, cs, beta, lhs, rhs, par) };
 }
 
 /// Split by block: one partial gradient per run of blocks, added in run order at the end.
-fn by_block<F: Float>(geom: &ConvGeom, x: &[F], gy: &[F], all: &[Tile]) -> TapMajor<F> {
+fn by_block<F: Float>(geom: &ConvGeom, x: &Planes<F>, gy: &[F], all: &[Tile]) -> TapMajor<F> {
     let (c, par) = (geom.cin_g(), block_par(all));
     // Two runs of consecutive blocks per thread, one copy of the gradient each (rayon's `fold`
     // makes one per split: more copies, and which blocks share one depends on work stealing, so
@@ -130,16 +134,18 @@ fn by_block<F: Float>(geom: &ConvGeom, x: &[F], gy: &[F], all: &[Tile]) -> TapMa
             let mut acc = TapMajor::zeros(geom);
             let (mut xp, mut pixels, mut grad) = (Vec::new(), Vec::new(), Vec::new());
             for t in run {
-                let len = block_in_rows(geom, t) * padded_width(geom) * c;
+                let keep = block_in_rows(geom, t) * padded_width(geom);
+                let len = keep * c;
                 // The last row's right padding (`pw` zeros per channel, see `padded_width`)
                 // follows the block's pixels.
                 pixels.resize(len + geom.padding.1 * c, F::zero());
-                padded_pixels(geom, x, t, &mut xp, &mut pixels);
+                padded_pixels(geom, x, t, &mut xp, (&mut pixels, keep));
                 pixels[len..].fill(F::zero());
                 padded_grad(geom, gy, t, &mut grad);
                 let m = block_rows(geom, t);
                 for (offset, tap) in taps(geom) {
-                    let dst = acc.tap_mut(t.g, tap);
+                    let (ptr, cs) = acc.tap_mut(t.g, tap);
+                    let dst = (ptr, 1, cs);
                     let operands = (pixels.as_slice(), grad.as_slice(), m);
                     let part = (0..c, 0..geom.cout_g());
                     tap_product(geom, operands, (offset, m), part, dst, true, par);
@@ -158,14 +164,16 @@ fn by_block<F: Float>(geom: &ConvGeom, x: &[F], gy: &[F], all: &[Tile]) -> TapMa
 /// Input channels per task of [`by_tap`] at least (the AVX-512 micro-kernel's 64 rows).
 const MIN_TAP_ROWS: usize = 64;
 
+/// Rows of the AVX2 f32 micro-kernel (two 8-lane registers; AVX-512's are multiples of it).
+const ROW_UNIT: usize = 16;
+
 /// Split by tap and input channel range, for small maps. The images of each group are laid end
-/// to end on the padded grid (`P = (h + 2 ph) wp` pixels each), so that one GEMM per task sums
-/// the whole batch (a GEMM's reduction is then `n P` pixels long, not one block's). Each task
-/// owns a
+/// to end on the padded grid, so that one GEMM per task sums the whole batch (a GEMM's
+/// reduction is then the batch's pixels, not one block's). Each task owns a
 /// `[ci range, co]` part of one tap's gradient and writes it into the PyTorch-layout result while
 /// it is in cache. Splitting the input channels (the GEMM's rows) keeps the left operand packed
 /// once per tap in total.
-fn by_tap<F: Float>(geom: &ConvGeom, x: &[F], gy: &[F]) -> Vec<F> {
+fn by_tap<F: Float>(geom: &ConvGeom, x: &Planes<F>, gy: &[F]) -> Vec<F> {
     let (co_n, c, kk) = (geom.cout_g(), geom.cin_g(), geom.kh * geom.kw);
     let offsets = taps(geom);
     let whole = |n, g| Tile {
@@ -175,23 +183,43 @@ fn by_tap<F: Float>(geom: &ConvGeom, x: &[F], gy: &[F]) -> Vec<F> {
         r1: geom.ho,
         index: 0,
     };
-    let per_image = block_in_rows(geom, &whole(0, 0)) * padded_width(geom);
-    let k = geom.n * per_image;
+    let (wp, rows) = (padded_width(geom), block_in_rows(geom, &whole(0, 0)));
+    if geom.n == 0 {
+        return vec![F::zero(); geom.cout * c * kk];
+    }
+    // Consecutive images share their vertical padding: image n's padded rows start `h + ph`
+    // rows after image n-1's, so its `ph` zero rows on top are the `ph` zero rows below image
+    // n-1 (`rows = h + 2 ph` for a full-size stride-1 output, see `conv_implicit::applies`).
+    // A conv padded more than its kernel reaches has more output rows than that; its images
+    // start `ho` rows apart, so that their output pixels stay apart. The reduction skips the
+    // shared rows once per image, and the last image's rows past its last output pixel: for
+    // RAFT-small's 3x3 GRU at 2x12x16, 424 pixels instead of 476.
+    let per_image = (geom.h + geom.padding.0).max(geom.ho).min(rows) * wp;
+    let k = (geom.n - 1) * per_image + block_rows(geom, &whole(0, 0));
     // The last image's taps read past its padded rows by up to the largest tap offset.
     let slack = offsets.iter().map(|&(o, _)| o).max().unwrap_or(0);
+    let last = rows * wp;
     let operands: Vec<(Vec<F>, Vec<F>)> = (0..geom.groups)
         .map(|g| {
-            let mut pixels = vec![F::zero(); (k + slack) * c];
-            pixels[..k * c]
-                .par_chunks_mut(per_image * c)
+            let mut pixels = vec![F::zero(); ((geom.n - 1) * per_image + last + slack) * c];
+            // Image n writes its first `per_image` pixels (the rest are the next image's top
+            // padding, zeros in both), the last image all of its rows.
+            let (head, tail) = pixels.split_at_mut((geom.n - 1) * per_image * c);
+            let mut parts: Vec<(&mut [F], usize)> = head
+                .chunks_exact_mut(per_image * c)
+                .map(|out| (out, per_image))
+                .collect();
+            parts.push((tail, last));
+            parts
+                .into_par_iter()
                 .enumerate()
                 .for_each_init(Vec::new, |xp, (n, out)| {
                     padded_pixels(geom, x, &whole(n, g), xp, out)
                 });
             let mut grad = vec![F::zero(); co_n * k];
             grad.par_chunks_mut(k).enumerate().for_each(|(co, row)| {
-                for (n, dst) in row.chunks_exact_mut(per_image).enumerate() {
-                    grad_rows(geom, gy, &whole(n, g), co, dst);
+                for n in 0..geom.n {
+                    grad_rows(geom, gy, &whole(n, g), co, &mut row[n * per_image..]);
                 }
             });
             (pixels, grad)
@@ -201,40 +229,42 @@ fn by_tap<F: Float>(geom: &ConvGeom, x: &[F], gy: &[F]) -> Vec<F> {
     // ranges until every thread has two. Each task does every tap of its part, so its writes
     // into the PyTorch layout (taps innermost) are runs no other thread touches.
     let threads = rayon::current_num_threads();
-    let ci_rows = c.div_ceil((c / MIN_TAP_ROWS).clamp(1, 4 * threads));
-    let ci_chunks = c.div_ceil(ci_rows);
+    let ci_chunks = (c / MIN_TAP_ROWS).clamp(1, 4 * threads);
+    // Chunk i starts at `i c / ci_chunks` rounded down to a multiple of ROW_UNIT, so that
+    // every chunk but the last is whole micro-kernel rows: RAFT-small's 242 GRU input
+    // channels split 80 + 80 + 82 (15 whole row blocks and one of 2 rows) rather than 81 +
+    // 81 + 80 (two blocks of a single row, each run by the half-width micro-kernel).
+    let ci_start = |i: usize| match i {
+        i if i >= ci_chunks => c,
+        i => i * c / ci_chunks / ROW_UNIT * ROW_UNIT,
+    };
     let co_cols = co_n.div_ceil((2 * threads).div_ceil(ci_chunks).min(co_n / 16).max(1));
     let co_chunks = co_n.div_ceil(co_cols);
     let mut out = vec![F::zero(); geom.cout * c * kk];
-    let outp = SendPtr(out.as_mut_ptr());
+    let (out_len, outp) = (out.len(), SendPtr(out.as_mut_ptr()));
     (0..geom.groups * ci_chunks * co_chunks)
         .into_par_iter()
-        .for_each_init(Vec::new, |local: &mut Vec<F>, task| {
+        .for_each(|task| {
             let (g, i, j) = (
                 task / (ci_chunks * co_chunks),
                 task / co_chunks % ci_chunks,
                 task % co_chunks,
             );
-            let ci = i * ci_rows..((i + 1) * ci_rows).min(c);
+            let ci = ci_start(i)..ci_start(i + 1);
             let co = j * co_cols..((j + 1) * co_cols).min(co_n);
-            let (m, n) = (ci.len(), co.len());
-            local.resize(kk * m * n, F::zero());
             let (pixels, grad) = &operands[g];
             let ops = (pixels.as_slice(), grad.as_slice(), k);
             for &(offset, tap) in &offsets {
-                let dst = (local[tap * m * n..].as_mut_ptr(), m);
+                // Each tap's GEMM writes its `[ci, co]` part straight into the PyTorch layout
+                // (`[co][ci][tap]`: rows `kk` apart, columns `c kk`): a tap-major scratch and
+                // its strided copy out were 2% of a raft-small training step.
+                let at = ((g * co_n + co.start) * c + ci.start) * kk + tap;
+                assert!(at + (co.len() - 1) * c * kk + (ci.len() - 1) * kk < out_len);
+                // SAFETY: in bounds (checked above); this task alone owns channels `ci` x `co`
+                // of group g, all taps, and writes nothing else.
+                let dst = (unsafe { outp.get().add(at) }, kk, c * kk);
                 let part = (ci.clone(), co.clone());
                 tap_product(geom, ops, (offset, k), part, dst, false, Par::Seq);
-            }
-            for (jj, co) in co.enumerate() {
-                let at = ((g * co_n + co) * c + ci.start) * kk;
-                // SAFETY: this task alone owns channels `ci` x `co` of group g, all taps.
-                let dst = unsafe { std::slice::from_raw_parts_mut(outp.get().add(at), m * kk) };
-                for (ii, d) in dst.chunks_exact_mut(kk).enumerate() {
-                    for (tap, d) in d.iter_mut().enumerate() {
-                        *d = local[(tap * n + jj) * m + ii];
-                    }
-                }
             }
         });
     out
@@ -260,13 +290,40 @@ mod tests {
             "want several blocks per image"
         );
         let want = grad_weight_im2col(&geom, &xv, &gy);
+        let planes = Planes::contiguous(&xv, x[1], x[2] * x[3]);
         let got = [
-            by_block(&geom, &xv, &gy, &all).to_pytorch(),
-            by_tap(&geom, &xv, &gy),
+            by_block(&geom, &planes, &gy, &all).to_pytorch(),
+            by_tap(&geom, &planes, &gy),
         ];
         for got in got {
             for (i, (a, b)) in got.iter().zip(&want).enumerate() {
                 assert!((a - b).abs() < 1e-11, "element {i}: {a} vs {b}");
+            }
+        }
+    }
+
+    /// The split by tap, whose images share their vertical padding, on batches of three: same
+    /// padding, dilated, no padding, and padded past the kernel's reach (output rows beyond
+    /// `h + ph`, so the images are laid `ho` rows apart).
+    #[test]
+    fn by_tap_with_shared_padding_matches_im2col() {
+        let cases = [
+            ([3, 8, 7, 6], [4, 8, 3, 3], (1, 1), (1, 1)),
+            ([3, 8, 9, 6], [4, 8, 3, 3], (2, 1), (2, 1)),
+            ([3, 8, 7, 6], [4, 8, 3, 3], (0, 0), (1, 1)),
+            ([3, 8, 6, 7], [4, 8, 1, 3], (2, 1), (1, 1)),
+            ([3, 8, 8, 5], [4, 8, 5, 1], (1, 3), (1, 1)),
+        ];
+        for (s, (x, w, p, d)) in cases.into_iter().enumerate() {
+            let geom = conv_implicit::tests::geom(x, w, p, d, 1);
+            let s = 10 + 2 * s as u64;
+            let xv = random_input(&x, s).into_raw_vec_and_offset().0;
+            let y = [x[0], w[0], geom.ho, geom.wo];
+            let gy = random_input(&y, s + 1).into_raw_vec_and_offset().0;
+            let want = grad_weight_im2col(&geom, &xv, &gy);
+            let planes = Planes::contiguous(&xv, x[1], x[2] * x[3]);
+            for (i, (a, b)) in by_tap(&geom, &planes, &gy).iter().zip(&want).enumerate() {
+                assert!((a - b).abs() < 1e-11, "case {s}, element {i}: {a} vs {b}");
             }
         }
     }
