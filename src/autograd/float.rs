@@ -43,6 +43,11 @@ pub trait Float:
     fn tanh_into(x: &[Self], out: &mut [Self]);
     /// `out[i] = 1 / (1 + exp(-x[i]))`: f32 as [`Float::tanh_into`] (within 3 ulp), f64 exact.
     fn sigmoid_into(x: &[Self], out: &mut [Self]);
+    /// Exact GELU, `out[i] = x[i] (1 + erf(x[i] / sqrt 2)) / 2`: f32 on the vectorized `erf` of
+    /// [`super::vmath`] (within 3 ulp), f64 on libm's.
+    fn gelu_into(x: &[Self], out: &mut [Self]);
+    /// `out[i] = g[i] gelu'(x[i])`, GELU's backward, f32 and f64 as [`Float::gelu_into`].
+    fn gelu_grad_into(x: &[Self], g: &[Self], out: &mut [Self]);
 }
 
 impl Float for f32 {
@@ -63,6 +68,12 @@ impl Float for f32 {
     }
     fn sigmoid_into(x: &[Self], out: &mut [Self]) {
         super::vmath::sigmoid_into(x, out)
+    }
+    fn gelu_into(x: &[Self], out: &mut [Self]) {
+        super::vmath::gelu_into(x, out)
+    }
+    fn gelu_grad_into(x: &[Self], g: &[Self], out: &mut [Self]) {
+        super::vmath::gelu_grad_into(x, g, out)
     }
 }
 
@@ -92,6 +103,23 @@ impl Float for f64 {
         assert_eq!(x.len(), out.len(), "sigmoid_into: lengths differ");
         for (o, &v) in out.iter_mut().zip(x) {
             *o = 1.0 / (1.0 + (-v).exp());
+        }
+    }
+    fn gelu_into(x: &[Self], out: &mut [Self]) {
+        assert_eq!(x.len(), out.len(), "gelu_into: lengths differ");
+        for (o, &v) in out.iter_mut().zip(x) {
+            *o = v * 0.5 * (1.0 + libm::erf(v * std::f64::consts::FRAC_1_SQRT_2));
+        }
+    }
+    fn gelu_grad_into(x: &[Self], g: &[Self], out: &mut [Self]) {
+        assert!(
+            x.len() == out.len() && g.len() == out.len(),
+            "gelu_grad_into: lengths differ"
+        );
+        let inv_sqrt_2pi = 1.0 / (2.0 * std::f64::consts::PI).sqrt();
+        for ((o, &v), &g) in out.iter_mut().zip(x).zip(g) {
+            let cdf = 0.5 * (1.0 + libm::erf(v * std::f64::consts::FRAC_1_SQRT_2));
+            *o = g * (cdf + v * inv_sqrt_2pi * (-0.5 * v * v).exp());
         }
     }
 }

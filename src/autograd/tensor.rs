@@ -126,6 +126,28 @@ pub fn map_slices<F: Float>(a: &ArrayD<F>, kernel: fn(&[F], &mut [F])) -> ArrayD
     ArrayD::from_shape_vec(a.raw_dim(), out).expect("one output per element")
 }
 
+/// `kernel(a, b, out)` over the elements of two arrays of the same shape (a slice kernel such
+/// as [`Float::gelu_grad_into`]), on chunks in parallel for large arrays; standard layout.
+pub fn map_slices2<F: Float>(
+    a: &ArrayD<F>,
+    b: &ArrayD<F>,
+    kernel: fn(&[F], &[F], &mut [F]),
+) -> ArrayD<F> {
+    assert_eq!(a.shape(), b.shape(), "map_slices2: shapes differ");
+    let (a_std, b_std) = (a.as_standard_layout(), b.as_standard_layout());
+    let x = a_std.as_slice().expect("standard layout is contiguous");
+    let y = b_std.as_slice().expect("standard layout is contiguous");
+    let mut out = vec![F::zero(); x.len()];
+    if x.len() >= PAR_THRESHOLD {
+        out.par_chunks_mut(PAR_THRESHOLD)
+            .zip(x.par_chunks(PAR_THRESHOLD).zip(y.par_chunks(PAR_THRESHOLD)))
+            .for_each(|(o, (x, y))| kernel(x, y, o));
+    } else {
+        kernel(x, y, &mut out);
+    }
+    ArrayD::from_shape_vec(a.raw_dim(), out).expect("one output per element")
+}
+
 /// `acc += g` for two arrays of the same shape (the caller checks it), in parallel for large
 /// arrays (the tape sums the gradients of a value used several times this way: RAFT's hidden
 /// state feeds four convs per iteration).

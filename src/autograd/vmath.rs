@@ -1,4 +1,5 @@
-//! `exp`, `tanh` and `sigmoid` over f32 slices, written so that the compiler vectorizes them.
+//! `exp`, `tanh`, `sigmoid` and GELU over f32 slices, written so that the compiler vectorizes
+//! them.
 //!
 //! libm's scalar `tanhf` and `expf` took about 5% of a RAFT forward (the GRU's gates). Here
 //! all three are built on one `exp` made of `+`, `*`, `/`, selects and integer shifts
@@ -16,9 +17,19 @@
 //! - `sigmoid(x) = 1 / (1 + e)` for `x >= 0` and `e / (1 + e)` for `x < 0`, with
 //!   `e = exp(-|x|)`, so `e` never overflows.
 //!
+//! - `erf(x)`, for exact GELU: for `|x| < 1` its Taylor series to `x^21` (truncation below
+//!   `2e-9` relative), beyond `1 - exp(-x^2) h(|x|)` with `h(a) = exp(a^2) erfc(a)` (smooth,
+//!   0.43 down to 0.14 on `[1, 4]`) by a degree-11 polynomial in `a - 2.5`, fitted to
+//!   `h` at Chebyshev nodes on `[1, 4]` (relative error `4e-8`; `erfc` is at most 0.16
+//!   there, so this adds under `7e-9` to `erf`). `erf(4)` is 1 in f32, so `|x|` is clamped
+//!   to 4. GELU and its derivative are then `x (1 + erf(x / sqrt 2)) / 2` and that
+//!   `+ x exp(-x^2 / 2) / sqrt(2 pi)`, PyTorch's formulas; libm's scalar `erff` and `expf`
+//!   were 5.6% of a FlowFormer training step.
+//!
 //! Error against f64, over every 97th f32 bit pattern in `[-88, 88]` (`exp`), `[-30, 30]`
-//! (`tanh`) and `[-120, 120]` (`sigmoid`): 1.2, 2.6 and 2.7 ulp at most (the tests assert
-//! 2, 3 and 3). f64 tensors keep the exact std functions (the gradient checks run in f64).
+//! (`tanh`), `[-120, 120]` (`sigmoid`) and `[-6, 6]` (`erf`): 1.2, 2.6, 2.7 and 2.6 ulp at
+//! most (the tests assert 2, 3, 3 and 3). f64 tensors keep the exact std and libm functions
+//! (the gradient checks run in f64).
 
 /// `1.5 * 2^23`: adding it rounds an f32 of magnitude below `2^22` to an integer, which
 /// then sits in the low mantissa bits.
@@ -61,6 +72,38 @@ const EXPM1_OVER_Y: [f32; 10] = [
     1.0 / 40_320.0,
     1.0 / 362_880.0,
     1.0 / 3_628_800.0,
+];
+
+/// `erf(x) / x = 2 / sqrt(pi) sum (-1)^k x^(2k) / (k! (2k + 1))` for `k = 0..=10`, in `x^2`.
+const ERF_TAYLOR: [f32; 11] = [
+    1.128_379_167,
+    -3.761_263_890e-1,
+    1.128_379_167e-1,
+    -2.686_617_065e-2,
+    5.223_977_625e-3,
+    -8.548_327_023e-4,
+    1.205_533_298e-4,
+    -1.492_565_036e-5,
+    1.646_211_437e-6,
+    -1.636_584_469e-7,
+    1.480_719_282e-8,
+];
+
+/// `exp(a^2) erfc(a)` on `[1, 4]` as a polynomial in `a - 2.5` (least squares at 20000
+/// Chebyshev nodes, degree 11; `scripts/fit_erfc.py` made it).
+const ERFC_SCALED: [f32; 12] = [
+    2.108_063_575e-1,
+    -7.434_733_646e-2,
+    2.493_820_374e-2,
+    -8.001_696_382e-3,
+    2.465_982_358e-3,
+    -7.331_467_206e-4,
+    2.129_720_802e-4,
+    -5.952_952_680e-5,
+    1.435_366_257e-5,
+    -3.744_433_376e-6,
+    1.671_801_785e-6,
+    -4.269_337_097e-7,
 ];
 
 /// `(exp(r), n)` with `exp(y) = exp(r) * 2^n`, for `|y * log2(e)| <= 150`.
@@ -129,6 +172,37 @@ pub fn sigmoid(x: f32) -> f32 {
     }
 }
 
+/// `erf(x)` (see the module doc for the method and its error).
+#[inline(always)]
+pub fn erf(x: f32) -> f32 {
+    let a = x.abs().min(4.0);
+    let s = a * a;
+    let series = a * horner(s, &ERF_TAYLOR);
+    let tail = 1.0 - exp(-s) * horner(a - 2.5, &ERFC_SCALED);
+    let r = if a < 1.0 { series } else { tail }.copysign(x);
+    if x.is_nan() {
+        x
+    } else {
+        r
+    }
+}
+
+/// `1 / sqrt(2 pi)`.
+const INV_SQRT_2PI: f32 = 0.398_942_28;
+
+/// Exact GELU, `x (1 + erf(x / sqrt 2)) / 2`.
+#[inline(always)]
+pub fn gelu(x: f32) -> f32 {
+    x * 0.5 * (1.0 + erf(x * std::f32::consts::FRAC_1_SQRT_2))
+}
+
+/// `g` times GELU's derivative at `x`, `(1 + erf(x / sqrt 2)) / 2 + x exp(-x^2 / 2) / sqrt(2 pi)`.
+#[inline(always)]
+pub fn gelu_grad(x: f32, g: f32) -> f32 {
+    let cdf = 0.5 * (1.0 + erf(x * std::f32::consts::FRAC_1_SQRT_2));
+    g * (cdf + x * INV_SQRT_2PI * exp(-0.5 * x * x))
+}
+
 /// `out[i] = f(x[i])`, compiled for AVX2 when the CPU has it.
 fn map_into(x: &[f32], out: &mut [f32], f: impl Fn(f32) -> f32 + Copy) {
     assert_eq!(x.len(), out.len(), "vmath: input and output lengths differ");
@@ -149,6 +223,41 @@ fn map_into(x: &[f32], out: &mut [f32], f: impl Fn(f32) -> f32 + Copy) {
         return unsafe { body_avx2(x, out, f) };
     }
     body(x, out, f)
+}
+
+/// `out[i] = f(a[i], b[i])`, compiled for AVX2 when the CPU has it.
+fn map2_into(a: &[f32], b: &[f32], out: &mut [f32], f: impl Fn(f32, f32) -> f32 + Copy) {
+    assert!(
+        a.len() == out.len() && b.len() == out.len(),
+        "vmath: input and output lengths differ"
+    );
+    #[inline(always)]
+    fn body(a: &[f32], b: &[f32], out: &mut [f32], f: impl Fn(f32, f32) -> f32) {
+        for ((o, &x), &y) in out.iter_mut().zip(a).zip(b) {
+            *o = f(x, y);
+        }
+    }
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn body_avx2(a: &[f32], b: &[f32], out: &mut [f32], f: impl Fn(f32, f32) -> f32) {
+        body(a, b, out, f)
+    }
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU supports AVX2, checked just above.
+        return unsafe { body_avx2(a, b, out, f) };
+    }
+    body(a, b, out, f)
+}
+
+/// `out[i] = gelu(x[i])`.
+pub fn gelu_into(x: &[f32], out: &mut [f32]) {
+    map_into(x, out, gelu)
+}
+
+/// `out[i] = g[i] gelu'(x[i])`.
+pub fn gelu_grad_into(x: &[f32], g: &[f32], out: &mut [f32]) {
+    map2_into(x, g, out, gelu_grad)
 }
 
 /// `out[i] = exp(x[i])`.
@@ -229,6 +338,41 @@ mod tests {
         let sig = |x: f64| 1.0 / (1.0 + (-x).exp());
         let worst = max_ulps(sigmoid_into, sig, &grid(120.0));
         assert!(worst <= 3.0, "sigmoid: {worst} ulp");
+    }
+
+    #[test]
+    fn erf_is_within_3_ulp() {
+        let erf_into = |x: &[f32], out: &mut [f32]| map_into(x, out, erf);
+        let mut xs = grid(6.0);
+        xs.extend((0..2001).map(|i| 0.99 + i as f32 * 1e-5));
+        let worst = max_ulps(erf_into, libm::erf, &xs);
+        assert!(worst <= 3.0, "erf: {worst} ulp");
+        let mut out = [0.0; 3];
+        erf_into(&[f32::INFINITY, f32::NEG_INFINITY, f32::NAN], &mut out);
+        assert!(
+            out[0] == 1.0 && out[1] == -1.0 && out[2].is_nan(),
+            "{out:?}"
+        );
+    }
+
+    /// GELU and its gradient against the f64 formulas: within 2 ulp of 1 times `max(1, |x|)`
+    /// (the `1 + erf` cancels for negative `x`, in PyTorch's formula as here).
+    #[test]
+    fn gelu_and_its_gradient_follow_f64() {
+        let xs: Vec<f32> = (-12_000..=12_000).map(|i| i as f32 * 1e-3).collect();
+        let g: Vec<f32> = xs.iter().map(|x| 1.0 + 0.1 * x).collect();
+        let (mut y, mut dy) = (vec![0.0; xs.len()], vec![0.0; xs.len()]);
+        gelu_into(&xs, &mut y);
+        gelu_grad_into(&xs, &g, &mut dy);
+        for ((&x, &g), (&y, &dy)) in xs.iter().zip(&g).zip(y.iter().zip(&dy)) {
+            let x64 = f64::from(x);
+            let cdf = 0.5 * (1.0 + libm::erf(x64 * std::f64::consts::FRAC_1_SQRT_2));
+            let pdf = (-0.5 * x64 * x64).exp() / (2.0 * std::f64::consts::PI).sqrt();
+            let bound = 2.0 * f64::from(f32::EPSILON) * x64.abs().max(1.0);
+            assert!((f64::from(y) - x64 * cdf).abs() <= bound, "gelu({x}) = {y}");
+            let want = f64::from(g) * (cdf + x64 * pdf);
+            assert!((f64::from(dy) - want).abs() <= bound, "gelu'({x}) = {dy}");
+        }
     }
 
     #[test]

@@ -6,7 +6,9 @@ use std::rc::Rc;
 
 use ndarray::{ArrayD, IxDyn, Zip};
 
-use crate::autograd::tensor::{broadcast_shape, map, map_slices, sum_to_shape, zip_map};
+use crate::autograd::tensor::{
+    broadcast_shape, map, map_slices, map_slices2, sum_to_shape, zip_map,
+};
 use crate::autograd::{Float, Var};
 
 /// `f(a, b)` element by element with NumPy/PyTorch broadcasting; arrays of one shape go
@@ -262,20 +264,13 @@ impl<F: Float> Var<F> {
     }
 
     /// Exact GELU, `x * Phi(x)` with `Phi(x) = (1 + erf(x / sqrt 2)) / 2` (`nn.GELU()`);
-    /// d = Phi(x) + x * phi(x).
+    /// d = Phi(x) + x * phi(x). f32 uses the vectorized forms ([`Float::gelu_into`]).
     pub fn gelu(&self) -> Var<F> {
-        let half = F::cast(0.5);
-        let inv_sqrt2 = F::cast(std::f64::consts::FRAC_1_SQRT_2);
-        let inv_sqrt_2pi = F::cast(1.0 / (2.0 * std::f64::consts::PI).sqrt());
-        self.unary(
-            "gelu",
-            Keep::Input,
-            move |x| x * half * (F::one() + (x * inv_sqrt2).erf()),
-            move |x| {
-                let cdf = half * (F::one() + (x * inv_sqrt2).erf());
-                cdf + x * inv_sqrt_2pi * (-half * x * x).exp()
-            },
-        )
+        let y = Rc::new(map_slices(self.value(), F::gelu_into));
+        let x = self.value_rc();
+        Var::from_op_shared("gelu", y, &[self], move |g, _| {
+            vec![Some(map_slices2(&x, g, F::gelu_grad_into))]
+        })
     }
 }
 
