@@ -17,6 +17,7 @@ mod im2col;
 mod lane_sum;
 mod linalg;
 mod norm;
+mod permute;
 mod pool;
 mod reduce;
 pub mod reference;

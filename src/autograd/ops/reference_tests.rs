@@ -344,8 +344,8 @@ proptest! {
     #[test]
     fn weight_grad_by_tap_matches_reference(
         c in cases(vec![64, 72], vec![(3, 3), (1, 5), (5, 1)], vec![(1, 1)], 1, 4)
-            // at most 6x6 with padding <= 1: one block per image (<= 96 output pixels, see
-            // conv_gemm::rows_per_tile), so <= 2 blocks split by tap on 1 and 2 threads alike
+            // at most 6x6 with padding <= 1, batch <= 2: at most 2 blocks (see
+            // conv_gemm::rows_per_tile), so split by tap on 1 and 2 threads alike
             .prop_map(|c| Case {
                 x: [c.x[0], c.x[1], c.x[2].min(6), c.x[3].min(6)],
                 o: Conv2dOpts { padding: (c.o.padding.0.min(1), c.o.padding.1.min(1)), ..c.o },

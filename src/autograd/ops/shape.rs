@@ -3,6 +3,7 @@
 
 use ndarray::{concatenate, ArrayD, ArrayViewD, Axis, IxDyn, Slice};
 
+use super::permute::permuted;
 use crate::autograd::tensor::{broadcast_shape, reshaped, sum_to_shape};
 use crate::autograd::{Float, Var};
 
@@ -76,12 +77,6 @@ fn inverse_permutation(perm: &[usize]) -> Vec<usize> {
         inverse[p] = i;
     }
     inverse
-}
-
-fn permuted<F: Float>(a: ArrayViewD<'_, F>, perm: &[usize]) -> ArrayD<F> {
-    a.permuted_axes(perm.to_vec())
-        .as_standard_layout()
-        .into_owned()
 }
 
 impl<F: Float> Var<F> {
