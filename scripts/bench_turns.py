@@ -7,6 +7,7 @@ medians and ratio, and the median ratio; for shared machines where a compiler co
     python3 scripts/bench_turns.py ROUNDS MODEL MODE BATCH HEIGHT WIDTH SCRIPT [SCRIPT ARGS...]
     e.g. python3 scripts/bench_turns.py 4 raft-small train 2 96 128 bench_torch_raft.py \\
              --model raft-small
+An `--encoder E` among the script's arguments is passed to `focusflow bench` too.
 Set FOCUSFLOW to use another binary than target/release/focusflow.
 """
 import json
@@ -34,13 +35,17 @@ def main():
     extra = sys.argv[8:]
     binary = os.environ.get("FOCUSFLOW", os.path.join(ROOT, "target/release/focusflow"))
     shape = ["--mode", mode, "--batch", batch, "--height", height, "--width", width]
+    ours_extra = []
+    if "--encoder" in extra:
+        i = extra.index("--encoder")
+        ours_extra = extra[i:i + 2]
     ratios = []
     for turn in range(int(rounds)):
         start = time.time()
         while compiler_running() and time.time() - start < 90:
             time.sleep(2)
         before = compiler_running()
-        ours = last_json([binary, "bench", "model", "--model", model] + shape)
+        ours = last_json([binary, "bench", "model", "--model", model] + shape + ours_extra)
         torch = last_json([sys.executable, os.path.join(HERE, script)] + shape + extra)
         after = compiler_running()
         ratio = ours["median_s"] / torch["median_s"]
