@@ -11,112 +11,45 @@
 //!
 //! The official weights are not stored: the script fills them with `gen_tensor` (reproduced
 //! by `gen.rs`), by official state-dict name; loading them strictly into our store checks
-//! that every name and shape matches.
+//! that every name and shape matches (`flowformer_fixture::load`).
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 
-use focusflow::autograd::params::{read_safetensors, ParamStore, SafetensorsFile, StoredTensor};
-use focusflow::autograd::{Float, Tape};
-use focusflow::losses::sequence::SequenceLoss;
-use focusflow::losses::FlowTarget;
+use focusflow::autograd::params::{ParamStore, StoredTensor};
+use focusflow::autograd::Float;
 use focusflow::nets::cce::FusionType;
-use focusflow::nets::flowformer::{EncoderKind, FlowFormer, FlowFormerConfig, FlowFormerOutput};
-use focusflow::nets::raft::update::UpdateConfig;
-use focusflow::nets::raft::{CceConfig, RaftInput};
-use ndarray::{ArrayD, Axis, IxDyn};
+use focusflow::nets::flowformer::{EncoderKind, FlowFormer, FlowFormerConfig};
+use focusflow::nets::raft::CceConfig;
+use ndarray::{ArrayD, IxDyn};
 
 use crate::fixture::float;
-use crate::gen::{generated_for, meta};
+use crate::flowformer_fixture::{check_forward, fixture, small_dims, REL_IND};
+use crate::gen::meta;
 
 const PLAIN: &str = "flowformer_twins_official";
 const FOCUS: &str = "focusflowformer_twins_official";
-/// GMA's index buffer, in the official state_dict, not kept here (`flowformer::load_weights`).
-const REL_IND: &str = "memory_decoder.att.pos_emb.rel_ind";
 
 fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
 }
 
-fn fixture(name: &str) -> SafetensorsFile {
-    let p = root().join(format!("tests/fixtures/{name}.safetensors"));
-    read_safetensors(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
-}
-
-/// The script's `FIXTURE`: Twins encoders, E 16, K 4, D 32, query 16, vert_c_dim 16, one
-/// encoder layer, 3 iterations, no GMA; FocusFlow's both-encoder CCE (`1x1conv`, 3 mask
-/// channels) for `FOCUS`.
+/// The script's `FIXTURE` ([`small_dims`]) with Twins encoders and no GMA; FocusFlow's
+/// both-encoder CCE (`1x1conv`, 3 mask channels) for `FOCUS`.
 fn fixture_config(name: &str) -> FlowFormerConfig {
-    let base = FlowFormerConfig::official();
     FlowFormerConfig {
         encoder: EncoderKind::Twins,
-        cost_latent_input_dim: 16,
-        cost_latent_token_num: 4,
-        cost_latent_dim: 32,
-        query_latent_dim: 16,
-        encoder_depth: 1,
-        vert_c_dim: 16,
-        update: UpdateConfig {
-            corr_planes: 81 + 16,
-            ..base.update.clone()
-        },
-        iters: 3,
         gma: false,
         cce: (name == FOCUS).then(CceConfig::default),
-        ..base
+        ..small_dims(FlowFormerConfig::official())
     }
-}
-
-fn load<F: Float>(f: &SafetensorsFile, name: &str) -> (ParamStore<F>, FlowFormer) {
-    let store = ParamStore::<F>::new(0);
-    let net = FlowFormer::new(&store.root(), fixture_config(name));
-    let tensors = generated_for(f, &store.names());
-    let report = store
-        .load_tensors(tensors, true, "fixture", |n| Some(n.to_string()))
-        .unwrap_or_else(|e| panic!("official names: {e}"));
-    assert!(report.is_clean(), "{report}");
-    (store, net)
-}
-
-fn input<F: Float>(f: &SafetensorsFile) -> RaftInput<F> {
-    RaftInput {
-        image1: float(f, "image1"),
-        image2: float(f, "image2"),
-        // the point pattern: frame 1's key points, the all-255 reference (mask2 None)
-        mask1: f.tensors.contains_key("mask1").then(|| float(f, "mask1")),
-        mask2: None,
-        iters: meta(f, "iters"),
-        flow_init: None,
-    }
-}
-
-fn max_diff<F: Float>(got: &ArrayD<F>, want: &ArrayD<f64>) -> f64 {
-    assert_eq!(got.shape(), want.shape());
-    got.iter()
-        .zip(want)
-        .fold(0.0, |m, (a, b)| m.max((a.as_f64() - b).abs()))
 }
 
 fn check<F: Float>(name: &str, tol_feat: f64, tol_flow: f64) {
     let f = &fixture(name);
-    let (store, net) = load::<F>(f, name);
-    let tape = Tape::no_grad();
-    let ctx = store.ctx(&tape, true);
-    let out: FlowFormerOutput<F> = net.forward(&ctx, &input(f)).expect("valid input");
-    for (key, got) in [("out.context", &out.context), ("out.memory", &out.memory)] {
-        let d = max_diff(got.value(), &float::<f64>(f, key));
-        eprintln!("{name} {key}: max {d:.2e}");
-        assert!(d <= tol_feat, "{key}: {d}");
-    }
-    let flows = float::<f64>(f, "out.flow_up");
-    assert_eq!(out.predictions.len(), flows.shape()[0]);
     // the official output is 8 x the floored 1/8 grid: 96x72 for 98x78 images
-    assert_eq!(&flows.shape()[3..], &[96, 72]);
-    for (i, p) in out.predictions.iter().enumerate() {
-        let d = max_diff(p.value(), &flows.index_axis(Axis(0), i).to_owned());
-        eprintln!("{name} flow after iteration {}: max {d:.2e} px", i + 1);
-        assert!(d <= tol_flow, "iteration {}: {d} px", i + 1);
-    }
+    assert_eq!(&float::<f64>(f, "out.flow_up").shape()[3..], &[96, 72]);
+    check_forward::<F>(f, fixture_config(name), [tol_feat, tol_flow]);
 }
 
 #[test]
@@ -146,37 +79,7 @@ fn focusflowformer_twins_matches_official_f32() {
 /// sub-sampling conv and norm, MLP, PosConv; the CFE and the fusion units) to 1e-9 of each
 /// gradient's largest entry.
 fn check_gradients(name: &str, min_checked: usize) {
-    let f = fixture(name);
-    let (store, net) = load::<f64>(&f, name);
-    let tape = Tape::new();
-    let ctx = store.ctx(&tape, true);
-    let out = net.forward(&ctx, &input(&f)).expect("valid input");
-    let gt = float::<f64>(&f, "flow_gt");
-    let s = gt.shape().to_vec();
-    let target = FlowTarget::new(gt, ArrayD::ones(IxDyn(&[s[0], s[2], s[3]]))).expect("target");
-    let loss = SequenceLoss::default().loss(&out.predictions, &target);
-    let want_loss = float::<f64>(&f, "loss")[[0]];
-    let got_loss = loss.value().iter().next().copied().expect("scalar");
-    eprintln!("{name} loss {got_loss} vs {want_loss}");
-    assert!((got_loss - want_loss).abs() <= 1e-10 * want_loss.abs());
-    let grads = ctx.into_gradients(loss.backward());
-    let mut checked = 0;
-    for (key, _) in f.tensors.iter().filter(|(k, _)| k.starts_with("grad.")) {
-        let pname = &key["grad.".len()..];
-        let want = float::<f64>(&f, key);
-        let got = grads
-            .get(pname)
-            .unwrap_or_else(|| panic!("no gradient for {pname}"));
-        let scale = want.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-        let d = max_diff(got, &want);
-        eprintln!("grad {pname}: max {d:.2e} (scale {scale:.2e})");
-        assert!(
-            scale > 0.0 && d <= 1e-9 * scale,
-            "{pname}: {d} vs scale {scale}"
-        );
-        checked += 1;
-    }
-    assert!(checked >= min_checked, "{checked} gradients in the fixture");
+    crate::flowformer_fixture::check_gradients(&fixture(name), fixture_config(name), min_checked);
 }
 
 #[test]

@@ -9,6 +9,7 @@ mod conv_parity;
 mod determinism;
 mod eval_flows;
 mod fixture;
+mod flowformer_fixture;
 mod flowformer_parity;
 mod flowformer_twins_parity;
 mod fusion_init;
