@@ -31,3 +31,32 @@ pub fn fixture_png(f: &SafetensorsFile, key: &str, dir: &Path) -> PathBuf {
     write_png_rgb(&p, &hwc.view()).expect("write png");
     p
 }
+
+/// `focusflow infer --model MODEL --weights W --img1 A --img2 B --out OUT` with every other
+/// flag at its command-line default (callers change fields with `..` struct update).
+pub fn pair_infer_args(
+    model: &str,
+    weights: PathBuf,
+    [img1, img2]: [PathBuf; 2],
+    out: PathBuf,
+) -> focusflow::cli::infer::InferArgs {
+    focusflow::cli::infer::InferArgs {
+        model: model.into(),
+        fusion: "1x1conv".into(),
+        fnet_only: false,
+        encoder: "basic".into(),
+        weights,
+        img1: Some(img1),
+        img2: Some(img2),
+        mask1: None,
+        frames: None,
+        pairs: focusflow::cli::infer_frames::PairsArg::Consecutive,
+        detector: None,
+        iters: 12,
+        alternate_corr: false,
+        pwc_convention: None,
+        pwc_warp: None,
+        out,
+        viz: None,
+    }
+}

@@ -10,7 +10,7 @@
 
 use std::path::PathBuf;
 
-use crate::fixture::{fixture_png, float};
+use crate::fixture::{fixture_png, float, pair_infer_args};
 use focusflow::autograd::params::{read_safetensors, SafetensorsFile};
 use focusflow::autograd::Tape;
 use focusflow::train::config::Config;
@@ -126,25 +126,12 @@ fn infer_cli_pwcnet_on_nvlabs_weights_reproduces_nvlabs() {
     let dir = std::env::temp_dir().join(format!("focusflow_pwc_warp_{}", std::process::id()));
     std::fs::create_dir_all(&dir).expect("temp dir");
     let png = |key: &str| fixture_png(&fx, key, &dir);
-    let args = InferArgs {
-        model: "pwcnet".into(),
-        fusion: "1x1conv".into(),
-        fnet_only: false,
-        encoder: "basic".into(),
-        weights: path("pwc_nvlabs.pth.tar"),
-        img1: Some(png("rgb1")),
-        img2: Some(png("rgb2")),
-        mask1: None,
-        frames: None,
-        pairs: focusflow::cli::infer_frames::PairsArg::Consecutive,
-        detector: None,
-        iters: 12,
-        alternate_corr: false,
-        pwc_convention: None,
-        pwc_warp: None,
-        out: dir.join("flow.flo"),
-        viz: None,
-    };
+    let args = pair_infer_args(
+        "pwcnet",
+        path("pwc_nvlabs.pth.tar"),
+        [png("rgb1"), png("rgb2")],
+        dir.join("flow.flo"),
+    );
     run(&args).expect("infer");
     let flow = read_flo(&args.out).expect("read flo"); // [H, W, 2]
     let want = float(&fx, "estimate")

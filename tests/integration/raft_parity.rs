@@ -18,7 +18,7 @@ use focusflow::nets::raft::weights::load_state_dict;
 use focusflow::nets::raft::{CceConfig, CorrPyramid, Raft, RaftConfig, RaftInput, RaftOutput};
 use ndarray::{ArrayD, IxDyn};
 
-use crate::fixture::{fixture_png, float};
+use crate::fixture::{fixture_png, float, pair_infer_args};
 use crate::gen::{generated_for, meta};
 
 fn generated(f: &SafetensorsFile, store: &ParamStore<f32>) -> BTreeMap<String, StoredTensor> {
@@ -374,23 +374,13 @@ fn infer_cli_reproduces_torchvision_raft_small() {
     write_safetensors(&weights, &generated(&f, &store), &BTreeMap::new()).expect("write weights");
     let png = |key: &str| fixture_png(&f, key, &dir);
     let args = InferArgs {
-        model: "raft-small".into(),
-        fusion: "1x1conv".into(),
-        fnet_only: false,
-        encoder: "basic".into(),
-        weights,
-        img1: Some(png("image1")),
-        img2: Some(png("image2")),
-        mask1: None,
-        frames: None,
-        pairs: focusflow::cli::infer_frames::PairsArg::Consecutive,
-        detector: None,
-        iters: 12,
-        alternate_corr: false,
-        pwc_convention: None,
-        pwc_warp: None,
-        out: dir.join("flow.flo"),
         viz: Some(dir.join("flow.png")),
+        ..pair_infer_args(
+            "raft-small",
+            weights,
+            [png("image1"), png("image2")],
+            dir.join("flow.flo"),
+        )
     };
     run(&args).expect("infer");
     let flow = read_flo(&args.out).expect("read flo"); // [H, W, 2]

@@ -86,25 +86,23 @@ fn twins_cce_fusion_types() {
             .unwrap_err();
         assert!(e.contains("1x1conv-unidirection"), "{e}");
     }
-    let store = ParamStore::<f32>::new(0);
-    let cfg = FlowFormerConfig::by_name("focusflowformer-lite", FusionType::Conv1x1Unidirection)
-        .unwrap()
-        .with_encoder(EncoderKind::Twins)
-        .unwrap();
-    FlowFormer::new(&store.root(), cfg);
-    let names = store.names();
+    // the names a Twins focusflowformer-lite of `fusion` registers
+    let names_of = |fusion| {
+        let store = ParamStore::<f32>::new(0);
+        let cfg = FlowFormerConfig::by_name("focusflowformer-lite", fusion)
+            .unwrap()
+            .with_encoder(EncoderKind::Twins)
+            .unwrap();
+        FlowFormer::new(&store.root(), cfg);
+        store.names()
+    };
+    let names = names_of(FusionType::Conv1x1Unidirection);
     let has = |n: &str| names.iter().any(|x| x == n);
     assert!(has("context_encoder.fusion_blks.0.mask2img.conv.weight"));
     assert!(!has("context_encoder.fusion_blks.0.img2mask.conv.weight"));
     assert!(has("memory_encoder.feat_encoder.mask_svt.norm.bias"));
     // the official bidirectional first unit
-    let store = ParamStore::<f32>::new(0);
-    let cfg = FlowFormerConfig::by_name("focusflowformer-lite", FusionType::Conv1x1)
-        .unwrap()
-        .with_encoder(EncoderKind::Twins)
-        .unwrap();
-    FlowFormer::new(&store.root(), cfg);
-    let names = store.names();
+    let names = names_of(FusionType::Conv1x1);
     let has = |n: &str| names.iter().any(|x| x == n);
     assert!(has("context_encoder.fusion_blks.0.img2mask.conv.weight"));
     assert!(!has("context_encoder.fusion_blks.1.img2mask.conv.weight"));
