@@ -23,7 +23,7 @@ use super::config::Config;
 use super::data::validation_set;
 use super::eval::{zero_flow_report, EvalReport};
 use super::runs::{execute, run_root, RunResult, RunSpec};
-use super::tiny::{from_scratch, tiny_config, tiny_synth, TINY_SIZE};
+use super::tiny::{from_scratch, tiny_config, tiny_synth, DEMO_FRAME, TINY_SIZE};
 use crate::data::keypoints::detect::Detector;
 use crate::data::synthetic::{write_chairs, write_chairs_detector_masks, SynthConfig};
 
@@ -43,12 +43,14 @@ pub struct DemoPlan {
 }
 
 impl DemoPlan {
-    /// The default demo (about 12 minutes on 2 cores).
+    /// The default demo (about 13 minutes on 2 cores). The steps were chosen on data of
+    /// another seed (see [`super::tiny`]): 6000 pre-training steps reached 0.29 x zero flow
+    /// there, 4000 steps 0.32 x.
     pub fn full() -> Self {
         DemoPlan {
             pairs: 800,
-            pretrain_steps: 2400,
-            finetune_steps: 300,
+            pretrain_steps: 6000,
+            finetune_steps: 200,
             iters: 6,
             eval_iters: 12,
         }
@@ -135,13 +137,13 @@ pub fn run_demo(out: &Path, plan: &DemoPlan) -> Result<PathBuf> {
     let out = &run_root(out)?;
     let data = out.join("data");
     let started = std::time::Instant::now();
-    let [h, w] = TINY_SIZE;
+    let ([h, w], [ch, cw]) = (DEMO_FRAME, TINY_SIZE);
     println!(
-        "[1/4] synthetic FlyingChairs: {} pairs of {h}x{w} -> {}",
+        "[1/4] synthetic FlyingChairs: {} pairs of {h}x{w} (training crops {ch}x{cw}) -> {}",
         plan.pairs,
         data.display()
     );
-    let synth = tiny_synth(plan.pairs);
+    let synth = tiny_synth(plan.pairs, DEMO_FRAME);
     ensure_data(&data, &synth)?;
     let specs = demo_runs(plan, &data);
     let mut runs = Vec::new();

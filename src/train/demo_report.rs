@@ -13,6 +13,10 @@ use anyhow::{Context, Result};
 use super::demo::{DemoPlan, DemoResults};
 use super::demo_pictures::{row_label, Picture};
 use super::eval::EvalReport;
+use super::tiny::{DEMO_FRAME, TINY_SIZE};
+
+/// The Overall EPE, as a fraction of zero flow's, every trained model should reach (issue 19).
+const TARGET_RATIO: f64 = 0.30;
 
 /// The ORB key-point EPE of a report.
 fn orb(r: &EvalReport) -> Option<f64> {
@@ -75,10 +79,14 @@ pub fn verdict(results: &DemoResults) -> String {
         .iter()
         .map(|r| r.overall_epe / zero)
         .fold(0.0, f64::max);
+    let reached = if worst <= TARGET_RATIO {
+        format!("every trained model is within {TARGET_RATIO:.2} x, the level this demo aims at")
+    } else {
+        format!("above {TARGET_RATIO:.2} x, the level this demo aims at")
+    };
     md += &format!(
         "\nThe largest Overall EPE of a trained model is {worst:.2} x the zero-flow EPE \
-         ({zero:.3} px): every model predicts flow, but none reaches 0.30 x, the level this \
-         demo aims at, within its budget.\n"
+         ({zero:.3} px): {reached}.\n"
     );
     md
 }
@@ -95,7 +103,8 @@ pub fn write_report(
     let val = results.zero.pairs;
     let trained = results.runs.iter().filter(|(_, r)| r.trained_now).count();
     md += &format!(
-        "{} synthetic pairs of 96x128 ({val} for validation). RAFT-small is pre-trained {} steps \
+        "{} synthetic pairs of {}x{} ({val} for validation; training crops {}x{}). RAFT-small \
+         is pre-trained {} steps \
          with L_p (peak learning rate {:e}); from its last checkpoint each model below is \
          fine-tuned {} steps ({:e}; batch 2, {} iterations, the tiny-scale recipe of \
          `src/train/tiny.rs`). Evaluation: {} \
@@ -104,6 +113,10 @@ pub fn write_report(
          trained {trained} of the {} runs (a run finished by an earlier invocation is read \
          back).\n\n",
         plan.pairs,
+        DEMO_FRAME[0],
+        DEMO_FRAME[1],
+        TINY_SIZE[0],
+        TINY_SIZE[1],
         plan.pretrain_steps,
         super::tiny::TINY_SCRATCH_LR,
         plan.finetune_steps,
@@ -193,12 +206,21 @@ mod tests {
             v.contains("**held**") && v.contains("1.500 against the best RAFT row's 1.800"),
             "{v}"
         );
-        assert!(v.contains("0.30 x the zero-flow EPE (4.000 px)"), "{v}");
-        assert!(v.contains("of a trained model"), "{v}");
+        // the worst trained row, 1.2 / 4.0, is at the target
+        assert!(
+            v.contains("0.30 x the zero-flow EPE (4.000 px): every trained model is within"),
+            "{v}"
+        );
         // one RAFT row (here the L_mix fine-tune) beats FocusRAFT: did not hold
         let v = verdict(&results(&[(1.2, 2.0), (1.0, 1.8), (1.1, 1.4), (1.0, 1.5)]));
         assert!(
             v.contains("**did not hold**") && v.contains("(+7.1%)"),
+            "{v}"
+        );
+        // one trained row at 1.6 / 4.0 misses the target, and the sentence says so
+        let v = verdict(&results(&[(1.2, 2.0), (1.6, 1.8), (1.1, 1.4), (1.0, 1.5)]));
+        assert!(
+            v.contains("0.40 x the zero-flow EPE (4.000 px): above 0.30 x"),
             "{v}"
         );
     }

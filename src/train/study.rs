@@ -66,7 +66,7 @@ pub fn run_study(out: &Path, plan: &StudyPlan) -> Result<PathBuf> {
         settings().len(),
         plan.pairs
     );
-    let synth = tiny_synth(plan.pairs);
+    let synth = tiny_synth(plan.pairs, TINY_SIZE);
     ensure_data(&data, &synth)?;
     for det in [Detector::Sift, Detector::Gftt] {
         let dir = data.join("mask/FlyingChairs_release").join(det.mask_type());
