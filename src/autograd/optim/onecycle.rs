@@ -146,7 +146,15 @@ impl OneCycleLr {
         let mut start = 0.0;
         for (i, p) in phases.iter().enumerate() {
             if n as f64 <= p.end_step || i == phases.len() - 1 {
-                let pct = (n as f64 - start) / (p.end_step - start);
+                // A phase of zero length (`pct_start * total_steps == 1` ends the warm-up at
+                // step 0): PyTorch divides by zero and raises ZeroDivisionError; here the
+                // phase is already at its end, so a 20-step RAFT run starts at the peak.
+                let span = p.end_step - start;
+                let pct = if span == 0.0 {
+                    1.0
+                } else {
+                    (n as f64 - start) / span
+                };
                 return Some((
                     self.anneal.apply(p.lr.0, p.lr.1, pct),
                     self.anneal.apply(p.momentum.0, p.momentum.1, pct),

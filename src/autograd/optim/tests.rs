@@ -136,6 +136,23 @@ fn one_cycle_matches_pytorch() {
     schedule(three, &floats(&fx["onecycle_three"]), None, "three-phase");
 }
 
+/// With `pct_start * total_steps == 1` the warm-up has zero length (PyTorch raises
+/// ZeroDivisionError): the rate starts at the peak and stays finite, where a 0 / 0 once made it
+/// NaN and a 20-step run trained NaN weights.
+#[test]
+fn zero_length_warm_up_starts_at_the_peak() {
+    let raft = OneCycleLr {
+        total_steps: 20,
+        ..OneCycleLr::raft(1e-3, 20)
+    };
+    assert_eq!(raft.lr_at(0), Some(1e-3));
+    for n in 0..=20 {
+        let lr = raft.lr_at(n).unwrap();
+        assert!(lr.is_finite() && lr <= 1e-3, "step {n}: {lr}");
+    }
+    assert!(raft.lr_at(19).unwrap() < raft.lr_at(1).unwrap());
+}
+
 #[test]
 fn clip_grad_norm_matches_pytorch() {
     let fx = &fixture()["clip"];
