@@ -11,7 +11,7 @@ pub struct DemoArgs {
     /// Folder for the run's data, checkpoints, pictures and report.
     #[arg(long, default_value = "runs/demo")]
     pub out: std::path::PathBuf,
-    /// A three-minute version (used by the CI smoke test).
+    /// A smoke version of about 10 seconds (used by CI); its numbers mean nothing.
     #[arg(long)]
     pub quick: bool,
 }

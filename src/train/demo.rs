@@ -43,7 +43,7 @@ pub struct DemoPlan {
 }
 
 impl DemoPlan {
-    /// The default demo (about 13 minutes on 2 cores). The steps were chosen on data of
+    /// The default demo (10.5-13 minutes on 2 cores). The steps were chosen on data of
     /// another seed (see [`super::tiny`]): 6000 pre-training steps reached 0.29 x zero flow
     /// there, 4000 steps 0.32 x.
     pub fn full() -> Self {
@@ -56,7 +56,7 @@ impl DemoPlan {
         }
     }
 
-    /// `--quick` (about 2 minutes; the CI smoke test).
+    /// `--quick` (about 10 seconds; the CI smoke test).
     pub fn quick() -> Self {
         DemoPlan {
             pairs: 80,
