@@ -53,7 +53,7 @@ pub struct KeypointsArgs {
     /// Write the official mask tree of this dataset.
     #[arg(long, value_enum, requires = "root")]
     pub dataset: Option<Dataset>,
-    /// Dataset root for `--dataset`.
+    /// Dataset root for `--dataset`: the dataset folder itself (for chairs, `FlyingChairs_release`).
     #[arg(long)]
     pub root: Option<PathBuf>,
 }
@@ -103,8 +103,15 @@ pub fn run(args: &KeypointsArgs) -> anyhow::Result<()> {
             let name = format!("{ds:?}").to_lowercase();
             let jobs = dataset_jobs(*ds, root, args.detector.mask_type());
             if jobs.is_empty() {
+                // `TRAIN.DATA_ROOT` and `synth --out` name the folder above the dataset's
+                let inner = root.join(ds.mask_folder());
+                let hint = if inner.is_dir() {
+                    format!("; --root is the dataset folder itself: {}", inner.display())
+                } else {
+                    String::new()
+                };
                 bail!(
-                    "no {name} frames found under {} (official layout expected)",
+                    "no {name} frames found under {} (official layout expected){hint}",
                     root.display()
                 );
             }

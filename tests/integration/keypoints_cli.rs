@@ -4,6 +4,7 @@
 use std::path::{Path, PathBuf};
 
 use focusflow::cli::keypoints::{run, Detector, GrayArg, KeypointsArgs};
+use focusflow::data::keypoints::tree::Dataset;
 
 fn tmp(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("ff_kpcli_{}_{name}", std::process::id()));
@@ -54,6 +55,18 @@ fn bad_inputs_are_clear_errors() {
         .unwrap();
     let e = err_text(&args(&deep, &out, Detector::Orb));
     assert!(e.contains("16 bits") && e.contains("deep.png"), "{e}");
+    // --dataset with --root one folder too high (where `synth chairs --out` writes) names
+    // the folder that was meant
+    let above = d.join("synth");
+    std::fs::create_dir_all(above.join("FlyingChairs_release/data")).unwrap();
+    let mut a = args(&empty, &out, Detector::Orb);
+    (a.input, a.dataset, a.root) = (None, Some(Dataset::Chairs), Some(above.clone()));
+    let e = err_text(&a);
+    let meant = above.join("FlyingChairs_release");
+    assert!(
+        e.contains("no chairs frames") && e.contains(&format!("itself: {}", meant.display())),
+        "{e}"
+    );
     std::fs::remove_dir_all(&d).unwrap();
 }
 
