@@ -56,6 +56,10 @@ fn main() {
     let arg = |i: usize, default: u64| args.get(i).copied().unwrap_or(default);
     let (h, w) = (arg(0, 192) as usize, arg(1, 256) as usize);
     let (pairs, seed) = (arg(2, 800) as usize, arg(3, 2023));
+    assert!(
+        h % 8 == 0 && w % 8 == 0 && h >= 16 && w >= 16,
+        "sizes: multiples of 8, >= 16"
+    );
     let split = split_flags(&SynthConfig {
         pairs,
         height: h,
@@ -64,10 +68,6 @@ fn main() {
         val_fraction: 0.05,
     });
     let val: Vec<usize> = (0..pairs).filter(|&i| split[i] == 2).collect();
-    assert!(
-        h % 8 == 0 && w % 8 == 0 && h >= 16 && w >= 16,
-        "sizes: multiples of 8, >= 16"
-    );
     let (ry, rx) = (interpolation(h, h / 8), interpolation(w, w / 8));
     let (ly, lx) = (left_inverse(&ry), left_inverse(&rx));
     let (mut zero, mut floor) = (0.0, 0.0);

@@ -19,7 +19,7 @@ use rayon::prelude::*;
 use crate::data::keypoints::detect::detect;
 use crate::data::keypoints::gray::{load_gray, GrayMode};
 use crate::data::keypoints::mask::points_to_mask;
-use crate::data::keypoints::tree::{dataset_jobs, Dataset, Job};
+use crate::data::keypoints::tree::{dataset_jobs, dataset_root_below, Dataset, Job};
 
 pub use crate::data::keypoints::detect::Detector;
 
@@ -103,13 +103,9 @@ pub fn run(args: &KeypointsArgs) -> anyhow::Result<()> {
             let name = format!("{ds:?}").to_lowercase();
             let jobs = dataset_jobs(*ds, root, args.detector.mask_type());
             if jobs.is_empty() {
-                // `TRAIN.DATA_ROOT` and `synth --out` name the folder above the dataset's
-                let inner = root.join(ds.mask_folder());
-                let hint = if inner.is_dir() {
+                let hint = dataset_root_below(*ds, root).map_or(String::new(), |inner| {
                     format!("; --root is the dataset folder itself: {}", inner.display())
-                } else {
-                    String::new()
-                };
+                });
                 bail!(
                     "no {name} frames found under {} (official layout expected){hint}",
                     root.display()

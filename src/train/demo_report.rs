@@ -79,14 +79,14 @@ pub fn verdict(results: &DemoResults) -> String {
         .iter()
         .map(|r| r.overall_epe / zero)
         .fold(0.0, f64::max);
-    let reached = if worst <= TARGET_RATIO {
-        format!("every trained model is within {TARGET_RATIO:.2} x, the level this demo aims at")
+    let side = if worst <= TARGET_RATIO {
+        "every trained model is within"
     } else {
-        format!("above {TARGET_RATIO:.2} x, the level this demo aims at")
+        "above"
     };
     md += &format!(
         "\nThe largest Overall EPE of a trained model is {worst:.2} x the zero-flow EPE \
-         ({zero:.3} px): {reached}.\n"
+         ({zero:.3} px): {side} {TARGET_RATIO:.2} x, the level this demo aims at.\n"
     );
     md
 }

@@ -59,6 +59,7 @@ fn bad_inputs_are_clear_errors() {
     // the folder that was meant
     let above = d.join("synth");
     std::fs::create_dir_all(above.join("FlyingChairs_release/data")).unwrap();
+    std::fs::write(above.join("FlyingChairs_release/data/00001_img1.ppm"), b"").unwrap();
     let mut a = args(&empty, &out, Detector::Orb);
     (a.input, a.dataset, a.root) = (None, Some(Dataset::Chairs), Some(above.clone()));
     let e = err_text(&a);

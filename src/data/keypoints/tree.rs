@@ -90,6 +90,14 @@ impl Dataset {
     }
 }
 
+/// The first subfolder of `dir` that holds frames of `dataset`: where `--root` was meant to
+/// point when it names the folder above the dataset (as `TRAIN.DATA_ROOT` and `synth --out` do).
+pub fn dataset_root_below(dataset: Dataset, dir: &Path) -> Option<PathBuf> {
+    subdirs(dir)
+        .into_iter()
+        .find(|d| !dataset_jobs(dataset, d, "").is_empty())
+}
+
 /// Every frame of `dataset` under `root`, with its mask path for mask type `mask_type`.
 pub fn dataset_jobs(dataset: Dataset, root: &Path, mask_type: &str) -> Vec<Job> {
     let t = Path::new(mask_type);
