@@ -203,77 +203,91 @@ pub fn gelu_grad(x: f32, g: f32) -> f32 {
     g * (cdf + x * INV_SQRT_2PI * exp(-0.5 * x * x))
 }
 
-/// `out[i] = f(x[i])`, compiled for AVX2 when the CPU has it.
-fn map_into(x: &[f32], out: &mut [f32], f: impl Fn(f32) -> f32 + Copy) {
-    assert_eq!(x.len(), out.len(), "vmath: input and output lengths differ");
-    #[inline(always)]
-    fn body(x: &[f32], out: &mut [f32], f: impl Fn(f32) -> f32) {
-        for (o, &v) in out.iter_mut().zip(x) {
-            *o = f(v);
+/// `pub fn $name(x, out)`: `out[i] = $f(x[i])`, the loop compiled for AVX2 when the CPU has
+/// it. A macro, not a function generic over `impl Fn`: passed as a value, `gelu_grad` was
+/// called through the `Fn` shim, which LLVM did not inline, so its loop stayed scalar (11% of
+/// a FlowFormer training step's samples, GELU's backward 9x its forward).
+macro_rules! slice_map {
+    ($(#[$doc:meta])* $vis:vis fn $name:ident = $f:ident) => {
+        $(#[$doc])*
+        $vis fn $name(x: &[f32], out: &mut [f32]) {
+            assert_eq!(x.len(), out.len(), "vmath: input and output lengths differ");
+            #[inline(always)]
+            fn body(x: &[f32], out: &mut [f32]) {
+                for (o, &v) in out.iter_mut().zip(x) {
+                    *o = $f(v);
+                }
+            }
+            #[cfg(target_arch = "x86_64")]
+            #[target_feature(enable = "avx2")]
+            fn body_avx2(x: &[f32], out: &mut [f32]) {
+                body(x, out)
+            }
+            #[cfg(target_arch = "x86_64")]
+            if std::arch::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU supports AVX2, checked just above.
+                return unsafe { body_avx2(x, out) };
+            }
+            body(x, out)
         }
-    }
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2")]
-    unsafe fn body_avx2(x: &[f32], out: &mut [f32], f: impl Fn(f32) -> f32) {
-        body(x, out, f)
-    }
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
-        // SAFETY: the CPU supports AVX2, checked just above.
-        return unsafe { body_avx2(x, out, f) };
-    }
-    body(x, out, f)
+    };
 }
 
-/// `out[i] = f(a[i], b[i])`, compiled for AVX2 when the CPU has it.
-fn map2_into(a: &[f32], b: &[f32], out: &mut [f32], f: impl Fn(f32, f32) -> f32 + Copy) {
-    assert!(
-        a.len() == out.len() && b.len() == out.len(),
-        "vmath: input and output lengths differ"
-    );
-    #[inline(always)]
-    fn body(a: &[f32], b: &[f32], out: &mut [f32], f: impl Fn(f32, f32) -> f32) {
-        for ((o, &x), &y) in out.iter_mut().zip(a).zip(b) {
-            *o = f(x, y);
+/// As [`slice_map`], for `out[i] = $f(a[i], b[i])`.
+macro_rules! slice_map2 {
+    ($(#[$doc:meta])* $vis:vis fn $name:ident = $f:ident) => {
+        $(#[$doc])*
+        $vis fn $name(a: &[f32], b: &[f32], out: &mut [f32]) {
+            assert!(
+                a.len() == out.len() && b.len() == out.len(),
+                "vmath: input and output lengths differ"
+            );
+            #[inline(always)]
+            fn body(a: &[f32], b: &[f32], out: &mut [f32]) {
+                for ((o, &x), &y) in out.iter_mut().zip(a).zip(b) {
+                    *o = $f(x, y);
+                }
+            }
+            #[cfg(target_arch = "x86_64")]
+            #[target_feature(enable = "avx2")]
+            fn body_avx2(a: &[f32], b: &[f32], out: &mut [f32]) {
+                body(a, b, out)
+            }
+            #[cfg(target_arch = "x86_64")]
+            if std::arch::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU supports AVX2, checked just above.
+                return unsafe { body_avx2(a, b, out) };
+            }
+            body(a, b, out)
         }
-    }
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2")]
-    unsafe fn body_avx2(a: &[f32], b: &[f32], out: &mut [f32], f: impl Fn(f32, f32) -> f32) {
-        body(a, b, out, f)
-    }
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
-        // SAFETY: the CPU supports AVX2, checked just above.
-        return unsafe { body_avx2(a, b, out, f) };
-    }
-    body(a, b, out, f)
+    };
 }
 
-/// `out[i] = gelu(x[i])`.
-pub fn gelu_into(x: &[f32], out: &mut [f32]) {
-    map_into(x, out, gelu)
-}
-
-/// `out[i] = g[i] gelu'(x[i])`.
-pub fn gelu_grad_into(x: &[f32], g: &[f32], out: &mut [f32]) {
-    map2_into(x, g, out, gelu_grad)
-}
-
-/// `out[i] = exp(x[i])`.
-pub fn exp_into(x: &[f32], out: &mut [f32]) {
-    map_into(x, out, exp)
-}
-
-/// `out[i] = tanh(x[i])`.
-pub fn tanh_into(x: &[f32], out: &mut [f32]) {
-    map_into(x, out, tanh)
-}
-
-/// `out[i] = sigmoid(x[i])`.
-pub fn sigmoid_into(x: &[f32], out: &mut [f32]) {
-    map_into(x, out, sigmoid)
-}
+slice_map!(
+    /// `out[i] = gelu(x[i])`.
+    pub fn gelu_into = gelu
+);
+slice_map2!(
+    /// `out[i] = g[i] gelu'(x[i])`.
+    pub fn gelu_grad_into = gelu_grad
+);
+slice_map!(
+    /// `out[i] = exp(x[i])`.
+    pub fn exp_into = exp
+);
+slice_map!(
+    /// `out[i] = tanh(x[i])`.
+    pub fn tanh_into = tanh
+);
+slice_map!(
+    /// `out[i] = sigmoid(x[i])`.
+    pub fn sigmoid_into = sigmoid
+);
+#[cfg(test)]
+slice_map!(
+    /// `out[i] = erf(x[i])`, for the tests.
+    fn erf_into = erf
+);
 
 #[cfg(test)]
 mod tests {
@@ -342,7 +356,6 @@ mod tests {
 
     #[test]
     fn erf_is_within_3_ulp() {
-        let erf_into = |x: &[f32], out: &mut [f32]| map_into(x, out, erf);
         let mut xs = grid(6.0);
         xs.extend((0..2001).map(|i| 0.99 + i as f32 * 1e-5));
         let worst = max_ulps(erf_into, libm::erf, &xs);
