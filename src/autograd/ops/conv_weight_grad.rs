@@ -164,8 +164,18 @@ fn by_block<F: Float>(geom: &ConvGeom, x: &Planes<F>, gy: &[F], all: &[Tile]) ->
 /// Input channels per task of [`by_tap`] at least (the AVX-512 micro-kernel's 64 rows).
 const MIN_TAP_ROWS: usize = 64;
 
-/// Rows of the AVX2 f32 micro-kernel (two 8-lane registers; AVX-512's are multiples of it).
-const ROW_UNIT: usize = 16;
+/// Rows of the `gemm` crate's f32 micro-kernel on this CPU: four 16-lane registers with
+/// AVX-512 (`x4x6`), two 8-lane ones with AVX2. With 16 on a Zen 5, RAFT-small's 242 GRU input
+/// channels split 80 + 80 + 82, and the 16- and 18-row remainders ran the one- and two-register
+/// edge kernels (`x1x6`, `x2x6`: 10.5% of a training step's `perf` samples); with 64, 64 + 64 +
+/// 114, and raft-small train 2x96x128 took 4.9% less time (5 turns, `docs/performance.md`).
+fn row_unit() -> usize {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx512f") {
+        return 64;
+    }
+    16
+}
 
 /// Split by tap and input channel range, for small maps. The images of each group are laid end
 /// to end on the padded grid, so that one GEMM per task sums the whole batch (a GEMM's
@@ -230,13 +240,15 @@ fn by_tap<F: Float>(geom: &ConvGeom, x: &Planes<F>, gy: &[F]) -> Vec<F> {
     // into the PyTorch layout (taps innermost) are runs no other thread touches.
     let threads = rayon::current_num_threads();
     let ci_chunks = (c / MIN_TAP_ROWS).clamp(1, 4 * threads);
-    // Chunk i starts at `i c / ci_chunks` rounded down to a multiple of ROW_UNIT, so that
-    // every chunk but the last is whole micro-kernel rows: RAFT-small's 242 GRU input
-    // channels split 80 + 80 + 82 (15 whole row blocks and one of 2 rows) rather than 81 +
-    // 81 + 80 (two blocks of a single row, each run by the half-width micro-kernel).
+    // Chunk i starts at `i c / ci_chunks` rounded down to a multiple of the micro-kernel's
+    // rows ([`row_unit`]), so that every chunk but the last is whole row blocks: with AVX2,
+    // RAFT-small's 242 GRU input channels split 80 + 80 + 82 (15 whole row blocks and one of
+    // 2 rows) rather than 81 + 81 + 80 (two blocks of a single row, each run by the
+    // half-width micro-kernel).
+    let unit = row_unit();
     let ci_start = |i: usize| match i {
         i if i >= ci_chunks => c,
-        i => i * c / ci_chunks / ROW_UNIT * ROW_UNIT,
+        i => i * c / ci_chunks / unit * unit,
     };
     let co_cols = co_n.div_ceil((2 * threads).div_ceil(ci_chunks).min(co_n / 16).max(1));
     let co_chunks = co_n.div_ceil(co_cols);
@@ -313,6 +325,8 @@ mod tests {
             ([3, 8, 7, 6], [4, 8, 3, 3], (0, 0), (1, 1)),
             ([3, 8, 6, 7], [4, 8, 1, 3], (2, 1), (1, 1)),
             ([3, 8, 8, 5], [4, 8, 5, 1], (1, 3), (1, 1)),
+            // 130 input channels: two ranges, split at a multiple of the micro-kernel's rows.
+            ([2, 130, 4, 5], [3, 130, 3, 3], (1, 1), (1, 1)),
         ];
         for (s, (x, w, p, d)) in cases.into_iter().enumerate() {
             let geom = conv_implicit::tests::geom(x, w, p, d, 1);
