@@ -2,7 +2,9 @@
 //! along one axis. One pass over the data in parallel chunks of whole runs (in standard
 //! layout the input is a sequence of runs of `inner` elements of one channel each), with no
 //! broadcast copies: the ndarray broadcast it replaced ran on one core and was 2.2% of a RAFT
-//! forward (the context net's batch norms).
+//! forward (the context net's batch norms). With the channels innermost (`inner == 1`, layer
+//! norm's affine) a run is a whole row of the `c` channels instead: runs of one element each,
+//! a call and a modulo per element, made it 4.6-5.5% of a FlowFormer step.
 
 use std::rc::Rc;
 
@@ -17,7 +19,8 @@ use crate::autograd::{Float, Var};
 /// Elements per parallel task, at least (rounded up to whole runs).
 const TASK: usize = 1 << 14;
 
-/// How the runs of a `[outer, c, inner]` buffer are split into tasks.
+/// How the runs of a `[outer, c, inner]` buffer are split into tasks: a run is the `inner`
+/// elements of one channel, or for `inner == 1` a row of all `c` channels.
 #[derive(Clone, Copy)]
 struct Layout {
     c: usize,
@@ -27,16 +30,21 @@ struct Layout {
 
 impl Layout {
     fn new(c: usize, inner: usize) -> Self {
-        let runs_per_task = (TASK / inner.max(1)).max(1);
+        let run = if inner == 1 { c } else { inner };
         Layout {
             c,
             inner,
-            runs_per_task,
+            runs_per_task: (TASK / run.max(1)).max(1),
         }
     }
 
+    /// Whether a run is a row of every channel (`inner == 1`).
+    fn rows(&self) -> bool {
+        self.inner == 1
+    }
+
     fn task_len(&self) -> usize {
-        self.runs_per_task * self.inner
+        self.runs_per_task * if self.rows() { self.c } else { self.inner }
     }
 
     /// `f(channel, run)` for every run of task `t`'s chunk.
@@ -56,6 +64,14 @@ impl Layout {
         unsafe {
             collect_runs(x.len(), n, |t, o| {
                 let x = &x[t * n..];
+                if self.rows() {
+                    for (o, x) in o.chunks_mut(self.c).zip(x.chunks(self.c)) {
+                        for (ch, (o, &v)) in o.iter_mut().zip(x).enumerate() {
+                            o.write(f(ch, v));
+                        }
+                    }
+                    return;
+                }
                 for (k, (o, x)) in o
                     .chunks_mut(self.inner)
                     .zip(x.chunks(self.inner))
@@ -81,6 +97,18 @@ impl Layout {
             .map(|(t, gc)| {
                 let (mut gx, mut gs) = zeros();
                 let xc = x.map(|x| &x[t * n..][..gc.len()]);
+                if self.rows() {
+                    for (r, gr) in gc.chunks(self.c).enumerate() {
+                        if let Some(xc) = xc {
+                            let xr = &xc[r * self.c..][..gr.len()];
+                            for ((s, g), x) in gx.iter_mut().zip(gr).zip(xr) {
+                                *s += g.as_f64() * x.as_f64();
+                            }
+                        }
+                        gs.iter_mut().zip(gr).for_each(|(s, g)| *s += g.as_f64());
+                    }
+                    return (gx, gs);
+                }
                 let mut offset = 0;
                 self.for_runs(t, gc, |ch, gr| {
                     if let Some(xc) = xc {
@@ -207,6 +235,34 @@ mod tests {
         );
         for ((idx, &v), &got) in x.indexed_iter().zip(y.value().iter()) {
             assert_eq!(got, v * w[idx[1]] + b[idx[1]]);
+        }
+    }
+
+    /// Channels innermost (layer norm's affine), over several tasks: values and the
+    /// parameters' gradients against their definitions.
+    #[test]
+    fn last_axis_affine_over_many_tasks_matches_the_definition() {
+        use crate::autograd::{Tape, Var};
+        let x = random_input(&[3, 70, 90, 5], 49);
+        let g = random_input(x.shape(), 50);
+        let (w, b) = (random_input(&[5], 51), random_input(&[5], 52));
+        let tape = Tape::new();
+        let (wv, bv) = (tape.leaf(w.clone()), tape.leaf(b.clone()));
+        let y = Var::constant(x.clone()).channel_affine(3, Some(&wv), Some(&bv));
+        for ((idx, &v), &got) in x.indexed_iter().zip(y.value().iter()) {
+            assert_eq!(got, v * w[idx[3]] + b[idx[3]]);
+        }
+        let grads = y.backward_with(g.clone());
+        let (gw, gb) = (grads.get(&wv).unwrap(), grads.get(&bv).unwrap());
+        for ch in 0..5 {
+            let (mut sw, mut sb) = (0.0, 0.0);
+            for ((idx, &v), &gi) in x.indexed_iter().zip(g.iter()) {
+                if idx[3] == ch {
+                    sw += gi * v;
+                    sb += gi;
+                }
+            }
+            assert!((gw[ch] - sw).abs() < 1e-9 && (gb[ch] - sb).abs() < 1e-9);
         }
     }
 }
