@@ -71,17 +71,19 @@ pub(super) fn blend<F: Float>(h: &Var<F>, z: &Var<F>, q: &Var<F>) -> Var<F> {
         .par_map_collect(|&h, &z, &q| (one - z) * h + z * q);
     let (hv, zv, qv) = (h.value_rc(), z.value_rc(), q.value_rc());
     Var::from_op("gru_blend", y, &[h, z, q], move |g, need| {
-        let grad = |f: fn(F, F, F) -> F| {
-            Zip::from(g)
-                .and(&*hv)
-                .and(&*zv)
-                .and(&*qv)
-                .par_map_collect(move |&g, &h, &z, &q| g * f(h, z, q))
-        };
+        // One closure per gradient, each reading only what it needs: through a shared helper
+        // taking `fn(h, z, q)` pointers, every element was an indirect call and no loop
+        // vectorized (the backward took 6x the forward's time).
+        let (h, z, q) = (&*hv, &*zv, &*qv);
         vec![
-            need[0].then(|| grad(|_, z, _| F::one() - z)),
-            need[1].then(|| grad(|h, _, q| q - h)),
-            need[2].then(|| grad(|_, z, _| z)),
+            need[0].then(|| Zip::from(g).and(z).par_map_collect(|&g, &z| g * (one - z))),
+            need[1].then(|| {
+                Zip::from(g)
+                    .and(h)
+                    .and(q)
+                    .par_map_collect(|&g, &h, &q| g * (q - h))
+            }),
+            need[2].then(|| Zip::from(g).and(z).par_map_collect(|&g, &z| g * z)),
         ]
     })
 }
