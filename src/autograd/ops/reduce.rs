@@ -1,7 +1,8 @@
 //! Reductions (`sum`, `mean`, `max` over all elements or over axes, PyTorch's `keepdim`) and
 //! the softmax family over one axis, computed the numerically stable way (subtract the max).
 
-use ndarray::{ArrayD, Axis, IxDyn, Zip};
+use ndarray::{ArrayD, ArrayView1, Axis, IxDyn, Zip};
+use rayon::prelude::*;
 
 use crate::autograd::{Float, Var};
 
@@ -156,12 +157,28 @@ impl<F: Float> Var<F> {
     pub fn softmax(&self, axis: usize) -> Var<F> {
         checked_axes("softmax", self.shape(), &[axis]);
         let mut y = self.value().as_standard_layout().into_owned();
-        Zip::from(y.lanes_mut(Axis(axis))).par_for_each(|mut lane| {
-            let m = lane.fold(F::neg_infinity(), |m, &v| m.max(v));
-            lane.mapv_inplace(|v| (v - m).exp());
-            let s = lane.sum();
-            lane.mapv_inplace(|v| v / s);
-        });
+        let n = y.shape()[axis];
+        if axis + 1 == y.ndim() && n > 0 {
+            // The last axis (attention): rows of a slice, their `exp` the vectorized slice
+            // kernel (libm's scalar `expf` per element made the forward 3x the backward).
+            let rows = y.as_slice_mut().expect("standard layout");
+            rows.par_chunks_mut(n)
+                .for_each_init(Vec::new, |shifted: &mut Vec<F>, row| {
+                    let m = row.iter().fold(F::neg_infinity(), |m, &v| m.max(v));
+                    shifted.clear();
+                    shifted.extend(row.iter().map(|&v| v - m));
+                    F::exp_into(shifted, row);
+                    let s = ArrayView1::from(&*row).sum();
+                    row.iter_mut().for_each(|v| *v /= s);
+                });
+        } else {
+            Zip::from(y.lanes_mut(Axis(axis))).par_for_each(|mut lane| {
+                let m = lane.fold(F::neg_infinity(), |m, &v| m.max(v));
+                lane.mapv_inplace(|v| (v - m).exp());
+                let s = lane.sum();
+                lane.mapv_inplace(|v| v / s);
+            });
+        }
         let y = std::rc::Rc::new(y);
         let kept = std::rc::Rc::clone(&y);
         Var::from_op_shared("softmax", y, &[self], move |g, _| {
@@ -298,6 +315,24 @@ mod tests {
             gradcheck("log_softmax", std::slice::from_ref(&x), |v| {
                 v[0].log_softmax(axis)
             });
+        }
+    }
+
+    /// The last axis's row path (vectorized `exp` for f32) against the definition in f64.
+    #[test]
+    fn last_axis_softmax_matches_the_definition() {
+        let x = random_input(&[3, 4, 37], 14).mapv(|v| (5.0 * v) as f32);
+        let y = Var::constant(x.clone()).softmax(2);
+        for (xr, yr) in x.rows().into_iter().zip(y.value().rows()) {
+            let m = xr.iter().fold(f64::NEG_INFINITY, |m, &v| m.max(v as f64));
+            let s: f64 = xr.iter().map(|&v| (v as f64 - m).exp()).sum();
+            for (&v, &got) in xr.iter().zip(yr) {
+                let want = (v as f64 - m).exp() / s;
+                assert!(
+                    (got as f64 - want).abs() <= 1e-6 * want.max(1e-3),
+                    "{got} vs {want}"
+                );
+            }
         }
     }
 
