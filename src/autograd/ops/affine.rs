@@ -30,12 +30,13 @@ struct Layout {
 
 impl Layout {
     fn new(c: usize, inner: usize) -> Self {
-        let run = if inner == 1 { c } else { inner };
-        Layout {
+        let mut layout = Layout {
             c,
             inner,
-            runs_per_task: (TASK / run.max(1)).max(1),
-        }
+            runs_per_task: 1,
+        };
+        layout.runs_per_task = (TASK / layout.run_len().max(1)).max(1);
+        layout
     }
 
     /// Whether a run is a row of every channel (`inner == 1`).
@@ -43,8 +44,17 @@ impl Layout {
         self.inner == 1
     }
 
+    /// Elements per run.
+    fn run_len(&self) -> usize {
+        if self.rows() {
+            self.c
+        } else {
+            self.inner
+        }
+    }
+
     fn task_len(&self) -> usize {
-        self.runs_per_task * if self.rows() { self.c } else { self.inner }
+        self.runs_per_task * self.run_len()
     }
 
     /// `f(channel, run)` for every run of task `t`'s chunk.

@@ -168,7 +168,8 @@ const MIN_TAP_ROWS: usize = 64;
 /// AVX-512 (`x4x6`), two 8-lane ones with AVX2. With 16 on a Zen 5, RAFT-small's 242 GRU input
 /// channels split 80 + 80 + 82, and the 16- and 18-row remainders ran the one- and two-register
 /// edge kernels (`x1x6`, `x2x6`: 10.5% of a training step's `perf` samples); with 64, 64 + 64 +
-/// 114, and raft-small train 2x96x128 took 4.9% less time (5 turns, `docs/performance.md`).
+/// 114, and raft-small train 2x96x128 took 3-5% less time in 8 of 9 turns
+/// (`docs/performance.md`).
 fn row_unit() -> usize {
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx512f") {
