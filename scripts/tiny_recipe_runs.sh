@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The runs behind the demo's frame size and step counts (src/train/tiny.rs):
+# The runs behind the demo's frame size and step counts (src/experiments/tiny.rs):
 # RAFT-small trained from scratch with the demo's pre-training config on synthetic chairs of
 # seed 7 (the demo's data is seed 2023, so nothing here looks at the demo's validation split),
 # then evaluated (12 iterations) on seed 7's validation pairs.
@@ -7,7 +7,7 @@
 #   scripts/tiny_recipe_runs.sh OUT [CASE ...]
 #
 # CASE is NAME:FRAMES:STEPS[:KEY=VALUE;...], FRAMES 96 (96x128) or 192 (192x256); without
-# cases, the table of src/train/tiny.rs. Each case prints one line: name, frames, steps,
+# cases, the table of src/experiments/tiny.rs. Each case prints one line: name, frames, steps,
 # seconds, the validation Overall EPE. The zero-flow EPE of each split (the ratio's
 # denominator): `cargo run --release --example upsampling_floor -- 192 256 800 7` (and 96 128).
 # Later --set values win, so a case may change the iterations. Needs a release build; the 12

@@ -4,8 +4,10 @@
 //! detectors, training and evaluation.
 //!
 //! Data flows one way: files -> [`data`] -> batches -> [`nets`] (through [`autograd`]) ->
-//! [`losses`] -> [`train`]. `autograd` knows nothing of nets; `nets` know nothing of files;
-//! `data` knows nothing of the tape.
+//! [`losses`] -> [`train`] and [`eval`] -> [`experiments`] -> [`cli`]. `autograd` knows
+//! nothing of nets; `nets` know nothing of files; `data` knows nothing of the tape; `eval`
+//! knows nothing of training (it evaluates any predictor); `train` uses `eval` only to
+//! validate; neither knows the experiments.
 
 // Every `unsafe` block says why it holds, and an `unsafe fn` spells out each unsafe operation
 // in its own block with its own reason (checked by CI's `cargo clippy -- -D warnings`).
@@ -15,6 +17,8 @@
 pub mod autograd;
 pub mod cli;
 pub mod data;
+pub mod eval;
+pub mod experiments;
 pub mod losses;
 pub mod nets;
 pub mod train;

@@ -1,9 +1,10 @@
 //! `focusflow demo`: the paper's core experiment end to end on synthetic FlyingChairs (see
-//! [`crate::train::demo`]).
+//! [`crate::experiments::demo`]).
 
 use clap::Args;
 
-use crate::train::demo::{run_demo, DemoPlan};
+use crate::experiments::demo::run_demo;
+use crate::experiments::demo_plan::DemoPlan;
 
 /// Arguments of `focusflow demo`.
 #[derive(Args, Debug)]

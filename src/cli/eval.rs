@@ -10,13 +10,13 @@ use anyhow::{ensure, Context};
 use clap::{Args, ValueEnum};
 
 use crate::data::datasets::{Pass, Split};
+use crate::eval::evaluate::{evaluate_with, markdown_table, Predictor};
+use crate::eval::sets::EvalDataset;
+use crate::eval::viz::write_pair_viz;
 use crate::train::config::Config;
-use crate::train::data::{evaluation_set, EvalDataset};
-use crate::train::eval::{
-    eval_iters, evaluate_with, markdown_table, predict_padded, PadMode, Predictor,
-};
-use crate::train::eval_viz::write_pair_viz;
+use crate::train::data::evaluation_set;
 use crate::train::model::FlowModel;
+use crate::train::predict::{eval_iters, predict_padded, PadMode};
 use crate::train::weights_check::load_strict;
 
 /// Which part of the dataset.

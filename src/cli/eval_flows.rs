@@ -1,7 +1,7 @@
 //! `focusflow eval-flows --dataset chairs|sintel|kitti --root R [--split val|train]
 //! [--pass clean|final] --pred DIR [--detectors orb,sift,gftt] [--masks DIR] --out OUT
 //! [--allow-missing]`: the paper's tables for flows any method wrote to files (naming in
-//! [`crate::train::eval_flows`] and docs/eval.md).
+//! [`crate::eval::flows`] and docs/eval.md).
 //!
 //! Writes `OUT/eval.md` and `OUT/eval.json` as `focusflow eval` does, `OUT/per_image.csv`
 //! (one row per pair), and, when predictions were skipped, `OUT/skipped.txt`. Computed masks
@@ -14,10 +14,10 @@ use clap::Args;
 
 use super::eval::{passes, PassArg, SplitArg};
 use crate::data::datasets::Split;
-use crate::train::data::EvalDataset;
-use crate::train::eval::markdown_table;
-use crate::train::eval_flows::{evaluate_flows, per_image_csv, FlowsJob};
-use crate::train::eval_flows_masks::{kinds_present, parse_kinds, resolve_mask_root, tree_of};
+use crate::eval::evaluate::markdown_table;
+use crate::eval::flow_masks::{kinds_present, parse_kinds, resolve_mask_root, tree_of};
+use crate::eval::flows::{evaluate_flows, per_image_csv, FlowsJob};
+use crate::eval::sets::EvalDataset;
 
 /// Arguments of `focusflow eval-flows`.
 #[derive(Args, Debug)]

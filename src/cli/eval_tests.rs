@@ -5,7 +5,7 @@
 use std::path::{Path, PathBuf};
 
 use super::*;
-use crate::train::eval_fixtures::{config_text, kitti, temp_root};
+use crate::eval::fixtures::{config_text, kitti, temp_root};
 
 fn args(root: &Path, model: &str, weights: &Path, out: Option<PathBuf>, viz: usize) -> EvalArgs {
     let config = root.join(format!("{model}.toml"));

@@ -19,7 +19,7 @@ use super::infer::{Engine, InferArgs};
 use crate::data::io::flo::{read_flo, write_flo};
 use crate::data::io::image::{read_rgb, write_png_rgb};
 use crate::data::io::write_png_gray;
-use crate::train::eval_flows_masks::frame_mask;
+use crate::eval::flow_masks::frame_mask;
 use crate::viz::flow_color::flow_to_color;
 
 /// Which pairs of a sequence get a flow.

@@ -1,11 +1,11 @@
 //! `focusflow study`: the paper's tables at tiny scale with seeds (see
-//! [`crate::train::study`]).
+//! [`crate::experiments::study`]).
 
 use anyhow::{bail, Result};
 use clap::Args;
 
-use crate::train::study::run_study;
-use crate::train::study_plan::StudyPlan;
+use crate::experiments::study::run_study;
+use crate::experiments::study_plan::StudyPlan;
 
 /// Arguments of `focusflow study`.
 #[derive(Args, Debug)]

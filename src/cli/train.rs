@@ -4,8 +4,8 @@ use std::path::PathBuf;
 
 use clap::Args;
 
+use crate::eval::evaluate::markdown_table;
 use crate::train::config::Config;
-use crate::train::eval::markdown_table;
 use crate::train::trainer::{train, TrainOptions};
 
 /// Arguments of `focusflow train`.

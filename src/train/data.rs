@@ -2,43 +2,20 @@
 //! `FlyingChairs_release/`, `FlyingThings3D/`, `Sintel/` (or `Sintel-custom/`), `KITTI/`
 //! (or `KITTI-custom/`), and the mask trees under `mask/<dataset>/<detector>/`.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use anyhow::{anyhow, bail, Context, Result};
 
 use super::config::Config;
-use super::eval_checks::{check_masks, check_pairs};
 use crate::data::augment::MaskAug;
 use crate::data::datasets::kitti::kitti_2015;
 use crate::data::datasets::masks::{MaskKind, MaskSource};
-use crate::data::datasets::mixed::{stage_dataset, DataRoots};
+use crate::data::datasets::mixed::{data_roots, stage_dataset};
 use crate::data::datasets::sintel::mpi_sintel;
-use crate::data::datasets::{chairs::flying_chairs, FlowDataset, MixedDataset, Pass, Split, Stage};
+use crate::data::datasets::{chairs::flying_chairs, MixedDataset, Pass, Split, Stage};
 use crate::data::keypoints::tree::Dataset;
-
-/// The first of `names` that exists under `root`, else the first name.
-fn pick(root: &Path, names: &[&str]) -> PathBuf {
-    names
-        .iter()
-        .map(|n| root.join(n))
-        .find(|p| p.exists())
-        .unwrap_or_else(|| root.join(names[0]))
-}
-
-/// Where every dataset and mask tree of `root` is.
-pub fn data_roots(root: &Path) -> DataRoots {
-    let mask = root.join("mask");
-    DataRoots {
-        chairs: Some(root.join("FlyingChairs_release")),
-        things: Some(root.join("FlyingThings3D")),
-        sintel: Some(pick(root, &["Sintel-custom", "Sintel"])),
-        kitti: Some(pick(root, &["KITTI-custom", "KITTI"])),
-        chairs_masks: Some(mask.join("FlyingChairs_release")),
-        things_masks: Some(mask.join("FlyingThings3D")),
-        sintel_masks: Some(pick(&mask, &["Sintel-custom", "Sintel"])),
-        kitti_masks: Some(pick(&mask, &["KITTI-custom", "KITTI"])),
-    }
-}
+use crate::eval::checks::{check_masks, check_pairs};
+use crate::eval::sets::{EvalDataset, ValidationSet};
 
 /// `TRAIN.MASK_TYPE` as a mask kind.
 pub fn mask_kind(name: &str) -> Result<MaskKind> {
@@ -70,45 +47,6 @@ pub fn training_set(config: &Config, with_masks: bool) -> Result<MixedDataset> {
         .with_context(|| format!("TRAIN.MASK_AUG: unknown value `{}`", t.mask_aug))?;
     mix.override_augmentation(&config.augment.overrides(mask_aug));
     Ok(mix)
-}
-
-/// A validation split with one mask set per detector of `CRITERION.VAL_MASKS`.
-pub struct ValidationSet {
-    /// Dataset name for reports (`chairs`, `sintel-clean`, `kitti`; `-train` for the train split).
-    pub name: String,
-    /// The pairs, each copy carrying the masks of one detector.
-    pub by_detector: Vec<(String, FlowDataset)>,
-    /// KITTI: sparse ground truth, evaluated with KITTI's protocol (padding at the bottom,
-    /// Overall EPE as a mean of per-image means, Fl-all).
-    pub sparse: bool,
-}
-
-/// The datasets `focusflow eval` knows.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
-pub enum EvalDataset {
-    /// FlyingChairs (`FlyingChairs_train_val.txt`).
-    Chairs,
-    /// MPI-Sintel with the paper's `Sintel_split.txt`.
-    Sintel,
-    /// KITTI 2015 with the paper's `KITTI_split.txt`.
-    Kitti,
-}
-
-impl EvalDataset {
-    /// The `focusflow keypoints --dataset` name and the official layout, for error messages.
-    fn describe(self) -> (Dataset, &'static str) {
-        match self {
-            EvalDataset::Chairs => (Dataset::Chairs, "FlyingChairs_release/data/*.ppm, *.flo"),
-            EvalDataset::Sintel => (
-                Dataset::Sintel,
-                "Sintel[-custom]/training/{clean,final,flow}/<scene>/",
-            ),
-            EvalDataset::Kitti => (
-                Dataset::Kitti,
-                "KITTI[-custom]/training/{image_2,flow_occ}/",
-            ),
-        }
-    }
 }
 
 /// The FlyingChairs validation split of `TRAIN.DATA_ROOT` (the paper's main table), or `None`

@@ -1,4 +1,5 @@
-//! Training, evaluation and metrics.
+//! A training run: its config (the official YAML's keys), the model it builds, the data it
+//! reads, the loop with its losses and checkpoints, and a model's predictions for validation.
 
 pub mod atomic;
 pub mod checkpoint;
@@ -6,26 +7,9 @@ pub mod config;
 mod config_augment;
 mod config_override;
 pub mod data;
-pub mod demo;
-pub mod demo_pictures;
-pub mod demo_report;
-pub mod eval;
-pub mod eval_checks;
-// test-only fixtures, shared with `cli::eval_tests`
-#[cfg(test)]
-pub(crate) mod eval_fixtures;
-pub mod eval_flows;
-pub mod eval_flows_masks;
-pub mod eval_viz;
-pub mod metrics;
 pub mod model;
 pub mod noise;
+pub mod predict;
 pub mod pwc_loss;
-pub mod runs;
-pub mod study;
-pub mod study_paper;
-pub mod study_plan;
-pub mod study_report;
-pub mod tiny;
 pub mod trainer;
 pub mod weights_check;

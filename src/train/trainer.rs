@@ -16,14 +16,16 @@ use serde::{Deserialize, Serialize};
 
 use super::checkpoint::{self, TrainState};
 use super::config::Config;
-use super::data::{training_set, validation_set, EvalDataset};
-use super::eval::{eval_iters, evaluate, EvalReport};
+use super::data::{training_set, validation_set};
 use super::model::{FlowModel, Prediction};
 use super::noise::add_noise;
+use super::predict::{eval_iters, evaluate};
 use super::pwc_loss::pwc_training_loss;
 use crate::autograd::optim::{clip_grad_norm, AdamW, AdamWConfig, Anneal, OneCycleLr, Optimizer};
 use crate::autograd::{Tape, Var};
 use crate::data::loader::{Batch, Loader, LoaderConfig};
+use crate::eval::evaluate::EvalReport;
+use crate::eval::sets::EvalDataset;
 use crate::losses::{Cpcl, CpclMode, FlowTarget, MixLoss, SequenceLoss};
 
 /// One line of `metrics.jsonl`.

@@ -17,7 +17,7 @@ use super::{chairs, kitti, sintel, things};
 use super::{DatasetError, FlowDataset, MaskKind, MaskSource, Pass, Sample, Split};
 use crate::data::augment::{AugOverrides, AugParams};
 use rand::Rng;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 /// A training stage of the paper.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -54,6 +54,30 @@ pub struct DataRoots {
     pub things_masks: Option<PathBuf>,
     pub sintel_masks: Option<PathBuf>,
     pub kitti_masks: Option<PathBuf>,
+}
+
+/// The first of `names` that exists under `root`, else the first name.
+fn pick(root: &Path, names: &[&str]) -> PathBuf {
+    names
+        .iter()
+        .map(|n| root.join(n))
+        .find(|p| p.exists())
+        .unwrap_or_else(|| root.join(names[0]))
+}
+
+/// Where every dataset and mask tree of `root` is.
+pub fn data_roots(root: &Path) -> DataRoots {
+    let mask = root.join("mask");
+    DataRoots {
+        chairs: Some(root.join("FlyingChairs_release")),
+        things: Some(root.join("FlyingThings3D")),
+        sintel: Some(pick(root, &["Sintel-custom", "Sintel"])),
+        kitti: Some(pick(root, &["KITTI-custom", "KITTI"])),
+        chairs_masks: Some(mask.join("FlyingChairs_release")),
+        things_masks: Some(mask.join("FlyingThings3D")),
+        sintel_masks: Some(pick(&mask, &["Sintel-custom", "Sintel"])),
+        kitti_masks: Some(pick(&mask, &["KITTI-custom", "KITTI"])),
+    }
 }
 
 /// Several datasets, each repeated a number of times; index `i` runs through them in order.

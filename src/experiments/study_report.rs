@@ -12,9 +12,8 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result};
 use serde_json::json;
 
-use super::study::{seeds, CellRun};
 use super::study_paper::PAPER_CELLS;
-use super::study_plan::{tables, Setting, StudyPlan, Table};
+use super::study_plan::{seeds, tables, CellRun, Setting, StudyPlan, Table};
 use crate::viz::bar::{bar_chart, Bar, BarGroup, BarSeries};
 use crate::viz::plot::Plot;
 
@@ -215,12 +214,12 @@ pub fn write(out: &Path, plan: &StudyPlan, runs: &[CellRun]) -> Result<PathBuf> 
          steps from it (a scratch cell trains {} steps from random weights), once per seed \
          (seeds 1-{n}: initialization of the new tensors, batch order, augmentation). Training \
          uses {} refinement iterations, evaluation {}; the learning rate peaks at {:e} from \
-         random weights and at {:e} when fine-tuning. The recipe is `src/train/tiny.rs`; the \
+         random weights and at {:e} when fine-tuning. The recipe is `src/experiments/tiny.rs`; the \
          reference cell is FocusRAFT-small, L_mix (mu = 1, sigma = 0.01, lambda = 1), 1x1-conv \
          fusion started at zero (`MODEL.FUSION_INIT = zero`, ours), point masks of ORB, \
          official mask augmentation; each other FocusRAFT row changes one of these. Cells are \
          mean ± sample standard deviation over seeds; the paper's numbers are its full-scale \
-         FlyingChairs results (`src/train/study_paper.rs`), printed for their ordering, not to \
+         FlyingChairs results (`src/experiments/study_paper.rs`), printed for their ordering, not to \
          be matched in value.\n\n",
         plan.pairs,
         plan.pretrain_steps,
@@ -229,7 +228,7 @@ pub fn write(out: &Path, plan: &StudyPlan, runs: &[CellRun]) -> Result<PathBuf> 
         plan.iters,
         plan.eval_iters,
         super::tiny::TINY_SCRATCH_LR,
-        super::config::Optimizer::default().lr
+        crate::train::config::Optimizer::default().lr
     );
     for t in tables() {
         md += &section(&t, runs, n);

@@ -8,7 +8,8 @@ use std::path::{Component, Path, PathBuf};
 use anyhow::{anyhow, bail, Context, Result};
 use rayon::prelude::*;
 
-use super::eval_checks::check_masks;
+use super::checks::check_masks;
+use super::sets::EvalDataset;
 use crate::data::datasets::masks::{MaskKind, MaskSource};
 use crate::data::datasets::FlowDataset;
 use crate::data::io::write_png_gray;
@@ -17,7 +18,6 @@ use crate::data::keypoints::gray::{load_gray, GrayMode};
 use crate::data::keypoints::mask::points_to_mask;
 use crate::data::keypoints::tree::Dataset;
 use crate::data::keypoints::GrayImage;
-use crate::train::data::EvalDataset;
 
 /// The built-in detector of a mask kind (`None` for SiLK, which is a network).
 pub fn detector_of(kind: MaskKind) -> Option<Detector> {

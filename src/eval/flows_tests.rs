@@ -9,8 +9,8 @@ use ndarray::Array3;
 use super::*;
 use crate::data::io::{write_flo, write_kitti_flow};
 use crate::data::keypoints::tree::dataset_jobs;
-use crate::train::eval_fixtures::{kitti, sintel, temp_root};
-use crate::train::eval_flows_masks::{mask_rel_path, tree_of};
+use crate::eval::fixtures::{kitti, sintel, temp_root};
+use crate::eval::flow_masks::{mask_rel_path, tree_of};
 
 fn close(a: f64, b: f64) -> bool {
     (a - b).abs() < 1e-6

@@ -10,9 +10,10 @@
 
 use std::path::Path;
 
-use super::config::Config;
 use super::runs::RunSpec;
 use super::tiny::{from_scratch, tiny_config};
+use crate::eval::evaluate::EvalReport;
+use crate::train::config::Config;
 
 /// The sizes of a study.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -335,6 +336,18 @@ pub fn settings() -> Vec<Setting> {
         }
     }
     all
+}
+
+/// One finished cell run.
+pub struct CellRun {
+    pub setting: Setting,
+    pub seed: u64,
+    pub report: EvalReport,
+}
+
+/// The seeds of a plan: 1, 2, ...
+pub fn seeds(plan: &StudyPlan) -> Vec<u64> {
+    (1..=plan.seeds as u64).collect()
 }
 
 #[cfg(test)]

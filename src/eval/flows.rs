@@ -23,17 +23,18 @@ use std::path::{Path, PathBuf};
 use anyhow::{anyhow, bail, ensure, Context, Result};
 use ndarray::Array3;
 
-use super::data::{data_roots, ValidationSet};
-use super::eval::{evaluate_with, EvalReport, PairOutput, Predictor};
-use super::eval_checks::check_pairs;
-use super::eval_flows_masks::{computed_masks, read_masks};
+use super::checks::check_pairs;
+use super::evaluate::{evaluate_with, EvalReport, PairOutput, Predictor};
+use super::flow_masks::{computed_masks, read_masks};
 use super::metrics::{keypoint_selection, EpeStats};
+use super::sets::EvalDataset;
+use super::sets::ValidationSet;
 use crate::data::datasets::kitti::kitti_2015;
 use crate::data::datasets::masks::MaskKind;
+use crate::data::datasets::mixed::data_roots;
 use crate::data::datasets::sintel::mpi_sintel;
 use crate::data::datasets::{chairs::flying_chairs, FlowDataset, PairEntry, Pass, Split};
 use crate::data::io::read_flow;
-use crate::train::data::EvalDataset;
 
 /// What to evaluate: one split (and Sintel pass) against one prediction folder.
 #[derive(Clone, Debug)]
@@ -386,5 +387,5 @@ pub fn per_image_csv(rows: &[ImageRow], detectors: &[String]) -> String {
 }
 
 #[cfg(test)]
-#[path = "eval_flows_tests.rs"]
+#[path = "flows_tests.rs"]
 mod tests;

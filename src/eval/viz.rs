@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result};
 use ndarray::ArrayView3;
 
-use super::eval::PairOutput;
+use super::evaluate::PairOutput;
 use crate::data::datasets::Sample;
 use crate::viz::flow_png::{valid_radius, write_flow_png};
 use crate::viz::matches::{mask_points, matches_from_flow, write_matches_png};

@@ -9,9 +9,11 @@ use ndarray::Array3;
 
 use super::*;
 use crate::data::datasets::{Pass, Split};
+use crate::eval::evaluate::markdown_table;
+use crate::eval::fixtures::{config_text, kitti, kitti_valid, sintel, temp_root};
+use crate::eval::sets::EvalDataset;
 use crate::train::config::Config;
-use crate::train::data::{evaluation_set, EvalDataset};
-use crate::train::eval_fixtures::{config_text, kitti, kitti_valid, sintel, temp_root};
+use crate::train::data::evaluation_set;
 
 /// Predicts ground truth plus `offsets[k]` on the `k`-th call (1000 px off where the ground
 /// truth is unknown, which must not count), with all-zero features.
@@ -180,7 +182,7 @@ fn bad_trees_fail_in_one_line_naming_the_file_and_the_fix() {
     );
 
     let err = sintel_error("pairsize", |r| {
-        let img = crate::train::eval_fixtures::frame(16, 20, 0);
+        let img = crate::eval::fixtures::frame(16, 20, 0);
         crate::data::io::write_png_rgb(&r.join(frames).join("frame_0003.png"), &img.view())
             .unwrap();
     });

@@ -8,9 +8,9 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
 
-use super::config::Config;
-use super::eval::EvalReport;
-use super::trainer::{train, StepRecord, TrainOptions};
+use crate::eval::evaluate::EvalReport;
+use crate::train::config::Config;
+use crate::train::trainer::{train, StepRecord, TrainOptions};
 
 /// One run: its folder name under the root, its config, and the run it starts from.
 #[derive(Clone, Debug)]
@@ -76,7 +76,7 @@ pub fn execute(spec: &RunSpec, root: &Path, progress: bool) -> Result<RunResult>
         });
     }
     // the trainer drops the records of steps after the checkpoint, which it trains again
-    let resume = super::checkpoint::latest(&dir)?.is_some();
+    let resume = crate::train::checkpoint::latest(&dir)?.is_some();
     let summary = train(
         &config,
         &TrainOptions {

@@ -10,10 +10,10 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 
-use super::demo::{DemoPlan, DemoResults};
 use super::demo_pictures::{row_label, Picture};
-use super::eval::EvalReport;
+use super::demo_plan::{DemoPlan, DemoResults};
 use super::tiny::{DEMO_FRAME, TINY_SIZE};
+use crate::eval::evaluate::EvalReport;
 
 /// The Overall EPE, as a fraction of zero flow's, every trained model should reach (issue 19).
 const TARGET_RATIO: f64 = 0.30;
@@ -107,7 +107,7 @@ pub fn write_report(
          is pre-trained {} steps \
          with L_p (peak learning rate {:e}); from its last checkpoint each model below is \
          fine-tuned {} steps ({:e}; batch 2, {} iterations, the tiny-scale recipe of \
-         `src/train/tiny.rs`). Evaluation: {} \
+         `src/experiments/tiny.rs`). Evaluation: {} \
          iterations on the validation split; key-point EPE is the mean of per-image means at \
          ORB key points, as the official `evaluate.py`. This invocation took {:.0} s and \
          trained {trained} of the {} runs (a run finished by an earlier invocation is read \
@@ -120,7 +120,7 @@ pub fn write_report(
         plan.pretrain_steps,
         super::tiny::TINY_SCRATCH_LR,
         plan.finetune_steps,
-        super::config::Optimizer::default().lr,
+        crate::train::config::Optimizer::default().lr,
         plan.iters,
         plan.eval_iters,
         seconds,
@@ -151,9 +151,9 @@ pub fn write_report(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::eval::metrics::EpeStats;
+    use crate::experiments::runs::{RunResult, RunSpec};
     use crate::train::config::Config;
-    use crate::train::metrics::EpeStats;
-    use crate::train::runs::{RunResult, RunSpec};
     use ndarray::{Array2, Array3};
 
     /// A report with the given Overall and ORB EPE.

@@ -10,25 +10,11 @@ use std::time::Instant;
 
 use anyhow::Result;
 
-use super::demo::ensure_data;
-use super::eval::EvalReport;
 use super::runs::{execute, run_root, RunSpec};
-use super::study_plan::{pretrain_run, settings, Setting, StudyPlan};
-use super::tiny::{tiny_synth, TINY_SIZE};
+use super::study_plan::{pretrain_run, seeds, settings, CellRun, Setting, StudyPlan};
+use super::tiny::{ensure_data, tiny_synth, TINY_SIZE};
 use crate::data::keypoints::detect::Detector;
 use crate::data::synthetic::write_chairs_detector_masks;
-
-/// One finished cell run.
-pub struct CellRun {
-    pub setting: Setting,
-    pub seed: u64,
-    pub report: EvalReport,
-}
-
-/// The seeds of a plan: 1, 2, ...
-pub fn seeds(plan: &StudyPlan) -> Vec<u64> {
-    (1..=plan.seeds as u64).collect()
-}
 
 /// Every run of the plan, the pre-training first, then seed by seed.
 fn all_runs(plan: &StudyPlan, data: &Path) -> Vec<(Option<(Setting, u64)>, RunSpec)> {

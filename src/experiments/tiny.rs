@@ -54,8 +54,11 @@
 
 use std::path::Path;
 
-use super::config::Config;
-use crate::data::synthetic::SynthConfig;
+use anyhow::{Context, Result};
+
+use crate::data::keypoints::detect::Detector;
+use crate::data::synthetic::{write_chairs, write_chairs_detector_masks, SynthConfig};
+use crate::train::config::Config;
 
 /// The frame and crop size of tiny runs.
 pub const TINY_SIZE: [usize; 2] = [96, 128];
@@ -111,4 +114,19 @@ pub fn tiny_config(data: &Path, model: &str, loss: &str, steps: usize, seed: u64
     a.max_stretch = Some(0.1);
     a.eraser_size = Some([13, 26]);
     c
+}
+
+/// Writes the synthetic chairs and their ORB masks under `data` unless a previous call wrote
+/// the same ones (its `synth.json` equal to this one).
+pub fn ensure_data(data: &Path, synth: &SynthConfig) -> Result<()> {
+    let stamp = data.join("synth.json");
+    let want = format!("{synth:?}");
+    if std::fs::read_to_string(&stamp).is_ok_and(|s| s == want) {
+        println!("      reusing {}", data.display());
+        return Ok(());
+    }
+    write_chairs(data, synth).with_context(|| format!("writing {}", data.display()))?;
+    let masks = write_chairs_detector_masks(data, Detector::Orb)?;
+    println!("      ORB masks for {masks} frames");
+    std::fs::write(&stamp, want).with_context(|| format!("writing {}", stamp.display()))
 }

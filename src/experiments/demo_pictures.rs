@@ -5,11 +5,11 @@ use std::path::Path;
 
 use anyhow::{Context, Result};
 
-use super::data::ValidationSet;
-use super::demo::{DemoResults, FINETUNED};
-use super::eval::predict_sample;
-use super::eval_viz::{gt_radius, write_matches};
-use super::model::FlowModel;
+use super::demo_plan::{DemoResults, FINETUNED};
+use crate::eval::sets::ValidationSet;
+use crate::eval::viz::{gt_radius, write_matches};
+use crate::train::model::FlowModel;
+use crate::train::predict::predict_sample;
 use crate::viz::bar::{bar_chart, Bar, BarGroup, BarSeries};
 use crate::viz::flow_png::write_flow_png;
 use crate::viz::plot::{line_plot, scatter_plot, Plot, Series};
@@ -21,7 +21,7 @@ const COLOURS: [[u8; 3]; 4] = [[120, 120, 120], [40, 90, 200], [40, 160, 90], [2
 /// A picture file and its caption.
 pub type Picture = (String, String);
 
-/// The short chart label of run `i` of [`super::demo::demo_runs`].
+/// The short chart label of run `i` of [`super::demo_plan::demo_runs`].
 fn short_label(i: usize) -> &'static str {
     [
         "RAFT pre-trained",
@@ -31,7 +31,7 @@ fn short_label(i: usize) -> &'static str {
     ][i]
 }
 
-/// The label of run `i` of [`super::demo::demo_runs`].
+/// The label of run `i` of [`super::demo_plan::demo_runs`].
 pub fn row_label(i: usize) -> &'static str {
     match i {
         0 => "RAFT pre-trained",
@@ -57,7 +57,7 @@ pub fn draw(out: &Path, results: &DemoResults, set: &ValidationSet) -> Result<Ve
     ));
     for (i, (spec, result)) in results.runs.iter().enumerate() {
         let model = FlowModel::from_config(&spec.config)?;
-        let weights = super::checkpoint::latest(&result.dir)?
+        let weights = crate::train::checkpoint::latest(&result.dir)?
             .with_context(|| format!("{} has no checkpoint", result.dir.display()))?
             .join("weights.safetensors");
         model.load(&weights, true)?;
@@ -131,7 +131,9 @@ fn curves(out: &Path, results: &DemoResults) -> Result<Picture> {
 
 /// Overall and ORB EPE of every row, the zero-flow predictor first.
 fn bars(out: &Path, results: &DemoResults) -> Result<Picture> {
-    let orb = |r: &super::eval::EvalReport| r.keypoint_epe.get("orb").copied().unwrap_or(f64::NAN);
+    let orb = |r: &crate::eval::evaluate::EvalReport| {
+        r.keypoint_epe.get("orb").copied().unwrap_or(f64::NAN)
+    };
     let reports: Vec<_> = std::iter::once(&results.zero)
         .chain(results.runs.iter().map(|(_, r)| &r.report))
         .collect();
@@ -188,7 +190,7 @@ fn pca(
     out: &Path,
     name: &str,
     label: &str,
-    report: &super::eval::EvalReport,
+    report: &crate::eval::evaluate::EvalReport,
 ) -> Result<Vec<Picture>> {
     let Some((kp, rnd)) = &report.pca else {
         return Ok(Vec::new());
