@@ -1,5 +1,6 @@
 //! `focusflow eval --config C --weights W [--dataset chairs|sintel|kitti] [--split val|train]
-//! [--pass clean|final] [--iters N] [--out DIR] [--save-viz N] [--set KEY=VALUE]...`: the paper's tables
+//! [--pass clean|final] [--iters N] [--keypoint-mean pair|official] [--out DIR] [--save-viz N]
+//! [--set KEY=VALUE]...`: the paper's tables
 //! (Overall EPE, KITTI's Fl-all, per-detector key-point EPE, `L_c`) on the paper's validation
 //! splits, as a markdown table on stdout and, with `--out`, `DIR/eval.md`, `DIR/eval.json` and
 //! pictures of the first pairs in `DIR/viz/<dataset>/`.
@@ -11,7 +12,7 @@ use clap::{Args, ValueEnum};
 
 use crate::data::datasets::{Pass, Split};
 use crate::eval::evaluate::{evaluate_with, markdown_table, Predictor};
-use crate::eval::sets::EvalDataset;
+use crate::eval::sets::{EvalDataset, KeypointMean};
 use crate::eval::viz::write_pair_viz;
 use crate::train::config::Config;
 use crate::train::data::evaluation_set;
@@ -85,6 +86,11 @@ pub struct EvalArgs {
     /// `evaluate.py`'s: 12 on Chairs, 32 on Sintel and KITTI.
     #[arg(long)]
     pub iters: Option<usize>,
+    /// How key-point EPE is averaged over pairs: `pair` (mean of per-pair means) or
+    /// `official` (as `evaluate.py`: Sintel's key points pooled per batch of 4 pairs, then
+    /// the mean over batches; Chairs and KITTI use batches of 1, the same as `pair`).
+    #[arg(long, value_enum, default_value = "pair")]
+    pub keypoint_mean: KeypointMean,
     /// Override a config value (repeatable), e.g. `--set CRITERION.VAL_MASKS=["orb","sift"]`.
     #[arg(long = "set", value_name = "SECTION.KEY=VALUE")]
     pub overrides: Vec<String>,
@@ -116,7 +122,8 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
     eprintln!("{}: {iters} iterations", model.name);
     let mut reports = Vec::new();
     for pass in passes {
-        let set = evaluation_set(&config, args.dataset, split, pass)?;
+        let mut set = evaluation_set(&config, args.dataset, split, pass)?;
+        set.keypoint_batch = args.keypoint_mean.batch(args.dataset);
         let pad = if set.sparse {
             PadMode::Kitti
         } else {

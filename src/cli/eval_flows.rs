@@ -1,7 +1,7 @@
 //! `focusflow eval-flows --dataset chairs|sintel|kitti --root R [--split val|train]
 //! [--pass clean|final] --pred DIR [--detectors orb,sift,gftt] [--masks DIR] --out OUT
-//! [--allow-missing]`: the paper's tables for flows any method wrote to files (naming in
-//! [`crate::eval::flows`] and docs/eval.md).
+//! [--allow-missing] [--keypoint-mean pair|official]`: the paper's tables for flows any method
+//! wrote to files (naming in [`crate::eval::flows`] and docs/eval.md).
 //!
 //! Writes `OUT/eval.md` and `OUT/eval.json` as `focusflow eval` does, `OUT/per_image.csv`
 //! (one row per pair), and, when predictions were skipped, `OUT/skipped.txt`. Computed masks
@@ -17,7 +17,7 @@ use crate::data::datasets::Split;
 use crate::eval::evaluate::markdown_table;
 use crate::eval::flow_masks::{kinds_present, parse_kinds, resolve_mask_root, tree_of};
 use crate::eval::flows::{evaluate_flows, per_image_csv, FlowsJob};
-use crate::eval::sets::EvalDataset;
+use crate::eval::sets::{EvalDataset, KeypointMean};
 
 /// Arguments of `focusflow eval-flows`.
 #[derive(Args, Debug)]
@@ -57,6 +57,10 @@ pub struct EvalFlowsArgs {
     /// Method name in the table (default: the name of the --pred folder).
     #[arg(long)]
     pub name: Option<String>,
+    /// How key-point EPE is averaged over pairs: `pair` or `official` (Sintel: pooled per
+    /// batch of 4 pairs as `evaluate.py`); see `focusflow eval --help`.
+    #[arg(long, value_enum, default_value = "pair")]
+    pub keypoint_mean: KeypointMean,
 }
 
 /// Runs `focusflow eval-flows`.
@@ -113,6 +117,7 @@ pub fn run(args: &EvalFlowsArgs) -> anyhow::Result<()> {
         allow_missing: args.allow_missing,
         method,
         progress: true,
+        keypoint_mean: args.keypoint_mean,
     };
     let (mut reports, mut rows, mut skipped, mut notes) = (vec![], vec![], vec![], vec![]);
     for pass in passes {

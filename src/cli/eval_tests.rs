@@ -20,6 +20,7 @@ fn args(root: &Path, model: &str, weights: &Path, out: Option<PathBuf>, viz: usi
         json: None,
         save_viz: viz,
         iters: None,
+        keypoint_mean: KeypointMean::Pair,
         overrides: Vec::new(),
     }
 }

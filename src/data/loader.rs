@@ -6,8 +6,11 @@
 //! random state is shared between threads, so a batch is bit-identical for any rayon thread
 //! count (PyTorch instead seeds each worker, so its batches depend on `num_workers`).
 //!
-//! Value ranges follow the official code: images and masks stay in `[0, 255]` (masks are 0 or
-//! 255), flow is in pixels, validity is 0 or 1.
+//! Value ranges follow the official code: images and masks stay in `[0, 255]`, flow is in
+//! pixels, validity is 0 or 1. Masks hold whole numbers: 0 or 255 as read from disk and under
+//! `TRAIN.MASK_AUG = points`; under `MASK_AUG = official` (the default, FocusFlow's bilinear
+//! resize) a rescaled sample's key points are blobs of grey values 1..255, and only `mask > 0`
+//! marks a key point.
 
 use crate::data::datasets::{DatasetError, FlowDataset, MixedDataset, Sample};
 use ndarray::{Array4, Axis};
@@ -56,7 +59,8 @@ pub struct Batch {
     pub flow: Array4<f32>,
     /// `[N, 1, H, W]`, 0 or 1.
     pub valid: Array4<f32>,
-    /// `[N, 1, H, W]`, 0 or 255, when the source has masks.
+    /// `[N, 1, H, W]`, whole numbers in 0..=255 (0 or 255 unless the official mask
+    /// augmentation rescaled them; see the module doc), when the source has masks.
     pub mask1: Option<Array4<f32>>,
     pub mask2: Option<Array4<f32>>,
     pub indices: Vec<usize>,
@@ -206,7 +210,7 @@ pub fn collate(samples: &[Sample], indices: Vec<usize>) -> Result<Batch, Dataset
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::data::augment::AugParams;
+    use crate::data::augment::{AugParams, FlowAugmentor, MaskAug};
     use crate::data::datasets::{chairs, MaskKind, MaskSource, Split};
     use crate::data::synthetic::{self, SynthConfig};
 
@@ -279,10 +283,62 @@ mod tests {
         assert_eq!(b.valid.shape(), &[3, 1, 16, 24]);
         let m = b.mask1.as_ref().unwrap();
         assert_eq!(m.shape(), &[3, 1, 16, 24]);
-        assert!(m.iter().all(|&v| v == 0.0 || v == 255.0));
+        // the default `MASK_AUG = official` resizes masks bilinearly: whole numbers in 0..=255,
+        // grey where a rescale spread a key point (0/255 only under `points`, tested below)
+        assert!(m
+            .iter()
+            .all(|&v| (0.0..=255.0).contains(&v) && v.fract() == 0.0));
         // Another epoch reshuffles and re-augments.
         let next = run_epoch(2, &data, 1);
         assert_ne!(one[0].indices, next[0].indices);
+    }
+
+    /// Every mask value of every batch of epochs 0..6 (36 crops, each keeping its one key
+    /// point with a chance of about 1/4), with the augmentor changed by `set`.
+    fn epoch_mask_values(set: impl Fn(&mut FlowAugmentor)) -> Vec<f32> {
+        let tmp = tempfile::tempdir().unwrap();
+        let mut data = masked_chairs(tmp.path());
+        set(data.augmentor.as_mut().unwrap());
+        (0..6)
+            .flat_map(|e| run_epoch(1, &data, e))
+            .collect::<Vec<_>>()
+            .iter()
+            .flat_map(|b| {
+                b.mask1
+                    .as_ref()
+                    .unwrap()
+                    .iter()
+                    .copied()
+                    .collect::<Vec<_>>()
+            })
+            .collect()
+    }
+
+    #[test]
+    fn masks_are_binary_under_points_and_grey_under_the_official_resize() {
+        // every sample upscaled by 2^0.5 (a fractional factor: bilinear weights between 0 and 1)
+        let upscale = |a: &mut FlowAugmentor| {
+            a.spatial_aug_prob = 1.0;
+            a.stretch_prob = 0.0;
+            (a.params.min_scale, a.params.max_scale) = (0.5, 0.5);
+        };
+        let points = epoch_mask_values(|a| {
+            upscale(a);
+            a.mask_aug = MaskAug::Points;
+        });
+        assert!(points.iter().all(|&v| v == 0.0 || v == 255.0));
+        assert!(points.contains(&255.0), "every key point was cropped away");
+        let official = epoch_mask_values(|a| {
+            upscale(a);
+            a.mask_aug = MaskAug::Official;
+        });
+        assert!(official
+            .iter()
+            .all(|&v| (0.0..=255.0).contains(&v) && v.fract() == 0.0));
+        assert!(
+            official.iter().any(|&v| v > 0.0 && v < 255.0),
+            "a bilinear upscale spreads a key point into grey values"
+        );
     }
 
     #[test]

@@ -8,7 +8,7 @@ use anyhow::Result;
 use ndarray::Array3;
 use serde::{Deserialize, Serialize};
 
-use super::metrics::{centroid_distance, keypoint_selection, EpeStats, EpeSummary};
+use super::metrics::{centroid_distance, keypoint_selection, BatchMean, EpeStats, EpeSummary};
 use super::sets::{EvalDataset, ValidationSet};
 use crate::data::datasets::Sample;
 
@@ -28,7 +28,9 @@ pub struct EvalReport {
     /// per-image means (KITTI), as the official `evaluate.py`.
     pub overall_epe: f64,
     /// The paper's key-point EPE per detector: the mean of per-image means over the images
-    /// with at least one key point (official `mepe_list`).
+    /// with at least one key point (official `mepe_list`), or with
+    /// [`ValidationSet::keypoint_batch`] > 1 the mean over batches of pairs
+    /// ([`BatchMean`], official Sintel).
     pub keypoint_epe: BTreeMap<String, f64>,
     /// KITTI's Fl-all (%), over all valid pixels of the split; `None` for dense datasets.
     pub fl_all: Option<f64>,
@@ -128,6 +130,7 @@ where
 {
     let mut overall = EpeStats::default();
     let mut keypoints: BTreeMap<String, EpeStats> = BTreeMap::new();
+    let mut batched: BTreeMap<String, BatchMean> = BTreeMap::new();
     let (mut lc_sum, mut lc_n) = (0.0, 0usize);
     let mut pca = None;
     let pairs = set.by_detector.first().map_or(0, |(_, d)| d.len());
@@ -155,10 +158,14 @@ where
             if let Some(mask) = &sample.mask1 {
                 let m = mask.mapv(f32::from);
                 let sel = keypoint_selection(sample.valid.view(), m.view());
-                keypoints
+                // one pair's statistics merged: the same sums as adding to the total directly
+                let mut pair = EpeStats::default();
+                pair.add(out.flow.view(), gt, sel.view());
+                keypoints.entry(detector.clone()).or_default().merge(&pair);
+                batched
                     .entry(detector.clone())
-                    .or_default()
-                    .add(out.flow.view(), gt, sel.view());
+                    .or_insert_with(|| BatchMean::new(set.keypoint_batch))
+                    .push(pair.sum, pair.count);
                 if k == 0 {
                     if let Some(c) = centroid_distance(out.features.view(), m.view(), i as u64) {
                         lc_sum += c.distance;
@@ -188,10 +195,17 @@ where
         } else {
             overall.epe
         },
-        keypoint_epe: keypoints
-            .iter()
-            .map(|(k, v)| (k.clone(), v.epe_image_mean))
-            .collect(),
+        keypoint_epe: if set.keypoint_batch > 1 {
+            batched
+                .into_iter()
+                .filter_map(|(k, b)| b.finish().map(|m| (k, m)))
+                .collect()
+        } else {
+            keypoints
+                .iter()
+                .map(|(k, v)| (k.clone(), v.epe_image_mean))
+                .collect()
+        },
         fl_all: set.sparse.then_some(overall.fl_all),
         overall,
         keypoints,

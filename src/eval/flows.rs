@@ -27,8 +27,8 @@ use super::checks::check_pairs;
 use super::evaluate::{evaluate_with, EvalReport, PairOutput, Predictor};
 use super::flow_masks::{computed_masks, read_masks};
 use super::metrics::{keypoint_selection, EpeStats};
-use super::sets::EvalDataset;
 use super::sets::ValidationSet;
+use super::sets::{EvalDataset, KeypointMean};
 use crate::data::datasets::kitti::kitti_2015;
 use crate::data::datasets::masks::MaskKind;
 use crate::data::datasets::mixed::data_roots;
@@ -60,6 +60,9 @@ pub struct FlowsJob {
     /// Method name for the report.
     pub method: String,
     pub progress: bool,
+    /// How key-point EPE is averaged over pairs (official: Sintel in batches of 4, counted
+    /// over the pairs evaluated, so skipped ones shift the batches).
+    pub keypoint_mean: KeypointMean,
 }
 
 /// A pair whose prediction was left out under `--allow-missing`.
@@ -285,6 +288,7 @@ pub fn evaluate_flows(job: &FlowsJob) -> Result<FlowsReport> {
         name: name.to_string(),
         by_detector,
         sparse: base.sparse,
+        keypoint_batch: job.keypoint_mean.batch(job.dataset),
     };
     let net = Predictor {
         name: &job.method,

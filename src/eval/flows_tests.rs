@@ -31,6 +31,7 @@ fn job(dataset: EvalDataset, data_root: &Path, pred: &Path) -> FlowsJob {
         allow_missing: false,
         method: "files".into(),
         progress: false,
+        keypoint_mean: KeypointMean::Pair,
     }
 }
 
@@ -64,6 +65,23 @@ fn sintel_submission_names_give_the_official_figures() {
     assert!(close(r.report.keypoint_epe["orb"], 3.0));
     assert!(close(r.rows[0].epe, 1.0) && close(r.rows[1].epe, 5.0));
     assert_eq!(r.rows[1].keypoints["orb"].0, 5);
+    // the official Sintel mean pools the batch's key points: 4 at EPE 1 and 5 at EPE 5 give
+    // 29 / 9, against (1 + 5) / 2 per pair; Overall EPE is per pixel either way
+    let official = FlowsJob {
+        keypoint_mean: KeypointMean::Official,
+        ..j.clone()
+    };
+    let o = evaluate_flows(&official).unwrap().report;
+    assert!(
+        close(o.keypoint_epe["orb"], 29.0 / 9.0),
+        "{:?}",
+        o.keypoint_epe
+    );
+    assert!(close(o.overall_epe, 3.0));
+    assert_eq!(
+        o.keypoints["orb"], r.report.keypoints["orb"],
+        "the summary stays per pixel"
+    );
     // both passes: PRED/<pass>/<scene>/ is required, and the error names the file looked for
     let both = FlowsJob {
         single_pass: false,

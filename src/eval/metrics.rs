@@ -122,6 +122,61 @@ impl EpeStats {
     }
 }
 
+/// Key-point EPE averaged over groups of `batch` consecutive pairs, as the official
+/// `evaluate.py` averages over DataLoader batches: `aepe.view(-1)[mask1].mean()` pools the key
+/// points of a batch's pairs into one mean, a batch without any (NaN) is skipped, and the
+/// result is the mean over batches. A last, shorter batch counts as one too. `batch = 1` is the
+/// mean of per-pair means ([`EpeSummary::epe_image_mean`]).
+#[derive(Clone, Debug)]
+pub struct BatchMean {
+    batch: usize,
+    pairs: usize,
+    sum: f64,
+    count: u64,
+    means: f64,
+    batches: u64,
+}
+
+impl BatchMean {
+    /// Groups of `batch` pairs (at least 1).
+    pub fn new(batch: usize) -> Self {
+        BatchMean {
+            batch: batch.max(1),
+            pairs: 0,
+            sum: 0.0,
+            count: 0,
+            means: 0.0,
+            batches: 0,
+        }
+    }
+
+    /// Adds one pair: the sum of its key points' EPE and their number (0 for none).
+    pub fn push(&mut self, sum: f64, count: u64) {
+        self.sum += sum;
+        self.count += count;
+        self.pairs += 1;
+        if self.pairs == self.batch {
+            self.close();
+        }
+    }
+
+    fn close(&mut self) {
+        if self.count > 0 {
+            self.means += self.sum / self.count as f64;
+            self.batches += 1;
+        }
+        (self.pairs, self.sum, self.count) = (0, 0.0, 0);
+    }
+
+    /// The mean over batches with key points; `None` without any.
+    pub fn finish(mut self) -> Option<f64> {
+        if self.pairs > 0 {
+            self.close();
+        }
+        (self.batches > 0).then(|| self.means / self.batches as f64)
+    }
+}
+
 /// The pixels that count for key-point EPE: valid and positive in frame 1's mask (`[H, W]`).
 pub fn keypoint_selection(valid: ArrayView2<bool>, mask: ArrayView2<f32>) -> Array2<bool> {
     ndarray::Zip::from(valid)
@@ -245,6 +300,28 @@ mod tests {
         assert!((r.px1 - 2.0 / 3.0).abs() < 1e-12);
         assert!((r.px5 - 2.0 / 3.0).abs() < 1e-12); // 5 is not < 5
         assert!((r.fl_all - 100.0 / 3.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn batch_mean_pools_key_points_inside_a_batch() {
+        // pairs: one key point at EPE 10, nine at EPE 0, none, two at EPE 3 each
+        let pairs = [(10.0, 1), (0.0, 9), (0.0, 0), (6.0, 2)];
+        let mean = |batch| {
+            let mut b = BatchMean::new(batch);
+            for (sum, n) in pairs {
+                b.push(sum, n);
+            }
+            b.finish().unwrap()
+        };
+        // per pair: (10 + 0 + 3) / 3, the empty pair skipped
+        assert!((mean(1) - 13.0 / 3.0).abs() < 1e-12);
+        // batches of 2: (10 / 10 + 6 / 2) / 2
+        assert!((mean(2) - 2.0).abs() < 1e-12);
+        // one batch of 4: 16 / 12
+        assert!((mean(4) - 16.0 / 12.0).abs() < 1e-12);
+        // a last short batch counts: batches of 3 are (10 / 10) and (6 / 2)
+        assert!((mean(3) - 2.0).abs() < 1e-12);
+        assert_eq!(BatchMean::new(4).finish(), None);
     }
 
     #[test]

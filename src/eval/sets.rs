@@ -13,6 +13,32 @@ pub struct ValidationSet {
     /// KITTI: sparse ground truth, evaluated with KITTI's protocol (padding at the bottom,
     /// Overall EPE as a mean of per-image means, Fl-all).
     pub sparse: bool,
+    /// Consecutive pairs pooled into one key-point mean before the mean over groups: 1 (a
+    /// mean of per-pair means, the default) or the official evaluation's batch
+    /// ([`KeypointMean::batch`]).
+    pub keypoint_batch: usize,
+}
+
+/// How key-point EPE is averaged over the pairs (`--keypoint-mean`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
+pub enum KeypointMean {
+    /// The mean over pairs of each pair's key-point mean (pairs without key points skipped).
+    #[default]
+    Pair,
+    /// As the official `evaluate.py`: the key-point mean of each DataLoader batch (the key
+    /// points of its pairs pooled), then the mean over batches; `validate_sintel` loads 4
+    /// pairs per batch, `validate_chairs` and `validate_kitti` 1 (there it equals `pair`).
+    Official,
+}
+
+impl KeypointMean {
+    /// Pairs per group on `dataset`.
+    pub fn batch(self, dataset: EvalDataset) -> usize {
+        match (self, dataset) {
+            (KeypointMean::Official, EvalDataset::Sintel) => 4,
+            _ => 1,
+        }
+    }
 }
 
 /// The datasets `focusflow eval` knows.

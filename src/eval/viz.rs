@@ -1,6 +1,7 @@
 //! Pictures of evaluated pairs, drawn with `crate::viz`: flow colours (prediction and ground
-//! truth on one colour scale) and the paper's key-point match picture (frame 1's key points,
-//! their predicted matches in green and their true matches in blue). Which files, named how.
+//! truth on one colour scale), the paper's key-point match picture (frame 1's key points,
+//! their predicted matches in green and their true matches in blue) and the key-point error
+//! picture (frame 1, each key point's error a coloured dot). Which files, named how.
 
 use std::path::{Path, PathBuf};
 
@@ -10,6 +11,7 @@ use ndarray::ArrayView3;
 use super::evaluate::PairOutput;
 use crate::data::datasets::Sample;
 use crate::viz::flow_png::{valid_radius, write_flow_png};
+use crate::viz::keypoint_errors::{write_keypoint_errors_png, ErrorPicture};
 use crate::viz::matches::{mask_points, matches_from_flow, write_matches_png};
 
 /// The largest ground-truth flow radius over valid pixels (a shared colour scale), `None` for
@@ -30,6 +32,28 @@ pub fn write_matches(path: &Path, sample: &Sample, flow_chw: &ArrayView3<f32>) -
         Some(&sample.valid.view()),
     );
     write_matches_png(path, &sample.img1.view(), &sample.img2.view(), &matches)
+        .with_context(|| format!("writing {}", path.display()))
+}
+
+/// Writes `sample`'s frame 1 with each key point's end-point error under the predicted flow
+/// `[2, H, W]` as a coloured dot (at most
+/// [`MAX_DOTS`](crate::viz::keypoint_errors::MAX_DOTS), a colour bar in px), titled `title`.
+/// Returns what was drawn.
+pub fn write_keypoint_errors(
+    path: &Path,
+    sample: &Sample,
+    flow_chw: &ArrayView3<f32>,
+    title: &str,
+) -> Result<ErrorPicture> {
+    let points = sample.mask1.as_ref().map(mask_points).unwrap_or_default();
+    let pred = flow_chw.view().permuted_axes([1, 2, 0]);
+    let matches = matches_from_flow(
+        &points,
+        &pred,
+        Some(&sample.flow.view()),
+        Some(&sample.valid.view()),
+    );
+    write_keypoint_errors_png(path, &sample.img1.view(), &matches, title)
         .with_context(|| format!("writing {}", path.display()))
 }
 

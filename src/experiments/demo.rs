@@ -29,6 +29,8 @@ use crate::train::data::validation_set;
 /// Runs the demo into `out` and returns the path of its report.
 pub fn run_demo(out: &Path, plan: &DemoPlan) -> Result<PathBuf> {
     let out = &run_root(out)?;
+    // one study or demo per folder; its training runs lock their own subfolders
+    let _lock = crate::train::run_lock::RunLock::acquire_verbose(out)?;
     let data = out.join("data");
     let started = std::time::Instant::now();
     let ([h, w], [ch, cw]) = (DEMO_FRAME, TINY_SIZE);

@@ -1,5 +1,6 @@
-//! The demo's pictures: training curves, a bar chart of the result, flow colours, key-point
-//! matches and PCA scatter plots of the first validation pair.
+//! The demo's pictures: training curves (with a panel zoomed on the fine-tunes), a bar chart of
+//! the result, flow colours, key-point errors and PCA scatter plots of the first validation
+//! pair.
 
 use std::path::Path;
 
@@ -7,12 +8,12 @@ use anyhow::{Context, Result};
 
 use super::demo_plan::{DemoResults, FINETUNED};
 use crate::eval::sets::ValidationSet;
-use crate::eval::viz::{gt_radius, write_matches};
+use crate::eval::viz::{gt_radius, write_keypoint_errors};
 use crate::train::model::FlowModel;
 use crate::train::predict::predict_sample;
 use crate::viz::bar::{bar_chart, Bar, BarGroup, BarSeries};
 use crate::viz::flow_png::write_flow_png;
-use crate::viz::plot::{line_plot, scatter_plot, Plot, Series};
+use crate::viz::plot::{line_plot_with_zoom, scatter_plot, Plot, Series, Zoom};
 use crate::viz::smooth::default_window;
 
 /// Colours of the rows: pre-trained RAFT, RAFT L_p, RAFT L_mix, FocusRAFT L_mix.
@@ -73,16 +74,19 @@ pub fn draw(out: &Path, results: &DemoResults, set: &ValidationSet) -> Result<Ve
                 row_label(i)
             ),
         ));
-        write_matches(
-            &out.join(format!("matches_{name}.png")),
-            &sample,
-            &pred.flow.view(),
-        )?;
+        let file = format!("keypoint_errors_{name}.png");
+        let title = format!("{}: end-point error at ORB key points", short_label(i));
+        let drawn = write_keypoint_errors(&out.join(&file), &sample, &pred.flow.view(), &title)?;
+        let which = if drawn.shown < drawn.total {
+            format!("{} of its {}", drawn.shown, drawn.total)
+        } else {
+            format!("all {}", drawn.total)
+        };
         pics.push((
-            format!("matches_{name}.png"),
+            file,
             format!(
-                "{}: ORB key points of frame 1 and their predicted (green) and true (blue) \
-                 positions in frame 2",
+                "{}: frame 1 of the first validation pair, {which} ORB key points coloured by \
+                 the end-point error of the predicted flow there (px, colour bar)",
                 row_label(i)
             ),
         ));
@@ -113,7 +117,15 @@ fn curves(out: &Path, results: &DemoResults) -> Result<Picture> {
         .enumerate()
         .map(|(i, p)| Series::new(p, COLOURS[i], short_label(i)).smoothed(default_window(p.len())))
         .collect();
-    line_plot(
+    // the fine-tunes are short runs at the right end: a second panel shows them apart, from a
+    // little before they start (where the pre-training's curve leads in)
+    let tune = points[1..].iter().map(Vec::len).max().unwrap_or(0) as f64;
+    let zoom = Zoom {
+        x: (offset - 0.15 * tune).max(0.0)..offset + tune.max(1.0),
+        title: "fine-tuning steps (moving means)",
+        x_label: "step",
+    };
+    line_plot_with_zoom(
         &out.join("training_curves.png"),
         &Plot {
             title: "training EPE per step (batch of 2, augmented)",
@@ -122,10 +134,13 @@ fn curves(out: &Path, results: &DemoResults) -> Result<Picture> {
             log_y: true,
         },
         &series,
+        &zoom,
     )?;
     Ok((
         "training_curves.png".into(),
-        "end-point error of each training batch; faint: per step, bold: centred moving mean".into(),
+        "end-point error of each training batch; faint: per step, bold: centred moving mean; \
+         right: the fine-tuning steps (shaded on the left) enlarged"
+            .into(),
     ))
 }
 

@@ -42,6 +42,8 @@ fn cost(spec: &RunSpec) -> f64 {
 /// Runs the study into `out`; returns the report's path.
 pub fn run_study(out: &Path, plan: &StudyPlan) -> Result<PathBuf> {
     let out = &run_root(out)?;
+    // one study or demo per folder; its training runs lock their own subfolders
+    let _lock = crate::train::run_lock::RunLock::acquire_verbose(out)?;
     let data = out.join("data");
     let root = out.join("runs");
     let [h, w] = TINY_SIZE;

@@ -1,6 +1,6 @@
 //! `MODEL.FUSION_INIT = zero`: a ControlNet-style start for the Condition Control Encoder
-//! (Zhang et al. 2023, "zero convolutions"; ours, the official code initializes the fusion
-//! convs with PyTorch's Kaiming default).
+//! (Zhang et al. 2023, "zero convolutions"; ours: the official code initializes the fusion
+//! convs' weights Kaiming-normal, fan-out, as every conv of `BasicParallelFusionLayer`).
 //!
 //! Every FusionUnit's CFE-to-FFE path (`fusion{i}.mask2img`) starts as the identity on the frame
 //! features: the conv that reads the mask features is zero, so `img_out = img`:

@@ -179,9 +179,12 @@ pub struct Model {
     pub encoder: String,
     /// Refinement iterations.
     pub iters: usize,
-    /// How the CCE's fusion convs start: `kaiming` (PyTorch's default init, as the official
-    /// code) or `zero` (ControlNet-style: each fusion unit starts as the identity on the frame
-    /// features, so a FocusRAFT loaded from RAFT computes RAFT's flow).
+    /// How the CCE's fusion convs start: `kaiming` (the official init: the loop at the end of
+    /// `BasicParallelFusionLayer.__init__` sets every conv weight of the CCE, fusion units
+    /// included, with `kaiming_normal_(mode='fan_out', nonlinearity='relu')`; biases keep
+    /// PyTorch's default `U(+-1/sqrt(fan_in))`) or `zero` (ControlNet-style: each fusion unit
+    /// starts as the identity on the frame features, so a FocusRAFT loaded from RAFT computes
+    /// RAFT's flow).
     pub fusion_init: String,
     /// Dropout in the encoders.
     pub dropout: f64,

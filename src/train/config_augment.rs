@@ -4,7 +4,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::data::augment::{AugOverrides, MaskAug};
+use crate::data::augment::{AugOverrides, MaskAug, SparseCrop};
 
 /// `AUGMENT` section; every key is optional.
 #[derive(Clone, Debug, Default, Deserialize, Serialize, PartialEq)]
@@ -42,6 +42,10 @@ pub struct Augment {
     /// Pixels added to the crop in the minimum scale `(crop + pad) / size` (8; sparse 1).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub min_scale_pad: Option<usize>,
+    /// KITTI's (sparse) crop corner: `official` (FocusFlow's `augmentor.py`: uniform over the
+    /// slack, the default) or `raft` (RAFT's: 20 px / 50 px margins, clipped to the frame).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub sparse_crop: Option<String>,
 }
 
 impl Augment {
@@ -86,6 +90,13 @@ impl Augment {
                 ));
             }
         }
+        if let Some(c) = &self.sparse_crop {
+            if SparseCrop::parse(c).is_none() {
+                return Err(format!(
+                    "AUGMENT.SPARSE_CROP must be \"official\" or \"raft\", got \"{c}\""
+                ));
+            }
+        }
         Ok(())
     }
 
@@ -104,6 +115,8 @@ impl Augment {
             color_prob: self.color_prob,
             asymmetric_color_prob: self.asymmetric_color_prob,
             min_scale_pad: self.min_scale_pad,
+            // validated above; an unknown value never gets here
+            sparse_crop: self.sparse_crop.as_deref().and_then(SparseCrop::parse),
             mask_aug,
         }
     }

@@ -94,3 +94,22 @@ fn pwc_loss_keys_of_the_official_yaml() {
         assert!(e.contains("test.toml") && e.contains(key), "{bad}: {e}");
     }
 }
+
+#[test]
+fn sparse_crop_key_is_official_by_default_and_checked() {
+    use crate::data::augment::{MaskAug, SparseCrop};
+    let c = parse("", &[]).unwrap();
+    assert_eq!(c.augment.overrides(MaskAug::Official).sparse_crop, None);
+    let c = parse("[AUGMENT]\nSPARSE_CROP = \"raft\"\n", &[]).unwrap();
+    assert_eq!(
+        c.augment.overrides(MaskAug::Official).sparse_crop,
+        Some(SparseCrop::Raft)
+    );
+    let e = parse("", &["AUGMENT.SPARSE_CROP=\"margin\""])
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("AUGMENT.SPARSE_CROP") && e.contains("margin"),
+        "{e}"
+    );
+}

@@ -127,6 +127,7 @@ pub fn evaluation_set(
         name,
         by_detector,
         sparse: base.sparse,
+        keypoint_batch: 1,
     })
 }
 

@@ -11,5 +11,6 @@ pub mod model;
 pub mod noise;
 pub mod predict;
 pub mod pwc_loss;
+pub mod run_lock;
 pub mod trainer;
 pub mod weights_check;

@@ -21,6 +21,7 @@ use super::model::{FlowModel, Prediction};
 use super::noise::add_noise;
 use super::predict::{eval_iters, evaluate};
 use super::pwc_loss::pwc_training_loss;
+use super::run_lock::RunLock;
 use crate::autograd::optim::{clip_grad_norm, AdamW, AdamWConfig, Anneal, OneCycleLr, Optimizer};
 use crate::autograd::{Tape, Var};
 use crate::data::loader::{Batch, Loader, LoaderConfig};
@@ -80,6 +81,8 @@ pub fn train(config: &Config, opts: &TrainOptions) -> Result<TrainSummary> {
     let t = &config.train;
     std::fs::create_dir_all(opts.run)
         .with_context(|| format!("creating run folder {}", opts.run.display()))?;
+    // one process per run folder (held until this function returns; see `run_lock`)
+    let _lock = RunLock::acquire_verbose(opts.run)?;
     std::fs::write(opts.run.join("config.toml"), toml::to_string(config)?)?;
     let model = FlowModel::from_config(config)?;
     let data = training_set(config, model.uses_mask() || t.loss_type != "EPELoss")?;

@@ -5,10 +5,11 @@
 use std::path::Path;
 
 use plotters::prelude::*;
-use plotters::style::text_anchor::{HPos, Pos, VPos};
+use plotters::style::text_anchor::{HPos, VPos};
 
-use super::canvas::{legend, render, rgb, text_style, tick_label, INK};
+use super::canvas::{axis_names, legend, render, rgb, text_style, tick_label, INK, INK_RGB};
 pub use super::canvas::{Plot, PlotError};
+use super::text::Text;
 
 /// One bar: its height and the half-length of its error bar.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -103,9 +104,6 @@ pub fn bar_chart(
             .configure_mesh()
             .disable_x_mesh()
             .x_labels(0)
-            .x_desc(plot.x_label)
-            .y_desc(plot.y_label)
-            .axis_desc_style(text_style(16.0, INK))
             .label_style(text_style(13.0, INK))
             .y_label_formatter(&|v| tick_label(*v))
             .bold_line_style(RGBColor(225, 225, 225))
@@ -131,12 +129,14 @@ pub fn bar_chart(
             }
         }
         // category names under the axis, centred on their group
-        let style = text_style(14.0, INK).pos(Pos::new(HPos::Center, VPos::Top));
         let (ox, oy) = area.get_base_pixel();
         for (i, g) in groups.iter().enumerate() {
             let (x, bottom) = chart.backend_coord(&(i as f64 + 0.5, yr.start));
-            area.draw_text(g.category, &style, (x - ox, bottom - oy + 6))?;
+            let at = (x - ox, bottom - oy + 6);
+            area.draw(&Text::new(g.category, at, 14.0, INK_RGB).anchored(HPos::Center, VPos::Top))?;
         }
+        let pixels = chart.plotting_area().get_pixel_range();
+        axis_names(area, pixels, plot.x_label, plot.y_label)?;
         Ok(())
     })
 }

@@ -2,14 +2,16 @@
 //! formatting, colours, and writing the PNG. The charts themselves (`plot.rs`, `bar.rs`) draw
 //! into the area below the legend with plotters' bitmap backend.
 
+use std::ops::Range;
 use std::path::Path;
 
 use image::RgbImage;
 use plotters::coord::Shift;
 use plotters::prelude::*;
-use plotters::style::text_anchor::{HPos, Pos, VPos};
+use plotters::style::text_anchor::{HPos, VPos};
 
 use super::font;
+use super::text::{text_width, Text};
 
 /// Picture width in pixels.
 pub const W: u32 = 800;
@@ -81,6 +83,10 @@ pub fn faint(c: [u8; 3], keep: f64) -> RGBColor {
 
 /// Text colour of titles, labels and ticks.
 pub const INK: RGBColor = RGBColor(30, 30, 30);
+/// [`INK`] as bytes, for [`Text`].
+pub const INK_RGB: [u8; 3] = [30, 30, 30];
+/// Legend text size (px).
+pub const LEGEND_SIZE: f64 = 15.0;
 
 /// The embedded font at `size` px in `color`.
 pub fn text_style(size: f64, color: RGBColor) -> TextStyle<'static> {
@@ -117,56 +123,119 @@ pub fn render<F>(path: &Path, plot: &Plot, legend: &[LegendItem], body: F) -> Re
 where
     F: FnOnce(&DrawingArea<BitMapBackend, Shift>) -> Result<(), PlotError>,
 {
-    let mut buf = vec![255u8; (W * H * 3) as usize];
+    render_sized(path, plot, legend, (W, H), body)
+}
+
+/// [`render`] on a `width` x `height` picture.
+pub fn render_sized<F>(
+    path: &Path,
+    plot: &Plot,
+    legend: &[LegendItem],
+    (width, height): (u32, u32),
+    body: F,
+) -> Result<(), PlotError>
+where
+    F: FnOnce(&DrawingArea<BitMapBackend, Shift>) -> Result<(), PlotError>,
+{
+    let mut buf = vec![255u8; (width * height * 3) as usize];
     {
-        let root = BitMapBackend::with_buffer(&mut buf, (W, H)).into_drawing_area();
+        let root = BitMapBackend::with_buffer(&mut buf, (width, height)).into_drawing_area();
         if !plot.title.is_empty() {
-            let style = text_style(22.0, INK).pos(Pos::new(HPos::Center, VPos::Center));
-            root.draw_text(
-                plot.title,
-                &style,
-                (W as i32 / 2, TITLE_BAND as i32 / 2 + 2),
+            root.draw(
+                &Text::new(
+                    plot.title,
+                    (width as i32 / 2, TITLE_BAND as i32 / 2 + 2),
+                    22.0,
+                    INK_RGB,
+                )
+                .anchored(HPos::Center, VPos::Center),
             )?;
         }
-        draw_legend(&root, legend)?;
+        draw_legend(&root, legend, width)?;
         let (_, chart_area) = root.split_vertically(TITLE_BAND + LEGEND_BAND);
         body(&chart_area)?;
         root.present()?;
     }
-    let img = RgbImage::from_raw(W, H, buf).expect("buffer of W*H*3 bytes");
+    let img = RgbImage::from_raw(width, height, buf).expect("buffer of width*height*3 bytes");
     img.save(path)?;
     Ok(())
+}
+
+/// Writes the axis names of a chart whose plotting area spans `pixels` (backend pixels, as
+/// `plotting_area().get_pixel_range()`) inside `area`: the x name centred under it at the
+/// area's bottom, the y name turned anticlockwise, centred beside it at the area's left edge.
+pub fn axis_names(
+    area: &DrawingArea<BitMapBackend, Shift>,
+    pixels: (Range<i32>, Range<i32>),
+    x_label: &str,
+    y_label: &str,
+) -> Result<(), PlotError> {
+    let (ox, oy) = area.get_base_pixel();
+    let (_, h) = area.dim_in_pixel();
+    let (xs, ys) = pixels;
+    if !x_label.is_empty() {
+        let at = ((xs.start + xs.end) / 2 - ox, h as i32 - 6);
+        area.draw(
+            &Text::new(x_label, at, AXIS_NAME_SIZE, INK_RGB).anchored(HPos::Center, VPos::Bottom),
+        )?;
+    }
+    if !y_label.is_empty() {
+        let at = (6, (ys.start + ys.end) / 2 - oy);
+        area.draw(
+            &Text::new(y_label, at, AXIS_NAME_SIZE, INK_RGB)
+                .anchored(HPos::Center, VPos::Top)
+                .vertical(),
+        )?;
+    }
+    Ok(())
+}
+
+/// Axis name size (px).
+pub const AXIS_NAME_SIZE: f64 = 16.0;
+
+/// Legend swatch-to-label padding and the gap between entries (px).
+const LEGEND_PAD: i32 = 6;
+const LEGEND_GAP: i32 = 22;
+
+/// Where the legend row puts each entry on a picture `width` wide: `(label, swatch x, label
+/// x)`, the row centred. Empty labels are left out; labels are drawn exactly as given.
+pub fn legend_entries<'a>(items: &[LegendItem<'a>], width: u32) -> Vec<(&'a str, i32, i32)> {
+    let items: Vec<&LegendItem> = items.iter().filter(|i| !i.label.is_empty()).collect();
+    let widths: Vec<i32> = items
+        .iter()
+        .map(|i| text_width(i.label, LEGEND_SIZE))
+        .collect();
+    let total: i32 = widths
+        .iter()
+        .map(|w| SWATCH.0 + LEGEND_PAD + w)
+        .sum::<i32>()
+        + LEGEND_GAP * (items.len() as i32 - 1).max(0);
+    let mut x = (width as i32 - total).max(0) / 2;
+    let mut out = Vec::new();
+    for (item, w) in items.iter().zip(widths) {
+        out.push((item.label, x, x + SWATCH.0 + LEGEND_PAD));
+        x += SWATCH.0 + LEGEND_PAD + w + LEGEND_GAP;
+    }
+    out
 }
 
 /// One centred row: a swatch then the label, for each item.
 fn draw_legend(
     root: &DrawingArea<BitMapBackend, Shift>,
     items: &[LegendItem],
+    width: u32,
 ) -> Result<(), PlotError> {
-    let items: Vec<&LegendItem> = items.iter().filter(|i| !i.label.is_empty()).collect();
-    if items.is_empty() {
-        return Ok(());
-    }
-    let style = text_style(15.0, INK).pos(Pos::new(HPos::Left, VPos::Center));
-    let (gap, pad) = (22, 6);
-    let widths: Vec<i32> = items
-        .iter()
-        .map(|i| {
-            root.estimate_text_size(i.label, &style)
-                .map(|(w, _)| w as i32)
-        })
-        .collect::<Result<_, _>>()?;
-    let total: i32 =
-        widths.iter().map(|w| SWATCH.0 + pad + w).sum::<i32>() + gap * (items.len() as i32 - 1);
-    let mut x = (W as i32 - total).max(0) / 2;
     let y = (TITLE_BAND + LEGEND_BAND / 2) as i32;
-    for (item, w) in items.iter().zip(widths) {
+    let colours = items
+        .iter()
+        .filter(|i| !i.label.is_empty())
+        .map(|i| i.color);
+    for ((label, x, tx), color) in legend_entries(items, width).into_iter().zip(colours) {
         root.draw(&Rectangle::new(
             [(x, y - SWATCH.1 / 2), (x + SWATCH.0, y + SWATCH.1 / 2)],
-            rgb(item.color).filled(),
+            rgb(color).filled(),
         ))?;
-        root.draw_text(item.label, &style, (x + SWATCH.0 + pad, y))?;
-        x += SWATCH.0 + pad + w + gap;
+        root.draw(&Text::new(label, (tx, y), LEGEND_SIZE, INK_RGB))?;
     }
     Ok(())
 }
@@ -174,6 +243,32 @@ fn draw_legend(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn legend_labels_keep_their_spaces_and_do_not_overlap() {
+        let labels = [
+            "RAFT pre-trained",
+            "RAFT L_p",
+            "RAFT L_mix",
+            "FocusRAFT L_mix",
+        ];
+        let items = legend(labels.iter().map(|&l| (l, [0, 0, 0])));
+        let e = legend_entries(&items, W);
+        let drawn: Vec<&str> = e.iter().map(|x| x.0).collect();
+        assert_eq!(drawn, labels, "labels drawn as given, spaces kept");
+        for (k, w) in e.windows(2).enumerate() {
+            let end = w[0].2 + text_width(labels[k], LEGEND_SIZE);
+            assert_eq!(
+                w[1].1 - end,
+                LEGEND_GAP,
+                "entry {k} ends {LEGEND_GAP} px before the next"
+            );
+        }
+        // the row is centred
+        let last = e.last().unwrap();
+        let right = last.2 + text_width(last.0, LEGEND_SIZE);
+        assert!((e[0].1 - (W as i32 - right)).abs() <= 1);
+    }
 
     #[test]
     fn tick_labels_are_short() {

@@ -1,4 +1,4 @@
-//! Pictures: flow colour wheel and flow PNGs, key-point matches, loss curves, PCA scatter, bar charts.
+//! Pictures: flow colour wheel and flow PNGs, key-point matches and errors, loss curves, PCA scatter, bar charts.
 
 pub mod bar;
 mod canvas;
@@ -6,6 +6,8 @@ pub mod draw;
 pub mod flow_color;
 pub mod flow_png;
 pub mod font;
+pub mod keypoint_errors;
 pub mod matches;
 pub mod plot;
 pub mod smooth;
+pub mod text;

@@ -5,12 +5,16 @@
 use std::ops::Range;
 use std::path::Path;
 
+use plotters::coord::Shift;
 use plotters::prelude::*;
-use plotters::style::text_anchor::{HPos, Pos, VPos};
+use plotters::style::text_anchor::{HPos, VPos};
 
-use super::canvas::{faint, legend, render, rgb, text_style, tick_label, INK};
+use super::canvas::{
+    axis_names, faint, legend, render_sized, rgb, text_style, tick_label, H, INK, INK_RGB, W,
+};
 pub use super::canvas::{Plot, PlotError};
 use super::smooth::smooth_points;
+use super::text::Text;
 
 /// One data series.
 #[derive(Clone, Copy, Debug)]
@@ -54,12 +58,12 @@ enum Kind {
 
 /// Draws the series as connected lines and saves a PNG.
 pub fn line_plot(path: &Path, plot: &Plot, series: &[Series]) -> Result<(), PlotError> {
-    xy_plot(path, plot, series, Kind::Lines)
+    xy_plot(path, plot, series, Kind::Lines, None)
 }
 
 /// Draws the series as dots and saves a PNG.
 pub fn scatter_plot(path: &Path, plot: &Plot, series: &[Series]) -> Result<(), PlotError> {
-    xy_plot(path, plot, series, Kind::Dots)
+    xy_plot(path, plot, series, Kind::Dots, None)
 }
 
 /// The points of `s` that can be drawn on this plot's axes.
@@ -84,83 +88,234 @@ fn padded(lo: f64, hi: f64, pad: f64) -> Range<f64> {
     lo - d..hi + d
 }
 
-fn xy_plot(path: &Path, plot: &Plot, series: &[Series], kind: Kind) -> Result<(), PlotError> {
-    let log = plot.log_y;
-    let pts: Vec<Vec<(f64, f64)>> = series.iter().map(|s| usable(s, log)).collect();
+/// A second panel beside the full chart, zoomed on `x` (e.g. the fine-tuning steps at the right
+/// end of a training curve, where short runs would hide under each other).
+#[derive(Clone, Debug)]
+pub struct Zoom<'a> {
+    /// The zoomed x range; the y range fits the points inside it.
+    pub x: Range<f64>,
+    /// The panel's caption.
+    pub title: &'a str,
+    /// The panel's x axis name.
+    pub x_label: &'a str,
+}
+
+/// [`line_plot`] with a zoomed second panel on the right (the picture is wider, [`ZOOM_W`]);
+/// the full panel shades the zoomed span.
+pub fn line_plot_with_zoom(
+    path: &Path,
+    plot: &Plot,
+    series: &[Series],
+    zoom: &Zoom,
+) -> Result<(), PlotError> {
+    xy_plot(path, plot, series, Kind::Lines, Some(zoom))
+}
+
+/// Width of a picture with a zoom panel.
+pub const ZOOM_W: u32 = 1200;
+/// Share of that width the full panel takes.
+const FULL_SHARE: f64 = 0.6;
+
+/// What each series draws, on one axis convention: raw points and, if smoothed, the smoothed
+/// line (both `(x, y)` before the log transform).
+struct Lines {
+    raw: Vec<(f64, f64)>,
+    smooth: Option<Vec<(f64, f64)>>,
+    color: [u8; 3],
+}
+
+/// The x and y range (y after the log transform) of the points of `lines` with x in `within`.
+fn ranges(
+    lines: &[Lines],
+    within: Option<&Range<f64>>,
+    log: bool,
+    x_pad: f64,
+) -> (Range<f64>, Range<f64>) {
     let ty = |y: f64| if log { y.log10() } else { y };
     let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
-    for &(x, y) in pts.iter().flatten() {
-        (x0, x1, y0, y1) = (x0.min(x), x1.max(x), y0.min(ty(y)), y1.max(ty(y)));
+    for l in lines {
+        // the range follows the drawn line: the smoothed one when there is one
+        let pts = l.smooth.as_ref().unwrap_or(&l.raw);
+        for &(x, y) in pts {
+            if within.is_some_and(|r| !(r.start..=r.end).contains(&x)) {
+                continue;
+            }
+            (x0, x1, y0, y1) = (x0.min(x), x1.max(x), y0.min(ty(y)), y1.max(ty(y)));
+        }
     }
-    let xr = padded(x0, x1, if kind == Kind::Dots { 0.05 } else { 0.0 });
-    let yr = padded(y0, y1, 0.05);
+    let xr = match within {
+        Some(r) => r.clone(),
+        None => padded(x0, x1, x_pad),
+    };
+    (xr, padded(y0, y1, 0.05))
+}
+
+fn xy_plot(
+    path: &Path,
+    plot: &Plot,
+    series: &[Series],
+    kind: Kind,
+    zoom: Option<&Zoom>,
+) -> Result<(), PlotError> {
+    let log = plot.log_y;
+    let lines: Vec<Lines> = series
+        .iter()
+        .map(|s| {
+            let raw = usable(s, log);
+            let smooth = match (kind, s.smooth.filter(|&w| w > 1)) {
+                (Kind::Lines, Some(w)) => Some(smooth_points(&raw, w)),
+                _ => None,
+            };
+            Lines {
+                raw,
+                smooth,
+                color: s.color,
+            }
+        })
+        .collect();
+    let x_pad = if kind == Kind::Dots { 0.05 } else { 0.0 };
+    // the full panel's y range: every raw point (the faint line shows them all)
+    let full = {
+        let all: Vec<Lines> = lines
+            .iter()
+            .map(|l| Lines {
+                raw: l.raw.clone(),
+                smooth: None,
+                color: l.color,
+            })
+            .collect();
+        ranges(&all, None, log, x_pad)
+    };
     let legend = legend(series.iter().map(|s| (s.label, s.color)));
-    render(path, plot, &legend, |area| {
-        let mut chart = ChartBuilder::on(area)
-            .margin_left(8)
-            .margin_right(24)
-            .margin_top(6)
-            .margin_bottom(6)
-            .x_label_area_size(46)
-            .y_label_area_size(70)
-            .build_cartesian_2d(xr.clone(), yr.clone())?;
-        let mut mesh = chart.configure_mesh();
-        mesh.x_desc(plot.x_label)
-            .y_desc(plot.y_label)
-            .axis_desc_style(text_style(16.0, INK))
-            .label_style(text_style(13.0, INK))
-            .x_label_formatter(&|v| tick_label(*v))
-            .y_label_formatter(&|v| tick_label(*v))
-            .bold_line_style(GRID)
-            .light_line_style(TRANSPARENT)
-            .axis_style(AXIS);
-        if log {
-            // plotters' log axis leaves a range under a decade without ticks: ours are drawn below
-            mesh.y_labels(0).disable_y_mesh();
-        }
-        mesh.draw()?;
-        if log {
-            let (ox, oy) = area.get_base_pixel();
-            let style = text_style(13.0, INK).pos(Pos::new(HPos::Right, VPos::Center));
-            for t in log_ticks(yr.start, yr.end) {
-                let ly = t.log10();
-                chart.draw_series(std::iter::once(PathElement::new(
-                    vec![(xr.start, ly), (xr.end, ly)],
-                    GRID,
-                )))?;
-                let (px, py) = chart.backend_coord(&(xr.start, ly));
-                let (px, py) = (px - ox, py - oy);
-                area.draw(&PathElement::new(vec![(px - 5, py), (px, py)], AXIS))?;
-                area.draw_text(&tick_label(t), &style, (px - 8, py))?;
-            }
-        }
-        for (s, p) in series.iter().zip(&pts) {
-            let color = rgb(s.color);
-            let tp = |p: &[(f64, f64)]| p.iter().map(|&(x, y)| (x, ty(y))).collect::<Vec<_>>();
-            match kind {
-                Kind::Dots => {
-                    chart.draw_series(
-                        tp(p).into_iter().map(|q| Circle::new(q, 3, color.filled())),
-                    )?;
-                }
-                Kind::Lines => match s.smooth.filter(|&w| w > 1) {
-                    Some(w) => {
-                        let raw = faint(s.color, 0.35).stroke_width(1);
-                        chart.draw_series(LineSeries::new(tp(p), raw))?;
-                        let smooth = tp(&smooth_points(p, w));
-                        chart.draw_series(LineSeries::new(smooth, color.stroke_width(2)))?;
-                    }
-                    None => {
-                        chart.draw_series(LineSeries::new(tp(p), color.stroke_width(2)))?;
-                    }
-                },
-            }
-        }
-        Ok(())
+    let size = if zoom.is_some() { (ZOOM_W, H) } else { (W, H) };
+    render_sized(path, plot, &legend, size, |area| {
+        let Some(z) = zoom else {
+            return panel(area, plot, &lines, kind, full, None, "", false);
+        };
+        let (left, right) = area.split_horizontally((size.0 as f64 * FULL_SHARE) as u32);
+        panel(&left, plot, &lines, kind, full, Some(&z.x), "", false)?;
+        // the zoomed panel draws and fits the smoothed lines only (the raw steps' spread would
+        // squeeze them together again), on a linear axis: its span is a fraction of a decade
+        let (_, yr) = ranges(&lines, Some(&z.x), false, 0.0);
+        let zplot = Plot {
+            x_label: z.x_label,
+            log_y: false,
+            ..*plot
+        };
+        let panel_range = (z.x.clone(), yr);
+        panel(
+            &right,
+            &zplot,
+            &lines,
+            kind,
+            panel_range,
+            None,
+            z.title,
+            true,
+        )
     })
 }
 
+/// One chart of `lines` in `area` on ranges `(xr, yr)` (y log-transformed if `plot.log_y`):
+/// mesh, ticks, axis names, the lines; `shade` marks an x span with a light band, `caption`
+/// goes above the chart. `zoomed`: only points inside `xr` are drawn, the smoothed line
+/// without its raw one, held inside `yr`.
+#[allow(clippy::too_many_arguments)]
+fn panel(
+    area: &DrawingArea<BitMapBackend, Shift>,
+    plot: &Plot,
+    lines: &[Lines],
+    kind: Kind,
+    (xr, yr): (Range<f64>, Range<f64>),
+    shade: Option<&Range<f64>>,
+    caption: &str,
+    zoomed: bool,
+) -> Result<(), PlotError> {
+    let log = plot.log_y;
+    let ty = |y: f64| if log { y.log10() } else { y };
+    let mut builder = ChartBuilder::on(area);
+    builder
+        .margin_left(8)
+        .margin_right(24)
+        .margin_top(if caption.is_empty() { 6 } else { 24 })
+        .margin_bottom(6)
+        .x_label_area_size(46)
+        .y_label_area_size(70);
+    let mut chart = builder.build_cartesian_2d(xr.clone(), yr.clone())?;
+    let mut mesh = chart.configure_mesh();
+    mesh.label_style(text_style(13.0, INK))
+        .x_label_formatter(&|v| tick_label(*v))
+        .y_label_formatter(&|v| tick_label(*v))
+        .bold_line_style(GRID)
+        .light_line_style(TRANSPARENT)
+        .axis_style(AXIS);
+    if log {
+        // plotters' log axis leaves a range under a decade without ticks: ours are drawn below
+        mesh.y_labels(0).disable_y_mesh();
+    }
+    mesh.draw()?;
+    let (ox, oy) = area.get_base_pixel();
+    if let Some(s) = shade {
+        chart.draw_series(std::iter::once(Rectangle::new(
+            [(s.start, yr.start), (s.end, yr.end)],
+            SHADE.filled(),
+        )))?;
+    }
+    if log {
+        for t in log_ticks(yr.start, yr.end) {
+            let ly = t.log10();
+            chart.draw_series(std::iter::once(PathElement::new(
+                vec![(xr.start, ly), (xr.end, ly)],
+                GRID,
+            )))?;
+            let (px, py) = chart.backend_coord(&(xr.start, ly));
+            let (px, py) = (px - ox, py - oy);
+            area.draw(&PathElement::new(vec![(px - 5, py), (px, py)], AXIS))?;
+            let label = Text::new(&tick_label(t), (px - 8, py), 13.0, INK_RGB);
+            area.draw(&label.anchored(HPos::Right, VPos::Center))?;
+        }
+    }
+    let inside = |p: &[(f64, f64)]| -> Vec<(f64, f64)> {
+        p.iter()
+            .filter(|q| !zoomed || (q.0 >= xr.start && q.0 <= xr.end))
+            .map(|&(x, y)| (x, ty(y).clamp(yr.start, yr.end)))
+            .collect()
+    };
+    for l in lines {
+        let color = rgb(l.color);
+        match kind {
+            Kind::Dots => {
+                chart.draw_series(
+                    inside(&l.raw)
+                        .into_iter()
+                        .map(|q| Circle::new(q, 3, color.filled())),
+                )?;
+            }
+            Kind::Lines => match &l.smooth {
+                Some(smooth) => {
+                    if !zoomed {
+                        let raw = faint(l.color, 0.35).stroke_width(1);
+                        chart.draw_series(LineSeries::new(inside(&l.raw), raw))?;
+                    }
+                    chart.draw_series(LineSeries::new(inside(smooth), color.stroke_width(2)))?;
+                }
+                None => {
+                    chart.draw_series(LineSeries::new(inside(&l.raw), color.stroke_width(2)))?;
+                }
+            },
+        }
+    }
+    let pixels = chart.plotting_area().get_pixel_range();
+    if !caption.is_empty() {
+        let at = ((pixels.0.start + pixels.0.end) / 2 - ox, 4);
+        area.draw(&Text::new(caption, at, 15.0, INK_RGB).anchored(HPos::Center, VPos::Top))?;
+    }
+    axis_names(area, pixels, plot.x_label, plot.y_label)
+}
+
 const GRID: RGBColor = RGBColor(225, 225, 225);
+/// The band marking a zoomed span on the full panel.
+const SHADE: RGBColor = RGBColor(242, 242, 236);
 const AXIS: RGBColor = RGBColor(90, 90, 90);
 
 /// Tick values for a log axis spanning `10^a ..= 10^b`: 1-2-...-9, 1-2-5 or only powers of ten
@@ -280,6 +435,90 @@ mod tests {
         let ink = (0..TITLE_BAND).flat_map(|y| (0..W).map(move |x| (x, y)));
         assert_eq!(ink.filter(|&(x, y)| dark(img.get_pixel(x, y))).count(), 0);
         std::fs::remove_file(&path).unwrap();
+    }
+
+    /// Keeps the picture for a look when `FF_KEEP_PNG` is set, else removes it.
+    fn done(path: &std::path::Path) {
+        if std::env::var_os("FF_KEEP_PNG").is_none() {
+            std::fs::remove_file(path).unwrap();
+        }
+    }
+
+    #[test]
+    fn zoom_panel_shows_the_fine_tunes_apart() {
+        const GREY: [u8; 3] = [120, 120, 120];
+        const GREEN: [u8; 3] = [40, 160, 90];
+        let noise = |i: usize| 0.6 * (((i * 7919) % 13) as f64 / 13.0 - 0.5);
+        let pre: Vec<(f64, f64)> = (0..3000)
+            .map(|i| (i as f64, 6.0 / (1.0 + i as f64 * 0.002) + 2.2 + noise(i)))
+            .collect();
+        // three fine-tunes of 100 steps after step 3000, 0.1 px apart on average
+        let tunes: Vec<Vec<(f64, f64)>> = (0..3)
+            .map(|k| {
+                (1..=100)
+                    .map(|i| {
+                        let x = 3000.0 + i as f64;
+                        (
+                            x,
+                            3.0 - 0.1 * k as f64 - 0.003 * i as f64 + noise(i + 31 * k),
+                        )
+                    })
+                    .collect()
+            })
+            .collect();
+        let colours = [GREY, BLUE, GREEN, RED];
+        let labels = [
+            "RAFT pre-trained",
+            "RAFT L_p",
+            "RAFT L_mix",
+            "FocusRAFT L_mix",
+        ];
+        let all: Vec<&Vec<(f64, f64)>> = std::iter::once(&pre).chain(&tunes).collect();
+        let series: Vec<Series> = all
+            .iter()
+            .enumerate()
+            .map(|(i, p)| Series::new(p, colours[i], labels[i]).smoothed(21))
+            .collect();
+        let zoom = Zoom {
+            x: 2985.0..3100.0,
+            title: "fine-tuning steps (moving means)",
+            x_label: "step",
+        };
+        let plot = Plot {
+            title: "training EPE per step",
+            x_label: "step",
+            y_label: "end-point error (px)",
+            log_y: true,
+        };
+        let path = tmp("zoom");
+        line_plot_with_zoom(&path, &plot, &series, &zoom).unwrap();
+        let img = image::open(&path).unwrap().to_rgb8();
+        assert_eq!(img.dimensions(), (ZOOM_W, H));
+        let split = (ZOOM_W as f64 * FULL_SHARE) as u32;
+        let count = |c: [u8; 3], xs: std::ops::Range<u32>| {
+            img.enumerate_pixels()
+                .filter(|(x, y, p)| xs.contains(x) && *y > TITLE_BAND + LEGEND_BAND && p.0 == c)
+                .count()
+        };
+        // each fine-tune's smoothed line runs across the zoomed panel, in its own colour
+        for c in [BLUE, GREEN, RED] {
+            let n = count(c, split..ZOOM_W);
+            assert!(n > 400, "colour {c:?}: {n} pixels in the zoom panel");
+        }
+        // the full panel shades the zoomed span and still draws the pre-training
+        assert!(count([242, 242, 236], 0..split) > 200, "no shaded span");
+        assert!(count(GREY, 0..split) > 300);
+        // the zoom panel has its caption
+        let caption_ink = img
+            .enumerate_pixels()
+            .filter(|(x, y, p)| {
+                *x > split
+                    && (TITLE_BAND + LEGEND_BAND..TITLE_BAND + LEGEND_BAND + 24).contains(y)
+                    && dark(p)
+            })
+            .count();
+        assert!(caption_ink > 50, "{caption_ink}");
+        done(&path);
     }
 
     #[test]

@@ -25,5 +25,7 @@ mod pwc_warp;
 mod raft_grad_parity;
 mod raft_inference;
 mod raft_parity;
+#[cfg(unix)]
+mod run_lock;
 mod sift_parity;
 mod train_pipeline;

@@ -13,13 +13,19 @@
 //! | flips (if `do_flip`) | h p = 0.5, v p = 0.1 | h p = 0.5 |
 //! | minimum scale | (crop + 8) / size | (crop + 1) / size |
 //! | flow resize | bilinear, times (sx, sy) | sparse re-gridding, validity not interpolated |
-//! | crop corner | U[0, size - crop) | y from [0, size-crop+20), x from [-50, size-crop+50), clipped |
+//! | crop corner | U[0, size - crop) | FocusFlow: U[0, size - crop) ([`SparseCrop::Official`]); RAFT: y from [0, size-crop+20), x from [-50, size-crop+50), clipped ([`SparseCrop::Raft`]) |
 //!
 //! Masks ([`MaskAug`]): FocusFlow's official augmentor resizes masks with `INTER_LINEAR`, which
 //! smears a key point into a grey blob (the losses and input patterns take `mask > 0`); that is
 //! the default. With [`MaskAug::Points`] masks follow the spatial transform as points (see
 //! [`spatial::resize_point_mask`]): every mask pixel is 0 or 255 and sits where the image
 //! content under the key point went. Masks get no photometric change.
+//!
+//! Sparse crop ([`SparseCrop`]): FocusFlow's `augmentor.py` keeps RAFT's margin crop lines in
+//! `SparseFlowAugmentor.spatial_transform` (draws `y0`, `x0` with the 20/50 px margins) and then
+//! overwrites both with a uniform corner, `randint(0, size - crop)` where there is slack and 0
+//! where there is none. That is the default here; `AUGMENT.SPARSE_CROP = "raft"` keeps RAFT's
+//! clipped margin crop, which puts about 50 / (slack + 100) of the crops flush against each side.
 //!
 //! Every parameter can be changed per config ([`AugOverrides`]); the defaults are the official
 //! ones.
@@ -28,7 +34,7 @@ pub mod color;
 mod overrides;
 pub mod spatial;
 
-pub use overrides::{AugOverrides, MaskAug};
+pub use overrides::{AugOverrides, MaskAug, SparseCrop};
 
 use crate::data::datasets::Sample;
 use crate::data::io::dense_valid;
@@ -132,6 +138,8 @@ pub struct FlowAugmentor {
     pub min_scale_pad: usize,
     /// `(margin_y, margin_x)` of the sparse crop; `(0, 0)` means RAFT's dense crop.
     pub crop_margin: (i64, i64),
+    /// With a margin: which sparse crop (FocusFlow's uniform corner or RAFT's margin crop).
+    pub sparse_crop: SparseCrop,
     /// How key-point masks follow the rescale.
     pub mask_aug: MaskAug,
 }
@@ -154,6 +162,7 @@ impl FlowAugmentor {
             v_flip_prob: 0.1,
             min_scale_pad: 8,
             crop_margin: (0, 0),
+            sparse_crop: SparseCrop::Official,
             mask_aug: MaskAug::Official,
         }
     }
@@ -311,15 +320,23 @@ impl FlowAugmentor {
     /// The crop's top-left corner, given the slack `(size - crop)` on each axis.
     fn crop_corner(&self, slack_y: usize, slack_x: usize, rng: &mut impl Rng) -> (usize, usize) {
         let (my, mx) = self.crop_margin;
-        if my == 0 && mx == 0 {
-            // RAFT: np.random.randint(0, size - crop), i.e. U[0, slack); 0 when there is no slack.
+        // RAFT's dense crop and FocusFlow's sparse one: np.random.randint(0, size - crop), i.e.
+        // U[0, slack); 0 when there is no slack (FocusFlow's `if img1.shape[0] > crop` guard).
+        let uniform = |rng: &mut _| {
             let y0 = randint(rng, 0, slack_y as i64);
             (y0 as usize, randint(rng, 0, slack_x as i64) as usize)
-        } else {
-            // RAFT's sparse crop: y from [0, slack + my), x from [-mx, slack + mx), clipped.
-            let y0 = randint(rng, 0, slack_y as i64 + my).clamp(0, slack_y as i64);
-            let x0 = randint(rng, -mx, slack_x as i64 + mx).clamp(0, slack_x as i64);
-            (y0 as usize, x0 as usize)
+        };
+        if my == 0 && mx == 0 {
+            return uniform(rng);
+        }
+        // RAFT's sparse crop: y from [0, slack + my), x from [-mx, slack + mx), clipped.
+        let y0 = randint(rng, 0, slack_y as i64 + my).clamp(0, slack_y as i64);
+        let x0 = randint(rng, -mx, slack_x as i64 + mx).clamp(0, slack_x as i64);
+        match self.sparse_crop {
+            SparseCrop::Raft => (y0 as usize, x0 as usize),
+            // FocusFlow draws RAFT's corner (so its random stream advances by those two
+            // numbers, as here) and overwrites it with the uniform one
+            SparseCrop::Official => uniform(rng),
         }
     }
 }

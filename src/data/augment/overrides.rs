@@ -29,6 +29,29 @@ impl MaskAug {
     }
 }
 
+/// Where the sparse (KITTI) augmentor puts its crop (see the module doc of [`super`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum SparseCrop {
+    /// FocusFlow's `augmentor.py`: a uniform corner, `U[0, size - crop)` per axis (RAFT's
+    /// margin corner is drawn first and discarded, as there).
+    #[default]
+    Official,
+    /// RAFT's `SparseFlowAugmentor`: y from `[0, slack + 20)`, x from `[-50, slack + 50)`,
+    /// clipped to the frame.
+    Raft,
+}
+
+impl SparseCrop {
+    /// `official` or `raft`.
+    pub fn parse(s: &str) -> Option<Self> {
+        match s {
+            "official" => Some(SparseCrop::Official),
+            "raft" => Some(SparseCrop::Raft),
+            _ => None,
+        }
+    }
+}
+
 /// Replacements for an augmentor's parameters; `None` keeps the augmentor's own value.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct AugOverrides {
@@ -54,6 +77,8 @@ pub struct AugOverrides {
     /// Pixels added to the crop when the minimum scale is computed (8 dense, 1 sparse): the
     /// scale is at least `(crop + pad) / size`.
     pub min_scale_pad: Option<usize>,
+    /// The sparse augmentor's crop (the dense one ignores it).
+    pub sparse_crop: Option<SparseCrop>,
     /// How masks follow the spatial transform.
     pub mask_aug: MaskAug,
 }
@@ -81,6 +106,9 @@ impl FlowAugmentor {
         }
         if let Some(p) = o.min_scale_pad {
             self.min_scale_pad = p;
+        }
+        if let Some(c) = o.sparse_crop {
+            self.sparse_crop = c;
         }
         self.mask_aug = o.mask_aug;
         self

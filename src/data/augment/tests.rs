@@ -304,3 +304,61 @@ fn official_mask_resize_equals_opencv() {
         }
     }
 }
+
+#[test]
+fn sparse_crop_is_focusflows_uniform_corner_by_default_and_raft_margin_as_an_option() {
+    let official = FlowAugmentor::sparse(AugParams::kitti((24, 32)));
+    assert_eq!(official.sparse_crop, SparseCrop::Official);
+    let raft = FlowAugmentor {
+        sparse_crop: SparseCrop::Raft,
+        ..official.clone()
+    };
+    let (slack_y, slack_x) = (10usize, 20usize);
+    let draws = 4000;
+    let corners = |aug: &FlowAugmentor| {
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        (0..draws)
+            .map(|_| aug.crop_corner(slack_y, slack_x, &mut rng))
+            .collect::<Vec<_>>()
+    };
+    let share = |c: &[(usize, usize)], f: &dyn Fn(&(usize, usize)) -> bool| {
+        c.iter().filter(|p| f(p)).count() as f64 / draws as f64
+    };
+    // FocusFlow: randint(0, slack) per axis: every corner in [0, slack), each about 1/slack
+    let c = corners(&official);
+    assert!(c.iter().all(|&(y, x)| y < slack_y && x < slack_x));
+    for x in 0..slack_x {
+        let s = share(&c, &|p| p.0 < slack_y && p.1 == x);
+        assert!((s - 1.0 / slack_x as f64).abs() < 0.02, "x0 = {x}: {s}");
+    }
+    // RAFT: x from [-50, slack + 50) clipped: 51 of 120 values land on 0, 50 on the slack
+    let c = corners(&raft);
+    let at0 = share(&c, &|p| p.1 == 0);
+    let at_end = share(&c, &|p| p.1 == slack_x);
+    assert!((at0 - 51.0 / 120.0).abs() < 0.03, "{at0}");
+    assert!((at_end - 50.0 / 120.0).abs() < 0.03, "{at_end}");
+    assert!(
+        share(&c, &|p| p.0 == slack_y) > 0.5,
+        "y from [0, slack + 20) clipped"
+    );
+    // no slack: the corner is 0 on that axis either way
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    assert_eq!(official.crop_corner(0, 0, &mut rng), (0, 0));
+    assert_eq!(raft.crop_corner(0, 0, &mut rng), (0, 0));
+    // the override reaches the augmentor
+    let o = AugOverrides {
+        sparse_crop: Some(SparseCrop::Raft),
+        ..AugOverrides::default()
+    };
+    assert_eq!(
+        official.clone().with_overrides(&o).sparse_crop,
+        SparseCrop::Raft
+    );
+    assert_eq!(
+        official
+            .clone()
+            .with_overrides(&AugOverrides::default())
+            .sparse_crop,
+        SparseCrop::Official
+    );
+}
