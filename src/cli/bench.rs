@@ -45,6 +45,28 @@ pub enum BenchWhat {
     Keypoints,
     /// A whole network: seconds per forward (infer) or forward + loss + backward (train).
     Model(super::bench_model::ModelBenchArgs),
+    /// The mix loss's mechanism: RAFT fine-tuned from a finished run with L_p + lambda L_cpcl
+    /// for each lambda and mu; Overall and ORB EPE in a table and a plot (minutes, not a test).
+    Mechanism {
+        /// A finished run folder to start from (e.g. the paper study's `runs/pretrain`).
+        #[arg(long)]
+        from: std::path::PathBuf,
+        /// Folder for the fine-tunes, `mechanism.md`, `mechanism.json` and `mechanism.png`.
+        #[arg(long, default_value = "runs/mechanism")]
+        out: std::path::PathBuf,
+        /// Steps of every fine-tune.
+        #[arg(long, default_value_t = 300)]
+        steps: usize,
+        /// lambda values (0: L_p alone).
+        #[arg(long, value_delimiter = ',', default_value = "0,1,4,16")]
+        lambdas: Vec<f64>,
+        /// CPCL neighbourhood sides, each with its official sigma (1, 5, 9, 13, 21, 31).
+        #[arg(long, value_delimiter = ',', default_value = "1,9")]
+        mus: Vec<usize>,
+        /// Seed of the fine-tunes.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+    },
 }
 
 /// Runs the benchmark.
@@ -68,6 +90,25 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
         BenchWhat::Model(m) => super::bench_model::run(m),
         BenchWhat::Keypoints => {
             crate::data::keypoints::bench::bench_keypoints();
+            Ok(())
+        }
+        BenchWhat::Mechanism {
+            from,
+            out,
+            steps,
+            lambdas,
+            mus,
+            seed,
+        } => {
+            anyhow::ensure!(*steps >= 1, "bench mechanism: --steps must be at least 1");
+            let plan = crate::experiments::mechanism::MechanismPlan {
+                steps: *steps,
+                lambdas: lambdas.clone(),
+                mus: mus.clone(),
+                seed: *seed,
+            };
+            let report = crate::experiments::mechanism::run_mechanism(from, out, &plan)?;
+            println!("report: {}", report.display());
             Ok(())
         }
     }

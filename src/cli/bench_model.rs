@@ -1,19 +1,11 @@
 //! `focusflow bench model`: seconds per forward pass (infer) or per forward + loss + backward
 //! (train) of a whole network, and the process's peak resident memory.
 
-use std::time::Instant;
-
-use anyhow::Result;
-use clap::{Args, ValueEnum};
-use ndarray::Array4;
-use rand::{Rng, SeedableRng};
-use rand_chacha::ChaCha8Rng;
-
-use crate::autograd::Tape;
-use crate::losses::FlowTarget;
 use crate::train::config::Config;
 use crate::train::model::FlowModel;
-use crate::train::trainer::prediction_loss;
+use crate::train::step_probe::{infer_seconds, train_seconds, ProbeBatch};
+use anyhow::Result;
+use clap::{Args, ValueEnum};
 
 /// What is timed.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -82,47 +74,17 @@ pub fn run(a: &ModelBenchArgs) -> Result<()> {
     config.model.alternate_corr = a.alternate_corr;
     config.model.encoder = a.encoder.clone();
     let model = FlowModel::from_config(&config)?;
-    let mut rng = ChaCha8Rng::seed_from_u64(0);
     let (n, h, w) = (a.batch, a.height, a.width);
-    let img = |rng: &mut ChaCha8Rng| {
-        Array4::from_shape_simple_fn((n, 3, h, w), || rng.gen_range(0.0..255.0f32))
-    };
-    let (img1, img2) = (img(&mut rng), img(&mut rng));
-    let mask = Array4::from_shape_simple_fn((n, 1, h, w), || {
-        if rng.gen_bool(0.01) {
-            255.0f32
-        } else {
-            0.0
-        }
-    });
-    let flow = Array4::from_shape_simple_fn((n, 2, h, w), || rng.gen_range(-5.0..5.0f32));
-    let target = FlowTarget::new(
-        flow.into_dyn(),
-        ndarray::ArrayD::ones(ndarray::IxDyn(&[n, h, w])),
-    )
-    .map_err(anyhow::Error::msg)?;
+    let batch = ProbeBatch::random(n, h, w)?;
     if model.uses_mask() {
         config.train.loss_type = "MixLoss".into();
     }
     let once = || -> Result<f64> {
-        let start = Instant::now();
         crate::autograd::profile::mark();
         match a.mode {
-            Mode::Infer => {
-                let tape = Tape::no_grad();
-                let ctx = model.store.ctx(&tape, false);
-                model.predict(&ctx, &img1, &img2, Some(&mask), a.iters)?;
-            }
-            Mode::Train => {
-                let tape = Tape::new();
-                let ctx = model.store.ctx(&tape, true);
-                let pred = model.predict(&ctx, &img1, &img2, Some(&mask), a.iters)?;
-                let loss = prediction_loss(&config, &pred, &target, Some(&mask))?;
-                drop(pred);
-                std::hint::black_box(loss.backward());
-            }
+            Mode::Infer => infer_seconds(&model, &batch, a.iters),
+            Mode::Train => train_seconds(&config, &model, &batch),
         }
-        Ok(start.elapsed().as_secs_f64())
     };
     once()?;
     let mut t: Vec<f64> = (0..a.runs).map(|_| once()).collect::<Result<_>>()?;

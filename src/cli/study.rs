@@ -4,13 +4,16 @@
 use anyhow::{bail, Result};
 use clap::Args;
 
-use crate::experiments::study::run_study;
+use crate::experiments::study::{dry_run, run_study};
 use crate::experiments::study_plan::StudyPlan;
 
 /// Arguments of `focusflow study`.
 #[derive(Args, Debug)]
 pub struct StudyArgs {
-    /// `tiny` (3 seeds, about 2 hours on 2 cores) or `quick` (2 seeds, a few steps per run).
+    /// `tiny` (RAFT-small, short fine-tunes, every table: 3 seeds, about 2 hours on 2 cores),
+    /// `paper` (the paper's protocol: full RAFT, fine-tunes of 2.5x the pre-training, the main
+    /// and loss tables in their own settings: about 16 hours; see `--dry-run`), `quick` or
+    /// `paper-quick` (a few steps per run).
     #[arg(long, default_value = "tiny")]
     pub plan: String,
     /// The same as `--plan quick`.
@@ -23,6 +26,10 @@ pub struct StudyArgs {
     /// same command again to continue a killed study.
     #[arg(long, default_value = "runs/study")]
     pub out: std::path::PathBuf,
+    /// Print the plan's runs, their steps and the estimated hours on this machine (from a few
+    /// timed steps of each kind of run), and train nothing.
+    #[arg(long)]
+    pub dry_run: bool,
 }
 
 /// Runs the study.
@@ -33,13 +40,20 @@ pub fn run(args: &StudyArgs) -> Result<()> {
         args.plan.as_str()
     };
     let Some(mut plan) = StudyPlan::by_name(name) else {
-        bail!("--plan {name}: unknown plan (tiny, quick)");
+        bail!(
+            "--plan {name}: unknown plan ({})",
+            StudyPlan::NAMES.join(", ")
+        );
     };
     if let Some(n) = args.seeds {
         if n == 0 {
             bail!("--seeds must be at least 1");
         }
         plan.seeds = n;
+    }
+    if args.dry_run {
+        print!("{}", dry_run(&plan, 3)?);
+        return Ok(());
     }
     let report = run_study(&args.out, &plan)?;
     println!("report: {}", report.display());

@@ -6,6 +6,7 @@ pub mod demo;
 pub mod demo_pictures;
 pub mod demo_plan;
 pub mod demo_report;
+pub mod mechanism;
 pub mod runs;
 pub mod study;
 pub mod study_paper;

@@ -11,7 +11,7 @@
 use std::path::Path;
 
 use super::runs::RunSpec;
-use super::tiny::{from_scratch, tiny_config};
+use super::tiny::{from_scratch, tiny_config, TINY_SCRATCH_LR, TINY_SIZE};
 use crate::eval::evaluate::EvalReport;
 use crate::train::config::Config;
 
@@ -31,7 +31,35 @@ pub struct StudyPlan {
     /// Refinement iterations in training and in evaluation.
     pub iters: usize,
     pub eval_iters: usize,
+    /// The host of every cell: RAFT-small and its narrow FocusRAFT (`true`), or full RAFT and
+    /// FocusRAFT with learned convex upsampling (`false`, the paper's host).
+    pub small: bool,
+    /// The peak learning rate of the shared pre-training.
+    pub pretrain_lr: f64,
+    /// The tables this plan trains (keys of [`tables`]).
+    pub tables: &'static [&'static str],
+    /// Our crop height over the paper's (368 px): the paper's neighbourhood sides and widths
+    /// (CPCL's mu and sigma, the context masks' kernel and dilation) are multiplied by it, so
+    /// a neighbourhood covers the same share of the crop. 1 keeps the official values.
+    pub neighbourhood_scale: f64,
+    /// Steps between checkpoints of every run.
+    pub checkpoint_freq: usize,
+    /// Each table in its own paper settings (the loss table: concat fusion, context masks,
+    /// mu = 31); otherwise every table changes one thing of [`StudyPlan::reference`].
+    pub own_table_settings: bool,
 }
+
+/// Every table of the tiny plans.
+const ALL_TABLES: &[&str] = &[
+    "main",
+    "loss",
+    "fusion",
+    "input",
+    "training",
+    "detector",
+    "fusion_init",
+    "mask_aug",
+];
 
 impl StudyPlan {
     /// Three seeds; about 100 minutes on 2 cores (21 cells x 3 seeds: 60 fine-tunings of 300
@@ -46,6 +74,39 @@ impl StudyPlan {
             finetune_steps: 300,
             iters: 6,
             eval_iters: 12,
+            small: true,
+            pretrain_lr: TINY_SCRATCH_LR,
+            tables: ALL_TABLES,
+            neighbourhood_scale: 1.0,
+            checkpoint_freq: 100,
+            own_table_settings: false,
+        }
+    }
+
+    /// The paper's protocol at tiny scale: full RAFT pre-trained from scratch, every cell
+    /// fine-tuned from it for 2.5 times the pre-training steps (the paper's 250k iterations from
+    /// RAFT's 100k FlyingChairs checkpoint), the main comparison in the official main config and
+    /// the loss table in its own settings (concat fusion, context masks, mu = 31 and sigma = 5
+    /// scaled to our 96 px crops: 9 and 1.3).
+    ///
+    /// Pre-training runs at the official 4e-4, not the tiny recipe's 1e-3: full RAFT collapses
+    /// to zero flow at 1e-3 (issue 34, item 5); 4e-4 was not tuned on this data. The
+    /// fusions start with the official Kaiming-normal init (`MODEL.FUSION_INIT = kaiming`).
+    pub fn paper() -> Self {
+        StudyPlan {
+            name: "paper",
+            seeds: 3,
+            pairs: 800,
+            pretrain_steps: 3000,
+            finetune_steps: 7500,
+            iters: 6,
+            eval_iters: 12,
+            small: false,
+            pretrain_lr: PAPER_LR,
+            tables: &["main", "loss"],
+            neighbourhood_scale: TINY_SIZE[0] as f64 / PAPER_CROP_HEIGHT,
+            checkpoint_freq: 250,
+            own_table_settings: true,
         }
     }
 
@@ -59,18 +120,62 @@ impl StudyPlan {
             finetune_steps: 3,
             iters: 2,
             eval_iters: 2,
+            ..Self::tiny()
         }
     }
 
-    /// `tiny` or `quick`.
+    /// [`Self::paper`] with a few steps of each run (CI).
+    pub fn paper_quick() -> Self {
+        StudyPlan {
+            name: "paper-quick",
+            seeds: 2,
+            pairs: 40,
+            pretrain_steps: 4,
+            finetune_steps: 10,
+            iters: 2,
+            eval_iters: 2,
+            ..Self::paper()
+        }
+    }
+
+    /// The plan names [`Self::by_name`] knows.
+    pub const NAMES: &'static [&'static str] = &["tiny", "quick", "paper", "paper-quick"];
+
+    /// `tiny`, `quick`, `paper` or `paper-quick`.
     pub fn by_name(name: &str) -> Option<Self> {
         match name {
             "tiny" => Some(Self::tiny()),
             "quick" => Some(Self::quick()),
+            "paper" => Some(Self::paper()),
+            "paper-quick" => Some(Self::paper_quick()),
             _ => None,
         }
     }
+
+    /// The setting every FocusRAFT cell of this plan changes one thing of.
+    pub fn reference(&self) -> Setting {
+        if self.small {
+            REFERENCE
+        } else {
+            Setting {
+                fusion_init: "kaiming",
+                ..REFERENCE
+            }
+        }
+    }
+
+    /// A neighbourhood side of the paper (odd) scaled to our crops, odd again (rounded up).
+    pub fn scaled_side(&self, side: usize) -> usize {
+        let s = (side as f64 * self.neighbourhood_scale).round().max(1.0) as usize;
+        s | 1
+    }
 }
+
+/// The official peak learning rate (FlyingChairs and the FocusFlow fine-tunes).
+const PAPER_LR: f64 = 4e-4;
+
+/// The crop height of the paper's FlyingChairs training (`TRAIN.IMAGE_SIZE = [368, 496]`).
+const PAPER_CROP_HEIGHT: f64 = 368.0;
 
 /// How a cell's network starts.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -100,6 +205,10 @@ pub struct Setting {
     pub fusion_init: &'static str,
     /// `official` or `points`.
     pub mask_aug: &'static str,
+    /// The side of CPCL's neighbourhoods in the paper's pixels (Eq. 5's mu): 1 (point
+    /// supervision, sigma 0.01: the paper's main setting) or 31 (sigma 5: its loss table).
+    /// Scaled to our crops by [`StudyPlan::neighbourhood_scale`].
+    pub mu: usize,
 }
 
 /// The reference FocusRAFT cell.
@@ -112,6 +221,7 @@ pub const REFERENCE: Setting = Setting {
     detector: "orb",
     fusion_init: "zero",
     mask_aug: "official",
+    mu: 1,
 };
 
 impl Setting {
@@ -124,6 +234,9 @@ impl Setting {
             _ => "mix",
         };
         parts.push(short(self.loss).into());
+        if self.mu != REFERENCE.mu && self.loss != "EPELoss" {
+            parts.push(format!("mu{}", self.mu));
+        }
         if self.focus {
             for (v, r) in [
                 (self.fusion, REFERENCE.fusion),
@@ -157,9 +270,7 @@ impl Setting {
             _ => plan.finetune_steps,
         };
         let model = if self.focus { "focusraft" } else { "raft" };
-        let mut c = tiny_config(data, model, self.loss, steps, seed);
-        c.model.iters = plan.iters;
-        c.criterion.val_iters = plan.eval_iters;
+        let mut c = plan_config(plan, data, model, self.loss, steps, seed);
         c.model.fusion_type = self.fusion.into();
         c.model.fusion_init = self.fusion_init.into();
         c.model.load_module_to_branch = self.start == Start::BranchInit;
@@ -168,6 +279,11 @@ impl Setting {
         c.train.mask_type = self.detector.into();
         c.train.mask_aug = self.mask_aug.into();
         c.criterion.val_masks = vec![self.detector.into()];
+        if self.mu != 1 {
+            // the paper's sigma of mu = 31 (the loss table, official `ffraft_cpcl`)
+            c.train.loss_kernel_size = plan.scaled_side(self.mu);
+            c.train.loss_sigma = 5.0 * plan.neighbourhood_scale;
+        }
         if self.start == Start::Scratch {
             c = from_scratch(c);
         }
@@ -179,20 +295,39 @@ impl Setting {
     }
 }
 
+/// A run of `plan`: the tiny recipe with the plan's host, iterations, checkpoint interval and,
+/// unless the scale is 1, the context masks' official 31 px kernel (sigma 5) and dilation
+/// scaled to the crop.
+fn plan_config(
+    plan: &StudyPlan,
+    data: &Path,
+    model: &str,
+    loss: &str,
+    steps: usize,
+    seed: u64,
+) -> Config {
+    let mut c = tiny_config(data, model, loss, steps, seed);
+    c.model.small = plan.small;
+    c.model.iters = plan.iters;
+    c.criterion.val_iters = plan.eval_iters;
+    c.train.checkpoint_freq = plan.checkpoint_freq;
+    if plan.neighbourhood_scale != 1.0 {
+        let t = &mut c.train;
+        t.kernel_size = plan.scaled_side(t.kernel_size);
+        t.kernel_sigma *= plan.neighbourhood_scale;
+        t.mask_dilate = plan.scaled_side(t.mask_dilate);
+    }
+    c
+}
+
 /// The folder of the shared pre-training.
 pub const PRETRAIN: &str = "pretrain";
 
-/// The shared RAFT pre-training.
+/// The shared RAFT pre-training, at the plan's peak rate.
 pub fn pretrain_run(plan: &StudyPlan, data: &Path) -> RunSpec {
-    let mut c: Config = from_scratch(tiny_config(
-        data,
-        "raft",
-        "EPELoss",
-        plan.pretrain_steps,
-        2023,
-    ));
-    c.model.iters = plan.iters;
-    c.criterion.val_iters = plan.eval_iters;
+    let mut c = plan_config(plan, data, "raft", "EPELoss", plan.pretrain_steps, 2023);
+    c.optimizer.lr = plan.pretrain_lr;
+    c.scheduler.lr = plan.pretrain_lr;
     RunSpec {
         name: PRETRAIN.into(),
         config: c,
@@ -210,33 +345,62 @@ pub struct Table {
     pub rows: Vec<(&'static str, Setting)>,
 }
 
-/// Every table of the study.
-pub fn tables() -> Vec<Table> {
-    let r = REFERENCE;
-    let raft = |loss| Setting {
+/// The tables of `plan` ([`StudyPlan::tables`]).
+pub fn tables(plan: &StudyPlan) -> Vec<Table> {
+    let mut all = all_tables(plan);
+    all.retain(|t| plan.tables.contains(&t.key));
+    all
+}
+
+/// Every table the study knows, for the host and settings of `plan`.
+fn all_tables(plan: &StudyPlan) -> Vec<Table> {
+    let r = plan.reference();
+    // RAFT has no input masks: only its loss (and CPCL's neighbourhood) sets its cell apart,
+    // so RAFT L_p of the main and the loss table is one run.
+    let raft = |loss, mu| Setting {
         focus: false,
         loss,
+        mu,
         ..r
     };
-    let focus = |loss| Setting { loss, ..r };
+    // the paper's loss table: "fine-tuned for 250k iterations, with input masks of the 31x31
+    // neighbor context, and fusion methods of concatenation"; lambda, mu, sigma = 1, 31, 5
+    let (loss_mu, loss_cell) = if plan.own_table_settings {
+        (
+            31,
+            Setting {
+                fusion: "concat",
+                modal: "context",
+                mu: 31,
+                ..r
+            },
+        )
+    } else {
+        (1, r)
+    };
+    let focus = |loss| Setting {
+        loss,
+        mu: if loss == "EPELoss" { 1 } else { loss_mu },
+        ..loss_cell
+    };
     vec![
         Table {
             key: "main",
             title: "Main comparison (FlyingChairs)",
             varies: "the model, each with its paper loss",
-            rows: vec![("RAFT", raft("EPELoss")), ("FocusRAFT", r)],
+            rows: vec![("RAFT", raft("EPELoss", 1)), ("FocusRAFT", r)],
         },
         Table {
             key: "loss",
             title: "Loss",
             varies: "the training loss of RAFT and FocusRAFT",
             rows: vec![
-                ("RAFT L_p", raft("EPELoss")),
-                ("RAFT L_cpcl", raft("CPCL")),
-                ("RAFT L_mix", raft("MixLoss")),
+                ("RAFT L_p", raft("EPELoss", 1)),
+                ("RAFT L_cpcl", raft("CPCL", loss_mu)),
+                ("RAFT L_mix", raft("MixLoss", loss_mu)),
                 ("FocusRAFT L_p", focus("EPELoss")),
                 ("FocusRAFT L_cpcl", focus("CPCL")),
-                ("FocusRAFT L_mix", r),
+                ("FocusRAFT L_mix", focus("MixLoss")),
             ],
         },
         Table {
@@ -325,10 +489,10 @@ pub fn tables() -> Vec<Table> {
     ]
 }
 
-/// Every distinct setting of [`tables`], in first-use order.
-pub fn settings() -> Vec<Setting> {
+/// Every distinct setting of `plan`'s [`tables`], in first-use order.
+pub fn settings(plan: &StudyPlan) -> Vec<Setting> {
     let mut all: Vec<Setting> = Vec::new();
-    for t in tables() {
+    for t in tables(plan) {
         for (_, s) in t.rows {
             if !all.contains(&s) {
                 all.push(s);
@@ -356,7 +520,7 @@ mod tests {
 
     #[test]
     fn shared_cells_are_one_run_and_keys_are_unique() {
-        let s = settings();
+        let s = settings(&StudyPlan::tiny());
         let keys: std::collections::BTreeSet<String> = s.iter().map(|s| s.key()).collect();
         assert_eq!(keys.len(), s.len(), "{keys:?}");
         // 2 + 6 + 5 + 5 + 4 + 3 + 2 + 2 rows, minus the cells they share
@@ -391,5 +555,78 @@ mod tests {
         let mut same = prompt.config.clone();
         same.model.freeze_module = false;
         assert_eq!(same, reference);
+    }
+
+    #[test]
+    fn paper_plan_runs_the_main_and_loss_tables_in_their_own_settings() {
+        let plan = StudyPlan::paper();
+        let data = Path::new("d");
+        let keys: Vec<String> = settings(&plan).iter().map(|s| s.key()).collect();
+        // RAFT L_p is one run shared by both tables
+        assert_eq!(
+            keys,
+            [
+                "raft-lp",
+                "focusraft-mix-kaiming",
+                "raft-cpcl-mu31",
+                "raft-mix-mu31",
+                "focusraft-lp-concat-context-kaiming",
+                "focusraft-cpcl-mu31-concat-context-kaiming",
+                "focusraft-mix-mu31-concat-context-kaiming",
+            ]
+        );
+        let pre = pretrain_run(&plan, data).config;
+        assert!(!pre.model.small && pre.model.name == "raft");
+        assert_eq!((pre.optimizer.lr, pre.train.num_steps), (4e-4, 3000));
+        // fine-tunes of 2.5 times the pre-training, from it, at the official rate
+        for s in settings(&plan) {
+            let run = s.run(&plan, data, 1);
+            assert_eq!(run.parent.as_deref(), Some(PRETRAIN));
+            assert_eq!(run.config.train.num_steps * 2, 5 * pre.train.num_steps);
+            assert!(!run.config.model.small);
+            assert_eq!(run.config.optimizer.lr, 4e-4);
+        }
+        // the loss table's neighbourhoods scaled from 368 px crops to 96 px: 31 -> 9, 5 -> 1.3
+        let mix = tables(&plan)[1].rows[5].1.run(&plan, data, 1).config;
+        assert_eq!(
+            (mix.train.loss_type.as_str(), mix.model.fusion_type.as_str()),
+            ("MixLoss", "concat")
+        );
+        assert_eq!(
+            (
+                mix.train.loss_kernel_size,
+                mix.train.kernel_size,
+                mix.train.mask_dilate
+            ),
+            (9, 9, 9)
+        );
+        assert!((mix.train.loss_sigma - 5.0 * 96.0 / 368.0).abs() < 1e-12);
+        assert!((mix.train.kernel_sigma - 5.0 * 96.0 / 368.0).abs() < 1e-12);
+        // the main table keeps the official point supervision
+        let main = plan.reference().run(&plan, data, 1).config;
+        assert_eq!(
+            (main.train.loss_kernel_size, main.train.loss_sigma),
+            (1, 0.01)
+        );
+        assert_eq!(main.model.fusion_init, "kaiming");
+    }
+
+    #[test]
+    fn tiny_plan_keeps_the_official_neighbourhoods() {
+        let plan = StudyPlan::tiny();
+        let c = REFERENCE.run(&plan, Path::new("d"), 1).config;
+        assert_eq!(
+            (
+                c.train.kernel_size,
+                c.train.mask_dilate,
+                c.train.kernel_sigma
+            ),
+            (31, 31, 5.0)
+        );
+        assert!(c.model.small);
+        assert_eq!(
+            pretrain_run(&plan, Path::new("d")).config.optimizer.lr,
+            TINY_SCRATCH_LR
+        );
     }
 }

@@ -201,6 +201,56 @@ fn chart(out: &Path, t: &Table, runs: &[CellRun]) -> Result<()> {
     .with_context(|| format!("drawing the {} chart", t.key))
 }
 
+/// The report's paragraph on how `plan` trains.
+fn protocol(plan: &StudyPlan) -> String {
+    let fine_lr = crate::train::config::Optimizer::default().lr;
+    let common = format!(
+        "Synthetic FlyingChairs, {} pairs of 96x128 (5% validation). Each cell is fine-tuned {} \
+         steps from the shared pre-training, once per seed (seeds 1-{}: initialization of the new \
+         tensors, batch order, augmentation); the spread is that of fine-tuning. Training uses {} \
+         refinement iterations, evaluation {}. Cells are mean ± sample standard deviation over \
+         seeds; the paper's numbers are its full-scale FlyingChairs results \
+         (`src/experiments/study_paper.rs`), printed for their ordering, not to be matched in \
+         value. The plan is `src/experiments/study_plan.rs`, the recipe \
+         `src/experiments/tiny.rs`.",
+        plan.pairs, plan.finetune_steps, plan.seeds, plan.iters, plan.eval_iters,
+    );
+    if plan.small {
+        format!(
+            "{common} One RAFT-small is pre-trained {} steps with L_p at a peak rate of {:e} \
+             (fine-tuning: {fine_lr:e}); a scratch cell trains {} steps from random weights. The \
+             reference cell is FocusRAFT-small (the narrow variant: the CCE around RAFT-small's \
+             encoder), L_mix (mu = 1, sigma = 0.01, lambda = 1), 1x1-conv fusion started at zero \
+             (`MODEL.FUSION_INIT = zero`, ours), point masks of ORB, official mask augmentation; \
+             each other FocusRAFT row changes one of these.\n\n",
+            plan.pretrain_steps,
+            plan.pretrain_lr,
+            plan.pretrain_steps + plan.finetune_steps,
+        )
+    } else {
+        format!(
+            "{common} The paper's protocol: one full RAFT (convex upsampling, the paper's host) is \
+             pre-trained {} steps from random weights with L_p at the official peak rate {:e}; \
+             every cell, RAFT rows included, is fine-tuned from it for {:.1} times as many steps \
+             at {fine_lr:e} with the official OneCycle schedule (the paper: 250k from RAFT's 100k \
+             FlyingChairs checkpoint). FocusRAFT's fusions start with the official Kaiming init. \
+             Main comparison: the official main config (`ffraft_chairs_orb`: L_mix with mu = 1, \
+             sigma = 0.01, lambda = 1, point masks of ORB, 1x1-conv fusion) against RAFT with L_p. \
+             Loss table in its own settings: 31x31 neighbour-context input masks and concat \
+             fusion, CPCL's mu = 31, sigma = 5, each scaled by our crop's 96 px over the paper's \
+             368 (masks: kernel {}, sigma {:.2}, dilation {}; CPCL: mu {}, sigma {:.2}).\n\n",
+            plan.pretrain_steps,
+            plan.pretrain_lr,
+            plan.finetune_steps as f64 / plan.pretrain_steps as f64,
+            plan.scaled_side(31),
+            5.0 * plan.neighbourhood_scale,
+            plan.scaled_side(31),
+            plan.scaled_side(31),
+            5.0 * plan.neighbourhood_scale,
+        )
+    }
+}
+
 /// Writes `study.md`, `study.json` and the charts into `out`; returns the report's path.
 pub fn write(out: &Path, plan: &StudyPlan, runs: &[CellRun]) -> Result<PathBuf> {
     let n = seeds(plan).len();
@@ -208,29 +258,8 @@ pub fn write(out: &Path, plan: &StudyPlan, runs: &[CellRun]) -> Result<PathBuf> 
         "# FocusFlow at tiny scale: `focusflow study --plan {}`\n\n",
         plan.name
     );
-    md += &format!(
-        "Synthetic FlyingChairs, {} pairs of 96x128 (5% validation). One RAFT-small is \
-         pre-trained {} steps with L_p and shared by every seed; each cell is then fine-tuned {} \
-         steps from it (a scratch cell trains {} steps from random weights), once per seed \
-         (seeds 1-{n}: initialization of the new tensors, batch order, augmentation). Training \
-         uses {} refinement iterations, evaluation {}; the learning rate peaks at {:e} from \
-         random weights and at {:e} when fine-tuning. The recipe is `src/experiments/tiny.rs`; the \
-         reference cell is FocusRAFT-small, L_mix (mu = 1, sigma = 0.01, lambda = 1), 1x1-conv \
-         fusion started at zero (`MODEL.FUSION_INIT = zero`, ours), point masks of ORB, \
-         official mask augmentation; each other FocusRAFT row changes one of these. Cells are \
-         mean ± sample standard deviation over seeds; the paper's numbers are its full-scale \
-         FlyingChairs results (`src/experiments/study_paper.rs`), printed for their ordering, not to \
-         be matched in value.\n\n",
-        plan.pairs,
-        plan.pretrain_steps,
-        plan.finetune_steps,
-        plan.pretrain_steps + plan.finetune_steps,
-        plan.iters,
-        plan.eval_iters,
-        super::tiny::TINY_SCRATCH_LR,
-        crate::train::config::Optimizer::default().lr
-    );
-    for t in tables() {
+    md += &protocol(plan);
+    for t in tables(plan) {
         md += &section(&t, runs, n);
         chart(out, &t, runs)?;
     }

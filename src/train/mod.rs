@@ -11,5 +11,6 @@ pub mod model;
 pub mod noise;
 pub mod predict;
 pub mod pwc_loss;
+pub mod step_probe;
 pub mod trainer;
 pub mod weights_check;
