@@ -182,16 +182,19 @@ mod tests {
         }
         // the main table over every seed before the loss table's own cells
         let runs = all_runs(&StudyPlan::paper(), Path::new("d"));
-        let order: Vec<&str> = runs[1..8].iter().map(|(_, s)| s.name.as_str()).collect();
+        let order: Vec<&str> = runs[1..11].iter().map(|(_, s)| s.name.as_str()).collect();
         assert_eq!(
             order,
             [
                 "seed1/raft-lp",
                 "seed1/focusraft-mix-kaiming",
+                "seed1/focusraft-mix",
                 "seed2/raft-lp",
                 "seed2/focusraft-mix-kaiming",
+                "seed2/focusraft-mix",
                 "seed3/raft-lp",
                 "seed3/focusraft-mix-kaiming",
+                "seed3/focusraft-mix",
                 "seed1/raft-cpcl-mu31",
             ]
         );

@@ -383,12 +383,24 @@ fn all_tables(plan: &StudyPlan) -> Vec<Table> {
         mu: if loss == "EPELoss" { 1 } else { loss_mu },
         ..loss_cell
     };
+    let mut main_rows = vec![("RAFT", raft("EPELoss", 1)), ("FocusRAFT", r)];
+    if r.fusion_init != "zero" {
+        // ours, beside the official init: in the tiny study a Kaiming-started fusion left
+        // FocusRAFT far behind after 300 steps (ORB EPE 2.588 against 1.968 started at zero)
+        main_rows.push((
+            "FocusRAFT, fusion started at zero (ours)",
+            Setting {
+                fusion_init: "zero",
+                ..r
+            },
+        ));
+    }
     vec![
         Table {
             key: "main",
             title: "Main comparison (FlyingChairs)",
             varies: "the model, each with its paper loss",
-            rows: vec![("RAFT", raft("EPELoss", 1)), ("FocusRAFT", r)],
+            rows: main_rows,
         },
         Table {
             key: "loss",
@@ -568,6 +580,7 @@ mod tests {
             [
                 "raft-lp",
                 "focusraft-mix-kaiming",
+                "focusraft-mix",
                 "raft-cpcl-mu31",
                 "raft-mix-mu31",
                 "focusraft-lp-concat-context-kaiming",

@@ -233,7 +233,8 @@ fn protocol(plan: &StudyPlan) -> String {
              pre-trained {} steps from random weights with L_p at the official peak rate {:e}; \
              every cell, RAFT rows included, is fine-tuned from it for {:.1} times as many steps \
              at {fine_lr:e} with the official OneCycle schedule (the paper: 250k from RAFT's 100k \
-             FlyingChairs checkpoint). FocusRAFT's fusions start with the official Kaiming init. \
+             FlyingChairs checkpoint). FocusRAFT's fusions start with the official Kaiming init; the main table adds \
+             FocusRAFT with the fusion started at zero (ours). \
              Main comparison: the official main config (`ffraft_chairs_orb`: L_mix with mu = 1, \
              sigma = 0.01, lambda = 1, point masks of ORB, 1x1-conv fusion) against RAFT with L_p. \
              Loss table in its own settings: 31x31 neighbour-context input masks and concat \

@@ -16,6 +16,7 @@ mod fusion_init;
 mod gen;
 mod keypoints_cli;
 mod keypoints_parity;
+mod mechanism;
 mod model_load;
 mod ops_parity;
 mod pwc_checkpoints;
