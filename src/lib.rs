@@ -8,6 +8,14 @@
 //! nothing of nets; `nets` know nothing of files; `data` knows nothing of the tape; `eval`
 //! knows nothing of training (it evaluates any predictor); `train` uses `eval` only to
 //! validate; neither knows the experiments.
+//!
+//! Where a library user starts, each with an example that `cargo test` runs:
+//! - build RAFT or FocusRAFT and load weights: [`nets::raft::weights::load_weights`];
+//! - infer the flow of a pair: [`nets::raft::Raft::forward_final`];
+//! - detect ORB key points and make the mask FocusFlow takes:
+//!   [`data::keypoints::detect::detect_mask`];
+//! - evaluate flows with key-point EPE: [`eval::metrics::keypoint_selection`];
+//! - one training step on the tape, with a gradient check: [`autograd`].
 
 // Every `unsafe` block says why it holds, and an `unsafe fn` spells out each unsafe operation
 // in its own block with its own reason (checked by CI's `cargo clippy -- -D warnings`).

@@ -53,7 +53,7 @@ fn main() {
         Err(e) => Err(anyhow::anyhow!("could not start the thread pool: {e}")),
     };
     if let Err(e) = result {
-        eprintln!("error: {e:#}");
+        eprintln!("error: {}", cli::error_line(&e));
         std::process::exit(1);
     }
 }

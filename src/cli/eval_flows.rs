@@ -32,7 +32,7 @@ pub struct EvalFlowsArgs {
     /// Split (the paper's split files).
     #[arg(long, value_enum, default_value = "val")]
     pub split: SplitArg,
-    /// Sintel pass; both when not given (then predictions must be in PRED/<pass>/<scene>/).
+    /// Sintel pass; both when not given (then predictions must be in `PRED/<pass>/<scene>/`).
     #[arg(long, value_enum)]
     pub pass: Option<PassArg>,
     /// Folder of predicted flows (.flo, KITTI 16-bit .png, .pfm) named after the frames.

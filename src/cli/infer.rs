@@ -14,7 +14,7 @@ use anyhow::Context;
 use clap::Args;
 use ndarray::{s, Array3, ArrayD, Axis, IxDyn};
 
-use super::infer_frames::{run_frames, PairsArg};
+use super::infer_frames::{list_frames, run_frames, FramesRun, PairsArg};
 
 use crate::autograd::params::ParamStore;
 use crate::autograd::Tape;
@@ -249,7 +249,7 @@ impl Engine {
 /// Runs the model and writes the flow.
 pub fn run(args: &InferArgs) -> anyhow::Result<()> {
     if let Some(frames) = &args.frames {
-        return run_frames(args, frames);
+        return run_sequence(args, frames);
     }
     let (Some(img1), Some(img2)) = (&args.img1, &args.img2) else {
         anyhow::bail!("give --img1 and --img2, or --frames DIR|GLOB");
@@ -276,6 +276,28 @@ pub fn run(args: &InferArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// `--frames`: lists the frames (a wrong folder or pattern fails before the weights load),
+/// loads the network, and runs it over the sequence.
+fn run_sequence(args: &InferArgs, spec: &str) -> anyhow::Result<()> {
+    let frames = list_frames(spec)?;
+    let engine = Engine::load(args)?;
+    if engine.needs_mask && args.detector.is_none() {
+        anyhow::bail!(
+            "{} needs frame 1's key-point mask; fix: add --detector orb|sift|gftt",
+            args.model
+        );
+    }
+    let run = FramesRun {
+        pairs: args.pairs,
+        detector: args.detector,
+        needs_mask: engine.needs_mask,
+        out: &args.out,
+    };
+    run_frames(&frames, &run, |im1, im2, mask1| {
+        engine.flow(im1, im2, mask1)
+    })
+}
+
 /// Reads the key-point mask `p` and checks it has the images' size `h x w`.
 fn read_mask(p: &std::path::Path, h: usize, w: usize) -> anyhow::Result<Array3<u8>> {
     let m = read_rgb(p)?;
@@ -290,22 +312,22 @@ fn read_mask(p: &std::path::Path, h: usize, w: usize) -> anyhow::Result<Array3<u
     Ok(m)
 }
 
-/// Names the file on a load error; prints what was loaded otherwise.
-fn report_load<R: std::fmt::Display, E>(
+/// Names the model and the file on a load error, each once (the loaders' errors already name
+/// the file they read); prints what was loaded otherwise.
+fn report_load<R: std::fmt::Display, E: Into<anyhow::Error>>(
     args: &InferArgs,
     loaded: Result<R, E>,
-) -> anyhow::Result<()>
-where
-    Result<R, E>: Context<R, E>,
-{
-    let report = loaded.with_context(|| {
-        format!(
-            "loading {} weights from {}",
-            args.model,
-            args.weights.display()
-        )
+) -> anyhow::Result<()> {
+    let path = args.weights.display().to_string();
+    let report = loaded.map_err(|e| {
+        let cause = super::error_line(&e.into());
+        if cause.contains(&path) {
+            anyhow::anyhow!("loading {} weights: {cause}", args.model)
+        } else {
+            anyhow::anyhow!("loading {} weights from {path}: {cause}", args.model)
+        }
     })?;
-    eprintln!("{}: {report}", args.weights.display());
+    eprintln!("{path}: {report}");
     Ok(())
 }
 

@@ -10,12 +10,11 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{bail, ensure, Context, Result};
+use anyhow::{ensure, Context, Result};
 use clap::ValueEnum;
 use indicatif::{ProgressBar, ProgressStyle};
 use ndarray::{Array3, Axis};
 
-use super::infer::{Engine, InferArgs};
 use crate::data::io::flo::{read_flo, write_flo};
 use crate::data::io::image::{read_rgb, write_png_rgb};
 use crate::data::io::write_png_gray;
@@ -127,19 +126,28 @@ fn read_frame(path: &Path, want: Option<(usize, usize)>) -> Result<Array3<u8>> {
     Ok(img)
 }
 
-/// Runs `focusflow infer --frames`.
-pub fn run_frames(args: &InferArgs, spec: &str) -> Result<()> {
-    let frames = list_frames(spec)?;
-    let engine = Engine::load(args)?;
-    if engine.needs_mask && args.detector.is_none() {
-        bail!(
-            "{} needs frame 1's key-point mask; fix: add --detector orb|sift|gftt",
-            args.model
-        );
-    }
-    let out = &args.out;
+/// What `focusflow infer --frames` computes and where it writes it.
+pub struct FramesRun<'a> {
+    /// Which pairs get a flow.
+    pub pairs: PairsArg,
+    /// The detector whose mask of every frame is written beside the flows.
+    pub detector: Option<crate::data::keypoints::detect::Detector>,
+    /// Whether the network takes frame 1's mask (a FocusFlow model).
+    pub needs_mask: bool,
+    /// The output folder.
+    pub out: &'a Path,
+}
+
+/// Runs `focusflow infer --frames` over `frames` (from [`list_frames`]): `flow(im1, im2,
+/// mask1)` is the loaded network, given frame 1's mask when `run.needs_mask`.
+pub fn run_frames(
+    frames: &[PathBuf],
+    run: &FramesRun,
+    flow: impl Fn(&Array3<u8>, &Array3<u8>, Option<&Array3<u8>>) -> Result<Array3<f32>>,
+) -> Result<()> {
+    let out = run.out;
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
-    let pairs = pair_indices(frames.len(), args.pairs);
+    let pairs = pair_indices(frames.len(), run.pairs);
     let bar = ProgressBar::new(pairs.len() as u64);
     bar.set_style(
         ProgressStyle::with_template(
@@ -153,7 +161,7 @@ pub fn run_frames(args: &InferArgs, spec: &str) -> Result<()> {
     };
     // Masks: every frame once, as `focusflow keypoints` writes them.
     let mut masks: Vec<Option<Array3<u8>>> = vec![None; frames.len()];
-    if let Some(det) = args.detector {
+    if let Some(det) = run.detector {
         for (i, f) in frames.iter().enumerate() {
             let m = frame_mask(f, det)?;
             ensure!(
@@ -180,9 +188,8 @@ pub fn run_frames(args: &InferArgs, spec: &str) -> Result<()> {
         };
         let im2 = read_frame(&frames[b], Some(size))?;
         // masks are written for every model, but only FocusFlow models take one
-        let mask1 = masks[a].as_ref().filter(|_| engine.needs_mask);
-        let flow = engine
-            .flow(&im1, &im2, mask1)
+        let mask1 = masks[a].as_ref().filter(|_| run.needs_mask);
+        let flow = flow(&im1, &im2, mask1)
             .with_context(|| format!("flow {} -> {}", frames[a].display(), frames[b].display()))?;
         for uv in flow.lanes(Axis(2)) {
             let r = (uv[0] * uv[0] + uv[1] * uv[1]).sqrt();
@@ -195,7 +202,7 @@ pub fn run_frames(args: &InferArgs, spec: &str) -> Result<()> {
         write_flo(&flo, &flow.view())?;
         written.push(name);
         // keep the frame the next pair starts from
-        cache = match args.pairs {
+        cache = match run.pairs {
             PairsArg::Consecutive => Some((b, im2)),
             PairsArg::First => Some((a, im1)),
         };

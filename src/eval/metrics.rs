@@ -123,6 +123,40 @@ impl EpeStats {
 }
 
 /// The pixels that count for key-point EPE: valid and positive in frame 1's mask (`[H, W]`).
+///
+/// Key-point EPE of one pair: the mask of frame 1 (255 at each key point, as
+/// [`points_to_mask`](crate::data::keypoints::mask::points_to_mask) writes it) selects the
+/// pixels, and [`EpeStats`] averages the end-point error there; the Overall figure selects
+/// every valid pixel.
+///
+/// ```
+/// use focusflow::eval::metrics::{keypoint_selection, EpeStats};
+/// use ndarray::{Array2, Array3};
+///
+/// let (h, w) = (8, 12);
+/// let gt = Array3::<f32>::from_elem((2, h, w), 1.0);
+/// // The prediction is off by (3, 4) px at (x 2, y 5) and exact elsewhere.
+/// let mut pred = gt.clone();
+/// pred[[0, 5, 2]] += 3.0;
+/// pred[[1, 5, 2]] += 4.0;
+/// // Two key points: the wrong pixel and an exact one.
+/// let mut mask = Array2::<f32>::zeros((h, w));
+/// mask[[5, 2]] = 255.0;
+/// mask[[1, 7]] = 255.0;
+/// let valid = Array2::from_elem((h, w), true);
+///
+/// let mut keypoints = EpeStats::default();
+/// keypoints.add(pred.view(), gt.view(), keypoint_selection(valid.view(), mask.view()).view());
+/// let mut overall = EpeStats::default();
+/// overall.add(pred.view(), gt.view(), valid.view());
+///
+/// let kp = keypoints.summary().unwrap();
+/// assert_eq!((kp.count, kp.epe), (2, 2.5)); // (5 + 0) / 2
+/// assert_eq!(kp.px1, 0.5);
+/// let all = overall.summary().unwrap();
+/// assert_eq!(all.count, (h * w) as u64);
+/// assert!((all.epe - 5.0 / 96.0).abs() < 1e-12);
+/// ```
 pub fn keypoint_selection(valid: ArrayView2<bool>, mask: ArrayView2<f32>) -> Array2<bool> {
     ndarray::Zip::from(valid)
         .and(mask)

@@ -2,8 +2,8 @@
 //! widths 64-64-96-128) and `SmallEncoder` (BottleneckBlocks, widths 32-32-64-96), both
 //! downsampling by 8 with strides 2, 1, 2, 2 and ending in a 1x1 output convolution.
 //!
-//! An encoder is a list of stages ([`StagedEncoder`]) so that the Condition Control Encoder
-//! ([`crate::nets::cce`]) can fuse two of them stage by stage. `Dropout2d` (0 in every RAFT
+//! An encoder is a list of stages ([`StagedEncoder`]) so that a Condition Control Encoder
+//! (`nets::cce`, which builds on this trait) can fuse two of them stage by stage. `Dropout2d` (0 in every RAFT
 //! configuration the paper trains) is not implemented.
 
 use crate::autograd::params::{Ctx, VarBuilder};

@@ -53,6 +53,14 @@ impl Conv2d {
         }
     }
 
+    /// A `kh x kw` stride-1 convolution with "same" padding `(kh / 2, kw / 2)`, with bias and
+    /// PyTorch's default init: every convolution of RAFT's update block and GRU (`nn.Conv2d(cin,
+    /// cout, (1, 5), padding=(0, 2))` and the like, `core/update.py`).
+    pub fn same<F: Float>(vb: &VarBuilder<F>, cin: usize, cout: usize, k: (usize, usize)) -> Self {
+        let opts = Conv2dOpts::new().padding2((k.0 / 2, k.1 / 2));
+        Conv2d::new(vb, cin, cout, k, opts, true, ConvInit::Default)
+    }
+
     /// A square `k x k` convolution with "same" padding `k / 2`, stride `stride`, with bias.
     pub fn square<F: Float>(
         vb: &VarBuilder<F>,
@@ -257,7 +265,7 @@ fn block_norm(kind: NormKind, planes: usize) -> NormKind {
 /// shortcut (`downsample` = 1x1/s conv + `norm3` when stride != 1), then relu(x + y).
 ///
 /// The official module registers its shortcut norm twice (`norm3` and `downsample.1`); the
-/// store keeps it once as `norm3` (see [`crate::nets::raft::torchvision_names`]).
+/// store keeps it once as `norm3` (RAFT's weight loaders map `downsample.1` onto it).
 #[derive(Clone, Debug)]
 pub struct ResidualBlock {
     conv1: Conv2d,

@@ -4,7 +4,7 @@
 //! noise (`ADD_NOISE`), the forward pass, the loss of `TRAIN.LOSS_TYPE`, backward, a
 //! non-finite check, `clip_grad_norm_(CLIP)`, AdamW, OneCycleLR. Metrics go to
 //! `RUN/metrics.jsonl` (one JSON object per step), checkpoints to `RUN/ckpt-*` (see
-//! [`checkpoint`](super::checkpoint)).
+//! [`checkpoint`]).
 
 use std::io::Write;
 use std::path::{Path, PathBuf};

@@ -42,9 +42,16 @@ pub enum PlotError {
     /// plotters failed while drawing.
     #[error("drawing the chart: {0}")]
     Draw(String),
-    /// The PNG could not be written.
+    /// The PNG could not be written (the cause is shown in the message, so not repeated as a
+    /// `source`).
     #[error("writing the PNG: {0}")]
-    Image(#[from] image::ImageError),
+    Image(image::ImageError),
+}
+
+impl From<image::ImageError> for PlotError {
+    fn from(e: image::ImageError) -> Self {
+        PlotError::Image(e)
+    }
 }
 
 impl<E: std::error::Error + Send + Sync> From<DrawingAreaErrorKind<E>> for PlotError {

@@ -7,6 +7,7 @@ mod configs;
 mod conv_parity;
 #[cfg(unix)]
 mod determinism;
+mod errors_once;
 mod eval_flows;
 mod fixture;
 mod flowformer_fixture;

@@ -12,13 +12,12 @@
 use std::borrow::Cow;
 use std::rc::Rc;
 
-use ndarray::{ArrayD, IxDyn};
-
 use super::conv_gemm;
 use super::conv_implicit;
 use super::conv_input::{relu_in_place, ConvInput};
 use super::conv_weight_grad;
 use super::im2col::ConvGeom;
+use super::layout::{array, contiguous};
 use crate::autograd::tensor::zip_map;
 use crate::autograd::{Float, Var};
 
@@ -133,18 +132,6 @@ pub(crate) fn geometry(
     }
 }
 
-/// Standard-layout contiguous elements of `a` (a copy only if `a` is not standard layout).
-pub(crate) fn contiguous<F: Float>(a: &ArrayD<F>) -> Cow<'_, [F]> {
-    match a.as_slice() {
-        Some(s) => Cow::Borrowed(s),
-        None => Cow::Owned(a.iter().copied().collect()),
-    }
-}
-
-pub(crate) fn array<F: Float>(shape: &[usize], data: Vec<F>) -> ArrayD<F> {
-    ArrayD::from_shape_vec(IxDyn(shape), data).expect("conv: result size matches its shape")
-}
-
 pub(crate) fn check_bias<F: Float>(op: &str, bias: Option<&Var<F>>, channels: usize) {
     if let Some(b) = bias {
         assert!(
@@ -162,7 +149,7 @@ impl<F: Float> Var<F> {
     }
 
     /// `F.conv2d(torch.cat(parts, 1), weight, bias, ...)` without keeping the concatenation:
-    /// the backward keeps the parts and joins them again ([`ConvInput`]). RAFT's GRU reads
+    /// the backward keeps the parts and joins them again (`conv_input::ConvInput`). RAFT's GRU reads
     /// `cat[h, x]` this way; each step's joined inputs were a quarter of a training step's
     /// saved activations.
     pub fn conv2d_cat(
@@ -295,6 +282,8 @@ fn conv2d_of<F: Float>(
 
 #[cfg(test)]
 mod tests {
+    use ndarray::{ArrayD, IxDyn};
+
     use super::*;
     use crate::autograd::gradcheck::{gradcheck, random_input};
 

@@ -7,8 +7,9 @@
 //! - input gradient: `dX = W^T dY`, then `col2im(dX)` adds it onto the input gradient;
 //! - weight gradient: `dW += dY X^T`, summed over blocks.
 //!
-//! Work is split into blocks of output rows (tiles) of each image and group and spread over
-//! rayon; each block's GEMM then runs on one thread and its im2col buffer stays in cache.
+//! Work is split into blocks of output rows (tiles, `conv_tile`) of each image and group and
+//! spread over rayon; each block's GEMM then runs on one thread and its im2col buffer stays in
+//! cache.
 //! The input gradient's blocks overlap in the input rows they write (the kernel's halo), so
 //! they run in a few rounds ("colors") of blocks far enough apart to write disjoint rows.
 //!
@@ -22,112 +23,15 @@ use ndarray::ArrayD;
 use rayon::prelude::*;
 
 use super::conv_implicit as implicit;
+use super::conv_input::Planes;
 use super::conv_taps::{Orientation, TapMajor};
+use super::conv_tile::{block_par, tiles, Tile};
 use super::im2col::ConvGeom;
 use super::lane_sum::lane_sum;
 use super::send_ptr::SendPtr;
-use crate::autograd::gemm::{gemm_strided, Par, Strided};
+use crate::autograd::gemm::{gemm_strided, Strided};
 use crate::autograd::ordered::{runs_per_part, sum_parts};
 use crate::autograd::Float;
-
-/// Pixels per block: its im2col buffer (`K x TILE_PIXELS`) then fits in L2 for typical K.
-const TILE_PIXELS: usize = 1024;
-
-/// One block of work: output rows `r0..r1` of image `n`, channel group `g`.
-#[derive(Clone, Copy, Debug)]
-pub(super) struct Tile {
-    pub n: usize,
-    pub g: usize,
-    pub r0: usize,
-    pub r1: usize,
-    /// Index of the block within its image and group.
-    pub index: usize,
-}
-
-/// Fewest pixels per block when the map allows, unless that would leave a thread without a
-/// block: a block's GEMM has about this many rows, and every block pays for its own halo rows,
-/// its GEMM rows rounded up to `conv_implicit`'s `GEMM_ROWS` and one packing of its
-/// left operand per tap. At 256 a batch-1 12x16 map (a 96x128 image at 1/8) still splits into
-/// one block per core, and batch 2 on two threads makes one block per image (two 6-row blocks
-/// per image computed 112 GEMM rows for 96 pixels each, one 12-row block 208 for 192).
-const MIN_TILE_PIXELS: usize = 256;
-
-/// Output rows per block: about [`TILE_PIXELS`] pixels, small enough that every thread
-/// gets several blocks, but at least [`MIN_TILE_PIXELS`] (or a thread's share of the rows,
-/// if that is less).
-fn rows_per_tile(geom: &ConvGeom) -> usize {
-    let wo = geom.wo.max(1);
-    let by_size = (TILE_PIXELS / wo).max(1);
-    let threads = rayon::current_num_threads();
-    let images = geom.n * geom.groups;
-    let by_balance = (geom.ho * images).div_ceil(4 * threads);
-    let per_thread = (geom.ho * images).div_ceil(threads);
-    let by_balance = by_balance.max(MIN_TILE_PIXELS.div_ceil(wo).min(per_thread));
-    by_size.min(by_balance).min(geom.ho.max(1))
-}
-
-/// How each block's GEMM may thread: on its own when there are enough blocks to keep every
-/// thread busy, else through the GEMM's own threads (a batch-1 1/8-resolution map is a
-/// single block: without this it would run on one core).
-pub(super) fn block_par(tiles: &[Tile]) -> Par {
-    if tiles.len() < rayon::current_num_threads() {
-        Par::Auto
-    } else {
-        Par::Seq
-    }
-}
-
-pub(super) fn tiles(geom: &ConvGeom) -> Vec<Tile> {
-    let rows = rows_per_tile(geom);
-    let mut out = Vec::new();
-    for n in 0..geom.n {
-        for g in 0..geom.groups {
-            for (index, r0) in (0..geom.ho).step_by(rows).enumerate() {
-                let r1 = (r0 + rows).min(geom.ho);
-                out.push(Tile {
-                    n,
-                    g,
-                    r0,
-                    r1,
-                    index,
-                });
-            }
-        }
-    }
-    out
-}
-
-impl Tile {
-    fn pixels(&self, geom: &ConvGeom) -> usize {
-        (self.r1 - self.r0) * geom.wo
-    }
-
-    /// Offset of this block's first output pixel of channel 0 of its group.
-    fn out_offset(&self, geom: &ConvGeom) -> usize {
-        ((self.n * geom.cout + self.g * geom.cout_g()) * geom.ho + self.r0) * geom.wo
-    }
-
-    /// Offset of the first input plane of this block's image and group.
-    fn in_offset(&self, geom: &ConvGeom) -> usize {
-        (self.n * geom.cin + self.g * geom.cin_g()) * geom.h * geom.w
-    }
-
-    /// The block's `[K, P]` input matrix: the input itself for a pointwise conv (rows are
-    /// planes, `h * w` apart), else im2col into `buf`. Returns (pointer, row stride).
-    fn columns<F: Float>(&self, geom: &ConvGeom, x: &[F], buf: &mut Vec<F>) -> (*const F, isize) {
-        let planes = &x[self.in_offset(geom)..][..geom.cin_g() * geom.h * geom.w];
-        if geom.pointwise() {
-            return (
-                planes[self.r0 * geom.w..].as_ptr(),
-                (geom.h * geom.w) as isize,
-            );
-        }
-        let p = self.pixels(geom);
-        buf.resize(geom.k() * p, F::zero());
-        geom.im2col(planes, self.r0, self.r1, buf);
-        (buf.as_ptr(), p as isize)
-    }
-}
 
 /// The tap-major weights of a stride-1 conv's forward (see [`forward`]), `None` for convs that
 /// take the im2col path. Cached per weight buffer ([`TapMajor::cached`]).
@@ -159,7 +63,7 @@ pub(crate) fn forward<F: Float>(
 ) -> Vec<F> {
     match taps {
         Some(taps) => {
-            let planes = implicit::Planes::contiguous(x, geom.cin, geom.h * geom.w);
+            let planes = Planes::contiguous(x, geom.cin, geom.h * geom.w);
             implicit::forward(geom, &planes, taps, bias)
         }
         None => forward_im2col(geom, x, w, bias),
@@ -176,7 +80,7 @@ pub(crate) fn grad_input<F: Float>(
 ) -> Vec<F> {
     match (taps, implicit::adjoint(geom)) {
         (Some(taps), Some(adj)) => {
-            let planes = implicit::Planes::contiguous(gy, adj.cin, adj.h * adj.w);
+            let planes = Planes::contiguous(gy, adj.cin, adj.h * adj.w);
             implicit::forward(&adj, &planes, taps, None)
         }
         _ => grad_input_col2im(geom, gy, w),
@@ -186,7 +90,7 @@ pub(crate) fn grad_input<F: Float>(
 /// `dL/dw` of `conv2d` given the input `x` and `dL/dy`.
 pub(crate) fn grad_weight<F: Float>(geom: &ConvGeom, x: &[F], gy: &[F]) -> Vec<F> {
     if implicit::applies(geom) {
-        let planes = implicit::Planes::contiguous(x, geom.cin, geom.h * geom.w);
+        let planes = Planes::contiguous(x, geom.cin, geom.h * geom.w);
         super::conv_weight_grad::grad_weight(geom, &planes, gy)
     } else {
         grad_weight_im2col(geom, x, gy)

@@ -15,9 +15,9 @@
 
 use rayon::prelude::*;
 
-use super::conv_gemm::{block_par, tiles, Tile};
-pub(super) use super::conv_input::Planes;
+use super::conv_input::Planes;
 use super::conv_taps::TapMajor;
+use super::conv_tile::{block_par, tiles, Tile};
 use super::im2col::ConvGeom;
 use super::send_ptr::SendPtr;
 use crate::autograd::gemm::{gemm_strided, Strided};
@@ -226,38 +226,11 @@ pub(crate) fn adjoint(geom: &ConvGeom) -> Option<ConvGeom> {
 }
 
 #[cfg(test)]
-pub(super) mod tests {
+mod tests {
     use super::*;
     use crate::autograd::gradcheck::random_input;
     use crate::autograd::ops::conv_gemm;
     use crate::autograd::ops::conv_taps::Orientation;
-
-    /// The stride-1 geometry of input `x` and weights `w` (shared by the conv tests).
-    pub(crate) fn geom(
-        x: [usize; 4],
-        w: [usize; 4],
-        p: (usize, usize),
-        d: (usize, usize),
-        groups: usize,
-    ) -> ConvGeom {
-        let ho = ConvGeom::out_len(x[2], w[2], 1, p.0, d.0).unwrap();
-        let wo = ConvGeom::out_len(x[3], w[3], 1, p.1, d.1).unwrap();
-        ConvGeom {
-            n: x[0],
-            cin: x[1],
-            h: x[2],
-            w: x[3],
-            cout: w[0],
-            kh: w[2],
-            kw: w[3],
-            stride: (1, 1),
-            padding: p,
-            dilation: d,
-            groups,
-            ho,
-            wo,
-        }
-    }
 
     fn close(a: &[f64], b: &[f64]) {
         assert_eq!(a.len(), b.len());
@@ -270,7 +243,7 @@ pub(super) mod tests {
     #[test]
     fn implicit_matches_im2col() {
         // A conv of few input channels goes to im2col.
-        let few = geom([1, 7, 5, 5], [2, 7, 3, 3], (1, 1), (1, 1), 1);
+        let few = ConvGeom::stride1([1, 7, 5, 5], [2, 7, 3, 3], (1, 1), (1, 1), 1);
         assert!(!applies(&few));
         let cases = [
             ([2, 8, 9, 11], [4, 8, 3, 3], (1, 1), (1, 1), 1),
@@ -282,7 +255,7 @@ pub(super) mod tests {
             ([1, 8, 6, 7], [4, 8, 1, 3], (0, 3), (1, 1), 1),
         ];
         for (s, (xs, ws, p, d, g)) in cases.into_iter().enumerate() {
-            let geom = geom(xs, ws, p, d, g);
+            let geom = ConvGeom::stride1(xs, ws, p, d, g);
             let x = random_input(&xs, 3 * s as u64).into_raw_vec_and_offset().0;
             let w = random_input(&ws, 3 * s as u64 + 1)
                 .into_raw_vec_and_offset()

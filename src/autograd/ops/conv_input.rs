@@ -12,7 +12,7 @@ use std::rc::Rc;
 use ndarray::{ArrayD, Zip};
 use rayon::prelude::*;
 
-use super::conv::contiguous;
+use super::layout::contiguous;
 use super::shape::{cat, slice_owned};
 use crate::autograd::{Float, Var};
 

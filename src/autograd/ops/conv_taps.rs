@@ -14,8 +14,8 @@ use std::rc::{Rc, Weak};
 use ndarray::ArrayD;
 use rayon::prelude::*;
 
-use super::conv::contiguous;
 use super::im2col::ConvGeom;
+use super::layout::contiguous;
 use super::send_ptr::SendPtr;
 use crate::autograd::gemm::Strided;
 use crate::autograd::Float;
@@ -196,7 +196,7 @@ mod tests {
 
     fn geom(cin: usize, cout: usize, kh: usize, kw: usize, groups: usize) -> ConvGeom {
         let w = [cout, cin / groups, kh, kw];
-        crate::autograd::ops::conv_implicit::tests::geom([1, cin, 5, 5], w, (0, 0), (1, 1), groups)
+        ConvGeom::stride1([1, cin, 5, 5], w, (0, 0), (1, 1), groups)
     }
 
     /// Each tap's matrix is the weight slice it names, plain and flipped, and the round trip

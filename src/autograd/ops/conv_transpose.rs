@@ -9,8 +9,9 @@
 //! conv's input gradient (col2im of a GEMM), the input gradient is that conv's forward, and
 //! the weight gradient is that conv's weight gradient with input and output swapped.
 
-use super::conv::{array, check_bias, contiguous, geometry};
+use super::conv::{check_bias, geometry};
 use super::conv_gemm;
+use super::layout::{array, contiguous};
 use crate::autograd::{Float, Var};
 
 /// Hyper-parameters of [`Var::conv_transpose2d`], each `(height, width)`, as PyTorch's.

@@ -15,9 +15,10 @@
 
 use rayon::prelude::*;
 
-use super::conv_gemm::{block_par, tiles, Tile};
-use super::conv_implicit::{block_in_rows, block_rows, fill_padded, padded_width, taps, Planes};
+use super::conv_implicit::{block_in_rows, block_rows, fill_padded, padded_width, taps};
+use super::conv_input::Planes;
 use super::conv_taps::TapMajor;
+use super::conv_tile::{block_par, tiles, Tile};
 use super::im2col::ConvGeom;
 use super::send_ptr::SendPtr;
 use crate::autograd::gemm::{gemm_strided, Par, Strided};
@@ -288,13 +289,12 @@ mod tests {
     use super::*;
     use crate::autograd::gradcheck::random_input;
     use crate::autograd::ops::conv_gemm::grad_weight_im2col;
-    use crate::autograd::ops::conv_implicit;
 
     /// Both splits give the im2col weight gradient, with several blocks per image and groups.
     #[test]
     fn by_block_and_by_tap_match_im2col() {
         let (x, w) = ([2, 4, 80, 30], [6, 2, 3, 5]);
-        let geom = conv_implicit::tests::geom(x, w, (1, 2), (1, 1), 2);
+        let geom = ConvGeom::stride1(x, w, (1, 2), (1, 1), 2);
         let xv = random_input(&x, 1).into_raw_vec_and_offset().0;
         let gy = random_input(&[2, 6, 80, 30], 2).into_raw_vec_and_offset().0;
         let all = tiles(&geom);
@@ -330,7 +330,7 @@ mod tests {
             ([2, 130, 4, 5], [3, 130, 3, 3], (1, 1), (1, 1)),
         ];
         for (s, (x, w, p, d)) in cases.into_iter().enumerate() {
-            let geom = conv_implicit::tests::geom(x, w, p, d, 1);
+            let geom = ConvGeom::stride1(x, w, p, d, 1);
             let s = 10 + 2 * s as u64;
             let xv = random_input(&x, s).into_raw_vec_and_offset().0;
             let y = [x[0], w[0], geom.ho, geom.wo];

@@ -206,7 +206,7 @@ impl<F: Float> Var<F> {
         )
     }
 
-    /// `max(x, 0)`; d = [y > 0].
+    /// `max(x, 0)`; d = `[y > 0]`.
     pub fn relu(&self) -> Var<F> {
         self.unary(
             "relu",
@@ -218,7 +218,7 @@ impl<F: Float> Var<F> {
 
     /// `relu(self + relu(branch))`, the end of RAFT's residual block (`relu(x + y)` with
     /// `y = relu(norm2(..))`), as one pass instead of three. Same shapes, no broadcasting.
-    /// d/dself = g [out > 0]; d/dbranch = g [out > 0] [branch > 0].
+    /// d/dself = `g [out > 0]`; d/dbranch = `g [out > 0] [branch > 0]`.
     pub fn residual_relu(&self, branch: &Var<F>) -> Var<F> {
         assert_eq!(self.shape(), branch.shape(), "residual_relu: shapes differ");
         let zero = F::zero();

@@ -179,6 +179,36 @@ impl ConvGeom {
 }
 
 #[cfg(test)]
+impl ConvGeom {
+    /// The stride-1 geometry of input `x` and weights `w` (shared by the conv tests).
+    pub fn stride1(
+        x: [usize; 4],
+        w: [usize; 4],
+        p: (usize, usize),
+        d: (usize, usize),
+        groups: usize,
+    ) -> ConvGeom {
+        let ho = ConvGeom::out_len(x[2], w[2], 1, p.0, d.0).unwrap();
+        let wo = ConvGeom::out_len(x[3], w[3], 1, p.1, d.1).unwrap();
+        ConvGeom {
+            n: x[0],
+            cin: x[1],
+            h: x[2],
+            w: x[3],
+            cout: w[0],
+            kh: w[2],
+            kw: w[3],
+            stride: (1, 1),
+            padding: p,
+            dilation: d,
+            groups,
+            ho,
+            wo,
+        }
+    }
+}
+
+#[cfg(test)]
 mod tests {
     use super::*;
 

@@ -5,8 +5,8 @@
 use ndarray::{ArrayD, IxDyn};
 use rayon::prelude::*;
 
-use super::conv::{array, contiguous};
 use super::im2col::ConvGeom;
+use super::layout::{array, contiguous};
 use crate::autograd::tensor::collect_runs;
 use crate::autograd::{Float, Var};
 

@@ -21,8 +21,8 @@ use rayon::ThreadPool;
 use super::*;
 use crate::autograd::gradcheck::random_input;
 use crate::autograd::ops::conv::geometry;
-use crate::autograd::ops::conv_gemm::tiles;
 use crate::autograd::ops::conv_implicit::{adjoint, applies};
+use crate::autograd::ops::conv_tile::tiles;
 use crate::autograd::ops::conv_weight_grad::splits_by_tap;
 use crate::autograd::ops::im2col::ConvGeom;
 use crate::autograd::ops::reference;
@@ -345,7 +345,7 @@ proptest! {
     fn weight_grad_by_tap_matches_reference(
         c in cases(vec![64, 72], vec![(3, 3), (1, 5), (5, 1)], vec![(1, 1)], 1, 4)
             // at most 6x6 with padding <= 1, batch <= 2: at most 2 blocks (see
-            // conv_gemm::rows_per_tile), so split by tap on 1 and 2 threads alike
+            // conv_tile::rows_per_tile), so split by tap on 1 and 2 threads alike
             .prop_map(|c| Case {
                 x: [c.x[0], c.x[1], c.x[2].min(6), c.x[3].min(6)],
                 o: Conv2dOpts { padding: (c.o.padding.0.min(1), c.o.padding.1.min(1)), ..c.o },

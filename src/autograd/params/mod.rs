@@ -16,10 +16,10 @@ mod ctx;
 mod safetensors_io;
 mod store;
 
+pub use crate::autograd::stored::StoredTensor;
 pub use builder::VarBuilder;
 pub use ctx::Ctx;
-pub(crate) use safetensors_io::{bf16_to_f32, f16_to_f32};
-pub use safetensors_io::{read_safetensors, write_safetensors, SafetensorsFile, StoredTensor};
+pub use safetensors_io::{read_safetensors, write_safetensors, SafetensorsFile};
 pub use store::ParamStore;
 
 use std::fmt;
@@ -85,18 +85,20 @@ impl fmt::Display for LoadReport {
     }
 }
 
-/// Errors of the parameter store and its files. Each names the file or the tensor.
+/// Errors of the parameter store and its files. Each names the file or the tensor. A cause
+/// is said in the message, so no variant also returns it as a `source` (which would print it
+/// twice in an error chain).
 #[derive(Debug, thiserror::Error)]
 pub enum ParamError {
-    #[error("{path}: {source}")]
+    #[error("{path}: {error}")]
     Io {
         path: PathBuf,
-        source: std::io::Error,
+        error: std::io::Error,
     },
-    #[error("{path}: not a valid safetensors file: {source}")]
+    #[error("{path}: not a valid safetensors file: {error}")]
     Safetensors {
         path: PathBuf,
-        source: safetensors::SafeTensorError,
+        error: safetensors::SafeTensorError,
     },
     #[error("{path}: tensor `{name}` has unsupported dtype {dtype}")]
     UnsupportedDtype {

@@ -7,7 +7,6 @@
 //! else is refused. On save, float tensors keep their element type (F32 for `f32` stores) and
 //! integer buffers are I64, as PyTorch's `num_batches_tracked`.
 
-use std::any::Any;
 use std::borrow::Cow;
 use std::collections::{BTreeMap, HashMap};
 use std::path::Path;
@@ -16,47 +15,8 @@ use ndarray::{ArrayD, IxDyn};
 use safetensors::tensor::{Dtype, SafeTensors, View};
 
 use super::ParamError;
+use crate::autograd::stored::{bf16_to_f32, f16_to_f32, StoredTensor};
 use crate::autograd::Float;
-
-/// A tensor as stored in a file: its element type decides how it loads.
-#[derive(Debug, Clone, PartialEq)]
-pub enum StoredTensor {
-    F32(ArrayD<f32>),
-    F64(ArrayD<f64>),
-    I64(ArrayD<i64>),
-}
-
-impl StoredTensor {
-    /// The shape.
-    pub fn shape(&self) -> &[usize] {
-        match self {
-            StoredTensor::F32(a) => a.shape(),
-            StoredTensor::F64(a) => a.shape(),
-            StoredTensor::I64(a) => a.shape(),
-        }
-    }
-
-    /// Wraps a float array without changing its element type.
-    pub fn from_float<F: Float>(a: &ArrayD<F>) -> Self {
-        let any = a as &dyn Any;
-        if let Some(a) = any.downcast_ref::<ArrayD<f32>>() {
-            StoredTensor::F32(a.as_standard_layout().into_owned())
-        } else if let Some(a) = any.downcast_ref::<ArrayD<f64>>() {
-            StoredTensor::F64(a.as_standard_layout().into_owned())
-        } else {
-            StoredTensor::F64(a.mapv(|x| x.as_f64()))
-        }
-    }
-
-    /// The values as floats of type `F`, or `None` for an integer tensor.
-    pub fn to_float<F: Float>(&self) -> Option<ArrayD<F>> {
-        match self {
-            StoredTensor::F32(a) => Some(a.mapv(|x| F::cast(x as f64))),
-            StoredTensor::F64(a) => Some(a.mapv(F::cast)),
-            StoredTensor::I64(_) => None,
-        }
-    }
-}
 
 /// The contents of a safetensors file: tensors by name and the free-form string metadata.
 #[derive(Debug, Clone, Default)]
@@ -67,13 +27,13 @@ pub struct SafetensorsFile {
 
 /// Reads and validates a whole safetensors file.
 pub fn read_safetensors(path: &Path) -> Result<SafetensorsFile, ParamError> {
-    let bytes = std::fs::read(path).map_err(|source| ParamError::Io {
+    let bytes = std::fs::read(path).map_err(|error| ParamError::Io {
         path: path.to_path_buf(),
-        source,
+        error,
     })?;
-    let bad = |source| ParamError::Safetensors {
+    let bad = |error| ParamError::Safetensors {
         path: path.to_path_buf(),
-        source,
+        error,
     };
     let (_, header) = SafeTensors::read_metadata(&bytes).map_err(bad)?;
     let st = SafeTensors::deserialize(&bytes).map_err(bad)?;
@@ -132,25 +92,6 @@ fn decode(dtype: Dtype, shape: &[usize], data: &[u8]) -> Option<StoredTensor> {
     Some(tensor)
 }
 
-/// IEEE half precision to single (exact: every f16 value is an f32 value).
-pub(crate) fn f16_to_f32(h: u16) -> f32 {
-    let sign = if h >> 15 == 1 { -1.0 } else { 1.0 };
-    let exp = ((h >> 10) & 0x1f) as i32;
-    let mant = (h & 0x3ff) as f32;
-    match exp {
-        // Zero and subnormals: mant * 2^-24.
-        0 => sign * mant * 2f32.powi(-24),
-        31 if mant == 0.0 => sign * f32::INFINITY,
-        31 => f32::NAN,
-        e => sign * (1.0 + mant / 1024.0) * 2f32.powi(e - 15),
-    }
-}
-
-/// bfloat16 is the upper half of an f32.
-pub(crate) fn bf16_to_f32(b: u16) -> f32 {
-    f32::from_bits((b as u32) << 16)
-}
-
 /// One tensor ready to serialize.
 struct Raw {
     dtype: Dtype,
@@ -203,15 +144,15 @@ pub fn write_safetensors(
     tmp_name.push(".tmp");
     let tmp = std::path::PathBuf::from(tmp_name);
     let bytes =
-        safetensors::serialize(raws.iter().map(|(k, r)| (k, r)), &meta).map_err(|source| {
+        safetensors::serialize(raws.iter().map(|(k, r)| (k, r)), &meta).map_err(|error| {
             ParamError::Safetensors {
                 path: path.to_path_buf(),
-                source,
+                error,
             }
         })?;
-    let io = |source| ParamError::Io {
+    let io = |error| ParamError::Io {
         path: path.to_path_buf(),
-        source,
+        error,
     };
     std::fs::write(&tmp, sorted_metadata(bytes)).map_err(io)?;
     std::fs::rename(&tmp, path).map_err(io)

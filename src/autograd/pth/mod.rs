@@ -2,13 +2,13 @@
 //!
 //! Since PyTorch 1.6, `torch.save` writes a ZIP archive (stored entries): `<name>/data.pkl`
 //! (the pickled object, whose tensors refer to storages by key) and `<name>/data/<key>` (each
-//! storage's raw little-endian bytes). [`read_pth_tensors`] lists the archive ([`zip`]),
+//! storage's raw little-endian bytes). [`read_pth_tensors`] lists the archive (`zip`),
 //! runs the pickle on a machine that only knows the globals a state_dict needs ([`pickle`]),
 //! and copies each tensor out of its storage honouring its offset and strides (transposed
 //! views, slices, several tensors sharing one storage).
 //!
 //! The legacy format of older PyTorch (a stream of pickles followed by the raw storages) is
-//! read too ([`legacy`]).
+//! read too (`legacy`).
 //!
 //! The state_dict may be the whole object or nested one level in a checkpoint dict under
 //! `state_dict`, `model_state_dict`, `model`, `net` or `network`; when every name starts
@@ -28,7 +28,7 @@ use std::path::{Path, PathBuf};
 
 use ndarray::{ArrayD, IxDyn};
 
-use crate::autograd::params::StoredTensor;
+use crate::autograd::stored::{bf16_to_f32, f16_to_f32, StoredTensor};
 use pickle::{PickleError, StorageDtype, TensorRef, Value};
 
 /// Keys under which training scripts nest the state_dict in a checkpoint, tried in order.
@@ -37,13 +37,14 @@ const NESTED_KEYS: &[&str] = &["state_dict", "model_state_dict", "model", "net",
 /// Largest tensor (elements) that may be larger than its storage (stride-0 expansions).
 const MAX_EXPANDED: usize = 1 << 24;
 
-/// Why a `.pth` file could not be read. Each error names the file.
+/// Why a `.pth` file could not be read. Each error names the file and says its cause (not
+/// also returned as a `source`, which would print it twice in an error chain).
 #[derive(Debug, thiserror::Error)]
 pub enum PthError {
-    #[error("{path}: {source}")]
+    #[error("{path}: {error}")]
     Io {
         path: PathBuf,
-        source: std::io::Error,
+        error: std::io::Error,
     },
     #[error("{path}: not a readable torch.save archive: {message}")]
     Archive { path: PathBuf, message: String },
@@ -92,9 +93,9 @@ pub fn read_pth_tensors_with(
     path: &Path,
     lenient: bool,
 ) -> Result<BTreeMap<String, StoredTensor>, PthError> {
-    let data = std::fs::read(path).map_err(|source| PthError::Io {
+    let data = std::fs::read(path).map_err(|error| PthError::Io {
         path: path.to_path_buf(),
-        source,
+        error,
     })?;
     let archive = |message: String| PthError::Archive {
         path: path.to_path_buf(),
@@ -253,7 +254,6 @@ fn gather(t: &TensorRef, bytes: &[u8]) -> Result<StoredTensor, String> {
     let at = |i: usize| &bytes[i * size..(i + 1) * size];
     let f32s = |f: &dyn Fn(&[u8]) -> f32| offsets.iter().map(|&i| f(at(i))).collect::<Vec<f32>>();
     let i64s = |f: &dyn Fn(&[u8]) -> i64| offsets.iter().map(|&i| f(at(i))).collect::<Vec<i64>>();
-    use crate::autograd::params::{bf16_to_f32, f16_to_f32};
     let u16le = |b: &[u8]| u16::from_le_bytes([b[0], b[1]]);
     let tensor = match s.dtype {
         StorageDtype::F32 => StoredTensor::F32(vec_to(

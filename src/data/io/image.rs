@@ -6,11 +6,11 @@
 //!
 //! The format is chosen from the file's first bytes, not its extension.
 
-use super::{format_err, read_bytes, write_bytes, FormatError, Result};
+use super::{format_err, read_bytes, to_rgb, write_bytes, FormatError, Result};
 use ::image::codecs::jpeg::JpegDecoder;
 use ::image::codecs::png::{PngDecoder, PngEncoder};
 use ::image::{ColorType, ExtendedColorType, ImageDecoder, ImageEncoder, Limits};
-use ndarray::{Array3, ArrayView2, ArrayView3, Axis};
+use ndarray::{Array3, ArrayView2, ArrayView3};
 use std::io::Cursor;
 use std::path::Path;
 
@@ -127,26 +127,6 @@ fn read_decoder(
     })
 }
 
-/// `[H, W, channels]` u8 samples -> `[H, W, 3]` RGB (gray promoted, alpha dropped).
-pub(crate) fn to_rgb(
-    h: usize,
-    w: usize,
-    channels: usize,
-    samples: Vec<u8>,
-) -> std::result::Result<Array3<u8>, FormatError> {
-    let image = Array3::from_shape_vec((h, w, channels), samples).map_err(|e| e.to_string())?;
-    let rgb = match channels {
-        3 => image,
-        4 => image.slice(ndarray::s![.., .., 0..3]).to_owned(),
-        1 | 2 => {
-            let gray = image.index_axis(Axis(2), 0);
-            ndarray::stack(Axis(2), &[gray, gray, gray]).map_err(|e| e.to_string())?
-        }
-        c => return Err(format!("unsupported channel count {c}")),
-    };
-    Ok(rgb)
-}
-
 /// Decodes any supported 8-bit image (PPM/PGM, PNG, JPEG) into `[H, W, 3]` RGB.
 pub fn decode_rgb(bytes: &[u8]) -> std::result::Result<Array3<u8>, FormatError> {
     if bytes.starts_with(b"P5") || bytes.starts_with(b"P6") {
@@ -215,10 +195,24 @@ mod tests {
     use super::super::test_util::{crc32, temp_path};
     use super::*;
     use ::image::codecs::jpeg::JpegEncoder;
-    use ndarray::{array, Array2};
+    use ndarray::{array, Array2, Axis};
 
     fn gradient(h: usize, w: usize) -> Array3<u8> {
         Array3::from_shape_fn((h, w, 3), |(y, x, c)| (y * 40 + x * 7 + c * 90) as u8)
+    }
+
+    /// `decode_rgb` hands binary Netpbm to `pnm` (gray promoted) and refuses plain-text P3 by
+    /// its signature (moved from `pnm`'s tests, which test `pnm` alone).
+    #[test]
+    fn decode_rgb_reads_binary_netpbm_and_refuses_p3() {
+        let pgm = b"P5 # a comment\n2 1\n255\n\x07\xF0";
+        assert_eq!(
+            decode_rgb(pgm).unwrap(),
+            array![[[7u8, 7, 7], [240, 240, 240]]]
+        );
+        assert!(decode_rgb(b"P3\n1 1\n255\n0 0 0")
+            .unwrap_err()
+            .contains("signature"));
     }
 
     #[test]

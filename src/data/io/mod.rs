@@ -13,7 +13,7 @@ pub mod kitti_png;
 pub mod pfm;
 pub mod pnm;
 
-use ndarray::{Array2, Array3};
+use ndarray::{Array2, Array3, Axis};
 use std::path::{Path, PathBuf};
 
 pub use self::flo::{dense_valid, read_flo, write_flo, UNKNOWN_FLOW_THRESH};
@@ -102,6 +102,26 @@ pub(crate) fn check_payload(
         ));
     }
     Ok((width * height) as usize)
+}
+
+/// `[H, W, channels]` u8 samples -> `[H, W, 3]` RGB (gray promoted, alpha dropped).
+pub(crate) fn to_rgb(
+    h: usize,
+    w: usize,
+    channels: usize,
+    samples: Vec<u8>,
+) -> std::result::Result<Array3<u8>, FormatError> {
+    let image = Array3::from_shape_vec((h, w, channels), samples).map_err(|e| e.to_string())?;
+    let rgb = match channels {
+        3 => image,
+        4 => image.slice(ndarray::s![.., .., 0..3]).to_owned(),
+        1 | 2 => {
+            let gray = image.index_axis(Axis(2), 0);
+            ndarray::stack(Axis(2), &[gray, gray, gray]).map_err(|e| e.to_string())?
+        }
+        c => return Err(format!("unsupported channel count {c}")),
+    };
+    Ok(rgb)
 }
 
 /// A flow field read from any supported flow file, with its validity mask.

@@ -3,8 +3,7 @@
 //! by whitespace, `#` comments allowed), then exactly one whitespace byte and `W·H·C` samples,
 //! nothing after them. maxval must be 1..=255 (16-bit Netpbm is rejected).
 
-use super::image::to_rgb;
-use super::{check_payload, format_err, write_bytes, FormatError, Result};
+use super::{check_payload, format_err, to_rgb, write_bytes, FormatError, Result};
 use ndarray::{Array3, ArrayView3};
 use std::path::Path;
 
@@ -104,7 +103,6 @@ pub fn write_ppm(path: &Path, image: &ArrayView3<u8>) -> Result<()> {
 
 #[cfg(test)]
 mod tests {
-    use super::super::image::decode_rgb;
     use super::super::read_rgb;
     use super::super::test_util::temp_path;
     use super::*;
@@ -122,7 +120,7 @@ mod tests {
         assert_eq!(read_rgb(&path).unwrap(), image);
         let pgm = b"P5 # a comment\n2 1\n255\n\x07\xF0";
         assert_eq!(
-            decode_rgb(pgm).unwrap(),
+            decode_pnm(pgm).unwrap(),
             array![[[7u8, 7, 7], [240, 240, 240]]]
         );
     }
@@ -142,9 +140,6 @@ mod tests {
     #[test]
     fn ppm_rejects_wrong_tag_truncation_trailing_bytes_and_lying_dims() {
         let good = encode_ppm(&gradient(2, 2).view()).unwrap();
-        assert!(decode_rgb(b"P3\n1 1\n255\n0 0 0")
-            .unwrap_err()
-            .contains("signature"));
         assert!(decode_pnm(b"P3\n1 1\n255\n0 0 0")
             .unwrap_err()
             .contains("wrong tag"));

@@ -44,6 +44,33 @@ pub fn detect(detector: Detector, img: &GrayImage) -> Result<Vec<KeyPoint>, Gftt
 
 /// An RGB frame `[H, W, 3]` -> gray with `formula` (the one `cv.imread(path, 0)` applies to the
 /// frame's file type) -> `detector` -> the `H x W` mask (255 at `(int(y), int(x))`).
+///
+/// ```
+/// use focusflow::data::keypoints::detect::{detect, detect_mask, Detector};
+/// use focusflow::data::keypoints::gray::{rgb_to_gray, GrayFormula};
+/// use ndarray::Array3;
+///
+/// // A bright rectangle on a dark frame, clear of ORB's 31-px border: its corners are key points.
+/// let (h, w) = (128, 160);
+/// let frame = Array3::<u8>::from_shape_fn((h, w, 3), |(y, x, _)| {
+///     if (44..84).contains(&y) && (50..110).contains(&x) { 220 } else { 20 }
+/// });
+/// // `cv.imread(path, 0)` of a PNG converts with libpng's formula.
+/// let formula = GrayFormula::LibpngTruncated;
+/// let mask = detect_mask(&frame, Detector::Orb, formula).unwrap();
+/// assert_eq!(mask.dim(), (h, w));
+/// assert!(mask.iter().all(|&v| v == 0 || v == 255));
+///
+/// // The mask marks the pixel of every detected point (several may share one), nothing else.
+/// let gray = rgb_to_gray(frame.as_slice().unwrap(), w, h, formula);
+/// let points = detect(Detector::Orb, &gray).unwrap();
+/// assert!(!points.is_empty());
+/// for p in &points {
+///     assert_eq!(mask[[p.y as usize, p.x as usize]], 255);
+/// }
+/// let marked = mask.iter().filter(|&&v| v == 255).count();
+/// assert!(marked >= 1 && marked <= points.len());
+/// ```
 pub fn detect_mask(
     rgb: &Array3<u8>,
     detector: Detector,

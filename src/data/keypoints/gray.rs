@@ -80,11 +80,11 @@ impl GrayFormula {
 #[derive(Debug, thiserror::Error)]
 pub enum GrayError {
     /// The file could not be opened or decoded.
-    #[error("cannot read image {path}: {source}")]
+    #[error("cannot read image {path}: {error}")]
     Read {
         path: PathBuf,
-        #[source]
-        source: image::ImageError,
+        /// Shown in the message, so not repeated as a `source`.
+        error: image::ImageError,
     },
     /// The file holds more than 8 bits per channel, which the detectors do not accept.
     #[error("image {path} has {bits} bits per channel; only 8-bit images are supported")]
@@ -144,9 +144,9 @@ pub fn dynamic_to_gray(
 
 /// Reads `path` as OpenCV would under `mode` (see the module doc).
 pub fn load_gray(path: &Path, mode: GrayMode) -> Result<GrayImage, GrayError> {
-    let img = image::open(path).map_err(|source| GrayError::Read {
+    let img = image::open(path).map_err(|error| GrayError::Read {
         path: path.to_path_buf(),
-        source,
+        error,
     })?;
     dynamic_to_gray(&img, GrayFormula::for_path(mode, path), path)
 }

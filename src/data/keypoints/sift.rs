@@ -15,6 +15,7 @@
 
 pub mod extrema;
 pub mod filter;
+pub mod image_f32;
 pub mod orientation;
 pub mod pyramid;
 
@@ -22,8 +23,9 @@ use std::cmp::Ordering;
 
 use self::extrema::{layer_extrema, ExtremaParams};
 use self::filter::gaussian_blur;
+use self::image_f32::{cv_round, ImageF32};
 use self::orientation::{dominant_angles, orientation_histogram, ORI_RADIUS, ORI_SIG_FCTR};
-use self::pyramid::{cv_round, dog_pyramid, gaussian_pyramid, ImageF32};
+use self::pyramid::{dog_pyramid, gaussian_pyramid};
 use super::{GrayImage, KeyPoint};
 
 /// The blur the input image is assumed to have already (`SIFT_INIT_SIGMA`).
@@ -157,7 +159,7 @@ fn keypoint_order(a: &SiftKeyPoint, b: &SiftKeyPoint) -> Ordering {
         .then(b.octave.cmp(&a.octave))
 }
 
-/// `KeyPointsFilter::removeDuplicatedSorted`: sort by [`keypoint_order`], then drop every
+/// `KeyPointsFilter::removeDuplicatedSorted`: sort by `keypoint_order`, then drop every
 /// point equal to its predecessor in (x, y, size, angle).
 pub fn remove_duplicated_sorted(kps: &mut Vec<SiftKeyPoint>) {
     kps.sort_by(keypoint_order);

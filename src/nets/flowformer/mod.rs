@@ -11,7 +11,7 @@
 //! alternative; images must be multiples of 8) or `twins` (the official default: the first
 //! two stages of timm's Twins-SVT-large, [`twins`]; any size of at least 32, floored to the
 //! 1/8 grid as the official code, so the flow is `8 floor(H / 8)` x `8 floor(W / 8)`). With
-//! a CCE, `twins` is FocusFlow's `twins_svt_large_CCE` ([`encoder`]).
+//! a CCE, `twins` is FocusFlow's `twins_svt_large_CCE` (`encoder`).
 //!
 //! Parameter names are the official state-dict names (`module.` dropped on load), so official
 //! checkpoints load strictly: FlowFormer-Official's and FocusFlow's (Twins, `gma = "GMA"`)

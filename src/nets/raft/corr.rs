@@ -3,7 +3,8 @@
 //! `q`, and the lookup of a `(2r+1)^2` window around `coords / 2^l` at every level by bilinear
 //! sampling (`F.grid_sample(align_corners=True)`, zeros outside).
 //!
-//! [`OnTheFlyCorr`] is RAFT's `alternate_corr`: since pooling and bilinear sampling are linear,
+//! [`OnTheFlyCorr`](super::OnTheFlyCorr) is RAFT's `alternate_corr`: since pooling and
+//! bilinear sampling are linear,
 //! `lookup(pool_l(corr))(p, x) = <f1(p), bilinear(pool_l(f2), x)> / sqrt(C)`, so the lookup is
 //! computed from the pooled feature maps without ever storing the `(HW)^2` volume.
 //!

@@ -11,7 +11,6 @@
 
 use ndarray::Zip;
 
-use super::update::conv;
 use crate::autograd::params::{Ctx, VarBuilder};
 use crate::autograd::{Float, Var};
 use crate::nets::layers::Conv2d;
@@ -33,7 +32,7 @@ impl GruCell {
         input: usize,
         k: (usize, usize),
     ) -> Self {
-        let c = |n: &str| conv(&vb.pp(format!("{n}{suffix}")), hidden + input, hidden, k);
+        let c = |n: &str| Conv2d::same(&vb.pp(format!("{n}{suffix}")), hidden + input, hidden, k);
         GruCell {
             convz: c("convz"),
             convr: c("convr"),

@@ -199,6 +199,57 @@ impl Raft {
     /// `predictions` has one entry (inference: the reference computes the mask head and
     /// convex upsampling every iteration and throws all but the last away; the last is the
     /// same either way).
+    ///
+    /// Inferring the flow of a pair, here with FocusRAFT, which also takes frame 1's key-point
+    /// mask (RAFT and RAFT-small take `mask1: None`); a no-grad tape records nothing:
+    ///
+    /// ```
+    /// use focusflow::autograd::params::ParamStore;
+    /// use focusflow::autograd::Tape;
+    /// use focusflow::nets::raft::{CceConfig, Raft, RaftConfig, RaftInput};
+    /// use ndarray::{ArrayD, IxDyn};
+    ///
+    /// let store = ParamStore::<f32>::new(0);
+    /// let net = Raft::new(&store.root(), RaftConfig::focusraft(CceConfig::default()));
+    /// // (load trained weights here: `nets::raft::weights::load_weights`)
+    ///
+    /// // Frames `[B, 3, H, W]` with values 0..255 (H, W multiples of 8); frame 2 is frame 1
+    /// // moved one pixel to the right.
+    /// let (h, w) = (64, 64);
+    /// let texture = |x: usize, y: usize| ((x * 37 + y * 91) % 255) as f32;
+    /// let image1 = ArrayD::from_shape_fn(IxDyn(&[1, 3, h, w]), |i| texture(i[3], i[2]));
+    /// let image2 = ArrayD::from_shape_fn(IxDyn(&[1, 3, h, w]), |i| texture(i[3] + 63, i[2]));
+    /// // Frame 1's mask: 255 at the key points (`data::keypoints::detect::detect_mask`).
+    /// let mut mask1 = ArrayD::<f32>::zeros(IxDyn(&[1, 1, h, w]));
+    /// mask1[[0, 0, 20, 30]] = 255.0;
+    ///
+    /// let input = RaftInput {
+    ///     image1,
+    ///     image2,
+    ///     mask1: Some(mask1),
+    ///     mask2: None,
+    ///     iters: 2,
+    ///     flow_init: None,
+    /// };
+    /// let tape = Tape::no_grad();
+    /// let ctx = store.ctx(&tape, false);
+    /// let out = net.forward_final(&ctx, &input).unwrap();
+    /// let flow = out.predictions[0].value(); // [1, 2, H, W]: (u, v) per pixel
+    /// assert_eq!(flow.shape(), &[1, 2, h, w]);
+    /// assert!(flow.iter().all(|v| v.is_finite()));
+    /// assert!(tape.is_empty());
+    ///
+    /// // Bad input is an error, never a panic: sizes must be multiples of 8.
+    /// let odd = RaftInput {
+    ///     image1: ArrayD::zeros(IxDyn(&[1, 3, 60, 64])),
+    ///     image2: ArrayD::zeros(IxDyn(&[1, 3, 60, 64])),
+    ///     mask1: None,
+    ///     mask2: None,
+    ///     iters: 1,
+    ///     flow_init: None,
+    /// };
+    /// assert!(net.forward_final(&ctx, &odd).is_err());
+    /// ```
     pub fn forward_final<F: Float>(
         &self,
         ctx: &Ctx<F>,

@@ -3,10 +3,9 @@
 //! raft-small), the flow head (delta flow) and the upsampling-mask head (scaled by 0.25 "to
 //! balance gradients").
 
-use crate::autograd::ops::Conv2dOpts;
 use crate::autograd::params::{Ctx, VarBuilder};
 use crate::autograd::{Float, Var};
-use crate::nets::layers::{Conv2d, ConvInit};
+use crate::nets::layers::Conv2d;
 
 use super::gru::GruCell;
 
@@ -38,16 +37,6 @@ pub struct UpdateConfig {
     pub mask_hidden: Option<usize>,
 }
 
-pub(super) fn conv<F: Float>(
-    vb: &VarBuilder<F>,
-    cin: usize,
-    cout: usize,
-    k: (usize, usize),
-) -> Conv2d {
-    let opts = Conv2dOpts::new().padding2((k.0 / 2, k.1 / 2));
-    Conv2d::new(vb, cin, cout, k, opts, true, ConvInit::Default)
-}
-
 /// `BasicMotionEncoder` / `SmallMotionEncoder`: `cat[relu(conv(cat[cor, flo])), flow]`.
 #[derive(Clone, Debug)]
 struct MotionEncoder {
@@ -63,15 +52,20 @@ impl MotionEncoder {
         let mut cin = cfg.corr_planes;
         for (i, &c) in cfg.motion_corr_layers.iter().enumerate() {
             let k = if i == 0 { 1 } else { 3 };
-            convc.push(conv(&vb.pp(format!("convc{}", i + 1)), cin, c, (k, k)));
+            convc.push(Conv2d::same(
+                &vb.pp(format!("convc{}", i + 1)),
+                cin,
+                c,
+                (k, k),
+            ));
             cin = c;
         }
         let [f1, f2] = cfg.motion_flow_layers;
         MotionEncoder {
             convc,
-            convf1: conv(&vb.pp("convf1"), 2, f1, (7, 7)),
-            convf2: conv(&vb.pp("convf2"), f1, f2, (3, 3)),
-            conv: conv(&vb.pp("conv"), cin + f2, cfg.motion_out - 2, (3, 3)),
+            convf1: Conv2d::same(&vb.pp("convf1"), 2, f1, (7, 7)),
+            convf2: Conv2d::same(&vb.pp("convf2"), f1, f2, (3, 3)),
+            conv: Conv2d::same(&vb.pp("conv"), cin + f2, cfg.motion_out - 2, (3, 3)),
         }
     }
 
@@ -123,16 +117,16 @@ impl UpdateBlock {
         let mask = cfg.mask_hidden.map(|mh| {
             let m = vb.pp("mask");
             (
-                conv(&m.pp(0), cfg.hidden, mh, (3, 3)),
-                conv(&m.pp(2), mh, 64 * 9, (1, 1)),
+                Conv2d::same(&m.pp(0), cfg.hidden, mh, (3, 3)),
+                Conv2d::same(&m.pp(2), mh, 64 * 9, (1, 1)),
             )
         });
         UpdateBlock {
             encoder: MotionEncoder::new(&vb.pp("encoder"), cfg),
             gru,
             flow_head: (
-                conv(&fh.pp("conv1"), cfg.hidden, cfg.flow_head_hidden, (3, 3)),
-                conv(&fh.pp("conv2"), cfg.flow_head_hidden, 2, (3, 3)),
+                Conv2d::same(&fh.pp("conv1"), cfg.hidden, cfg.flow_head_hidden, (3, 3)),
+                Conv2d::same(&fh.pp("conv2"), cfg.flow_head_hidden, 2, (3, 3)),
             ),
             mask,
         }

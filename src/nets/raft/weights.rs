@@ -57,6 +57,48 @@ pub fn load_state_dict_with<F: Float>(
 
 /// Reads `path` (`.pth` / `.pt` / `.tar` as a PyTorch checkpoint, anything else as
 /// safetensors) and loads it strictly with [`load_state_dict`].
+///
+/// Building a network registers its tensors in a [`ParamStore`] (randomly initialised, as
+/// PyTorch's constructors); loading then overwrites them. Here the weights come from a file
+/// the example writes itself: the official `raft-small.pth` or `raft-things.pth` (or their
+/// torchvision counterparts) load the same way.
+///
+/// ```
+/// use focusflow::autograd::params::ParamStore;
+/// use focusflow::nets::raft::weights::{load_weights, load_weights_with};
+/// use focusflow::nets::raft::{CceConfig, Raft, RaftConfig};
+///
+/// let dir = tempfile::tempdir().unwrap();
+/// let file = dir.path().join("raft.safetensors");
+///
+/// // RAFT with random weights, saved.
+/// let trained = ParamStore::<f32>::new(1);
+/// let cfg = RaftConfig::raft();
+/// let _ = Raft::new(&trained.root(), cfg.clone());
+/// trained.save_safetensors(&file).unwrap();
+///
+/// // A fresh RAFT (another seed) loads them strictly: every tensor, nothing left over.
+/// let store = ParamStore::<f32>::new(2);
+/// let raft = Raft::new(&store.root(), cfg.clone());
+/// let report = load_weights(&store, raft.config(), &file).unwrap();
+/// assert_eq!(report.loaded, trained.names().len());
+/// let name = "fnet.conv1.weight";
+/// assert_eq!(store.get(name), trained.get(name));
+///
+/// // FocusRAFT starts from RAFT's weights (non-strict): its mask encoders and fusion layers
+/// // keep their initialisation and are reported missing.
+/// let focus = ParamStore::<f32>::new(3);
+/// let focusraft = Raft::new(&focus.root(), RaftConfig::focusraft(CceConfig::default()));
+/// let report = load_weights_with(&focus, focusraft.config(), &file, false).unwrap();
+/// assert_eq!(report.loaded, trained.names().len());
+/// assert!(report.unexpected.is_empty());
+/// assert!(report.missing.iter().any(|n| n.starts_with("fnet.mask_")));
+/// assert_eq!(focus.get(name), trained.get(name));
+///
+/// // A missing file is an error naming it, never a panic.
+/// let err = load_weights(&store, &cfg, &dir.path().join("none.safetensors")).unwrap_err();
+/// assert!(err.to_string().contains("none.safetensors"));
+/// ```
 pub fn load_weights<F: Float>(
     store: &ParamStore<F>,
     cfg: &RaftConfig,

@@ -2,7 +2,7 @@
 //! `findScaleSpaceExtrema` and `adjustLocalExtrema` (`sift.simd.hpp`, float32 `sift_wt`)
 //! compute them, following Lowe (2004), sections 3-4.
 
-use super::pyramid::{cv_round, ImageF32};
+use super::image_f32::{cv_round, ImageF32};
 
 /// Pixels closer than this to an image edge are never key points (`SIFT_IMG_BORDER`).
 pub const IMG_BORDER: usize = 5;

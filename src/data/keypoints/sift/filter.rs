@@ -11,7 +11,7 @@
 //! whole filter is compiled for it (chosen at run time), otherwise the same results come
 //! more slowly from the library routine.
 
-use super::pyramid::{cv_round, ImageF32};
+use super::image_f32::{cv_round, ImageF32};
 
 /// OpenCV's `borderInterpolate(p, len, BORDER_REFLECT_101)`: `gfedcb|abcdefgh|gfedcba`,
 /// repeated while the index is still outside (kernels wider than the image).

@@ -3,7 +3,7 @@
 //! histogram peak within 80 % of the highest becomes its own key point, so this decides how
 //! many (same-position) key points an extremum yields.
 
-use super::pyramid::{cv_round, ImageF32};
+use super::image_f32::{cv_round, ImageF32};
 
 /// Number of orientation bins (`SIFT_ORI_HIST_BINS`).
 pub const ORI_HIST_BINS: usize = 36;

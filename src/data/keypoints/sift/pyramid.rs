@@ -4,43 +4,7 @@
 
 use super::super::GrayImage;
 use super::filter::gaussian_blur;
-
-/// A float32 image, row-major (`data[y * width + x]`).
-#[derive(Clone, Debug, PartialEq)]
-pub struct ImageF32 {
-    pub width: usize,
-    pub height: usize,
-    pub data: Vec<f32>,
-}
-
-impl ImageF32 {
-    /// A zero image of the given size.
-    pub fn zeros(width: usize, height: usize) -> Self {
-        Self {
-            width,
-            height,
-            data: vec![0.0; width * height],
-        }
-    }
-
-    /// Pixel `(x, y)`.
-    #[inline]
-    pub fn at(&self, x: usize, y: usize) -> f32 {
-        self.data[y * self.width + x]
-    }
-
-    /// Row `y` as a slice.
-    #[inline]
-    pub fn row(&self, y: usize) -> &[f32] {
-        &self.data[y * self.width..(y + 1) * self.width]
-    }
-}
-
-/// OpenCV's `cvRound` for doubles: round half to even (it compiles to `cvtsd2si`).
-#[inline]
-pub fn cv_round(v: f64) -> i64 {
-    v.round_ties_even() as i64
-}
+use super::image_f32::ImageF32;
 
 /// `resize(gray, 2W x 2H, INTER_LINEAR)` of the 8-bit image converted to float: every output
 /// pixel mixes its two nearest source pixels per axis with weights 3/4 and 1/4
