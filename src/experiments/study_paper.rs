@@ -9,7 +9,7 @@
 //!   parameter counts; it has no overall (all-pixel) EPE, so `main` has no "Overall EPE"
 //!   cell. The paper's "GF" (GoodFeaturesToTrack) column is stored as "GFTT EPE".
 //! - `detector` holds the FocusRAFT row of that table, one row per detector; the RAFT row
-//!   is kept as the baseline under "RAFT <DET> EPE" columns.
+//!   is kept as the baseline under `"RAFT <DET> EPE"` columns.
 //! - `training` rows are FocusRAFT's; the table's two RAFT rows (train from scratch,
 //!   fine-tune) are kept under "RAFT Overall EPE" / "RAFT ORB EPE" / "RAFT Params (M)".
 //! - "Params (M)" / "Extra Params (M)" are parameter counts in millions, not EPE.
