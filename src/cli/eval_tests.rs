@@ -71,15 +71,34 @@ fn eval_writes_the_report_and_the_first_pictures() {
     std::fs::remove_dir_all(&root).unwrap();
 }
 
+/// Full-size RAFT and FocusRAFT (`MODEL.SMALL = false`): RAFT-small's weights fit the narrow
+/// FocusRAFT's encoders only, not the official FocusRAFT-small's.
+fn full_size(mut a: EvalArgs) -> EvalArgs {
+    a.overrides.push("MODEL.SMALL=false".into());
+    a
+}
+
 #[test]
 fn weights_of_the_other_model_are_refused_with_the_fix() {
     let root = temp_root("cli-weights");
     kitti(&root.join("data"), 24, 32);
-    let raft = weights(&root, "raft");
-    let focus = weights(&root, "focusraft");
+    let full = ["MODEL.SMALL=false".to_string()];
+    let weights = |model: &str| {
+        let text = config_text(&root.join("data"), model);
+        let cfg = Config::parse(&text, Path::new("t.toml"), &full).unwrap();
+        let path = root.join(format!("{model}.safetensors"));
+        FlowModel::from_config(&cfg)
+            .unwrap()
+            .store
+            .save_safetensors(&path)
+            .unwrap();
+        path
+    };
+    let raft = weights("raft");
+    let focus = weights("focusraft");
     let err = format!(
         "{:#}",
-        run(&args(&root, "focusraft", &raft, None, 0)).unwrap_err()
+        run(&full_size(args(&root, "focusraft", &raft, None, 0))).unwrap_err()
     );
     assert!(!err.contains('\n'), "{err}");
     assert!(
@@ -92,7 +111,7 @@ fn weights_of_the_other_model_are_refused_with_the_fix() {
     );
     let err = format!(
         "{:#}",
-        run(&args(&root, "raft", &focus, None, 0)).unwrap_err()
+        run(&full_size(args(&root, "raft", &focus, None, 0))).unwrap_err()
     );
     assert!(err.contains("unexpected (e.g. `"), "{err}");
     assert!(err.contains("MODEL.NAME = \"focusraft\""), "{err}");

@@ -31,7 +31,8 @@ use crate::viz::flow_color::flow_to_color;
 /// Arguments of `focusflow infer`.
 #[derive(Args, Debug)]
 pub struct InferArgs {
-    /// raft, raft-small, focusraft, pwcnet, focuspwc, flowformer, flowformer-lite or
+    /// raft, raft-small, focusraft, focusraft-small (the official FocusRAFT-small),
+    /// focusraft-small-narrow, pwcnet, focuspwc, flowformer, flowformer-lite or
     /// focusflowformer-lite.
     #[arg(long)]
     pub model: String,

@@ -11,7 +11,8 @@ use crate::nets::raft::{Raft, RaftConfig};
 /// Arguments of `focusflow info`.
 #[derive(Args, Debug)]
 pub struct InfoArgs {
-    /// raft, raft-small, focusraft, pwcnet, focuspwc, flowformer, flowformer-lite or
+    /// raft, raft-small, focusraft, focusraft-small (the official FocusRAFT-small),
+    /// focusraft-small-narrow, pwcnet, focuspwc, flowformer, flowformer-lite or
     /// focusflowformer-lite.
     #[arg(long)]
     pub model: String,

@@ -31,7 +31,7 @@ fn all_runs(plan: &StudyPlan, data: &Path) -> Vec<(Option<(Setting, u64)>, RunSp
 /// frame: in the demo's runs a FocusRAFT-small step took about 0.27 s against 0.19 s for
 /// RAFT-small, about 1.4 times as long). Only the ETA uses it.
 fn cost(spec: &RunSpec) -> f64 {
-    let w = if spec.config.model.name == "focusraft" {
+    let w = if spec.config.model.name.starts_with("focusraft") {
         1.4
     } else {
         1.0

@@ -101,7 +101,13 @@ pub fn tiny_config(data: &Path, model: &str, loss: &str, steps: usize, seed: u64
     t.loss_type = loss.into();
     t.mask_type = "orb".into();
     t.checkpoint_freq = 100;
-    c.model.name = model.into();
+    // FocusRAFT fine-tunes from a RAFT-small pre-training here: the narrow variant, whose
+    // encoders take RAFT-small's tensors (the official FocusRAFT-small's full-width ones cannot)
+    c.model.name = match model {
+        "focusraft" => "focusraft-small-narrow",
+        m => m,
+    }
+    .into();
     c.model.small = true;
     c.model.iters = 6;
     c.criterion.val_masks = vec!["orb".into()];

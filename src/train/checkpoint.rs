@@ -1,7 +1,8 @@
 //! Checkpoints that survive a kill at any moment.
 //!
-//! A checkpoint is a folder `RUN/ckpt-<step>/` holding `weights.safetensors` (the model, under
-//! its official names), `optimizer.safetensors` (AdamW's moments and step counts) and
+//! A checkpoint is a folder `RUN/ckpt-<step>/` holding `weights.safetensors` (the model as
+//! the official model's `state_dict()`, [`FlowModel::official_state_dict`]: PyTorch loads it
+//! with `load_state_dict(strict=True)`), `optimizer.safetensors` (AdamW's moments and step counts) and
 //! `state.json` (the step). It is written in full and synced, then `RUN/latest` is replaced
 //! atomically to name it, then older checkpoint folders are removed. A kill before the swap
 //! leaves the previous checkpoint named by `latest`; a kill after it leaves the new one.
@@ -17,8 +18,9 @@ use anyhow::{Context, Result};
 use serde::{Deserialize, Serialize};
 
 use super::atomic::write_atomic;
+use super::model::FlowModel;
 use crate::autograd::optim::Optimizer;
-use crate::autograd::params::ParamStore;
+use crate::autograd::params::write_safetensors;
 
 /// What `state.json` records.
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
@@ -31,10 +33,10 @@ pub struct TrainState {
 
 const LATEST: &str = "latest";
 
-/// Writes a checkpoint of `store` and `optimizer` at `state.step` under `run`.
+/// Writes a checkpoint of `model` and `optimizer` at `state.step` under `run`.
 pub fn save(
     run: &Path,
-    store: &ParamStore<f32>,
+    model: &FlowModel,
     optimizer: &dyn Optimizer<f32>,
     state: &TrainState,
 ) -> Result<PathBuf> {
@@ -45,8 +47,7 @@ pub fn save(
     }
     fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
     let weights = dir.join("weights.safetensors");
-    store
-        .save_safetensors(&weights)
+    write_safetensors(&weights, &model.official_state_dict(), &Default::default())
         .with_context(|| format!("writing {}", weights.display()))?;
     let optim = dir.join("optimizer.safetensors");
     optimizer
@@ -114,28 +115,28 @@ pub fn latest(run: &Path) -> Result<Option<PathBuf>> {
     Ok(Some(dir))
 }
 
-/// Restores weights and optimizer from checkpoint folder `dir`; returns its state.
+/// Restores weights and optimizer from checkpoint folder `dir`; returns its state. Weights
+/// under the official names and under the store's own (older checkpoints) both load.
 pub fn restore(
     dir: &Path,
-    store: &ParamStore<f32>,
+    model: &FlowModel,
     optimizer: &mut dyn Optimizer<f32>,
-    model: &str,
 ) -> Result<TrainState> {
+    let store = &model.store;
+    let name = &model.name;
     let state_path = dir.join("state.json");
     let text = fs::read_to_string(&state_path)
         .with_context(|| format!("reading {}", state_path.display()))?;
     let state: TrainState = serde_json::from_str(&text)
         .with_context(|| format!("{}: not a focusflow checkpoint state", state_path.display()))?;
     anyhow::ensure!(
-        state.model == model,
-        "{}: a checkpoint of `{}`, but the config builds `{model}`",
+        state.model == *name,
+        "{}: a checkpoint of `{}`, but the config builds `{name}`",
         dir.display(),
         state.model
     );
     let weights = dir.join("weights.safetensors");
-    store
-        .load_safetensors(&weights, true)
-        .with_context(|| format!("loading {}", weights.display()))?;
+    super::weights_check::load_strict(model, &weights)?;
     let optim = dir.join("optimizer.safetensors");
     optimizer
         .load_state(&optim, store)

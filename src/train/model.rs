@@ -1,13 +1,14 @@
 //! The network a run trains or evaluates, with its parameters: one type for every model name
 //! of the command line, so training and evaluation code is written once.
 
+use std::collections::BTreeMap;
 use std::path::Path;
 
 use anyhow::{bail, Context, Result};
 use ndarray::{Array4, ArrayD};
 
 use super::config::Config;
-use crate::autograd::params::{Ctx, ParamStore};
+use crate::autograd::params::{Ctx, LoadReport, ParamStore, StoredTensor};
 use crate::autograd::Var;
 use crate::data::keypoints::patterns::{init_mask, MaskModal, PatternParams};
 use crate::nets::cce::FusionType;
@@ -66,14 +67,10 @@ impl FlowModel {
         }
         let store = ParamStore::new(config.global.seed);
         let net = match name {
-            "raft" | "raft-small" | "focusraft" | "focusraft-small" => {
-                let mut cfg = if name == "focusraft-small" {
-                    // the official SMALL switch on FocusRAFT: the CCE around RAFT-small's encoders
-                    let cce = RaftConfig::by_name("focusraft", fusion, m.fuse_cnet).map_err(anyhow::Error::msg)?.cce;
-                    RaftConfig { cce, ..RaftConfig::raft_small() }
-                } else {
-                    RaftConfig::by_name(name, fusion, m.fuse_cnet).map_err(anyhow::Error::msg)?
-                };
+            "raft" | "raft-small" | "focusraft" | "focusraft-small" | "focusraft-small-narrow" => {
+                // `focusraft` with MODEL.SMALL = true is the official FocusRAFT-small
+                let mut cfg = RaftConfig::by_name(name, fusion, m.fuse_cnet)
+                    .map_err(|e| anyhow::anyhow!("MODEL.NAME = {name}: {e}"))?;
                 if let Some(cce) = cfg.cce.as_mut() {
                     cce.mask_channels = config.train.mask_channel;
                 }
@@ -101,7 +98,7 @@ impl FlowModel {
                 let cfg = if name == "pwcnet" { PwcConfig::pwcnet() } else { PwcConfig::focuspwc(fusion) };
                 Net::Pwc(Box::new(PwcNet::new(&store.root(), cfg.with_convention(convention).with_warp(warp))))
             }
-            other => bail!("MODEL.NAME: unknown model `{other}` (raft, raft-small, focusraft, pwcnet, focuspwc, flowformer, flowformer-lite, focusflowformer-lite)"),
+            other => bail!("MODEL.NAME: unknown model `{other}` (raft, raft-small, focusraft, focusraft-small, focusraft-small-narrow, pwcnet, focuspwc, flowformer, flowformer-lite, focusflowformer-lite)"),
         };
         if m.fusion_init == "zero" {
             crate::nets::fusion_init::zero_init_fusions(&store)?;
@@ -134,6 +131,15 @@ impl FlowModel {
     /// model's own checkpoint); otherwise the tensors present are loaded (RAFT weights into a
     /// FocusRAFT's FFE, context FFE and updater), the CFE and fusion keep their
     /// initialization, and the names loaded are returned.
+    ///
+    /// Non-strict loading is the official `load_model(path, flag="all", strict=False)`
+    /// (`ff-raft/FF_RAFT_Core/raft.py`, run for `MODEL.LOAD_MODULE`): PyTorch's
+    /// `load_state_dict(strict=False)` ignores missing and unexpected names but raises on a
+    /// tensor of another shape, so e.g. RAFT-small weights (narrow `SmallEncoder`s) do not
+    /// load into the official FocusRAFT-small (full-width encoders) there, and are refused
+    /// here. A file refused (tensors of another shape or type, names none of which fit, or
+    /// names outside the model and its FocusFlow branch) leaves the model as it was: never
+    /// loaded partly.
     pub fn load(&self, path: &Path, strict: bool) -> Result<Vec<String>> {
         let context = || format!("loading {} into {}", path.display(), self.name);
         if strict {
@@ -145,18 +151,30 @@ impl FlowModel {
             .with_context(context)?;
             return Ok(self.store.names());
         }
+        let before = self.store.state_dict();
         let report = match &self.net {
             Net::Raft(r) => load_weights_with(&self.store, r.config(), path, false),
             Net::Pwc(_) => pwcnet::weights::load_weights(&self.store, path, false),
-            Net::FlowFormer(_) => self.store.load_safetensors(path, false),
+            Net::FlowFormer(_) => flowformer::load_weights_with(&self.store, path, false),
         }
         .with_context(context)?;
-        if !report.shape_mismatch.is_empty() {
+        if let Some(why) = refusal(&report) {
+            // put back what the load copied: a refused file changes nothing
+            self.store
+                .load_tensors(before, true, "the model's own state", |n| {
+                    Some(n.to_string())
+                })
+                .context("restoring the model after a refused load")?;
             bail!(
-                "{}: shapes differ from {}: {:?}",
+                "{}: does not fit `{}` ({}): {why}; nothing loaded",
                 path.display(),
                 self.name,
-                report.shape_mismatch
+                if report.shape_mismatch.is_empty() {
+                    "MODEL.LOAD_MODULE"
+                } else {
+                    "as the official load_model(strict=False), where PyTorch raises on a size \
+                     mismatch"
+                }
             );
         }
         let missing: std::collections::BTreeSet<_> = report.missing.iter().cloned().collect();
@@ -166,6 +184,32 @@ impl FlowModel {
             .into_iter()
             .filter(|n| !missing.contains(n))
             .collect())
+    }
+
+    /// The tensors under the names of the official model's `state_dict()`, as `focusflow
+    /// train` writes them to `weights.safetensors`: PyTorch's
+    /// `model.load_state_dict(state_dict, strict=True)` takes them as they are.
+    /// - RAFT family: the official `ff-raft/train.py` trains `FF_RAFT_FUSION`
+    ///   (`FF_RAFT_Core/ff_raft.py`) for plain RAFT and FocusRAFT alike, which holds the
+    ///   network as `self.flow_net`: every name gets the `flow_net.` prefix. Its residual and
+    ///   bottleneck blocks register the shortcut norm twice (`self.norm3` and
+    ///   `self.downsample = nn.Sequential(conv, self.norm3)`), so both `norm3` (`norm4`) and
+    ///   `downsample.1` are written, the same tensor.
+    /// - FlowFormer: the decoder's GMA `RelPosEmb` registers its constant index table
+    ///   `rel_ind` as a (persistent) buffer; it is computed here and written with the rest.
+    /// - PWC-Net / FocusPWC: the store's names are `FF_PWCNET`'s / pytorch-pwc's.
+    ///
+    /// Reading the file back ([`FlowModel::load`]) strips the prefix, takes either copy of a
+    /// shortcut norm and skips `rel_ind`; files of the store's own names load as before.
+    pub fn official_state_dict(&self) -> BTreeMap<String, StoredTensor> {
+        match &self.net {
+            Net::Raft(r) => raft::weights::official_state_dict(&self.store, r.config())
+                .into_iter()
+                .map(|(k, v)| (format!("flow_net.{k}"), v))
+                .collect(),
+            Net::FlowFormer(_) => flowformer::official_state_dict(&self.store),
+            Net::Pwc(_) => self.store.state_dict(),
+        }
     }
 
     /// `MODEL.FREEZE_MODULE` (prompt tuning) as the official `FF_RAFT_FUSION.freeze_self`
@@ -301,6 +345,72 @@ impl FlowModel {
             }
         }
     }
+}
+
+/// Why a non-strict load is refused: tensors of another shape or type (the first three named,
+/// with both shapes), no tensor of the file fitting the model, or names that are neither the
+/// model's nor a FocusFlow branch's (a plain network takes the shared part of FocusFlow
+/// weights, as the official `strict=False` does; any other unknown name means another layout).
+/// `None`: the load stands.
+fn refusal(r: &LoadReport) -> Option<String> {
+    let first = |v: &[String]| {
+        let shown: Vec<String> = v.iter().take(3).map(|n| format!("`{n}`")).collect();
+        let more = v.len().saturating_sub(3);
+        shown.join(", ")
+            + &if more > 0 {
+                format!(" and {more} more")
+            } else {
+                String::new()
+            }
+    };
+    if !r.shape_mismatch.is_empty() {
+        let shown: Vec<String> = r
+            .shape_mismatch
+            .iter()
+            .take(3)
+            .map(|m| format!("`{}`: model {:?}, file {:?}", m.name, m.expected, m.found))
+            .collect();
+        return Some(format!(
+            "{} tensors of another shape, first {}",
+            r.shape_mismatch.len(),
+            shown.join(", ")
+        ));
+    }
+    if !r.dtype_mismatch.is_empty() {
+        return Some(format!(
+            "{} tensors integer in one and float in the other: {}",
+            r.dtype_mismatch.len(),
+            first(&r.dtype_mismatch)
+        ));
+    }
+    if r.loaded == 0 {
+        return Some(format!(
+            "no tensor of the file is the model's: file has {}, model needs {}",
+            first(&r.unexpected),
+            first(&r.missing)
+        ));
+    }
+    let foreign: Vec<String> = r
+        .unexpected
+        .iter()
+        .filter(|n| !is_focus_branch(n))
+        .cloned()
+        .collect();
+    if !foreign.is_empty() {
+        return Some(format!(
+            "{} names the model does not have: {}",
+            foreign.len(),
+            first(&foreign)
+        ));
+    }
+    None
+}
+
+/// Whether a tensor name belongs to a FocusFlow condition branch (CCE `mask_*` encoders or
+/// `fusion*` units), which a plain network leaves out.
+fn is_focus_branch(name: &str) -> bool {
+    name.split('.')
+        .any(|part| part.starts_with("mask_") || part.starts_with("fusion"))
 }
 
 /// Parses `MODEL.FUSION_TYPE`.

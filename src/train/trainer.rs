@@ -112,7 +112,7 @@ pub fn train(config: &Config, opts: &TrainOptions) -> Result<TrainSummary> {
         None
     };
     if let Some(dir) = resume_from {
-        first_step = checkpoint::restore(&dir, &model.store, &mut optimizer, &model.name)?.step;
+        first_step = checkpoint::restore(&dir, &model, &mut optimizer)?.step;
     } else {
         if opts.resume {
             eprintln!(
@@ -162,7 +162,7 @@ pub fn train(config: &Config, opts: &TrainOptions) -> Result<TrainSummary> {
                 step: done,
                 model: model.name.clone(),
             };
-            checkpoint::save(opts.run, &model.store, &optimizer, &state)?;
+            checkpoint::save(opts.run, &model, &optimizer, &state)?;
         }
         if t.val_freq > 0 && done % t.val_freq == 0 && done != t.num_steps {
             if let Some(report) = validate(config, &model)? {

@@ -36,8 +36,15 @@ pub fn load_strict(model: &FlowModel, path: &Path) -> Result<()> {
 }
 
 /// The `MODEL.NAME` of the plain network of a FocusFlow model and vice versa
-/// (`focusraft-small` <-> `raft`, `focuspwc` <-> `pwcnet`).
+/// (`focusraft` <-> `raft`, `focuspwc` <-> `pwcnet`). Under `MODEL.SMALL = true` the plain
+/// RAFT-small's tensors fit `focusraft-small-narrow` (same encoders), not the official
+/// FocusRAFT-small (full-width encoders), so the two are each other's counterparts.
 fn counterpart(model: &str) -> String {
+    match model {
+        "focusraft-small-narrow" => return "raft".into(),
+        "raft-small" => return "focusraft-small-narrow".into(),
+        _ => {}
+    }
     let base = model.trim_end_matches("-small");
     match base {
         "pwcnet" => "focuspwc".into(),
@@ -74,8 +81,11 @@ pub fn explain(r: &LoadReport, model: &str, path: &Path) -> String {
         );
     }
     let focus_model = model.starts_with("focus");
-    let lacks_branch = !r.missing.is_empty() && r.missing.iter().all(|n| is_focus_only(n));
-    let has_branch = !r.unexpected.is_empty() && r.unexpected.iter().all(|n| is_focus_only(n));
+    // the other model's weights fit but for the branch only when no shape differs
+    let fits = r.shape_mismatch.is_empty();
+    let lacks_branch = fits && !r.missing.is_empty() && r.missing.iter().all(|n| is_focus_only(n));
+    let has_branch =
+        fits && !r.unexpected.is_empty() && r.unexpected.iter().all(|n| is_focus_only(n));
     s += &if focus_model && lacks_branch && r.unexpected.is_empty() {
         format!(
             "; these are weights of the plain network (no key-point branch): fix: evaluate them \

@@ -11,7 +11,13 @@ use rand_chacha::ChaCha8Rng;
 
 fn model(name: &str, fusion: &str, init: &str) -> FlowModel {
     let mut config = Config::default();
-    config.model.name = name.into();
+    // RAFT-small's weights fit the FFE of the narrow FocusRAFT (what the tiny runs fine-tune),
+    // not the official FocusRAFT-small's full-width encoders
+    config.model.name = match name {
+        "focusraft" => "focusraft-small-narrow",
+        n => n,
+    }
+    .into();
     config.model.small = true;
     config.model.fusion_type = fusion.into();
     config.model.fusion_init = init.into();

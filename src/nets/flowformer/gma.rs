@@ -57,7 +57,8 @@ impl GmaAttention {
     /// Registers `to_qk.weight` and `pos_emb.rel_height.weight` / `pos_emb.rel_width.weight`
     /// (`nn.Embedding(2 max_pos_size - 1, dim)`, N(0, 1) as PyTorch initializes them) under
     /// `vb`. The official `pos_emb.rel_ind` index buffer (`j - i + max_pos_size - 1`) is a
-    /// constant and is not stored (see `flowformer::load_weights`).
+    /// constant and is not stored: `flowformer::load_weights` skips it, and
+    /// `flowformer::official_state_dict` computes it for the files `focusflow train` writes.
     pub fn new<F: Float>(vb: &VarBuilder<F>, dim: usize) -> Self {
         let pe = vb.pp("pos_emb");
         for table in ["rel_height", "rel_width"] {

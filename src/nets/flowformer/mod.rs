@@ -54,9 +54,10 @@ pub mod vertical;
 pub use config::FlowFormerConfig;
 pub use encoder::EncoderKind;
 
+use std::collections::BTreeMap;
 use std::path::Path;
 
-use crate::autograd::params::{Ctx, LoadReport, ParamError, ParamStore, VarBuilder};
+use crate::autograd::params::{Ctx, LoadReport, ParamError, ParamStore, StoredTensor, VarBuilder};
 use crate::autograd::{Float, Var};
 use crate::nets::raft::{normalize, validate_input_sized, RaftError, RaftInput};
 use cost_encoder::CostEncoder;
@@ -170,15 +171,49 @@ pub fn load_weights<F: Float>(
     store: &ParamStore<F>,
     path: &Path,
 ) -> Result<LoadReport, ParamError> {
+    load_weights_with(store, path, true)
+}
+
+/// [`load_weights`] with PyTorch's `strict` flag (non-strict loads the tensors that match).
+pub fn load_weights_with<F: Float>(
+    store: &ParamStore<F>,
+    path: &Path,
+    strict: bool,
+) -> Result<LoadReport, ParamError> {
     // GMA's `pos_emb.rel_ind` is a constant index table, not stored (see `gma::GmaAttention`)
     let strip = |n: &str| {
         let n = n.strip_prefix("module.").unwrap_or(n);
-        (!n.ends_with("att.pos_emb.rel_ind")).then(|| n.to_string())
+        (!n.ends_with(REL_IND)).then(|| n.to_string())
     };
     match path.extension().and_then(|e| e.to_str()) {
-        Some("pth" | "pt") => store.load_pth_mapped(path, true, strip),
-        _ => store.load_safetensors_mapped(path, true, strip),
+        Some("pth" | "pt") => store.load_pth_mapped(path, strict, strip),
+        _ => store.load_safetensors_mapped(path, strict, strip),
     }
+}
+
+/// The buffer name suffix of GMA's relative-position index table.
+const REL_IND: &str = "att.pos_emb.rel_ind";
+
+/// The store's tensors plus what the official `FlowFormer` / `FF_FlowFormer` state_dict
+/// holds besides: each `RelPosEmb`'s `rel_ind` buffer (`gma.py`: `deltas + max_pos_size - 1`
+/// with `deltas[i, j] = j - i`, int64 `[max_pos_size, max_pos_size]`), next to its
+/// `rel_height` table of `2 max_pos_size - 1` rows. `load_state_dict(strict=True)` demands it.
+pub fn official_state_dict<F: Float>(store: &ParamStore<F>) -> BTreeMap<String, StoredTensor> {
+    let mut out = store.state_dict();
+    let tables: Vec<(String, usize)> = out
+        .iter()
+        .filter_map(|(name, t)| {
+            let prefix = name.strip_suffix("pos_emb.rel_height.weight")?;
+            Some((format!("{prefix}pos_emb.rel_ind"), t.shape()[0].div_ceil(2)))
+        })
+        .collect();
+    for (name, max_pos) in tables {
+        let ind = ndarray::ArrayD::from_shape_fn(ndarray::IxDyn(&[max_pos, max_pos]), |ix| {
+            (ix[1] as i64) - (ix[0] as i64) + max_pos as i64 - 1
+        });
+        out.insert(name, StoredTensor::I64(ind));
+    }
+    out
 }
 
 #[cfg(test)]

@@ -95,18 +95,67 @@ impl RaftConfig {
         }
     }
 
-    /// The command-line model names: `raft`, `raft-small`, `focusraft`.
+    /// FocusRAFT-small as the official `FF_RAFT_Core/raft.py` builds it with `small=True` and
+    /// `inside_fusion='parallel'`: `fnet` and `cnet` are `BasicParallelFusionLayer`s, i.e.
+    /// the full-width `BasicEncoder` (ResidualBlocks 64-64-96-128) with its CCE, of output
+    /// 128 (instance norm) and `hdim + cdim` = 160 (no norm), with RAFT-small's
+    /// `SmallUpdateBlock`, radius-3 correlation and bilinear 8x upsampling (`upflow8`):
+    /// 5,264,978 parameters for 1x1conv. Only `FUSE_CNET = true`: with `false` the official
+    /// code builds `SmallEncoder(in_channel=3, ...)`, a keyword `SmallEncoder` does not
+    /// have (its parameter is `in_channels`), and crashes with a TypeError.
+    ///
+    /// RAFT-small's weights do not fit it: its encoders are `SmallEncoder`s, so nearly every
+    /// encoder tensor has another shape. The official fine-tuning load
+    /// (`load_model(load_raft, flag="all", strict=False)` in `FF_RAFT_FUSION`) raises there,
+    /// PyTorch's `load_state_dict` reporting a size mismatch even with `strict=False`;
+    /// `MODEL.LOAD_MODULE` refuses such a file the same way and loads nothing of it
+    /// (`FlowModel::load`).
+    pub fn focusraft_small(cce: CceConfig) -> Result<Self, String> {
+        if !cce.fuse_cnet {
+            return Err(
+                "focusraft-small needs MODEL.FUSE_CNET = true: with false the official \
+                        raft.py calls SmallEncoder(in_channel=3), which raises a TypeError"
+                    .to_string(),
+            );
+        }
+        let small = RaftConfig::raft_small();
+        Ok(RaftConfig {
+            feature: EncoderConfig::basic(3, small.feature.layers[4], NormKind::Instance),
+            context: EncoderConfig::basic(3, small.context.layers[4], NormKind::None),
+            cce: Some(cce),
+            ..small
+        })
+    }
+
+    /// Not an official network: the CCE around RAFT-small's narrow `SmallEncoder`s
+    /// (BottleneckBlocks 32-32-64-96), 1,208,402 parameters for 1x1conv. Its encoders take
+    /// a RAFT-small checkpoint's tensors, which the official FocusRAFT-small's cannot (see
+    /// [`RaftConfig::focusraft_small`]); the tiny runs (`focusflow demo`, `focusflow study`)
+    /// fine-tune it from their RAFT-small pre-training.
+    pub fn focusraft_small_narrow(cce: CceConfig) -> Self {
+        RaftConfig {
+            cce: Some(cce),
+            ..RaftConfig::raft_small()
+        }
+    }
+
+    /// The command-line model names: `raft`, `raft-small`, `focusraft`, `focusraft-small`,
+    /// `focusraft-small-narrow`.
     pub fn by_name(name: &str, fusion: FusionType, fuse_cnet: bool) -> Result<Self, String> {
+        let cce = CceConfig {
+            fusion,
+            fuse_cnet,
+            ..CceConfig::default()
+        };
         match name {
             "raft" => Ok(RaftConfig::raft()),
             "raft-small" => Ok(RaftConfig::raft_small()),
-            "focusraft" => Ok(RaftConfig::focusraft(CceConfig {
-                fusion,
-                fuse_cnet,
-                ..CceConfig::default()
-            })),
+            "focusraft" => Ok(RaftConfig::focusraft(cce)),
+            "focusraft-small" => RaftConfig::focusraft_small(cce),
+            "focusraft-small-narrow" => Ok(RaftConfig::focusraft_small_narrow(cce)),
             _ => Err(format!(
-                "unknown model `{name}` (expected raft, raft-small, focusraft)"
+                "unknown model `{name}` (expected raft, raft-small, focusraft, focusraft-small, \
+                 focusraft-small-narrow)"
             )),
         }
     }
