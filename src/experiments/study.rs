@@ -44,7 +44,7 @@ fn all_runs(plan: &StudyPlan, data: &Path) -> Vec<(Option<(Setting, u64)>, RunSp
 /// RAFT-small, about 1.4 times as long; full FocusRAFT against RAFT 0.43 s against 0.30 s).
 /// Only the ETA uses it.
 fn cost(spec: &RunSpec) -> f64 {
-    let w = if spec.config.model.name == "focusraft" {
+    let w = if spec.config.model.name.starts_with("focusraft") {
         1.4
     } else {
         1.0
