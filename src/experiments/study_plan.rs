@@ -307,7 +307,11 @@ fn plan_config(
     seed: u64,
 ) -> Config {
     let mut c = tiny_config(data, model, loss, steps, seed);
-    c.model.small = plan.small;
+    if !plan.small {
+        // the full-size host: `focusraft` itself, not the tiny recipe's narrow FocusRAFT-small
+        c.model.name = model.into();
+        c.model.small = false;
+    }
     c.model.iters = plan.iters;
     c.criterion.val_iters = plan.eval_iters;
     c.train.checkpoint_freq = plan.checkpoint_freq;
@@ -588,6 +592,11 @@ mod tests {
                 "focusraft-mix-mu31-concat-context-kaiming",
             ]
         );
+        for s in settings(&plan) {
+            let c = s.run(&plan, data, 1).config;
+            let want = if s.focus { "focusraft" } else { "raft" };
+            assert_eq!((c.model.name.as_str(), c.model.small), (want, false));
+        }
         let pre = pretrain_run(&plan, data).config;
         assert!(!pre.model.small && pre.model.name == "raft");
         assert_eq!((pre.optimizer.lr, pre.train.num_steps), (4e-4, 3000));
