@@ -12,5 +12,6 @@ pub mod noise;
 pub mod predict;
 pub mod pwc_loss;
 pub mod run_lock;
+pub mod step_probe;
 pub mod trainer;
 pub mod weights_check;

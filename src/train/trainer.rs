@@ -4,7 +4,7 @@
 //! noise (`ADD_NOISE`), the forward pass, the loss of `TRAIN.LOSS_TYPE`, backward, a
 //! non-finite check, `clip_grad_norm_(CLIP)`, AdamW, OneCycleLR. Metrics go to
 //! `RUN/metrics.jsonl` (one JSON object per step), checkpoints to `RUN/ckpt-*` (see
-//! [`checkpoint`](super::checkpoint)).
+//! [`checkpoint`]).
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -115,7 +115,7 @@ pub fn train(config: &Config, opts: &TrainOptions) -> Result<TrainSummary> {
         None
     };
     if let Some(dir) = resume_from {
-        first_step = checkpoint::restore(&dir, &model.store, &mut optimizer, &model.name)?.step;
+        first_step = checkpoint::restore(&dir, &model, &mut optimizer)?.step;
     } else {
         if opts.resume {
             eprintln!(
@@ -165,7 +165,7 @@ pub fn train(config: &Config, opts: &TrainOptions) -> Result<TrainSummary> {
                 step: done,
                 model: model.name.clone(),
             };
-            checkpoint::save(opts.run, &model.store, &optimizer, &state)?;
+            checkpoint::save(opts.run, &model, &optimizer, &state)?;
         }
         if t.val_freq > 0 && done % t.val_freq == 0 && done != t.num_steps {
             if let Some(report) = validate(config, &model)? {
