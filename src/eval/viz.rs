@@ -12,7 +12,7 @@ use super::evaluate::PairOutput;
 use crate::data::datasets::Sample;
 use crate::viz::flow_png::{valid_radius, write_flow_png};
 use crate::viz::keypoint_errors::{write_keypoint_errors_png, ErrorPicture};
-use crate::viz::matches::{mask_points, matches_from_flow, write_matches_png};
+use crate::viz::matches::{mask_points, matches_from_flow, write_matches_png, Match};
 
 /// The largest ground-truth flow radius over valid pixels (a shared colour scale), `None` for
 /// an all-zero or all-invalid flow.
@@ -20,17 +20,23 @@ pub fn gt_radius(sample: &Sample) -> Option<f32> {
     valid_radius(&sample.flow.view(), &sample.valid.view())
 }
 
-/// Writes the match picture of `sample`'s frame-1 key points under the predicted flow
-/// `[2, H, W]`.
-pub fn write_matches(path: &Path, sample: &Sample, flow_chw: &ArrayView3<f32>) -> Result<()> {
+/// `sample`'s frame-1 key points (its mask), each matched under the predicted flow `[2, H, W]`
+/// and scored against the true flow.
+fn keypoint_matches(sample: &Sample, flow_chw: &ArrayView3<f32>) -> Vec<Match> {
     let points = sample.mask1.as_ref().map(mask_points).unwrap_or_default();
     let pred = flow_chw.view().permuted_axes([1, 2, 0]);
-    let matches = matches_from_flow(
+    matches_from_flow(
         &points,
         &pred,
         Some(&sample.flow.view()),
         Some(&sample.valid.view()),
-    );
+    )
+}
+
+/// Writes the match picture of `sample`'s frame-1 key points under the predicted flow
+/// `[2, H, W]`.
+pub fn write_matches(path: &Path, sample: &Sample, flow_chw: &ArrayView3<f32>) -> Result<()> {
+    let matches = keypoint_matches(sample, flow_chw);
     write_matches_png(path, &sample.img1.view(), &sample.img2.view(), &matches)
         .with_context(|| format!("writing {}", path.display()))
 }
@@ -45,14 +51,7 @@ pub fn write_keypoint_errors(
     flow_chw: &ArrayView3<f32>,
     title: &str,
 ) -> Result<ErrorPicture> {
-    let points = sample.mask1.as_ref().map(mask_points).unwrap_or_default();
-    let pred = flow_chw.view().permuted_axes([1, 2, 0]);
-    let matches = matches_from_flow(
-        &points,
-        &pred,
-        Some(&sample.flow.view()),
-        Some(&sample.valid.view()),
-    );
+    let matches = keypoint_matches(sample, flow_chw);
     write_keypoint_errors_png(path, &sample.img1.view(), &matches, title)
         .with_context(|| format!("writing {}", path.display()))
 }

@@ -12,4 +12,5 @@ pub mod study;
 pub mod study_paper;
 pub mod study_plan;
 pub mod study_report;
+pub mod study_tables;
 pub mod tiny;

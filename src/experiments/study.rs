@@ -11,7 +11,8 @@ use std::time::Instant;
 use anyhow::Result;
 
 use super::runs::{execute, run_root, RunSpec};
-use super::study_plan::{pretrain_run, seeds, settings, tables, CellRun, Setting, StudyPlan};
+use super::study_plan::{pretrain_run, seeds, CellRun, Setting, StudyPlan};
+use super::study_tables::{settings, tables};
 use super::tiny::{ensure_data, tiny_synth, TINY_SIZE};
 use crate::data::keypoints::detect::Detector;
 use crate::data::synthetic::write_chairs_detector_masks;

@@ -36,7 +36,7 @@ pub struct StudyPlan {
     pub small: bool,
     /// The peak learning rate of the shared pre-training.
     pub pretrain_lr: f64,
-    /// The tables this plan trains (keys of [`tables`]).
+    /// The tables this plan trains (keys of the tables in `study_tables.rs`).
     pub tables: &'static [&'static str],
     /// Our crop height over the paper's (368 px): the paper's neighbourhood sides and widths
     /// (CPCL's mu and sigma, the context masks' kernel and dilation) are multiplied by it, so
@@ -339,185 +339,6 @@ pub fn pretrain_run(plan: &StudyPlan, data: &Path) -> RunSpec {
     }
 }
 
-/// One table of the study: its key (as in [`super::study_paper`]), title and rows.
-pub struct Table {
-    pub key: &'static str,
-    pub title: &'static str,
-    /// What changes between the rows.
-    pub varies: &'static str,
-    /// `(row name as in the paper's table, setting)`.
-    pub rows: Vec<(&'static str, Setting)>,
-}
-
-/// The tables of `plan` ([`StudyPlan::tables`]).
-pub fn tables(plan: &StudyPlan) -> Vec<Table> {
-    let mut all = all_tables(plan);
-    all.retain(|t| plan.tables.contains(&t.key));
-    all
-}
-
-/// Every table the study knows, for the host and settings of `plan`.
-fn all_tables(plan: &StudyPlan) -> Vec<Table> {
-    let r = plan.reference();
-    // RAFT has no input masks: only its loss (and CPCL's neighbourhood) sets its cell apart,
-    // so RAFT L_p of the main and the loss table is one run.
-    let raft = |loss, mu| Setting {
-        focus: false,
-        loss,
-        mu,
-        ..r
-    };
-    // the paper's loss table: "fine-tuned for 250k iterations, with input masks of the 31x31
-    // neighbor context, and fusion methods of concatenation"; lambda, mu, sigma = 1, 31, 5
-    let (loss_mu, loss_cell) = if plan.own_table_settings {
-        (
-            31,
-            Setting {
-                fusion: "concat",
-                modal: "context",
-                mu: 31,
-                ..r
-            },
-        )
-    } else {
-        (1, r)
-    };
-    let focus = |loss| Setting {
-        loss,
-        mu: if loss == "EPELoss" { 1 } else { loss_mu },
-        ..loss_cell
-    };
-    let mut main_rows = vec![("RAFT", raft("EPELoss", 1)), ("FocusRAFT", r)];
-    if r.fusion_init != "zero" {
-        // ours, beside the official init: in the tiny study a Kaiming-started fusion left
-        // FocusRAFT far behind after 300 steps (ORB EPE 2.588 against 1.968 started at zero)
-        main_rows.push((
-            "FocusRAFT, fusion started at zero (ours)",
-            Setting {
-                fusion_init: "zero",
-                ..r
-            },
-        ));
-    }
-    vec![
-        Table {
-            key: "main",
-            title: "Main comparison (FlyingChairs)",
-            varies: "the model, each with its paper loss",
-            rows: main_rows,
-        },
-        Table {
-            key: "loss",
-            title: "Loss",
-            varies: "the training loss of RAFT and FocusRAFT",
-            rows: vec![
-                ("RAFT L_p", raft("EPELoss", 1)),
-                ("RAFT L_cpcl", raft("CPCL", loss_mu)),
-                ("RAFT L_mix", raft("MixLoss", loss_mu)),
-                ("FocusRAFT L_p", focus("EPELoss")),
-                ("FocusRAFT L_cpcl", focus("CPCL")),
-                ("FocusRAFT L_mix", focus("MixLoss")),
-            ],
-        },
-        Table {
-            key: "fusion",
-            title: "Fusion type",
-            varies: "MODEL.FUSION_TYPE",
-            rows: ["1x1conv", "1x1conv-unidirection", "concat", "SA", "CA"]
-                .map(|fusion| (fusion, Setting { fusion, ..r }))
-                .to_vec(),
-        },
-        Table {
-            key: "input",
-            title: "Input pattern",
-            varies: "TRAIN.MASK_MODAL",
-            rows: ["point", "neighborE", "neighborG", "context", "frame"]
-                .map(|modal| (modal, Setting { modal, ..r }))
-                .to_vec(),
-        },
-        Table {
-            key: "training",
-            title: "Training method",
-            varies: "how FocusRAFT starts",
-            rows: vec![
-                (
-                    "scratch",
-                    Setting {
-                        start: Start::Scratch,
-                        ..r
-                    },
-                ),
-                ("fine-tune", r),
-                (
-                    "fine-tune + branch init",
-                    Setting {
-                        start: Start::BranchInit,
-                        ..r
-                    },
-                ),
-                (
-                    "prompt tune",
-                    Setting {
-                        start: Start::PromptTune,
-                        ..r
-                    },
-                ),
-            ],
-        },
-        Table {
-            key: "detector",
-            title: "Key-point detector",
-            varies: "TRAIN.MASK_TYPE (each evaluated on its own key points)",
-            rows: ["orb", "sift", "goodfeature"]
-                .map(|detector| (detector, Setting { detector, ..r }))
-                .to_vec(),
-        },
-        Table {
-            key: "fusion_init",
-            title: "Fusion initialization (ours)",
-            varies: "MODEL.FUSION_INIT",
-            rows: vec![
-                ("zero", r),
-                (
-                    "kaiming",
-                    Setting {
-                        fusion_init: "kaiming",
-                        ..r
-                    },
-                ),
-            ],
-        },
-        Table {
-            key: "mask_aug",
-            title: "Mask augmentation (ours)",
-            varies: "TRAIN.MASK_AUG",
-            rows: vec![
-                ("official", r),
-                (
-                    "points",
-                    Setting {
-                        mask_aug: "points",
-                        ..r
-                    },
-                ),
-            ],
-        },
-    ]
-}
-
-/// Every distinct setting of `plan`'s [`tables`], in first-use order.
-pub fn settings(plan: &StudyPlan) -> Vec<Setting> {
-    let mut all: Vec<Setting> = Vec::new();
-    for t in tables(plan) {
-        for (_, s) in t.rows {
-            if !all.contains(&s) {
-                all.push(s);
-            }
-        }
-    }
-    all
-}
-
 /// One finished cell run.
 pub struct CellRun {
     pub setting: Setting,
@@ -533,21 +354,6 @@ pub fn seeds(plan: &StudyPlan) -> Vec<u64> {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn shared_cells_are_one_run_and_keys_are_unique() {
-        let s = settings(&StudyPlan::tiny());
-        let keys: std::collections::BTreeSet<String> = s.iter().map(|s| s.key()).collect();
-        assert_eq!(keys.len(), s.len(), "{keys:?}");
-        // 2 + 6 + 5 + 5 + 4 + 3 + 2 + 2 rows, minus the cells they share
-        assert_eq!(s.len(), 21, "{keys:?}");
-        assert_eq!(REFERENCE.key(), "focusraft-mix");
-        let sift = Setting {
-            detector: "sift",
-            ..REFERENCE
-        };
-        assert_eq!(sift.key(), "focusraft-mix-sift");
-    }
 
     #[test]
     fn cells_change_one_thing_of_the_reference() {
@@ -571,66 +377,6 @@ mod tests {
         let mut same = prompt.config.clone();
         same.model.freeze_module = false;
         assert_eq!(same, reference);
-    }
-
-    #[test]
-    fn paper_plan_runs_the_main_and_loss_tables_in_their_own_settings() {
-        let plan = StudyPlan::paper();
-        let data = Path::new("d");
-        let keys: Vec<String> = settings(&plan).iter().map(|s| s.key()).collect();
-        // RAFT L_p is one run shared by both tables
-        assert_eq!(
-            keys,
-            [
-                "raft-lp",
-                "focusraft-mix-kaiming",
-                "focusraft-mix",
-                "raft-cpcl-mu31",
-                "raft-mix-mu31",
-                "focusraft-lp-concat-context-kaiming",
-                "focusraft-cpcl-mu31-concat-context-kaiming",
-                "focusraft-mix-mu31-concat-context-kaiming",
-            ]
-        );
-        for s in settings(&plan) {
-            let c = s.run(&plan, data, 1).config;
-            let want = if s.focus { "focusraft" } else { "raft" };
-            assert_eq!((c.model.name.as_str(), c.model.small), (want, false));
-        }
-        let pre = pretrain_run(&plan, data).config;
-        assert!(!pre.model.small && pre.model.name == "raft");
-        assert_eq!((pre.optimizer.lr, pre.train.num_steps), (4e-4, 3000));
-        // fine-tunes of 2.5 times the pre-training, from it, at the official rate
-        for s in settings(&plan) {
-            let run = s.run(&plan, data, 1);
-            assert_eq!(run.parent.as_deref(), Some(PRETRAIN));
-            assert_eq!(run.config.train.num_steps * 2, 5 * pre.train.num_steps);
-            assert!(!run.config.model.small);
-            assert_eq!(run.config.optimizer.lr, 4e-4);
-        }
-        // the loss table's neighbourhoods scaled from 368 px crops to 96 px: 31 -> 9, 5 -> 1.3
-        let mix = tables(&plan)[1].rows[5].1.run(&plan, data, 1).config;
-        assert_eq!(
-            (mix.train.loss_type.as_str(), mix.model.fusion_type.as_str()),
-            ("MixLoss", "concat")
-        );
-        assert_eq!(
-            (
-                mix.train.loss_kernel_size,
-                mix.train.kernel_size,
-                mix.train.mask_dilate
-            ),
-            (9, 9, 9)
-        );
-        assert!((mix.train.loss_sigma - 5.0 * 96.0 / 368.0).abs() < 1e-12);
-        assert!((mix.train.kernel_sigma - 5.0 * 96.0 / 368.0).abs() < 1e-12);
-        // the main table keeps the official point supervision
-        let main = plan.reference().run(&plan, data, 1).config;
-        assert_eq!(
-            (main.train.loss_kernel_size, main.train.loss_sigma),
-            (1, 0.01)
-        );
-        assert_eq!(main.model.fusion_init, "kaiming");
     }
 
     #[test]

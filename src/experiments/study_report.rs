@@ -13,7 +13,8 @@ use anyhow::{Context, Result};
 use serde_json::json;
 
 use super::study_paper::PAPER_CELLS;
-use super::study_plan::{seeds, tables, CellRun, Setting, StudyPlan, Table};
+use super::study_plan::{seeds, CellRun, Setting, StudyPlan};
+use super::study_tables::{tables, Table};
 use crate::viz::bar::{bar_chart, Bar, BarGroup, BarSeries};
 use crate::viz::plot::Plot;
 
