@@ -9,6 +9,7 @@ pub mod demo_report;
 pub mod mechanism;
 pub mod runs;
 pub mod study;
+pub mod study_cells;
 pub mod study_paper;
 pub mod study_plan;
 pub mod study_report;

@@ -11,7 +11,8 @@ use std::time::Instant;
 use anyhow::Result;
 
 use super::runs::{execute, run_root, RunSpec};
-use super::study_plan::{pretrain_run, seeds, CellRun, Setting, StudyPlan};
+use super::study_cells::{pretrain_run, CellRun, Setting};
+use super::study_plan::{seeds, StudyPlan};
 use super::study_tables::{settings, tables};
 use super::tiny::{ensure_data, tiny_synth, TINY_SIZE};
 use crate::data::keypoints::detect::Detector;
@@ -21,7 +22,11 @@ use crate::train::step_probe::median_train_seconds;
 /// Every run of the plan: the pre-training, then table by table every seed of its cells not
 /// listed before (so the first tables are complete over seeds before the later ones start).
 fn all_runs(plan: &StudyPlan, data: &Path) -> Vec<(Option<(Setting, u64)>, RunSpec)> {
-    let mut runs = vec![(None, pretrain_run(plan, data))];
+    let mut runs = Vec::new();
+    // a plan of scratch cells only (`scratch`) has nothing to fine-tune
+    if settings(plan).iter().any(|s| !s.start.is_scratch()) {
+        runs.push((None, pretrain_run(plan, data)));
+    }
     let mut listed: Vec<Setting> = Vec::new();
     for table in tables(plan) {
         let mut new: Vec<Setting> = Vec::new();
@@ -183,6 +188,11 @@ mod tests {
                 runs.iter().map(|(_, s)| s.name.as_str()).collect();
             assert_eq!(names.len(), runs.len());
         }
+        // nothing fine-tunes in the scratch plan: no pre-training
+        let scratch = StudyPlan::scratch();
+        let runs = all_runs(&scratch, Path::new("d"));
+        assert_eq!(runs.len(), scratch.seeds * settings(&scratch).len());
+        assert!(runs.iter().all(|(cell, _)| cell.is_some()));
         // the main table over every seed before the loss table's own cells
         let runs = all_runs(&StudyPlan::paper(), Path::new("d"));
         let order: Vec<&str> = runs[1..11].iter().map(|(_, s)| s.name.as_str()).collect();

@@ -10,8 +10,8 @@
 //!   cell. The paper's "GF" (GoodFeaturesToTrack) column is stored as "GFTT EPE".
 //! - `detector` holds the FocusRAFT row of that table, one row per detector; the RAFT row
 //!   is kept as the baseline under `"RAFT <DET> EPE"` columns.
-//! - `training` rows are FocusRAFT's; the table's two RAFT rows (train from scratch,
-//!   fine-tune) are kept under "RAFT Overall EPE" / "RAFT ORB EPE" / "RAFT Params (M)".
+//! - `training` rows are FocusRAFT's but for "RAFT scratch" and "RAFT fine-tune", the
+//!   table's two RAFT rows.
 //! - "Params (M)" / "Extra Params (M)" are parameter counts in millions, not EPE.
 //! - Not transcribed: the Sintel/KITTI multi-stage table (`table:expriment_models`), the
 //!   multi-stage training study (`table:ablation_multi_stage`) and the mu/lambda plot
@@ -140,12 +140,12 @@ pub const PAPER_CELLS: &[PaperCell] = &[
     cell("training", "prompt tune", "Overall EPE", 0.82),
     cell("training", "prompt tune", "ORB EPE", 2.379),
     cell("training", "prompt tune", "Params (M)", 3.41),
-    cell("training", "scratch", "RAFT Overall EPE", 0.756),
-    cell("training", "scratch", "RAFT ORB EPE", 2.073),
-    cell("training", "scratch", "RAFT Params (M)", 5.25),
-    cell("training", "fine-tune", "RAFT Overall EPE", 0.701),
-    cell("training", "fine-tune", "RAFT ORB EPE", 2.027),
-    cell("training", "fine-tune", "RAFT Params (M)", 5.25),
+    cell("training", "RAFT scratch", "Overall EPE", 0.756),
+    cell("training", "RAFT scratch", "ORB EPE", 2.073),
+    cell("training", "RAFT scratch", "Params (M)", 5.25),
+    cell("training", "RAFT fine-tune", "Overall EPE", 0.701),
+    cell("training", "RAFT fine-tune", "ORB EPE", 2.027),
+    cell("training", "RAFT fine-tune", "Params (M)", 5.25),
     // detector: FocusRAFT (and RAFT) rows of table:experiment_keypoint_type
     cell("detector", "orb", "ORB EPE", 1.82),
     cell("detector", "orb", "RAFT ORB EPE", 3.08),
@@ -196,6 +196,8 @@ mod tests {
         (
             "training",
             &[
+                "RAFT scratch",
+                "RAFT fine-tune",
                 "scratch",
                 "fine-tune",
                 "fine-tune + branch init",

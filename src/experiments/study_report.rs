@@ -12,9 +12,10 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result};
 use serde_json::json;
 
+use super::study_cells::{CellRun, Setting};
 use super::study_paper::PAPER_CELLS;
-use super::study_plan::{seeds, CellRun, Setting, StudyPlan};
-use super::study_tables::{tables, Table};
+use super::study_plan::{seeds, StudyPlan};
+use super::study_tables::{settings, tables, Table};
 use crate::viz::bar::{bar_chart, Bar, BarGroup, BarSeries};
 use crate::viz::plot::Plot;
 
@@ -204,6 +205,9 @@ fn chart(out: &Path, t: &Table, runs: &[CellRun]) -> Result<()> {
 
 /// The report's paragraph on how `plan` trains.
 fn protocol(plan: &StudyPlan) -> String {
+    if settings(plan).iter().all(|s| s.start.is_scratch()) {
+        return scratch_protocol(plan);
+    }
     let fine_lr = crate::train::config::Optimizer::default().lr;
     let common = format!(
         "Synthetic FlyingChairs, {} pairs of 96x128 (5% validation). Each cell is fine-tuned {} \
@@ -251,6 +255,25 @@ fn protocol(plan: &StudyPlan) -> String {
             5.0 * plan.neighbourhood_scale,
         )
     }
+}
+
+/// The paragraph of a plan whose cells all train from random weights (`scratch`).
+fn scratch_protocol(plan: &StudyPlan) -> String {
+    let steps = plan.pretrain_steps + plan.finetune_steps;
+    format!(
+        "Synthetic FlyingChairs, {} pairs of 96x128 (5% validation). Every cell trains {steps} \
+         steps from random weights with L_p in the tiny from-scratch recipe (peak rate {:e}, \
+         OneCycle warming up over 5% of the steps, batch 2, {} refinement iterations in \
+         training, {} in evaluation), once per seed (seeds 1-{}: initialization, batch order, \
+         augmentation). RAFT is RAFT-small; FocusRAFT is the official FocusRAFT-small \
+         (`MODEL.SMALL = true`: the CCE around the full-width basic encoders, 1x1-conv fusion, \
+         point masks of ORB), the network `scripts/official_scratch.py` trains the same way in \
+         the official code. The other recipes were chosen before any run and not tuned: the \
+         fusion started at zero (ours), the official peak rate 4e-4, a warm-up over 30% of \
+         the steps. Cells are mean ± sample standard deviation over seeds. The plan is \
+         `src/experiments/study_plan.rs`, the recipe `src/experiments/tiny.rs`.\n\n",
+        plan.pairs, plan.pretrain_lr, plan.iters, plan.eval_iters, plan.seeds,
+    )
 }
 
 /// Writes `study.md`, `study.json` and the charts into `out`; returns the report's path.

@@ -2,7 +2,8 @@
 //! and settings of a [`StudyPlan`]. Cells that coincide between tables (the reference FocusRAFT
 //! appears in five of them) are one run.
 
-use super::study_plan::{Setting, Start, StudyPlan};
+use super::study_cells::{Setting, Start};
+use super::study_plan::StudyPlan;
 
 /// One table of the study: its key (as in [`super::study_paper`]), title and rows.
 pub struct Table {
@@ -103,8 +104,16 @@ fn all_tables(plan: &StudyPlan) -> Vec<Table> {
         Table {
             key: "training",
             title: "Training method",
-            varies: "how FocusRAFT starts",
+            varies: "how RAFT and FocusRAFT start",
             rows: vec![
+                (
+                    "RAFT scratch",
+                    Setting {
+                        start: Start::Scratch,
+                        ..raft(r.loss, r.mu)
+                    },
+                ),
+                ("RAFT fine-tune", raft(r.loss, r.mu)),
                 (
                     "scratch",
                     Setting {
@@ -129,6 +138,7 @@ fn all_tables(plan: &StudyPlan) -> Vec<Table> {
                 ),
             ],
         },
+        scratch_table(r),
         Table {
             key: "detector",
             title: "Key-point detector",
@@ -170,6 +180,42 @@ fn all_tables(plan: &StudyPlan) -> Vec<Table> {
     ]
 }
 
+/// Ours (issue 34, item 4): RAFT and FocusRAFT from random weights with L_p for equal steps,
+/// FocusRAFT under the official recipe and under three others chosen before any run.
+fn scratch_table(r: Setting) -> Table {
+    let scratch = |focus, fusion_init, start| Setting {
+        focus,
+        loss: "EPELoss",
+        fusion_init,
+        start,
+        ..r
+    };
+    Table {
+        key: "scratch",
+        title: "From random weights (ours)",
+        varies: "the network and its recipe, each trained with L_p from random weights",
+        rows: vec![
+            ("RAFT", scratch(false, r.fusion_init, Start::Scratch)),
+            (
+                "FocusRAFT, official (Kaiming fusion)",
+                scratch(true, "kaiming", Start::Scratch),
+            ),
+            (
+                "FocusRAFT, fusion started at zero",
+                scratch(true, "zero", Start::Scratch),
+            ),
+            (
+                "FocusRAFT, zero fusion, peak rate 4e-4",
+                scratch(true, "zero", Start::ScratchLowerPeak),
+            ),
+            (
+                "FocusRAFT, zero fusion, warm-up 30%",
+                scratch(true, "zero", Start::ScratchLongerWarmup),
+            ),
+        ],
+    }
+}
+
 /// Every distinct setting of `plan`'s [`tables`], in first-use order.
 pub fn settings(plan: &StudyPlan) -> Vec<Setting> {
     let mut all: Vec<Setting> = Vec::new();
@@ -188,15 +234,17 @@ mod tests {
     use std::path::Path;
 
     use super::*;
-    use crate::experiments::study_plan::{pretrain_run, PRETRAIN, REFERENCE};
+    use crate::experiments::study_cells::{pretrain_run, PRETRAIN, REFERENCE};
 
     #[test]
     fn shared_cells_are_one_run_and_keys_are_unique() {
         let s = settings(&StudyPlan::tiny());
         let keys: std::collections::BTreeSet<String> = s.iter().map(|s| s.key()).collect();
         assert_eq!(keys.len(), s.len(), "{keys:?}");
-        // 2 + 6 + 5 + 5 + 4 + 3 + 2 + 2 rows, minus the cells they share
-        assert_eq!(s.len(), 21, "{keys:?}");
+        // 2 + 6 + 5 + 5 + 6 + 3 + 2 + 2 rows, minus the cells they share (RAFT fine-tune is
+        // the loss table's RAFT L_mix)
+        assert_eq!(s.len(), 22, "{keys:?}");
+        assert!(keys.contains("raft-mix-scratch"), "{keys:?}");
         assert_eq!(REFERENCE.key(), "focusraft-mix");
         let sift = Setting {
             detector: "sift",
@@ -263,5 +311,48 @@ mod tests {
             (1, 0.01)
         );
         assert_eq!(main.model.fusion_init, "kaiming");
+    }
+
+    #[test]
+    fn scratch_plan_trains_every_cell_from_random_weights_with_lp() {
+        let plan = StudyPlan::scratch();
+        let data = Path::new("d");
+        let keys: Vec<String> = settings(&plan).iter().map(|s| s.key()).collect();
+        assert_eq!(
+            keys,
+            [
+                "raft-lp-scratch",
+                "focusraft-lp-kaiming-scratch",
+                "focusraft-lp-scratch",
+                "focusraft-lp-scratch-lr4e-4",
+                "focusraft-lp-scratch-warmup30",
+            ]
+        );
+        let runs: Vec<_> = settings(&plan)
+            .iter()
+            .map(|s| s.run(&plan, data, 1))
+            .collect();
+        for run in &runs {
+            let c = &run.config;
+            assert!(run.parent.is_none() && c.model.small);
+            assert_eq!(
+                (c.train.num_steps, c.train.loss_type.as_str()),
+                (600, "EPELoss")
+            );
+        }
+        // RAFT-small and the official FocusRAFT-small (not the narrow variant)
+        assert_eq!(runs[0].config.model.name, "raft");
+        assert_eq!(runs[1].config.model.name, "focusraft");
+        assert_eq!(runs[1].config.model.fusion_init, "kaiming");
+        // each recipe changes one thing of the zero-started cell
+        let zero = &runs[2].config;
+        let mut lower = runs[3].config.clone();
+        assert_eq!((lower.optimizer.lr, lower.scheduler.lr), (4e-4, 4e-4));
+        (lower.optimizer.lr, lower.scheduler.lr) = (zero.optimizer.lr, zero.scheduler.lr);
+        assert_eq!(&lower, zero);
+        let mut warm = runs[4].config.clone();
+        assert_eq!(warm.scheduler.pct_start, 0.3);
+        warm.scheduler.pct_start = zero.scheduler.pct_start;
+        assert_eq!(&warm, zero);
     }
 }
