@@ -8,6 +8,7 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 pub use super::config_augment::Augment;
+pub use super::config_optim::{Optimizer, Scheduler};
 use super::config_override::apply_override;
 
 /// A whole experiment.
@@ -118,6 +119,11 @@ pub struct Train {
     pub checkpoint_freq: usize,
     /// On a non-finite loss or gradient: `skip` the step or `stop`.
     pub on_nonfinite: String,
+    /// Names of plain RAFT's checkpoints (ours): `auto` (the layout `LOAD_MODULE` or the resumed
+    /// checkpoint was in; `focusflow` from scratch), `focusflow` (FF_RAFT_FUSION's `flow_net.`),
+    /// `torchvision` (`raft_large` / `raft_small`) or `princeton-vl` (`module.` + `RAFT`'s);
+    /// other models: `auto` or `focusflow`. See `src/nets/raft/layout.rs`, `docs/pytorch.md`.
+    pub save_layout: String,
 }
 
 impl Default for Train {
@@ -151,6 +157,7 @@ impl Default for Train {
             val_freq: 0,
             checkpoint_freq: 0,
             on_nonfinite: "skip".into(),
+            save_layout: "auto".into(),
         }
     }
 }
@@ -243,54 +250,10 @@ impl Default for Criterion {
     }
 }
 
-/// `OPTIMIZER` section (AdamW).
-#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
-#[serde(deny_unknown_fields, default, rename_all = "SCREAMING_SNAKE_CASE")]
-pub struct Optimizer {
-    /// Learning rate.
-    pub lr: f64,
-    /// Decoupled weight decay.
-    pub weight_decay: f64,
-    /// Adam epsilon.
-    pub epsilon: f64,
-}
-
-impl Default for Optimizer {
-    fn default() -> Self {
-        Optimizer {
-            lr: 4e-4,
-            weight_decay: 1e-5,
-            epsilon: 1e-8,
-        }
-    }
-}
-
-/// `SCHEDULER` section (OneCycleLR, `total_steps = NUM_STEPS + EXTRA_STEPS`, `pct_start = 0.05`).
-#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
-#[serde(deny_unknown_fields, default, rename_all = "SCREAMING_SNAKE_CASE")]
-pub struct Scheduler {
-    /// Peak learning rate.
-    pub lr: f64,
-    /// Fraction of steps spent warming up.
-    pub pct_start: f64,
-    /// `linear` or `cos`.
-    pub anneal_strategy: String,
-    /// Steps added to `NUM_STEPS` for OneCycleLR's total: the official code's 100 (a run then
-    /// ends before the learning rate has annealed: at about a third of the peak after 200
-    /// steps), or 0 (the schedule ends exactly at the last step).
-    pub extra_steps: usize,
-}
-
-impl Default for Scheduler {
-    fn default() -> Self {
-        Scheduler {
-            lr: 4e-4,
-            pct_start: 0.05,
-            anneal_strategy: "linear".into(),
-            extra_steps: 100,
-        }
-    }
-}
+/// The values of `TRAIN.SAVE_LAYOUT`: `auto` and [`RaftLayout::ALL`]'s.
+///
+/// [`RaftLayout::ALL`]: crate::nets::raft::layout::RaftLayout::ALL
+pub const SAVE_LAYOUTS: [&str; 4] = ["auto", "focusflow", "torchvision", "princeton-vl"];
 
 /// A config that could not be read.
 #[derive(Debug, thiserror::Error)]
@@ -398,6 +361,7 @@ impl Config {
             ));
         }
         one_of("TRAIN.ON_NONFINITE", &t.on_nonfinite, &["skip", "stop"])?;
+        one_of("TRAIN.SAVE_LAYOUT", &t.save_layout, &SAVE_LAYOUTS)?;
         one_of(
             "MODEL.FUSION_TYPE",
             &self.model.fusion_type,

@@ -8,13 +8,14 @@ use anyhow::{bail, Context, Result};
 use ndarray::{Array4, ArrayD};
 
 use super::config::Config;
-use crate::autograd::params::{Ctx, LoadReport, ParamStore, StoredTensor};
+use super::save_layout::SaveLayout;
+use crate::autograd::params::{Ctx, ParamStore, StoredTensor};
 use crate::autograd::Var;
 use crate::data::keypoints::patterns::{init_mask, MaskModal, PatternParams};
 use crate::nets::cce::FusionType;
 use crate::nets::flowformer::{self, EncoderKind, FlowFormer, FlowFormerConfig};
 use crate::nets::pwcnet::{self, InputConvention, PwcConfig, PwcNet};
-use crate::nets::raft::weights::{load_weights, load_weights_with};
+use crate::nets::raft::layout::RaftLayout;
 use crate::nets::raft::{self, Raft, RaftConfig, RaftInput};
 
 /// A network and its parameters.
@@ -25,6 +26,8 @@ pub struct FlowModel {
     pub store: ParamStore<f32>,
     net: Net,
     pattern: PatternParams,
+    /// The names checkpoints are written under (`TRAIN.SAVE_LAYOUT`, the loaded layout).
+    layout: SaveLayout,
 }
 
 enum Net {
@@ -110,11 +113,17 @@ impl FlowModel {
             kernel_size: config.train.kernel_size,
             kernel_sigma: config.train.kernel_sigma,
         };
+        let raft_cfg = match &net {
+            Net::Raft(r) => Some(r.config()),
+            _ => None,
+        };
+        let layout = SaveLayout::new(&config.train.save_layout, name, raft_cfg)?;
         Ok(FlowModel {
             name: name.to_string(),
             store,
             net,
             pattern,
+            layout,
         })
     }
 
@@ -139,26 +148,33 @@ impl FlowModel {
     /// load into the official FocusRAFT-small (full-width encoders) there, and are refused
     /// here. A file refused (tensors of another shape or type, names none of which fit, or
     /// names outside the model and its FocusFlow branch) leaves the model as it was: never
-    /// loaded partly.
+    /// loaded partly. A plain RAFT remembers the layout of the file it loaded
+    /// ([`FlowModel::save_layout`]).
     pub fn load(&self, path: &Path, strict: bool) -> Result<Vec<String>> {
         let context = || format!("loading {} into {}", path.display(), self.name);
-        if strict {
-            match &self.net {
-                Net::Raft(r) => load_weights(&self.store, r.config(), path),
-                Net::FlowFormer(_) => flowformer::load_weights(&self.store, path),
-                Net::Pwc(_) => pwcnet::weights::load_weights(&self.store, path, true),
-            }
-            .with_context(context)?;
-            return Ok(self.store.names());
-        }
-        let before = self.store.state_dict();
+        let before = (!strict).then(|| self.store.state_dict());
+        let mut layout = None;
         let report = match &self.net {
-            Net::Raft(r) => load_weights_with(&self.store, r.config(), path, false),
-            Net::Pwc(_) => pwcnet::weights::load_weights(&self.store, path, false),
-            Net::FlowFormer(_) => flowformer::load_weights_with(&self.store, path, false),
+            Net::Raft(r) => raft::weights::read_weights(path).and_then(|tensors| {
+                layout = Some(RaftLayout::detect(tensors.keys().map(String::as_str)));
+                let source = path.display().to_string();
+                raft::weights::load_state_dict_with(
+                    &self.store,
+                    r.config(),
+                    tensors,
+                    &source,
+                    strict,
+                )
+            }),
+            Net::Pwc(_) => pwcnet::weights::load_weights(&self.store, path, strict),
+            Net::FlowFormer(_) => flowformer::load_weights_with(&self.store, path, strict),
         }
         .with_context(context)?;
-        if let Some(why) = refusal(&report) {
+        let Some(before) = before else {
+            self.layout.note_loaded(layout);
+            return Ok(self.store.names());
+        };
+        if let Some(why) = super::weights_check::refusal(&report) {
             // put back what the load copied: a refused file changes nothing
             self.store
                 .load_tensors(before, true, "the model's own state", |n| {
@@ -177,6 +193,7 @@ impl FlowModel {
                 }
             );
         }
+        self.layout.note_loaded(layout);
         let missing: std::collections::BTreeSet<_> = report.missing.iter().cloned().collect();
         Ok(self
             .store
@@ -189,12 +206,9 @@ impl FlowModel {
     /// The tensors under the names of the official model's `state_dict()`, as `focusflow
     /// train` writes them to `weights.safetensors`: PyTorch's
     /// `model.load_state_dict(state_dict, strict=True)` takes them as they are.
-    /// - RAFT family: the official `ff-raft/train.py` trains `FF_RAFT_FUSION`
-    ///   (`FF_RAFT_Core/ff_raft.py`) for plain RAFT and FocusRAFT alike, which holds the
-    ///   network as `self.flow_net`: every name gets the `flow_net.` prefix. Its residual and
-    ///   bottleneck blocks register the shortcut norm twice (`self.norm3` and
-    ///   `self.downsample = nn.Sequential(conv, self.norm3)`), so both `norm3` (`norm4`) and
-    ///   `downsample.1` are written, the same tensor.
+    /// - RAFT family: [`FlowModel::save_layout`]'s names ([`RaftLayout`]): the official
+    ///   `FF_RAFT_FUSION`'s (`flow_net.` prefix, shortcut norms as `norm3` / `norm4` and
+    ///   `downsample.1`), or for plain RAFT torchvision's or princeton-vl's.
     /// - FlowFormer: the decoder's GMA `RelPosEmb` registers its constant index table
     ///   `rel_ind` as a (persistent) buffer; it is computed here and written with the rest.
     /// - PWC-Net / FocusPWC: the store's names are `FF_PWCNET`'s / pytorch-pwc's.
@@ -203,13 +217,16 @@ impl FlowModel {
     /// shortcut norm and skips `rel_ind`; files of the store's own names load as before.
     pub fn official_state_dict(&self) -> BTreeMap<String, StoredTensor> {
         match &self.net {
-            Net::Raft(r) => raft::weights::official_state_dict(&self.store, r.config())
-                .into_iter()
-                .map(|(k, v)| (format!("flow_net.{k}"), v))
-                .collect(),
+            Net::Raft(r) => self.layout.get().state_dict(&self.store, r.config()),
             Net::FlowFormer(_) => flowformer::official_state_dict(&self.store),
             Net::Pwc(_) => self.store.state_dict(),
         }
+    }
+
+    /// The layout [`FlowModel::official_state_dict`] writes: `TRAIN.SAVE_LAYOUT`, or the
+    /// layout of the file last loaded into a plain RAFT, or `focusflow`.
+    pub fn save_layout(&self) -> RaftLayout {
+        self.layout.get()
     }
 
     /// `MODEL.FREEZE_MODULE` (prompt tuning) as the official `FF_RAFT_FUSION.freeze_self`
@@ -345,72 +362,6 @@ impl FlowModel {
             }
         }
     }
-}
-
-/// Why a non-strict load is refused: tensors of another shape or type (the first three named,
-/// with both shapes), no tensor of the file fitting the model, or names that are neither the
-/// model's nor a FocusFlow branch's (a plain network takes the shared part of FocusFlow
-/// weights, as the official `strict=False` does; any other unknown name means another layout).
-/// `None`: the load stands.
-fn refusal(r: &LoadReport) -> Option<String> {
-    let first = |v: &[String]| {
-        let shown: Vec<String> = v.iter().take(3).map(|n| format!("`{n}`")).collect();
-        let more = v.len().saturating_sub(3);
-        shown.join(", ")
-            + &if more > 0 {
-                format!(" and {more} more")
-            } else {
-                String::new()
-            }
-    };
-    if !r.shape_mismatch.is_empty() {
-        let shown: Vec<String> = r
-            .shape_mismatch
-            .iter()
-            .take(3)
-            .map(|m| format!("`{}`: model {:?}, file {:?}", m.name, m.expected, m.found))
-            .collect();
-        return Some(format!(
-            "{} tensors of another shape, first {}",
-            r.shape_mismatch.len(),
-            shown.join(", ")
-        ));
-    }
-    if !r.dtype_mismatch.is_empty() {
-        return Some(format!(
-            "{} tensors integer in one and float in the other: {}",
-            r.dtype_mismatch.len(),
-            first(&r.dtype_mismatch)
-        ));
-    }
-    if r.loaded == 0 {
-        return Some(format!(
-            "no tensor of the file is the model's: file has {}, model needs {}",
-            first(&r.unexpected),
-            first(&r.missing)
-        ));
-    }
-    let foreign: Vec<String> = r
-        .unexpected
-        .iter()
-        .filter(|n| !is_focus_branch(n))
-        .cloned()
-        .collect();
-    if !foreign.is_empty() {
-        return Some(format!(
-            "{} names the model does not have: {}",
-            foreign.len(),
-            first(&foreign)
-        ));
-    }
-    None
-}
-
-/// Whether a tensor name belongs to a FocusFlow condition branch (CCE `mask_*` encoders or
-/// `fusion*` units), which a plain network leaves out.
-fn is_focus_branch(name: &str) -> bool {
-    name.split('.')
-        .any(|part| part.starts_with("mask_") || part.starts_with("fusion"))
 }
 
 /// Parses `MODEL.FUSION_TYPE`.

@@ -28,6 +28,7 @@ use crate::data::loader::{Batch, Loader, LoaderConfig};
 use crate::eval::evaluate::EvalReport;
 use crate::eval::sets::EvalDataset;
 use crate::losses::{Cpcl, CpclMode, FlowTarget, MixLoss, SequenceLoss};
+use crate::nets::raft::layout::RaftLayout;
 
 /// One line of `metrics.jsonl`.
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -222,6 +223,12 @@ fn init_weights(config: &Config, model: &FlowModel) -> Result<()> {
         model.name,
         path.display()
     );
+    if model.save_layout() != RaftLayout::FocusFlow {
+        println!(
+            "      checkpoints under {}'s names (TRAIN.SAVE_LAYOUT)",
+            model.save_layout()
+        );
+    }
     if m.load_module_to_branch {
         let copied = model.copy_ffe_to_cfe()?;
         println!(

@@ -1,7 +1,8 @@
 //! Strict loading of a model's weights with a one-line explanation when they belong to another
 //! model: how many tensors are missing or unexpected, one name of each, and which config the
 //! weights look like (a plain network's weights lack the FocusFlow condition branch `mask_*`
-//! and fusion units; FocusFlow weights carry them).
+//! and fusion units; FocusFlow weights carry them). [`refusal`]: why a non-strict load
+//! (`MODEL.LOAD_MODULE`) is refused.
 
 use std::path::Path;
 
@@ -104,4 +105,63 @@ pub fn explain(r: &LoadReport, model: &str, path: &Path) -> String {
             .to_string()
     };
     s
+}
+
+/// Why a non-strict load is refused: tensors of another shape or type (the first three named,
+/// with both shapes), no tensor of the file fitting the model, or names that are neither the
+/// model's nor a FocusFlow branch's (a plain network takes the shared part of FocusFlow
+/// weights, as the official `strict=False` does; any other unknown name means another layout).
+/// `None`: the load stands.
+pub(crate) fn refusal(r: &LoadReport) -> Option<String> {
+    let first = |v: &[String]| {
+        let shown: Vec<String> = v.iter().take(3).map(|n| format!("`{n}`")).collect();
+        let more = v.len().saturating_sub(3);
+        shown.join(", ")
+            + &if more > 0 {
+                format!(" and {more} more")
+            } else {
+                String::new()
+            }
+    };
+    if !r.shape_mismatch.is_empty() {
+        let shown: Vec<String> = r
+            .shape_mismatch
+            .iter()
+            .take(3)
+            .map(|m| format!("`{}`: model {:?}, file {:?}", m.name, m.expected, m.found))
+            .collect();
+        return Some(format!(
+            "{} tensors of another shape, first {}",
+            r.shape_mismatch.len(),
+            shown.join(", ")
+        ));
+    }
+    if !r.dtype_mismatch.is_empty() {
+        return Some(format!(
+            "{} tensors integer in one and float in the other: {}",
+            r.dtype_mismatch.len(),
+            first(&r.dtype_mismatch)
+        ));
+    }
+    if r.loaded == 0 {
+        return Some(format!(
+            "no tensor of the file is the model's: file has {}, model needs {}",
+            first(&r.unexpected),
+            first(&r.missing)
+        ));
+    }
+    let foreign: Vec<String> = r
+        .unexpected
+        .iter()
+        .filter(|n| !is_focus_only(n))
+        .cloned()
+        .collect();
+    if !foreign.is_empty() {
+        return Some(format!(
+            "{} names the model does not have: {}",
+            foreign.len(),
+            first(&foreign)
+        ));
+    }
+    None
 }

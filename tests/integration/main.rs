@@ -28,6 +28,7 @@ mod pwc_train;
 mod pwc_warp;
 mod raft_grad_parity;
 mod raft_inference;
+mod raft_layouts;
 mod raft_parity;
 #[cfg(unix)]
 mod run_lock;

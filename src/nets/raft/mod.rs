@@ -22,6 +22,7 @@ pub mod corr;
 mod corr_fly;
 mod gru;
 mod input;
+pub mod layout;
 pub mod torchvision_names;
 pub mod training;
 pub mod update;

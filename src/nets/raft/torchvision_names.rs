@@ -7,7 +7,8 @@
 //!   `ResidualBlock`, `norm4` and `downsample.1` in a `BottleneckBlock`); both load into the
 //!   one stored tensor (`norm3` / `norm4`), and [`official_state_dict_names`] writes both back.
 //! - torchvision names (detected by a `feature_encoder.`, `context_encoder.` or
-//!   `mask_predictor.` key) are renamed by the table in [`from_torchvision`].
+//!   `mask_predictor.` key) are renamed by the table in [`from_torchvision`]; [`to_torchvision`]
+//!   inverts it for writing a plain RAFT back in torchvision's layout (`layout`).
 
 use super::update::GruKind;
 use super::RaftConfig;
@@ -131,6 +132,69 @@ pub fn from_torchvision(cfg: &RaftConfig, name: &str) -> String {
     parts.join(".")
 }
 
+/// One store (official) name -> torchvision's name: the inverse of [`from_torchvision`] on
+/// plain RAFT and RAFT-small (`torchvision.models.optical_flow.raft_large` / `raft_small`),
+/// used to write a run back in torchvision's layout. torchvision's blocks are
+/// `Conv2dNormActivation`s (`.0` the conv, `.1` the norm), its shortcut norm exists once, as
+/// `downsample.1`, and its `MaskPredictor` is `convrelu.0` + `conv`.
+pub fn to_torchvision(cfg: &RaftConfig, name: &str) -> String {
+    let parts: Vec<&str> = name.split('.').collect();
+    let rest = |from: usize| parts[from..].join(".");
+    match parts[..] {
+        [enc @ ("fnet" | "cnet"), unit, ..] => {
+            let enc = if enc == "fnet" {
+                "feature_encoder"
+            } else {
+                "context_encoder"
+            };
+            match unit {
+                "conv1" => format!("{enc}.convnormrelu.0.{}", rest(2)),
+                "norm1" => format!("{enc}.convnormrelu.1.{}", rest(2)),
+                "conv2" => format!("{enc}.conv.{}", rest(2)),
+                layer if layer.starts_with("layer") && parts.len() > 4 => {
+                    let shortcut = match block_of(cfg, name) {
+                        BlockKind::Residual => "norm3",
+                        BlockKind::Bottleneck => "norm4",
+                    };
+                    let block = format!("{enc}.{layer}.{}", parts[2]);
+                    let sub = parts[3];
+                    if sub == shortcut {
+                        format!("{block}.downsample.1.{}", rest(4))
+                    } else if let Some(k) = sub.strip_prefix("conv") {
+                        format!("{block}.convnormrelu{k}.0.{}", rest(4))
+                    } else if let Some(k) = sub.strip_prefix("norm") {
+                        format!("{block}.convnormrelu{k}.1.{}", rest(4))
+                    } else {
+                        format!("{enc}.{}", rest(1)) // downsample.0, the shortcut conv
+                    }
+                }
+                _ => format!("{enc}.{}", rest(1)),
+            }
+        }
+        ["update_block", "encoder", conv, ..] => {
+            let conv = if let Some(k) = conv.strip_prefix("convc") {
+                format!("convcorr{k}")
+            } else if let Some(k) = conv.strip_prefix("convf") {
+                format!("convflow{k}")
+            } else {
+                conv.to_string()
+            };
+            format!("update_block.motion_encoder.{conv}.0.{}", rest(3))
+        }
+        ["update_block", "gru", conv, ..] => {
+            // separable: gru.convz1 -> convgru1.convz; RAFT-small's single gru.convz -> convgru1
+            let (gate, k) = match conv.find(|c: char| c.is_ascii_digit()) {
+                Some(i) => (&conv[..i], &conv[i..]),
+                None => (conv, "1"),
+            };
+            format!("update_block.recurrent_block.convgru{k}.{gate}.{}", rest(3))
+        }
+        ["update_block", "mask", "0", ..] => format!("mask_predictor.convrelu.0.{}", rest(3)),
+        ["update_block", "mask", "2", ..] => format!("mask_predictor.conv.{}", rest(3)),
+        _ => name.to_string(),
+    }
+}
+
 /// The store name a file's tensor `name` loads into (official or torchvision naming).
 pub fn store_name(cfg: &RaftConfig, name: &str, torchvision: bool) -> String {
     let n = strip_wrappers(name);
@@ -244,6 +308,7 @@ mod tests {
         ];
         for (cfg, tv, official) in cases {
             assert_eq!(store_name(cfg, tv, true), official, "{tv}");
+            assert_eq!(to_torchvision(cfg, official), tv, "{official}: the inverse");
         }
         assert!(is_torchvision(["module.feature_encoder.conv.weight"]));
         assert!(!is_torchvision(["module.fnet.conv1.weight"]));

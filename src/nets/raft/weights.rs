@@ -114,13 +114,19 @@ pub fn load_weights_with<F: Float>(
     path: &Path,
     strict: bool,
 ) -> Result<LoadReport, ParamError> {
+    let tensors = read_weights(path)?;
+    load_state_dict_with(store, cfg, tensors, &path.display().to_string(), strict)
+}
+
+/// The tensors of `path`: a PyTorch checkpoint's state_dict (`.pth` / `.pt` / `.tar`) or a
+/// safetensors file's.
+pub fn read_weights(path: &Path) -> Result<BTreeMap<String, StoredTensor>, ParamError> {
     let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("");
-    let tensors = if ["pth", "pt", "tar"].contains(&ext) {
+    Ok(if ["pth", "pt", "tar"].contains(&ext) {
         crate::autograd::pth::read_pth_tensors(path)?
     } else {
         read_safetensors(path)?.tensors
-    };
-    load_state_dict_with(store, cfg, tensors, &path.display().to_string(), strict)
+    })
 }
 
 /// The store's tensors under every official state_dict name (shortcut norms twice), ready
