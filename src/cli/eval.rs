@@ -18,7 +18,6 @@ use crate::train::config::Config;
 use crate::train::data::evaluation_set;
 use crate::train::model::FlowModel;
 use crate::train::predict::{eval_iters, predict_padded, PadMode};
-use crate::train::weights_check::load_strict;
 
 /// Which part of the dataset.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -107,7 +106,7 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
         args.config.display(),
         model.name
     );
-    load_strict(&model, &args.weights)?;
+    model.load_strict(&args.weights)?;
     let split = Split::from(args.split);
     let passes = passes(args.dataset, args.pass);
     let net = Predictor {

@@ -136,7 +136,7 @@ pub fn restore(
         state.model
     );
     let weights = dir.join("weights.safetensors");
-    super::weights_check::load_strict(model, &weights)?;
+    model.load_strict(&weights)?;
     let optim = dir.join("optimizer.safetensors");
     optimizer
         .load_state(&optim, store)

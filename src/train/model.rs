@@ -9,7 +9,7 @@ use ndarray::{Array4, ArrayD};
 
 use super::config::Config;
 use super::save_layout::SaveLayout;
-use crate::autograd::params::{Ctx, ParamStore, StoredTensor};
+use crate::autograd::params::{Ctx, ParamError, ParamStore, StoredTensor};
 use crate::autograd::Var;
 use crate::data::keypoints::patterns::{init_mask, MaskModal, PatternParams};
 use crate::nets::cce::FusionType;
@@ -133,6 +133,25 @@ impl FlowModel {
             Net::Raft(r) => r.config().cce.is_some(),
             Net::FlowFormer(f) => f.config().cce.is_some(),
             Net::Pwc(p) => p.is_focus(),
+        }
+    }
+
+    /// Loads `path` strictly; a state-dict mismatch becomes one line naming the file, a
+    /// missing and an unexpected key, and the fix ([`super::weights_check::explain`]).
+    pub fn load_strict(&self, path: &Path) -> Result<()> {
+        let err = match self.load(path, true) {
+            Ok(_) => return Ok(()),
+            Err(e) => e,
+        };
+        let report = err
+            .chain()
+            .find_map(|c| match c.downcast_ref::<ParamError>() {
+                Some(ParamError::Mismatch { report, .. }) => Some(report.as_ref().clone()),
+                _ => None,
+            });
+        match report {
+            Some(r) => bail!("{}", super::weights_check::explain(&r, &self.name, path)),
+            None => Err(err),
         }
     }
 

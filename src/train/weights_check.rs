@@ -1,39 +1,17 @@
-//! Strict loading of a model's weights with a one-line explanation when they belong to another
-//! model: how many tensors are missing or unexpected, one name of each, and which config the
-//! weights look like (a plain network's weights lack the FocusFlow condition branch `mask_*`
-//! and fusion units; FocusFlow weights carry them). [`refusal`]: why a non-strict load
-//! (`MODEL.LOAD_MODULE`) is refused.
+//! The one-line explanation of a strict load's mismatch ([`explain`], used by
+//! `FlowModel::load_strict`) when the weights belong to another model: how many tensors are
+//! missing or unexpected, one name of each, and which config the weights look like (a plain
+//! network's weights lack the FocusFlow condition branch `mask_*` and fusion units; FocusFlow
+//! weights carry them). `refusal`: why a non-strict load (`MODEL.LOAD_MODULE`) is refused.
 
 use std::path::Path;
 
-use anyhow::{anyhow, Result};
-
-use super::model::FlowModel;
-use crate::autograd::params::{LoadReport, ParamError};
+use crate::autograd::params::LoadReport;
 
 /// Names only a FocusFlow model (CCE: condition encoder and fusion units) has.
 fn is_focus_only(name: &str) -> bool {
     name.split('.')
         .any(|part| part.starts_with("mask_") || part.starts_with("fusion"))
-}
-
-/// Loads `path` into `model` strictly; a state-dict mismatch becomes one line naming the file,
-/// a missing and an unexpected key, and the fix.
-pub fn load_strict(model: &FlowModel, path: &Path) -> Result<()> {
-    let err = match model.load(path, true) {
-        Ok(_) => return Ok(()),
-        Err(e) => e,
-    };
-    let report = err
-        .chain()
-        .find_map(|c| match c.downcast_ref::<ParamError>() {
-            Some(ParamError::Mismatch { report, .. }) => Some(report.as_ref().clone()),
-            _ => None,
-        });
-    match report {
-        Some(r) => Err(anyhow!("{}", explain(&r, &model.name, path))),
-        None => Err(err),
-    }
 }
 
 /// The `MODEL.NAME` of the plain network of a FocusFlow model and vice versa
