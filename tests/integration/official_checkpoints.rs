@@ -32,9 +32,9 @@ fn tmp(tag: &str) -> PathBuf {
 }
 
 /// `[[name, shape, dtype]]` (or `[[name, shape]]`) as a map to (shape, dtype).
-type Listing = BTreeMap<String, (Vec<usize>, String)>;
+pub(crate) type Listing = BTreeMap<String, (Vec<usize>, String)>;
 
-fn official(file: &str, key: &str) -> Listing {
+pub(crate) fn official(file: &str, key: &str) -> Listing {
     let p = root().join("tests/fixtures").join(file);
     let v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&p).expect("listing")).expect("json");
@@ -71,7 +71,7 @@ fn config(name: &str, small: bool, fusion: &str) -> Config {
 }
 
 /// The checkpoint `focusflow train` writes for `model` (the trainer's [`checkpoint::save`]).
-fn save(model: &FlowModel, run: &Path) -> PathBuf {
+pub(crate) fn save(model: &FlowModel, run: &Path) -> PathBuf {
     let opt = AdamW::<f32>::new(AdamWConfig::default());
     let state = TrainState {
         step: 3,
@@ -82,7 +82,7 @@ fn save(model: &FlowModel, run: &Path) -> PathBuf {
         .join("weights.safetensors")
 }
 
-fn listing_of(path: &Path) -> Listing {
+pub(crate) fn listing_of(path: &Path) -> Listing {
     read_safetensors(path)
         .expect("read")
         .tensors
@@ -98,7 +98,7 @@ fn listing_of(path: &Path) -> Listing {
 }
 
 /// The first difference of two listings, for the assertion message.
-fn first_difference(got: &Listing, want: &Listing) -> String {
+pub(crate) fn first_difference(got: &Listing, want: &Listing) -> String {
     let extra = got.keys().find(|k| !want.contains_key(*k));
     let lacking = want.keys().find(|k| !got.contains_key(*k));
     let other = got

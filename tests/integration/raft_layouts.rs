@@ -9,12 +9,11 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use focusflow::autograd::optim::{AdamW, AdamWConfig};
 use focusflow::autograd::params::{read_safetensors, write_safetensors, StoredTensor};
 use focusflow::autograd::Tape;
 use focusflow::data::synthetic::{write_chairs, SynthConfig};
 use focusflow::nets::raft::layout::RaftLayout;
-use focusflow::train::checkpoint::{self, TrainState};
+use focusflow::train::checkpoint;
 use focusflow::train::config::Config;
 use focusflow::train::model::{as4, FlowModel};
 use focusflow::train::trainer::{train, TrainOptions};
@@ -23,6 +22,7 @@ use ndarray::{s, ArrayD, IxDyn};
 use crate::fixture::float;
 use crate::focusraft_small_parity::{max_abs, replicate};
 use crate::gen::{gen_tensor, meta};
+use crate::official_checkpoints::{first_difference, listing_of, save, Listing};
 
 /// The fixture keys: (key, MODEL.SMALL, the layout).
 const CASES: [(&str, bool, RaftLayout); 4] = [
@@ -43,56 +43,12 @@ fn tmp(tag: &str) -> PathBuf {
     d
 }
 
-/// name -> (shape, dtype).
-type Listing = BTreeMap<String, (Vec<usize>, String)>;
-
-/// The listing of `key` in the fixture `file` (`[[name, shape, dtype], ...]`).
-fn listing_in(file: &str, key: &str) -> Listing {
-    let text = std::fs::read_to_string(fixtures().join(file)).expect("listing");
-    let v: serde_json::Value = serde_json::from_str(&text).expect("json");
-    let rows = v[key]
-        .as_array()
-        .unwrap_or_else(|| panic!("{file}: no `{key}`"));
-    rows.iter()
-        .map(|r| {
-            let shape = serde_json::from_value(r[1].clone()).expect("shape");
-            let name = r[0].as_str().expect("name").to_string();
-            (name, (shape, r[2].as_str().expect("dtype").to_string()))
-        })
-        .collect()
-}
-
 fn official(key: &str) -> Listing {
-    listing_in("raft_layouts.json", key)
-}
-
-fn listing_of(path: &Path) -> Listing {
-    let f = read_safetensors(path).expect("read");
-    f.tensors
-        .into_iter()
-        .map(|(n, t)| {
-            let dtype = if matches!(t, StoredTensor::I64(_)) {
-                "int64"
-            } else {
-                "float32"
-            };
-            (n, (t.shape().to_vec(), dtype.to_string()))
-        })
-        .collect()
+    crate::official_checkpoints::official("raft_layouts.json", key)
 }
 
 fn assert_same(got: &Listing, want: &Listing, what: &str) {
-    let extra: Vec<_> = got.keys().filter(|k| !want.contains_key(*k)).collect();
-    let lacking: Vec<_> = want.keys().filter(|k| !got.contains_key(*k)).collect();
-    let other = got
-        .iter()
-        .find(|(k, v)| want.get(*k).is_some_and(|w| w != *v));
-    assert!(
-        got == want,
-        "{what}: written but not official {:?}, official but missing {:?}, differing {other:?}",
-        &extra[..extra.len().min(3)],
-        &lacking[..lacking.len().min(3)],
-    );
+    assert!(got == want, "{what}: {}", first_difference(got, want));
 }
 
 /// The official model's whole state_dict as the fixture script filled it: every name of the
@@ -126,18 +82,6 @@ fn raft_config(small: bool) -> Config {
     let mut c = Config::default();
     c.model.small = small;
     c
-}
-
-/// `checkpoint::save` as the trainer calls it; returns the weights file.
-fn save(model: &FlowModel, run: &Path) -> PathBuf {
-    let opt = AdamW::<f32>::new(AdamWConfig::default());
-    let state = TrainState {
-        step: 3,
-        model: model.name.clone(),
-    };
-    checkpoint::save(run, model, &opt, &state)
-        .expect("save")
-        .join("weights.safetensors")
 }
 
 /// Each layout: weights the official model saved, loaded as `MODEL.LOAD_MODULE` loads them,
@@ -241,7 +185,7 @@ fn training_keeps_the_layout_across_resume() {
         tv,
     ));
     // from scratch: FF_RAFT_FUSION's names (tests/fixtures/official_state_dicts.json)
-    let ff = listing_in("official_state_dicts.json", "raft-small");
+    let ff = crate::official_checkpoints::official("official_state_dicts.json", "raft-small");
     cases.push(("scratch-auto".into(), String::new(), "auto", ff));
     for (tag, load, layout, want) in cases {
         let mut config = train_config(&data);
