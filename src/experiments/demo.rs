@@ -1,11 +1,12 @@
-//! The paper's core comparison, end to end, on a fresh machine with no downloads:
+//! The paper's core comparison, end to end, on a fresh machine with no downloads, in the
+//! paper's protocol (its fine-tunes are 2.5 times the pre-training, RAFT's too):
 //!
 //! 1. a synthetic FlyingChairs in the real on-disk layout and its ORB masks
 //!    (`mask/FlyingChairs_release/orb/`, OpenCV-exact ORB);
-//! 2. pre-train RAFT-small with the sequence loss `L_p` (the paper's baseline: RAFT as
-//!    released, here as pre-trained);
-//! 3. from that checkpoint, fine-tune for the same steps: RAFT with `L_p`, RAFT with the mix
-//!    loss `L_mix`, and FocusRAFT (1x1-conv CCE, point masks) with `L_mix` (`mu = 1,
+//! 2. pre-train RAFT-small with the sequence loss `L_p` (the paper's start: RAFT's FlyingChairs
+//!    checkpoint);
+//! 3. from that checkpoint, fine-tune for 2.5 times the pre-training's steps each: RAFT with
+//!    `L_p`, and FocusRAFT (1x1-conv CCE, point masks) with the mix loss `L_mix` (`mu = 1,
 //!    sigma = 0.01, lambda = 1`), its FFE, context FFE and updater loaded from the pre-trained
 //!    RAFT and its fusion convs started at zero (`MODEL.FUSION_INIT = zero`);
 //! 4. evaluate every model and the zero-flow predictor on the validation split; pictures and
@@ -47,9 +48,9 @@ pub fn run_demo(out: &Path, plan: &DemoPlan) -> Result<PathBuf> {
         let what = match i {
             0 => format!("[2/4] pre-train RAFT-small, {} steps", plan.pretrain_steps),
             _ => format!(
-                "[3/4] {} ({}/3), {} steps",
+                "[3/4] {} ({i}/{}), {} steps",
                 FINETUNED[i - 1],
-                i,
+                FINETUNED.len(),
                 plan.finetune_steps
             ),
         };

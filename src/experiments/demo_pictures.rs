@@ -16,20 +16,15 @@ use crate::viz::flow_png::write_flow_png;
 use crate::viz::plot::{line_plot_with_zoom, scatter_plot, Plot, Series, Zoom};
 use crate::viz::smooth::default_window;
 
-/// Colours of the rows: pre-trained RAFT, RAFT L_p, RAFT L_mix, FocusRAFT L_mix.
-const COLOURS: [[u8; 3]; 4] = [[120, 120, 120], [40, 90, 200], [40, 160, 90], [220, 60, 40]];
+/// Colours of the rows: pre-trained RAFT, RAFT L_p, FocusRAFT L_mix.
+const COLOURS: [[u8; 3]; 3] = [[120, 120, 120], [40, 90, 200], [220, 60, 40]];
 
 /// A picture file and its caption.
 pub type Picture = (String, String);
 
 /// The short chart label of run `i` of [`super::demo_plan::demo_runs`].
 fn short_label(i: usize) -> &'static str {
-    [
-        "RAFT pre-trained",
-        "RAFT L_p",
-        "RAFT L_mix",
-        "FocusRAFT L_mix",
-    ][i]
+    ["RAFT pre-trained", "RAFT L_p", "FocusRAFT L_mix"][i]
 }
 
 /// The label of run `i` of [`super::demo_plan::demo_runs`].
@@ -90,7 +85,7 @@ pub fn draw(out: &Path, results: &DemoResults, set: &ValidationSet) -> Result<Ve
                 row_label(i)
             ),
         ));
-        if i == 1 || i == 3 {
+        if i > 0 {
             pics.extend(pca(out, name, row_label(i), &result.report)?);
         }
     }
@@ -117,8 +112,8 @@ fn curves(out: &Path, results: &DemoResults) -> Result<Picture> {
         .enumerate()
         .map(|(i, p)| Series::new(p, COLOURS[i], short_label(i)).smoothed(default_window(p.len())))
         .collect();
-    // the fine-tunes are short runs at the right end: a second panel shows them apart, from a
-    // little before they start (where the pre-training's curve leads in)
+    // a second panel shows the fine-tunes on their own scale, from a little before they start
+    // (where the pre-training's curve leads in)
     let tune = points[1..].iter().map(Vec::len).max().unwrap_or(0) as f64;
     let zoom = Zoom {
         x: (offset - 0.15 * tune).max(0.0)..offset + tune.max(1.0),
@@ -139,7 +134,7 @@ fn curves(out: &Path, results: &DemoResults) -> Result<Picture> {
     Ok((
         "training_curves.png".into(),
         "end-point error of each training batch; faint: per step, bold: centred moving mean; \
-         right: the fine-tuning steps (shaded on the left) enlarged"
+         right: the fine-tuning steps (shaded on the left) on their own scale"
             .into(),
     ))
 }
@@ -170,7 +165,7 @@ fn bars(out: &Path, results: &DemoResults) -> Result<Picture> {
         label: "zero flow",
         color: [200, 200, 200],
     }];
-    series.extend((0..4).map(|i| BarSeries {
+    series.extend((0..results.runs.len()).map(|i| BarSeries {
         label: short_label(i),
         color: COLOURS[i],
     }));

@@ -1,4 +1,4 @@
-//! The demo's plan: its sizes ([`DemoPlan`]), its four runs ([`demo_runs`]) and what the
+//! The demo's plan: its sizes ([`DemoPlan`]), its three runs ([`demo_runs`]) and what the
 //! pictures and the report read back ([`DemoResults`]).
 
 use std::path::Path;
@@ -23,14 +23,18 @@ pub struct DemoPlan {
 }
 
 impl DemoPlan {
-    /// The default demo (10.5-13 minutes on 2 cores). The steps were chosen on data of
-    /// another seed (see [`super::tiny`]): 6000 pre-training steps reached 0.29 x zero flow
-    /// there, 4000 steps 0.32 x.
+    /// The default demo, in the paper's protocol: each fine-tune is [`FINETUNE_PER_PRETRAIN`]
+    /// times the pre-training (the paper fine-tunes 250k iterations from RAFT's 100k-iteration
+    /// FlyingChairs checkpoint, RAFT with L_p too). The pre-training's length is set by the
+    /// time budget, not by validation numbers: 1000 RAFT-small steps + 2500 RAFT-small steps
+    /// + 2500 FocusRAFT steps (about 1.3 x a RAFT-small step) are about 6750 RAFT-small steps,
+    /// what the earlier 6000 + 3 x 200 demo trained in 10.5-13 minutes on 2 cores.
     pub fn full() -> Self {
+        let pretrain_steps = 1000;
         DemoPlan {
             pairs: 800,
-            pretrain_steps: 6000,
-            finetune_steps: 200,
+            pretrain_steps,
+            finetune_steps: (pretrain_steps as f64 * FINETUNE_PER_PRETRAIN) as usize,
             iters: 6,
             eval_iters: 12,
         }
@@ -40,22 +44,25 @@ impl DemoPlan {
     pub fn quick() -> Self {
         DemoPlan {
             pairs: 80,
-            pretrain_steps: 30,
-            finetune_steps: 10,
+            pretrain_steps: 8,
+            finetune_steps: 20,
             iters: 3,
             eval_iters: 4,
         }
     }
 }
 
-/// The labels of the fine-tuned rows, in [`demo_runs`] order after the pre-training.
-pub const FINETUNED: [&str; 3] = [
+/// The paper's ratio of fine-tuning to pre-training steps (250k / 100k iterations).
+pub const FINETUNE_PER_PRETRAIN: f64 = 2.5;
+
+/// The labels of the fine-tuned rows, in [`demo_runs`] order after the pre-training: the
+/// paper's main comparison, each model with its paper loss.
+pub const FINETUNED: [&str; 2] = [
     "RAFT fine-tuned with L_p",
-    "RAFT fine-tuned with L_mix",
     "FocusRAFT fine-tuned with L_mix",
 ];
 
-/// The four runs of `plan` on the data under `data`.
+/// The three runs of `plan` on the data under `data`.
 pub fn demo_runs(plan: &DemoPlan, data: &Path) -> Vec<RunSpec> {
     let stage = |model: &str, loss: &str, steps: usize| {
         let mut c = tiny_config(data, model, loss, steps, 2023);
@@ -77,11 +84,6 @@ pub fn demo_runs(plan: &DemoPlan, data: &Path) -> Vec<RunSpec> {
             parent: Some("pretrain".into()),
         },
         RunSpec {
-            name: "raft-mix".into(),
-            config: stage("raft", "MixLoss", plan.finetune_steps),
-            parent: Some("pretrain".into()),
-        },
-        RunSpec {
             name: "focusraft-mix".into(),
             config: focus,
             parent: Some("pretrain".into()),
@@ -95,4 +97,39 @@ pub struct DemoResults {
     pub zero: EvalReport,
     /// The runs, in [`demo_runs`] order.
     pub runs: Vec<(RunSpec, RunResult)>,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_fine_tunes_are_the_papers_main_comparison_at_its_ratio() {
+        let plan = DemoPlan::full();
+        assert_eq!(plan.finetune_steps * 2, plan.pretrain_steps * 5);
+        let runs = demo_runs(&plan, Path::new("data"));
+        let names: Vec<&str> = runs.iter().map(|r| r.name.as_str()).collect();
+        assert_eq!(names, ["pretrain", "raft-lp", "focusraft-mix"]);
+        let pre = &runs[0].config;
+        assert_eq!(pre.train.num_steps, 1000);
+        assert_eq!(pre.optimizer.lr, super::super::tiny::TINY_SCRATCH_LR);
+        assert_eq!(runs[0].parent, None);
+        for (run, (model, loss)) in runs[1..]
+            .iter()
+            .zip([("raft", "EPELoss"), ("focusraft-small-narrow", "MixLoss")])
+        {
+            let c = &run.config;
+            assert_eq!(run.parent.as_deref(), Some("pretrain"));
+            assert_eq!(
+                (c.model.name.as_str(), c.train.loss_type.as_str()),
+                (model, loss)
+            );
+            assert!(c.model.small, "RAFT-small's host");
+            assert_eq!(c.train.num_steps, 2500);
+            assert_eq!(c.optimizer.lr, 4e-4, "fine-tunes keep the official rate");
+            assert_eq!(c.global.seed, pre.global.seed);
+        }
+        assert_eq!(runs[2].config.model.fusion_init, "zero");
+        assert_eq!(runs.len(), FINETUNED.len() + 1);
+    }
 }

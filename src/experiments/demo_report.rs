@@ -1,9 +1,9 @@
 //! The demo's `report.md`: what was run, every row's figures beside the zero-flow floor, and
 //! whether the paper's direction held, then the pictures.
 //!
-//! The direction under test (the paper's FlyingChairs table): FocusRAFT fine-tuned with `L_mix`
-//! has a lower ORB key-point EPE than every RAFT row (pre-trained, fine-tuned with `L_p`,
-//! fine-tuned with `L_mix`). The demo trains one seed, so a gap is reported as measured and
+//! The direction under test (the paper's FlyingChairs key-point table): FocusRAFT fine-tuned
+//! with `L_mix` has a lower ORB key-point EPE than every RAFT row (pre-trained, and fine-tuned
+//! with `L_p` for the same steps). The demo trains one seed, so a gap is reported as measured and
 //! not tested against a spread; `focusflow study` repeats the comparison over seeds.
 
 use std::path::{Path, PathBuf};
@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result};
 
 use super::demo_pictures::{row_label, Picture};
-use super::demo_plan::{DemoPlan, DemoResults};
+use super::demo_plan::{DemoPlan, DemoResults, FINETUNE_PER_PRETRAIN};
 use super::tiny::{DEMO_FRAME, TINY_SIZE};
 use crate::eval::evaluate::EvalReport;
 
@@ -75,17 +75,18 @@ pub fn verdict(results: &DemoResults) -> String {
     md += "This is one seed: the gap is not compared with the spread across seeds, which \
            `focusflow study` measures.\n";
     let zero = results.zero.overall_epe;
-    let worst = reports
+    // the fine-tuned models: the pre-training is a third of their steps by design
+    let worst = reports[1..]
         .iter()
         .map(|r| r.overall_epe / zero)
         .fold(0.0, f64::max);
     let side = if worst <= TARGET_RATIO {
-        "every trained model is within"
+        "every fine-tuned model is within"
     } else {
         "above"
     };
     md += &format!(
-        "\nThe largest Overall EPE of a trained model is {worst:.2} x the zero-flow EPE \
+        "\nThe largest Overall EPE of a fine-tuned model is {worst:.2} x the zero-flow EPE \
          ({zero:.3} px): {side} {TARGET_RATIO:.2} x, the level this demo aims at.\n"
     );
     md
@@ -106,7 +107,8 @@ pub fn write_report(
         "{} synthetic pairs of {}x{} ({val} for validation; training crops {}x{}). RAFT-small \
          is pre-trained {} steps \
          with L_p (peak learning rate {:e}); from its last checkpoint each model below is \
-         fine-tuned {} steps ({:e}; batch 2, {} iterations, the tiny-scale recipe of \
+         fine-tuned {} steps, {FINETUNE_PER_PRETRAIN} x the pre-training as in the paper's \
+         protocol ({:e}; batch 2, {} iterations, the tiny-scale recipe of \
          `src/experiments/tiny.rs`). Evaluation: {} \
          iterations on the validation split; key-point EPE is the mean of per-image means at \
          ORB key points, as the official `evaluate.py`. This invocation took {:.0} s and \
@@ -127,10 +129,11 @@ pub fn write_report(
         results.runs.len()
     );
     md += "Rows: *zero flow* is the floor (its EPE is the mean flow magnitude); *RAFT \
-           pre-trained* is the paper's baseline row (RAFT as released); the fine-tuned rows start \
-           from it. FocusRAFT adds the Condition Control Encoder (1x1-conv fusion, point masks of \
-           ORB key points, fusion convs started at zero so that it starts as the pre-trained \
-           RAFT); L_mix is L_p + CPCL (mu = 1, sigma = 0.01, lambda = 1).\n\n## Result\n\n";
+           pre-trained* is the checkpoint both fine-tunes start from (the paper's RAFT chairs \
+           checkpoint); RAFT fine-tuned with L_p for the same steps is the paper's RAFT row. \
+           FocusRAFT adds the Condition Control Encoder (1x1-conv fusion, point masks of ORB \
+           key points, fusion convs started at zero so that it starts as the pre-trained RAFT); \
+           L_mix is L_p + CPCL (mu = 1, sigma = 0.01, lambda = 1).\n\n## Result\n\n";
     md += &result_table(results);
     md.push('\n');
     md += &verdict(results);
@@ -201,24 +204,25 @@ mod tests {
 
     #[test]
     fn verdict_compares_focusraft_with_every_raft_row() {
-        let v = verdict(&results(&[(1.2, 2.0), (1.0, 1.8), (1.1, 1.9), (1.0, 1.5)]));
+        let v = verdict(&results(&[(1.6, 2.0), (1.2, 1.8), (1.0, 1.5)]));
         assert!(
             v.contains("**held**") && v.contains("1.500 against the best RAFT row's 1.800"),
             "{v}"
         );
-        // the worst trained row, 1.2 / 4.0, is at the target
+        // the worst fine-tuned row, 1.2 / 4.0, is at the target (the pre-training's 1.6 is not
+        // a fine-tuned model)
         assert!(
-            v.contains("0.30 x the zero-flow EPE (4.000 px): every trained model is within"),
+            v.contains("0.30 x the zero-flow EPE (4.000 px): every fine-tuned model is within"),
             "{v}"
         );
-        // one RAFT row (here the L_mix fine-tune) beats FocusRAFT: did not hold
-        let v = verdict(&results(&[(1.2, 2.0), (1.0, 1.8), (1.1, 1.4), (1.0, 1.5)]));
+        // one RAFT row (here the pre-trained one) beats FocusRAFT: did not hold
+        let v = verdict(&results(&[(1.2, 1.4), (1.0, 1.8), (1.0, 1.5)]));
         assert!(
             v.contains("**did not hold**") && v.contains("(+7.1%)"),
             "{v}"
         );
-        // one trained row at 1.6 / 4.0 misses the target, and the sentence says so
-        let v = verdict(&results(&[(1.2, 2.0), (1.6, 1.8), (1.1, 1.4), (1.0, 1.5)]));
+        // one fine-tuned row at 1.6 / 4.0 misses the target, and the sentence says so
+        let v = verdict(&results(&[(1.2, 2.0), (1.6, 1.8), (1.0, 1.5)]));
         assert!(
             v.contains("0.40 x the zero-flow EPE (4.000 px): above 0.30 x"),
             "{v}"
@@ -227,11 +231,11 @@ mod tests {
 
     #[test]
     fn table_puts_the_zero_flow_row_first_with_ratios() {
-        let t = result_table(&results(&[(1.2, 2.0), (1.0, 1.8), (1.1, 1.9), (2.0, 1.5)]));
+        let t = result_table(&results(&[(1.2, 2.0), (1.0, 1.8), (2.0, 1.5)]));
         let lines: Vec<&str> = t.lines().collect();
         assert!(lines[2].starts_with("| zero flow") && lines[2].contains("| 4.000 | 1.00 |"));
         assert!(
-            lines[6].starts_with("| FocusRAFT fine-tuned with L_mix | 2.000 | 0.50 |"),
+            lines[5].starts_with("| FocusRAFT fine-tuned with L_mix | 2.000 | 0.50 |"),
             "{t}"
         );
     }
