@@ -26,9 +26,9 @@ impl DemoPlan {
     /// The default demo, in the paper's protocol: each fine-tune is [`FINETUNE_PER_PRETRAIN`]
     /// times the pre-training (the paper fine-tunes 250k iterations from RAFT's 100k-iteration
     /// FlyingChairs checkpoint, RAFT with L_p too). The pre-training's length is set by the
-    /// time budget, not by validation numbers: 1000 RAFT-small steps + 2500 RAFT-small steps
-    /// + 2500 FocusRAFT steps (about 1.3 x a RAFT-small step) are about 6750 RAFT-small steps,
-    /// what the earlier 6000 + 3 x 200 demo trained in 10.5-13 minutes on 2 cores.
+    /// time budget, not by validation numbers: 1000 RAFT-small steps, 2500 more, and 2500
+    /// FocusRAFT steps (about 1.3 x a RAFT-small step) are about 6750 RAFT-small steps, what
+    /// the earlier 6000 + 3 x 200 demo trained in 10.5-13 minutes on 2 cores.
     pub fn full() -> Self {
         let pretrain_steps = 1000;
         DemoPlan {
