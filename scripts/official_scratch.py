@@ -14,6 +14,13 @@ Usage (from the crate root):
         --data results/study-paper/data --steps 600 --seeds 1 2 3 \
         --out results/scratch-official/official_scratch.json
 
+Checks of the initialisation (results/scratch-official/plateau/): `--save-init FILE` writes
+each run's initial state_dict (the official names, `flow_net.`-prefixed: focusflow's
+`focusflow` layout, which `MODEL.LOAD_MODULE` reads) before the first step; `--init-from FILE`
+starts every run from a state_dict instead (safetensors, e.g. a focusflow checkpoint, or a
+`.pth`; strict, all names). The model is built (its random numbers drawn) in either case, so the
+data order and the augmentation stay those of the seed.
+
 What comes from the official code (imported from `--official`, commit recorded in the JSON):
 - the networks: `FF_RAFT_FUSION` of `core/models/ff-raft/FF_RAFT_Core/ff_raft.py`, built as
   `train.py` builds it. FocusRAFT-small: `FUSION = parallel`, `FUSION_TYPE = 1x1conv`,
@@ -301,6 +308,43 @@ def evaluate(model, pairs, torch, zero=False):
     }
 
 
+INIT_IO = {"save": None, "load": None}
+
+
+def save_state_dict(model, path, torch):
+    """The model's `state_dict()` (the official names: `flow_net.`-prefixed for FF_RAFT_FUSION,
+    focusflow's `focusflow` layout) as safetensors (`.safetensors`) or `torch.save` (else)."""
+    sd = {k: v.detach().clone().contiguous() for k, v in model.state_dict().items()}
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    if path.endswith(".safetensors"):
+        from safetensors.torch import save_file
+        # the official block registers its shortcut norm as `norm3` and `downsample.1`: one
+        # tensor under two names, which safetensors refuses to share (hence the clones above)
+        save_file(sd, path)
+    else:
+        torch.save(sd, path)
+
+
+def load_state_dict_file(model, path, torch):
+    """Loads a state_dict file (safetensors, e.g. a focusflow checkpoint, or a `.pth`) with
+    `strict=True`; missing or unexpected names fail with one line."""
+    if not os.path.isfile(path):
+        fail(f"--init-from {path}: no such file")
+    if path.endswith(".safetensors"):
+        from safetensors.torch import load_file
+        sd = load_file(path)
+    else:
+        sd = torch.load(path, map_location="cpu")
+    own = model.state_dict()
+    sd = {k: v.to(own[k].dtype) if k in own else v for k, v in sd.items()}
+    missing = sorted(set(own) - set(sd))
+    unexpected = sorted(set(sd) - set(own))
+    if missing or unexpected:
+        fail(f"--init-from {path}: {len(missing)} names missing (first {missing[:3]}), "
+             f"{len(unexpected)} unexpected (first {unexpected[:3]})")
+    model.load_state_dict(sd, strict=True)
+
+
 def window_mean(values, end, width=20):
     """Mean of the `width` values ending at step `end` (1-based), or None if not trained."""
     if len(values) < end:
@@ -328,6 +372,14 @@ def train_one(mods, net, seed, steps, data, val_pairs, val_every, torch, log):
     loader = torch.utils.data.DataLoader(train_set, batch_size=RECIPE["batch_size"], shuffle=True,
                                          num_workers=0, drop_last=True)
     model = build_model(FF_RAFT_FUSION, net)
+    # --save-init / --init-from (checks of the initialisation): the model is built, drawing its
+    # random numbers, in either case, so the data order and augmentation stay the same
+    if INIT_IO["save"]:
+        save_state_dict(model, INIT_IO["save"].format(net=net, seed=seed), torch)
+        log(f"  {net} seed {seed}: initial weights written to {INIT_IO['save'].format(net=net, seed=seed)}")
+    if INIT_IO["load"]:
+        load_state_dict_file(model, INIT_IO["load"], torch)
+        log(f"  {net} seed {seed}: initial weights read from {INIT_IO['load']} (strict: every tensor)")
     params = sum(p.numel() for p in model.parameters() if p.requires_grad)
     optimizer = torch.optim.AdamW(filter(lambda p: p.requires_grad, model.parameters()),
                                   lr=RECIPE["lr"], weight_decay=RECIPE["weight_decay"],
@@ -413,6 +465,12 @@ def main():
                     help="train on the frames without augmentation (a departure, for checks)")
     ap.add_argument("--threads", type=int, default=1,
                     help="torch CPU threads (1: on a shared 2-core machine 2 threads spin-wait: 8-16 s per FocusRAFT step against 1.6)")
+    ap.add_argument("--save-init", default=None,
+                    help="write each run's initial state_dict to this file ({net} and {seed} are "
+                         "replaced; .safetensors or torch.save) before training")
+    ap.add_argument("--init-from", default=None,
+                    help="start from this state_dict (safetensors, e.g. a focusflow checkpoint, or "
+                         ".pth; strict) instead of the official random init (a departure, for checks)")
     ap.add_argument("--out", default=None, help="JSON to write (rewritten after every run)")
     args = ap.parse_args()
     for p in ("FlyingChairs_release/FlyingChairs_train_val.txt", "mask/FlyingChairs_release/orb"):
@@ -426,6 +484,10 @@ def main():
         fail("--lr must be positive")
     RECIPE["lr"] = args.lr
     RECIPE["augment"] = not args.no_augment
+    INIT_IO["save"] = args.save_init
+    INIT_IO["load"] = args.init_from
+    if args.init_from:
+        RECIPE["init_from"] = os.path.abspath(args.init_from)
 
     import torch
     torch.set_num_threads(args.threads)
