@@ -487,6 +487,8 @@ def main():
     INIT_IO["save"] = args.save_init
     INIT_IO["load"] = args.init_from
     if args.init_from:
+        if not os.path.isfile(args.init_from):
+            fail(f"--init-from {args.init_from}: no such file")
         RECIPE["init_from"] = os.path.abspath(args.init_from)
 
     import torch
