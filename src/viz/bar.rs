@@ -7,9 +7,13 @@ use std::path::Path;
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, VPos};
 
-use super::canvas::{axis_names, legend, render, rgb, text_style, tick_label, INK, INK_RGB};
+use super::canvas::{axis_names, legend, render, rgb, text_style, tick_label, INK, INK_RGB, W};
 pub use super::canvas::{Plot, PlotError};
-use super::text::Text;
+use super::text::{wrap_words, Text};
+
+/// Size and line height of the category names (px).
+const CATEGORY_SIZE: f64 = 14.0;
+const CATEGORY_LINE: i32 = 17;
 
 /// One bar: its height and the half-length of its error bar.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -91,13 +95,21 @@ pub fn bar_chart(
     let yr = if lo < 0.0 { lo - pad } else { 0.0 }..if hi > 0.0 { hi + pad } else { 0.0 };
     let legend = legend(series.iter().map(|s| (s.label, s.color)));
     let n = groups.len().max(1) as f64;
+    // category names wrap to their group's width (the plotting area is the canvas less the
+    // margins and the y label area below), and the label area grows by a line per extra line
+    let group_px = ((W as f64 - 8.0 - 24.0 - 70.0) / n * 0.95) as i32;
+    let names: Vec<Vec<String>> = groups
+        .iter()
+        .map(|g| wrap_words(g.category, CATEGORY_SIZE, group_px))
+        .collect();
+    let rows = names.iter().map(Vec::len).max().unwrap_or(1).max(1) as i32;
     render(path, plot, &legend, |area| {
         let mut chart = ChartBuilder::on(area)
             .margin_left(8)
             .margin_right(24)
             .margin_top(6)
             .margin_bottom(6)
-            .x_label_area_size(56)
+            .x_label_area_size(56 + CATEGORY_LINE * (rows - 1))
             .y_label_area_size(70)
             .build_cartesian_2d(0.0..n, yr.clone())?;
         chart
@@ -128,12 +140,15 @@ pub fn bar_chart(
                 ])?;
             }
         }
-        // category names under the axis, centred on their group
+        // category names under the axis, centred on their group, one line under another
         let (ox, oy) = area.get_base_pixel();
-        for (i, g) in groups.iter().enumerate() {
+        for (i, lines) in names.iter().enumerate() {
             let (x, bottom) = chart.backend_coord(&(i as f64 + 0.5, yr.start));
-            let at = (x - ox, bottom - oy + 6);
-            area.draw(&Text::new(g.category, at, 14.0, INK_RGB).anchored(HPos::Center, VPos::Top))?;
+            for (l, line) in lines.iter().enumerate() {
+                let at = (x - ox, bottom - oy + 6 + CATEGORY_LINE * l as i32);
+                let text = Text::new(line, at, CATEGORY_SIZE, INK_RGB);
+                area.draw(&text.anchored(HPos::Center, VPos::Top))?;
+            }
         }
         let pixels = chart.plotting_area().get_pixel_range();
         axis_names(area, pixels, plot.x_label, plot.y_label)?;
@@ -247,6 +262,65 @@ mod tests {
             );
         }
         std::fs::remove_file(&path).unwrap();
+    }
+
+    #[test]
+    fn long_category_names_wrap_within_their_group() {
+        let path = std::env::temp_dir().join(format!("ff-bar-wrap-{}.png", std::process::id()));
+        let series = [BarSeries {
+            label: "a",
+            color: RAFT,
+        }];
+        let bars = [Bar {
+            mean: 2.0,
+            spread: 0.0,
+        }];
+        let names = [
+            "RAFT",
+            "FocusRAFT, official (Kaiming fusion)",
+            "FocusRAFT, fusion started at zero",
+            "FocusRAFT, zero fusion, peak rate 4e-4",
+            "FocusRAFT, zero fusion, warm-up 30%",
+        ];
+        let groups: Vec<BarGroup> = names
+            .iter()
+            .map(|&category| BarGroup {
+                category,
+                bars: &bars,
+            })
+            .collect();
+        bar_chart(&path, &Plot::default(), &series, &groups).unwrap();
+        let img = image::open(&path).unwrap().to_rgb8();
+        std::fs::remove_file(&path).unwrap();
+        // the bars' columns and the axis (the bars' bottom row)
+        let plot = TITLE_BAND + LEGEND_BAND..H; // below the legend's swatch
+        let cols: Vec<u32> = (0..W)
+            .filter(|&x| plot.clone().any(|y| img.get_pixel(x, y).0 == RAFT))
+            .collect();
+        let bottom = plot
+            .filter(|&y| cols.iter().any(|&x| img.get_pixel(x, y).0 == RAFT))
+            .max()
+            .unwrap();
+        let ink = |x: u32, y: u32| img.get_pixel(x, y).0.iter().all(|&v| v < 110);
+        let band = bottom + 4..H;
+        // the column halfway between two neighbouring bars is the groups' border: no name crosses
+        let edges: Vec<(u32, u32)> = cols
+            .windows(2)
+            .filter(|w| w[1] > w[0] + 1)
+            .map(|w| (w[0], w[1]))
+            .collect();
+        assert_eq!(edges.len(), names.len() - 1, "{edges:?}");
+        for (right, left) in edges {
+            let border = (right + left) / 2;
+            assert!(
+                !band.clone().any(|y| ink(border, y)),
+                "a category name crosses x = {border}"
+            );
+        }
+        // the long names took more than one line: ink spans more than one line's height
+        let (l, r) = (cols[cols.len() / 2] - 40, cols[cols.len() / 2] + 40);
+        let rows: Vec<u32> = band.filter(|&y| (l..r).any(|x| ink(x, y))).collect();
+        assert!(rows.last().unwrap() - rows[0] > CATEGORY_LINE as u32, "{rows:?}");
     }
 
     #[test]

@@ -105,6 +105,22 @@ pub fn text_width(text: &str, size: f64) -> i32 {
     layout(text, size as f32).width.ceil() as i32
 }
 
+/// `text` broken at spaces into lines no wider than `max_width` px at `size` (a single word
+/// wider than that keeps a line of its own): category names under narrow bar groups.
+pub fn wrap_words(text: &str, size: f64, max_width: i32) -> Vec<String> {
+    let mut lines: Vec<String> = Vec::new();
+    for word in text.split_whitespace() {
+        match lines.last_mut() {
+            Some(line) if text_width(&format!("{line} {word}"), size) <= max_width => {
+                line.push(' ');
+                line.push_str(word);
+            }
+            _ => lines.push(word.to_string()),
+        }
+    }
+    lines
+}
+
 /// Each ink pixel of `text` laid out with its box's top-left at (0, 0): `(x, y, coverage)`.
 pub fn coverage(text: &str, size: f32) -> (Vec<(i32, i32, f32)>, Layout) {
     let lay = layout(text, size);
@@ -247,6 +263,24 @@ mod tests {
         assert!((two - (2.0 * one + space)).abs() < 1e-3);
         assert!(space > 3.5 && space < 5.5, "{space}");
         assert_eq!(text_width("", 15.0), 0);
+    }
+
+    #[test]
+    fn wrapping_keeps_the_words_and_the_width() {
+        let text = "FocusRAFT, zero fusion, peak rate 4e-4";
+        let lines = wrap_words(text, 14.0, 130);
+        assert!(lines.len() >= 2, "{lines:?}");
+        assert_eq!(lines.join(" "), text);
+        for l in &lines {
+            assert!(text_width(l, 14.0) <= 130, "{l:?}");
+        }
+        // wide enough: one line; a word wider than the limit stands alone
+        assert_eq!(wrap_words(text, 14.0, 1000), [text]);
+        assert_eq!(
+            wrap_words("a FocusRAFT b", 14.0, 20),
+            ["a", "FocusRAFT", "b"]
+        );
+        assert!(wrap_words("  ", 14.0, 50).is_empty());
     }
 
     #[test]
