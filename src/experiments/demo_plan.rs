@@ -26,11 +26,11 @@ impl DemoPlan {
     /// The default demo, in the paper's protocol: each fine-tune is [`FINETUNE_PER_PRETRAIN`]
     /// times the pre-training (the paper fine-tunes 250k iterations from RAFT's 100k-iteration
     /// FlyingChairs checkpoint, RAFT with L_p too). The pre-training's length is set by the
-    /// time budget, not by validation numbers: 1000 RAFT-small steps, 2500 more, and 2500
-    /// FocusRAFT steps (about 1.3 x a RAFT-small step) are about 6750 RAFT-small steps, what
-    /// the earlier 6000 + 3 x 200 demo trained in 10.5-13 minutes on 2 cores.
+    /// time budget, not by validation numbers: on 2 uncontended cores the data took 74 s, a
+    /// RAFT-small step 0.10 s and a FocusRAFT step about 0.13 s, so 1000 + 2 x 2500 steps came
+    /// to about 14.5 minutes; 800 + 2 x 2000 leave a margin for slower machines.
     pub fn full() -> Self {
-        let pretrain_steps = 1000;
+        let pretrain_steps = 800;
         DemoPlan {
             pairs: 800,
             pretrain_steps,
@@ -111,7 +111,7 @@ mod tests {
         let names: Vec<&str> = runs.iter().map(|r| r.name.as_str()).collect();
         assert_eq!(names, ["pretrain", "raft-lp", "focusraft-mix"]);
         let pre = &runs[0].config;
-        assert_eq!(pre.train.num_steps, 1000);
+        assert_eq!(pre.train.num_steps, 800);
         assert_eq!(pre.optimizer.lr, super::super::tiny::TINY_SCRATCH_LR);
         assert_eq!(runs[0].parent, None);
         for (run, (model, loss)) in runs[1..]
@@ -125,7 +125,7 @@ mod tests {
                 (model, loss)
             );
             assert!(c.model.small, "RAFT-small's host");
-            assert_eq!(c.train.num_steps, 2500);
+            assert_eq!(c.train.num_steps, 2000);
             assert_eq!(c.optimizer.lr, 4e-4, "fine-tunes keep the official rate");
             assert_eq!(c.global.seed, pre.global.seed);
         }

@@ -48,7 +48,7 @@
 //! (Five of these ran two at a time on one thread each, so their last digits differ from a
 //! two-thread rerun.) Only more steps helped. The demo first pre-trained 6000 steps and
 //! fine-tuned 200; it now follows the paper's protocol (fine-tunes of 2.5 x the pre-training,
-//! [`super::demo_plan::DemoPlan::full`]), which in the same time allows a 1000-step pre-training.
+//! `DemoPlan::full` in `demo_plan.rs`), which in the same time allows an 800-step pre-training.
 //!
 //! Everything else (AdamW, 4e-4 peak for fine-tuning, OneCycle with 5% warm-up, clip 1, gamma 0.8, photometric
 //! jitter and flips, `MASK_AUG = official`) is the official value.

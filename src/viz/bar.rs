@@ -320,7 +320,10 @@ mod tests {
         // the long names took more than one line: ink spans more than one line's height
         let (l, r) = (cols[cols.len() / 2] - 40, cols[cols.len() / 2] + 40);
         let rows: Vec<u32> = band.filter(|&y| (l..r).any(|x| ink(x, y))).collect();
-        assert!(rows.last().unwrap() - rows[0] > CATEGORY_LINE as u32, "{rows:?}");
+        assert!(
+            rows.last().unwrap() - rows[0] > CATEGORY_LINE as u32,
+            "{rows:?}"
+        );
     }
 
     #[test]
