@@ -232,26 +232,32 @@ def official_cfg():
     )
 
 
-def torchvision_raft_small():
-    """torchvision's `raft_small(weights=None)` behind `FF_RAFT_FUSION`'s call signature (a
-    check that this script's loop and data can train a RAFT-small: not the official code).
-    Its 128x128 minimum is lifted as in scripts/bench_torch_raft.py."""
+def torchvision_raft(build):
+    """A torchvision RAFT (`build`: `raft_small` or `raft_large`, called with `weights=None`)
+    behind `FF_RAFT_FUSION`'s call signature: frames 0..255 mapped to [-1, 1] (official RAFT's
+    `2 * (image / 255) - 1`), its 128x128 minimum lifted as in scripts/bench_torch_raft.py."""
     import torch
-    from torchvision.models.optical_flow import raft_small
     sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
     from bench_torch_raft import build_pyramid_any_size
 
-    class TorchvisionRaftSmall(torch.nn.Module):
+    class TorchvisionRaft(torch.nn.Module):
         def __init__(self):
             super().__init__()
-            self.net = raft_small(weights=None)
+            self.net = build(weights=None)
             type(self.net.corr_block).build_pyramid = build_pyramid_any_size
 
         def forward(self, image1, image2, mask1=None, mask2=None, raft_iters=12, flow_init=None, test_mode=False):
             flows = self.net(2 * (image1 / 255.0) - 1.0, 2 * (image2 / 255.0) - 1.0, num_flow_updates=raft_iters)
             return (None, flows[-1]) if test_mode else flows
 
-    return TorchvisionRaftSmall()
+    return TorchvisionRaft()
+
+
+def torchvision_raft_small():
+    """torchvision's `raft_small(weights=None)` behind `FF_RAFT_FUSION`'s call signature (a
+    check that this script's loop and data can train a RAFT-small: not the official code)."""
+    from torchvision.models.optical_flow import raft_small
+    return torchvision_raft(raft_small)
 
 
 def build_model(FF_RAFT_FUSION, net):

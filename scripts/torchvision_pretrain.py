@@ -98,27 +98,13 @@ def read_recipe(path):
 
 
 def torchvision_raft_large():
-    """torchvision's `raft_large(weights=None)` behind `FF_RAFT_FUSION`'s call signature, as
-    `official_scratch.torchvision_raft_small` wraps raft_small: frames 0..255 mapped to [-1, 1]
-    (official RAFT's `2 * (image / 255) - 1`), its 128x128 minimum lifted (scripts/bench_torch_raft.py).
+    """torchvision's `raft_large(weights=None)` behind `FF_RAFT_FUSION`'s call signature
+    (`official_scratch.torchvision_raft`, shared with raft_small).
     torchvision's own corr lookup is kept: on the 1x2 fourth level (96x128 crops) its
     `grid_sample` leaves y unnormalised (`if h > 1`), so every y samples the single row,
     where the official code at torch 2.0 (and focusflow) sample 0 (README)."""
-    import torch
     from torchvision.models.optical_flow import raft_large
-    from bench_torch_raft import build_pyramid_any_size
-
-    class TorchvisionRaftLarge(torch.nn.Module):
-        def __init__(self):
-            super().__init__()
-            self.net = raft_large(weights=None)
-            type(self.net.corr_block).build_pyramid = build_pyramid_any_size
-
-        def forward(self, image1, image2, mask1=None, mask2=None, raft_iters=12, flow_init=None, test_mode=False):
-            flows = self.net(2 * (image1 / 255.0) - 1.0, 2 * (image2 / 255.0) - 1.0, num_flow_updates=raft_iters)
-            return (None, flows[-1]) if test_mode else flows
-
-    return TorchvisionRaftLarge()
+    return osc.torchvision_raft(raft_large)
 
 
 def resumable_sampler_class(torch):
