@@ -6,6 +6,7 @@ use clap::Args;
 
 use crate::experiments::study::{dry_run, run_study};
 use crate::experiments::study_plan::StudyPlan;
+use crate::experiments::study_schedule::Schedule;
 
 /// Arguments of `focusflow study`.
 #[derive(Args, Debug)]
@@ -26,6 +27,11 @@ pub struct StudyArgs {
     /// same command again to continue a killed study.
     #[arg(long, default_value = "runs/study")]
     pub out: std::path::PathBuf,
+    /// Runs at a time after the pre-training, each on RAYON_NUM_THREADS / jobs threads (the
+    /// pre-training runs alone on all of them). A run's numbers depend on its thread count, so
+    /// rerun a study with the same value; `--dry-run` says which value finishes sooner.
+    #[arg(long, default_value_t = 1)]
+    pub jobs: usize,
     /// Print the plan's runs, their steps and the estimated hours on this machine (from a few
     /// timed steps of each kind of run), and train nothing.
     #[arg(long)]
@@ -55,7 +61,8 @@ pub fn run(args: &StudyArgs) -> Result<()> {
         print!("{}", dry_run(&plan, 3)?);
         return Ok(());
     }
-    let report = run_study(&args.out, &plan)?;
+    let schedule = Schedule::new(args.jobs)?;
+    let report = run_study(&args.out, &plan, schedule)?;
     println!("report: {}", report.display());
     Ok(())
 }

@@ -10,14 +10,15 @@ use std::time::Instant;
 
 use anyhow::Result;
 
-use super::runs::{execute, run_root, RunSpec};
+use super::runs::{execute, run_root, RunResult, RunSpec};
 use super::study_cells::{pretrain_run, CellRun, Setting};
 use super::study_plan::{seeds, StudyPlan};
+use super::study_schedule::{makespan, phases, run_parallel, Event, Schedule};
 use super::study_tables::{settings, tables};
 use super::tiny::{ensure_data, tiny_synth, TINY_SIZE};
 use crate::data::keypoints::detect::Detector;
 use crate::data::synthetic::write_chairs_detector_masks;
-use crate::train::step_probe::median_train_seconds;
+use crate::train::step_probe::{concurrent_train_seconds, median_train_seconds};
 
 /// Every run of the plan: the pre-training, then table by table every seed of its cells not
 /// listed before (so the first tables are complete over seeds before the later ones start).
@@ -58,8 +59,8 @@ fn cost(spec: &RunSpec) -> f64 {
     w * spec.config.train.num_steps as f64
 }
 
-/// Runs the study into `out`; returns the report's path.
-pub fn run_study(out: &Path, plan: &StudyPlan) -> Result<PathBuf> {
+/// Runs the study into `out` on `schedule`; returns the report's path.
+pub fn run_study(out: &Path, plan: &StudyPlan, schedule: Schedule) -> Result<PathBuf> {
     let out = &run_root(out)?;
     // one study or demo per folder; its training runs lock their own subfolders
     let _lock = crate::train::run_lock::RunLock::acquire_verbose(out)?;
@@ -86,53 +87,116 @@ pub fn run_study(out: &Path, plan: &StudyPlan) -> Result<PathBuf> {
         }
     }
     let runs = all_runs(plan, &data);
-    let total: f64 = runs.iter().map(|(_, s)| cost(s)).sum();
-    // steps done (trained or read back), and the steps trained in this call with their time
-    let (mut done, mut trained, mut spent) = (0.0, 0.0, 0.0);
-    let mut cells = Vec::new();
-    for (k, (cell, spec)) in runs.iter().enumerate() {
-        let eta = if trained > 0.0 {
-            format!("{:.0} min", (total - done) * spent / trained / 60.0)
+    let specs: Vec<RunSpec> = runs.iter().map(|(_, s)| s.clone()).collect();
+    let mut progress = StudyProgress::new(&specs, schedule.jobs);
+    let mut results: Vec<Option<RunResult>> = vec![None; runs.len()];
+    let (first, rest) = phases(&specs);
+    // the pre-training alone, on every thread of this pool
+    for &k in &first {
+        progress.started(k, schedule.threads);
+        let started = Instant::now();
+        let result = execute(&specs[k], &root, true)?;
+        progress.finished(k, &result, started.elapsed().as_secs_f64());
+        results[k] = Some(result);
+    }
+    let per_job = schedule.threads_per_job();
+    run_parallel(&specs, &rest, &root, schedule.jobs, per_job, |event| {
+        match event {
+            Event::Started(k) => progress.started(k, per_job),
+            Event::Finished(k, result, took) => {
+                let result = (*result)?;
+                progress.finished(k, &result, took);
+                results[k] = Some(result);
+            }
+        }
+        Ok(())
+    })?;
+    let cells: Vec<CellRun> = runs
+        .iter()
+        .zip(results)
+        .filter_map(|((cell, _), result)| {
+            let (setting, seed) = (*cell)?;
+            Some(CellRun {
+                setting,
+                seed,
+                report: result.expect("every run finished").report,
+            })
+        })
+        .collect();
+    super::study_report::write(out, plan, &cells)
+}
+
+/// The study's lines as runs start and finish: the run, its thread count, the share of the
+/// plan's steps done and the ETA (from the runs trained so far, `jobs` at a time).
+struct StudyProgress<'a> {
+    specs: &'a [RunSpec],
+    jobs: usize,
+    total: f64,
+    /// Cost finished (trained or read back), and the cost trained in this call with its time.
+    done: f64,
+    trained: f64,
+    spent: f64,
+}
+
+impl<'a> StudyProgress<'a> {
+    fn new(specs: &'a [RunSpec], jobs: usize) -> Self {
+        let total = specs.iter().map(cost).sum();
+        StudyProgress {
+            specs,
+            jobs,
+            total,
+            done: 0.0,
+            trained: 0.0,
+            spent: 0.0,
+        }
+    }
+
+    fn started(&self, k: usize, threads: usize) {
+        let eta = if self.trained > 0.0 {
+            let minutes = (self.total - self.done) * self.spent / self.trained / 60.0;
+            format!("{:.0} min", minutes / self.jobs as f64)
         } else {
             "unknown until a run has trained".into()
         };
         println!(
-            "[run {}/{}] {} ({:.0}% of the steps done, ETA {eta})",
+            "[run {}/{}] {} on {threads} thread{} ({:.0}% of the steps done, ETA {eta})",
             k + 1,
-            runs.len(),
-            spec.name,
-            100.0 * done / total
+            self.specs.len(),
+            self.specs[k].name,
+            if threads == 1 { "" } else { "s" },
+            100.0 * self.done / self.total
         );
-        let started = Instant::now();
-        let result = execute(spec, &root, true)?;
-        done += cost(spec);
-        if result.trained_now {
-            trained += cost(spec);
-            spent += started.elapsed().as_secs_f64();
-        }
-        println!("      {}", result.report.one_line());
-        if let Some((setting, seed)) = cell {
-            cells.push(CellRun {
-                setting: *setting,
-                seed: *seed,
-                report: result.report,
-            });
-        }
     }
-    super::study_report::write(out, plan, &cells)
+
+    fn finished(&mut self, k: usize, result: &RunResult, seconds: f64) {
+        let c = cost(&self.specs[k]);
+        self.done += c;
+        if result.trained_now {
+            self.trained += c;
+            self.spent += seconds;
+        }
+        println!("      {}: {}", self.specs[k].name, result.report.one_line());
+    }
 }
 
 /// What `focusflow study --dry-run` prints: every run of `plan` with its steps, the measured
 /// seconds of one of its steps (the median of `probe_runs` after a warm-up, on a random batch
-/// of its size: forward, loss and backward), and the hours all of them take. Trains nothing
-/// and writes nothing.
+/// of its size: forward, loss and backward) on all the pool's threads, and, on a pool of two or
+/// more threads, also with one copy per thread training at the same time on one thread each
+/// (`--jobs` = threads); then the hours of both schedules and which finishes sooner. Trains
+/// nothing and writes nothing.
 pub fn dry_run(plan: &StudyPlan, probe_runs: usize) -> Result<String> {
     let data = Path::new("data");
     let runs = all_runs(plan, data);
+    let specs: Vec<RunSpec> = runs.iter().map(|(_, s)| s.clone()).collect();
+    let threads = rayon::current_num_threads();
+    let (first, rest) = phases(&specs);
     let width = runs.iter().map(|(_, s)| s.name.len()).max().unwrap_or(3);
     let mut text = format!(
         "study `{}`: {} seeds, {} cells, {} runs (pre-training {} steps, fine-tuning {} steps)\n\
-         {:<width$} {:>7} {:>8} {:>7}\n",
+         seconds per step on {threads} threads (`all`) and with {threads} runs at a time on one \
+         thread each (`1 of {threads}`)\n\
+         {:<width$} {:>7} {:>8} {:>8} {:>7}\n",
         plan.name,
         plan.seeds,
         settings(plan).len(),
@@ -141,36 +205,65 @@ pub fn dry_run(plan: &StudyPlan, probe_runs: usize) -> Result<String> {
         plan.finetune_steps,
         "run",
         "steps",
-        "s/step",
+        "all",
+        format!("1 of {threads}"),
         "hours"
     );
-    // one probe per distinct config but for the seed
-    let mut probed: Vec<(crate::train::config::Config, f64)> = Vec::new();
-    let mut total = 0.0;
-    for (_, spec) in &runs {
+    // one probe per distinct config but for the seed: (config, seconds on all threads,
+    // seconds on one thread beside threads - 1 other runs)
+    let mut probed: Vec<(crate::train::config::Config, f64, Option<f64>)> = Vec::new();
+    let (mut sequential, mut shared) = (Vec::new(), Vec::new());
+    for (k, spec) in specs.iter().enumerate() {
         let mut key = spec.config.clone();
         key.global.seed = 0;
-        let seconds = match probed.iter().find(|(c, _)| *c == key) {
-            Some((_, s)) => *s,
+        let parallel = threads > 1 && rest.contains(&k);
+        let (all, one) = match probed.iter().find(|(c, _, _)| *c == key) {
+            Some((_, a, o)) => (*a, *o),
             None => {
-                let s = median_train_seconds(&spec.config, probe_runs)?;
-                probed.push((key, s));
-                s
+                let a = median_train_seconds(&spec.config, probe_runs)?;
+                let o = if parallel {
+                    Some(concurrent_train_seconds(
+                        &spec.config,
+                        probe_runs,
+                        threads,
+                        1,
+                    )?)
+                } else {
+                    None
+                };
+                probed.push((key, a, o));
+                (a, o)
             }
         };
-        let steps = spec.config.train.num_steps;
-        let hours = steps as f64 * seconds / 3600.0;
-        total += hours;
+        let steps = spec.config.train.num_steps as f64;
+        sequential.push(steps * all);
+        shared.push(steps * one.unwrap_or(all));
+        let one = one.map_or("-".into(), |o| format!("{o:.3}"));
         text += &format!(
-            "{:<width$} {steps:>7} {seconds:>8.3} {hours:>7.2}\n",
-            spec.name
+            "{:<width$} {steps:>7} {all:>8.3} {one:>8} {:>7.2}\n",
+            spec.name,
+            steps * all / 3600.0
         );
     }
+    let alone: f64 = first.iter().map(|&k| sequential[k]).sum();
+    let one_at_a_time = sequential.iter().sum::<f64>() / 3600.0;
     text += &format!(
-        "total: {total:.1} hours on {} threads (forward, loss and backward of each step; the \
-         optimizer update and data loading add a few percent)\n",
-        rayon::current_num_threads()
+        "total: {one_at_a_time:.1} hours one run at a time on {threads} threads (forward, loss and \
+         backward of each step; the optimizer update and data loading add a few percent)\n"
     );
+    if threads > 1 {
+        let rest_seconds: Vec<f64> = rest.iter().map(|&k| shared[k]).collect();
+        let jobs_hours = (alone + makespan(&rest_seconds, threads)) / 3600.0;
+        let verdict = if jobs_hours < one_at_a_time {
+            format!("`--jobs {threads}` finishes sooner")
+        } else {
+            "`--jobs 1` (the default) finishes sooner".into()
+        };
+        text += &format!(
+            "total: {jobs_hours:.1} hours with --jobs {threads} (the pre-training alone on \
+             {threads} threads, then {threads} runs at a time on one thread each): {verdict}\n"
+        );
+    }
     Ok(text)
 }
 

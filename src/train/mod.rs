@@ -11,6 +11,7 @@ pub mod data;
 pub mod model;
 pub mod noise;
 pub mod predict;
+pub mod progress;
 pub mod pwc_loss;
 pub mod run_lock;
 pub mod save_layout;

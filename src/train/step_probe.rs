@@ -91,3 +91,35 @@ pub fn median_train_seconds(config: &Config, runs: usize) -> Result<f64> {
     t.sort_by(f64::total_cmp);
     Ok(t[t.len() / 2])
 }
+
+/// The median seconds of a training step of `config` when `jobs` copies of it train at the
+/// same time, each on a pool of its own with `threads` threads (what a study's `--jobs`
+/// does): the mean over the copies of each one's median of `runs` steps after a warm-up.
+pub fn concurrent_train_seconds(
+    config: &Config,
+    runs: usize,
+    jobs: usize,
+    threads: usize,
+) -> Result<f64> {
+    let medians: Vec<Result<f64>> = std::thread::scope(|scope| {
+        let handles: Vec<_> = (0..jobs)
+            .map(|_| {
+                scope.spawn(move || {
+                    let pool = rayon::ThreadPoolBuilder::new()
+                        .num_threads(threads)
+                        .build()?;
+                    pool.install(|| median_train_seconds(config, runs))
+                })
+            })
+            .collect();
+        handles
+            .into_iter()
+            .map(|h| {
+                h.join()
+                    .unwrap_or_else(|_| anyhow::bail!("a probe thread panicked"))
+            })
+            .collect()
+    });
+    let medians: Vec<f64> = medians.into_iter().collect::<Result<_>>()?;
+    Ok(medians.iter().sum::<f64>() / medians.len().max(1) as f64)
+}

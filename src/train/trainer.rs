@@ -10,7 +10,6 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
-use indicatif::{ProgressBar, ProgressStyle};
 use ndarray::{Array4, ArrayD, Axis};
 use serde::{Deserialize, Serialize};
 
@@ -20,6 +19,7 @@ use super::data::{training_set, validation_set};
 use super::model::{FlowModel, Prediction};
 use super::noise::add_noise;
 use super::predict::{eval_iters, evaluate};
+use super::progress::{record_threads, Progress};
 use super::pwc_loss::pwc_training_loss;
 use super::run_lock::RunLock;
 use crate::autograd::optim::{clip_grad_norm, AdamW, AdamWConfig, Anneal, OneCycleLr, Optimizer};
@@ -135,13 +135,14 @@ pub fn train(config: &Config, opts: &TrainOptions) -> Result<TrainSummary> {
         );
     }
     checkpoint::trim_metrics(opts.run, first_step)?;
+    record_threads(opts.run, first_step)?;
     let mut schedule = one_cycle(config)?;
     schedule.step = first_step;
 
     let last = opts
         .max_steps_now
         .map_or(t.num_steps, |n| (first_step + n).min(t.num_steps));
-    let bar = progress_bar(opts.progress, first_step, t.num_steps);
+    let bar = Progress::new(opts.progress, opts.run, first_step, t.num_steps);
     let mut metrics = std::fs::OpenOptions::new()
         .create(true)
         .append(true)
@@ -154,11 +155,10 @@ pub fn train(config: &Config, opts: &TrainOptions) -> Result<TrainSummary> {
         let record = train_step(config, &model, &mut optimizer, lr, batch, step)?;
         schedule.step().map_err(|e| anyhow::anyhow!("{e}"))?;
         writeln!(metrics, "{}", serde_json::to_string(&record)?)?;
-        bar.set_message(format!(
+        bar.step(format!(
             "loss {:.3}  epe {:.3}  lr {:.2e}",
             record.loss, record.epe, record.lr
         ));
-        bar.inc(1);
         records.push(record);
         let done = step + 1;
         if (t.checkpoint_freq > 0 && done % t.checkpoint_freq == 0) || done == t.num_steps {
@@ -167,14 +167,15 @@ pub fn train(config: &Config, opts: &TrainOptions) -> Result<TrainSummary> {
                 model: model.name.clone(),
             };
             checkpoint::save(opts.run, &model, &optimizer, &state)?;
+            bar.checkpoint(done);
         }
         if t.val_freq > 0 && done % t.val_freq == 0 && done != t.num_steps {
             if let Some(report) = validate(config, &model)? {
-                bar.println(format!("step {done}: {}", report.one_line()));
+                bar.println(&format!("step {done}: {}", report.one_line()));
             }
         }
     }
-    bar.finish_and_clear();
+    bar.finish();
     draw_loss_curve(opts.run)?;
     let validation = if last == t.num_steps {
         validate(config, &model)?
@@ -266,19 +267,6 @@ fn one_cycle(config: &Config) -> Result<OneCycleLr> {
         Anneal::Linear
     };
     Ok(s)
-}
-
-fn progress_bar(show: bool, done: usize, total: usize) -> ProgressBar {
-    if !show {
-        return ProgressBar::hidden();
-    }
-    let bar = ProgressBar::new(total as u64);
-    bar.set_style(
-        ProgressStyle::with_template("{bar:30} {pos}/{len} steps  {per_sec}  eta {eta}  {msg}")
-            .expect("valid template"),
-    );
-    bar.set_position(done as u64);
-    bar
 }
 
 /// The loss of `TRAIN.LOSS_TYPE` over all predictions.

@@ -33,4 +33,5 @@ mod raft_parity;
 #[cfg(unix)]
 mod run_lock;
 mod sift_parity;
+mod study_jobs;
 mod train_pipeline;
