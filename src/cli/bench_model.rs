@@ -20,8 +20,12 @@ pub enum Mode {
 #[derive(Args, Debug)]
 pub struct ModelBenchArgs {
     /// Model name (raft, raft-small, focusraft, pwcnet, focuspwc, flowformer-lite, ...).
-    #[arg(long)]
+    #[arg(long, required_unless_present = "config", default_value = "")]
     pub model: String,
+    /// A run's `config.toml` (a study cell's, say): its model, loss, iterations, batch size and
+    /// crop, instead of `--model`, `--batch`, `--height`, `--width` and `--iters`.
+    #[arg(long, conflicts_with_all = ["model", "batch", "height", "width", "iters"])]
+    pub config: Option<std::path::PathBuf>,
     /// infer or train.
     #[arg(long, value_enum, default_value = "infer")]
     pub mode: Mode,
@@ -56,12 +60,8 @@ fn peak_rss_mb() -> Option<f64> {
     Some(kb / 1024.0)
 }
 
-/// Runs the benchmark and prints one JSON line.
-pub fn run(a: &ModelBenchArgs) -> Result<()> {
-    anyhow::ensure!(
-        a.runs >= 1 && a.batch >= 1,
-        "--runs and --batch must be at least 1"
-    );
+/// The config of `--model` and the size options: the model's defaults.
+fn named_config(a: &ModelBenchArgs) -> Config {
     let mut config = Config::default();
     let (name, small) = match a.model.as_str() {
         "raft-small" => ("raft", true),
@@ -73,16 +73,33 @@ pub fn run(a: &ModelBenchArgs) -> Result<()> {
     config.model.iters = a.iters;
     config.model.alternate_corr = a.alternate_corr;
     config.model.encoder = a.encoder.clone();
+    config.train.batch_size = a.batch;
+    config.train.image_size = [a.height, a.width];
+    config
+}
+
+/// Runs the benchmark and prints one JSON line.
+pub fn run(a: &ModelBenchArgs) -> Result<()> {
+    anyhow::ensure!(
+        a.runs >= 1 && a.batch >= 1,
+        "--runs and --batch must be at least 1"
+    );
+    let (mut config, label) = match &a.config {
+        Some(path) => (Config::load(path, &[])?, path.display().to_string()),
+        None => (named_config(a), a.model.clone()),
+    };
     let model = FlowModel::from_config(&config)?;
-    let (n, h, w) = (a.batch, a.height, a.width);
-    let batch = ProbeBatch::random(n, h, w)?;
-    if model.uses_mask() {
+    if a.config.is_none() && model.uses_mask() {
+        // a named model that reads key-point masks trains with the mix loss
         config.train.loss_type = "MixLoss".into();
     }
+    let (n, [h, w]) = (config.train.batch_size, config.train.image_size);
+    let iters = config.model.iters;
+    let batch = ProbeBatch::random(n, h, w)?;
     let once = || -> Result<f64> {
         crate::autograd::profile::mark();
         match a.mode {
-            Mode::Infer => infer_seconds(&model, &batch, a.iters),
+            Mode::Infer => infer_seconds(&model, &batch, iters),
             Mode::Train => train_seconds(&config, &model, &batch),
         }
     };
@@ -96,9 +113,9 @@ pub fn run(a: &ModelBenchArgs) -> Result<()> {
     };
     println!(
         "{{\"model\":\"{}\",\"encoder\":\"{}\",\"mode\":\"{mode}\",\"batch\":{n},\"height\":{h},\"width\":{w},\"iters\":{},\"median_s\":{:.4},\"min_s\":{:.4},\"max_s\":{:.4},\"peak_rss_mb\":{:.0}}}",
-        a.model,
-        a.encoder,
-        a.iters,
+        label,
+        config.model.encoder,
+        iters,
         t[t.len() / 2],
         t[0],
         t[t.len() - 1],

@@ -2,6 +2,7 @@
 //! One crate compiles the library's generic code for the tests once, not once per file
 //! (as fifteen test crates, each compiled and linked it again).
 
+mod bench_cli;
 mod config_twins;
 mod configs;
 mod conv_parity;
