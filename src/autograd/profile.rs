@@ -13,6 +13,25 @@ use std::collections::HashMap;
 use std::sync::atomic::{AtomicU8, Ordering};
 use std::time::{Duration, Instant};
 
+thread_local! {
+    /// FLOPs (two per multiply-add) of the convolutions and matrix products this thread has
+    /// run since the last [`take_flops`], forward and backward (the ops and their backward
+    /// closures run on the thread that drives the tape). Always counted, one add per op.
+    static FLOPS: std::cell::Cell<u64> = const { std::cell::Cell::new(0) };
+}
+
+/// Counts the FLOPs of `products` products of `m x k` by `k x n` matrices (2 m k n each).
+pub(crate) fn count_gemm_flops(products: usize, m: usize, k: usize, n: usize) {
+    let flops = 2 * (products as u64) * (m as u64) * (k as u64) * (n as u64);
+    FLOPS.with(|f| f.set(f.get() + flops));
+}
+
+/// The FLOPs this thread counted since the last call (see [`count_gemm_flops`]); starts a
+/// new count.
+pub fn take_flops() -> u64 {
+    FLOPS.with(|f| f.replace(0))
+}
+
 /// 0: not yet read from the environment, 1: off, 2: on.
 static STATE: AtomicU8 = AtomicU8::new(0);
 

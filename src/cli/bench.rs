@@ -43,7 +43,8 @@ pub enum BenchWhat {
     },
     /// ORB, GFTT and SIFT on a 384x512 image (median and min milliseconds, one thread).
     Keypoints,
-    /// A whole network: seconds per forward (infer) or forward + loss + backward (train).
+    /// A whole network: seconds per forward (infer) or forward + loss + backward (train), and
+    /// the step's GEMM FLOPs as a fraction of the sgemm peak.
     Model(super::bench_model::ModelBenchArgs),
     /// The mix loss's mechanism: RAFT fine-tuned from a finished run with L_p + lambda L_cpcl
     /// for each lambda and mu; Overall and ORB EPE in a table and a plot (minutes, not a test).
@@ -152,6 +153,17 @@ impl Sgemm {
         let (a, b) = (self.a.view(), self.b.view());
         matmul_into(self.c.view_mut(), a, b, 0.0, Par::Auto);
     }
+}
+
+/// The median GFLOP/s of `runs` 1024^3 sgemms on the current pool: the machine's peak as
+/// `focusflow bench model` reports a step's fraction of it.
+pub(crate) fn sgemm_gflops(runs: usize) -> f64 {
+    let mut sgemm = Sgemm::new();
+    sgemm.run();
+    let times = (0..runs.max(1))
+        .map(|_| once(&mut || sgemm.run()))
+        .collect();
+    Sgemm::flops() / stats(times).0 / 1e9
 }
 
 /// The cases of `bench ops`: how many runs each, which ones, and the sgemm they are compared with.

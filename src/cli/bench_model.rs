@@ -1,5 +1,9 @@
 //! `focusflow bench model`: seconds per forward pass (infer) or per forward + loss + backward
-//! (train) of a whole network, and the process's peak resident memory.
+//! (train) of a whole network, the process's peak resident memory, and the step's distance to
+//! the machine's limit: `gemm_gflop`, the FLOPs of the convolutions and matrix products one
+//! step runs (2 per multiply-add, forward and backward; counted as they run), `gflops` that
+//! over the median step time, `sgemm_gflops` a 1024^3 sgemm's rate on the same threads
+//! (measured before and after the step runs, averaged), and `peak_fraction` their ratio.
 
 use crate::train::config::Config;
 use crate::train::model::FlowModel;
@@ -103,23 +107,32 @@ pub fn run(a: &ModelBenchArgs) -> Result<()> {
             Mode::Train => train_seconds(&config, &model, &batch),
         }
     };
+    // the sgemm peak before and after the step runs, so both see about the same load
+    let mut peak = vec![super::bench::sgemm_gflops(3)];
+    crate::autograd::profile::take_flops();
     once()?;
+    let flops = crate::autograd::profile::take_flops() as f64;
     let mut t: Vec<f64> = (0..a.runs).map(|_| once()).collect::<Result<_>>()?;
     t.sort_by(f64::total_cmp);
+    peak.push(super::bench::sgemm_gflops(3));
+    let peak = peak.iter().sum::<f64>() / 2.0;
+    let gflops = flops / t[t.len() / 2] / 1e9;
     let mode = if a.mode == Mode::Infer {
         "infer"
     } else {
         "train"
     };
     println!(
-        "{{\"model\":\"{}\",\"encoder\":\"{}\",\"mode\":\"{mode}\",\"batch\":{n},\"height\":{h},\"width\":{w},\"iters\":{},\"median_s\":{:.4},\"min_s\":{:.4},\"max_s\":{:.4},\"peak_rss_mb\":{:.0}}}",
+        "{{\"model\":\"{}\",\"encoder\":\"{}\",\"mode\":\"{mode}\",\"batch\":{n},\"height\":{h},\"width\":{w},\"iters\":{},\"median_s\":{:.4},\"min_s\":{:.4},\"max_s\":{:.4},\"peak_rss_mb\":{:.0},\"gemm_gflop\":{:.3},\"gflops\":{gflops:.1},\"sgemm_gflops\":{peak:.1},\"peak_fraction\":{:.3}}}",
         label,
         config.model.encoder,
         iters,
         t[t.len() / 2],
         t[0],
         t[t.len() - 1],
-        peak_rss_mb().unwrap_or(f64::NAN)
+        peak_rss_mb().unwrap_or(f64::NAN),
+        flops / 1e9,
+        gflops / peak
     );
     if let Some(table) = crate::autograd::profile::report() {
         eprintln!("time by op over all runs (FOCUSFLOW_PROFILE):\n{table}");

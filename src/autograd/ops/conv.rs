@@ -216,6 +216,12 @@ fn conv2d_of<F: Float>(
     check_bias("conv2d", bias, geom.cout);
     let w = weight.value_rc();
     let b = bias.map(|b| contiguous(b.value()).into_owned());
+    // per group, [cout_g, k] x [k, ho wo] for each image; the same for each gradient
+    let flops = move |products| {
+        let (m, k, n) = (geom.cout_g(), geom.k(), geom.ho * geom.wo);
+        crate::autograd::profile::count_gemm_flops(products * geom.n * geom.groups, m, k, n)
+    };
+    flops(1);
     let taps = conv_gemm::forward_taps(&geom, &w);
     // The implicit GEMM reads the parts (through the relu) in place; im2col joins them.
     let mut y = match (taps.as_deref(), input.planes()) {
@@ -239,6 +245,7 @@ fn conv2d_of<F: Float>(
     Var::from_op_shared(name, y, &inputs, move |g, need| {
         let need_x = need[..n_parts].iter().any(|&n| n);
         let (need_w, need_b) = (need[n_parts], need.get(n_parts + 1).copied());
+        flops(need_x as usize + need_w as usize);
         let g = match &kept {
             Some(y) => Cow::Owned(zip_map(
                 g,
@@ -427,5 +434,32 @@ mod tests {
         let x = Var::constant(ArrayD::<f32>::zeros(IxDyn(&[1, 3, 5, 5])));
         let w = Var::constant(ArrayD::<f32>::zeros(IxDyn(&[2, 4, 3, 3])));
         x.conv2d(&w, None, Conv2dOpts::new());
+    }
+
+    #[test]
+    fn flops_are_counted_per_product_forward_and_backward() {
+        use crate::autograd::profile::take_flops;
+        use crate::autograd::Tape;
+        // x [2, 6, 5, 7], w [4, 3, 3, 3] in 2 groups, stride 2, padding 1: out 3 x 4, and
+        // for each of 2 images x 2 groups a [2, 27] x [27, 12] product of 2 * 2 * 27 * 12 FLOPs
+        let tape = Tape::new();
+        let x = tape.leaf(random_input(&[2, 6, 5, 7], 40));
+        let w = tape.leaf(random_input(&[4, 3, 3, 3], 41));
+        take_flops();
+        let y = x.conv2d(&w, None, Conv2dOpts::new().stride(2).padding(1).groups(2));
+        assert_eq!(y.shape(), &[2, 4, 3, 4]);
+        let product = 4 * (2 * 2 * 27 * 12);
+        assert_eq!(take_flops(), product);
+        y.sum_all().backward();
+        // the input and the weight gradient: one product each
+        assert_eq!(take_flops(), 2 * product);
+        // a constant input: the weight gradient alone
+        let y = Var::constant(random_input(&[2, 6, 5, 7], 42)).conv2d(
+            &w,
+            None,
+            Conv2dOpts::new().stride(2).padding(1).groups(2),
+        );
+        y.sum_all().backward();
+        assert_eq!(take_flops(), 2 * product);
     }
 }

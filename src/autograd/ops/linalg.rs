@@ -104,9 +104,14 @@ impl<F: Float> Var<F> {
             out_shape.iter().product::<usize>(),
             "matmul: the product {out_shape:?} cannot be laid out as {laid_out:?}"
         );
-        let y = batched(as3(a.view(), merge), false, as3(b.view(), false), false);
+        let (a3, b3) = (as3(a.view(), merge), as3(b.view(), false));
+        let ((products, m, k), n) = (a3.dim(), b3.dim().2);
+        let flops = move |p| crate::autograd::profile::count_gemm_flops(p * products, m, k, n);
+        flops(1);
+        let y = batched(a3, false, b3, false);
         let y = reshaped(y, laid_out);
         Var::from_op("matmul", y, &[self, other], move |g, need| {
+            flops(need[0] as usize + need[1] as usize);
             let g = g.as_standard_layout();
             let g = g
                 .view()
@@ -156,6 +161,8 @@ impl<F: Float> Var<F> {
             None => F::zero(),
         };
         let (x2, w2) = (mat(&x, rows, fin), mat(&w, fout, fin));
+        let flops = move |p| crate::autograd::profile::count_gemm_flops(p, rows, fin, fout);
+        flops(1);
         matmul_into(y.view_mut(), x2, w2.t(), beta, Par::Auto);
         let mut out_shape = sx.clone();
         *out_shape.last_mut().expect("non-empty") = fout;
@@ -165,6 +172,7 @@ impl<F: Float> Var<F> {
         let mut inputs = vec![self, weight];
         inputs.extend(bias);
         Var::from_op("linear", y, &inputs, move |g, need| {
+            flops(need[0] as usize + need[1] as usize);
             let (x2, w2) = (mat(&x, rows, fin), mat(&w, fout, fin));
             let g = g.as_standard_layout();
             let g = g
@@ -260,5 +268,26 @@ mod tests {
         let a = Var::constant(ArrayD::<f32>::zeros(IxDyn(&[2, 3, 4])));
         let b = Var::constant(ArrayD::<f32>::zeros(IxDyn(&[3, 4, 2])));
         a.matmul(&b);
+    }
+
+    #[test]
+    fn flops_are_counted_per_product_forward_and_backward() {
+        use crate::autograd::profile::take_flops;
+        let tape = crate::autograd::Tape::new();
+        let (a, b) = (
+            tape.leaf(random_input(&[2, 3, 4], 50)),
+            tape.leaf(random_input(&[2, 4, 5], 51)),
+        );
+        take_flops();
+        let y = a.matmul(&b);
+        assert_eq!(take_flops(), 2 * 2 * 3 * 4 * 5);
+        y.sum_all().backward();
+        assert_eq!(take_flops(), 2 * (2 * 2 * 3 * 4 * 5));
+        // linear: [6, 4] rows by a [5, 4] weight; backward without the input's gradient
+        let w = tape.leaf(random_input(&[5, 4], 52));
+        let y = Var::constant(random_input(&[2, 3, 4], 53)).linear(&w, None);
+        assert_eq!(take_flops(), 2 * 6 * 4 * 5);
+        y.sum_all().backward();
+        assert_eq!(take_flops(), 2 * 6 * 4 * 5);
     }
 }
