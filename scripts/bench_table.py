@@ -6,11 +6,12 @@ the same arguments, so slow spells of a shared machine hit both sides alike; the
 each side's median over the rounds of the per-invocation medians (seconds) and of the peak
 RSS (MB). Run by hand (PyTorch must be importable by `--python`; ptlflow for the
 `pwcnet-ptlflow` column, FlowFormer-Official checked out at `--official` for the FlowFormer
-rows, which are skipped without it):
+rows and FocusFlow_official at `--focusflow-official` for the FocusRAFT rows, each skipped
+without its checkout):
 
     cargo build --release
     python3 scripts/bench_table.py [--rounds 3] [--only raft] [--python python3] \
-        [--official /path/to/FlowFormer-Official]
+        [--official /path/to/FlowFormer-Official] [--focusflow-official /path/to/FocusFlow_official]
 """
 import argparse
 import json
@@ -28,6 +29,9 @@ CASES = [
     ("raft", "train", 2, 96, 128, "bench_torch_raft.py", ["--model", "raft"]),
     ("raft", "infer", 1, 368, 496, "bench_torch_raft.py", ["--model", "raft"]),
     ("raft", "train", 1, 368, 496, "bench_torch_raft.py", ["--model", "raft"]),
+    ("focusraft-small", "train", 2, 96, 128, "bench_torch_focusraft.py",
+     ["--model", "focusraft-small"]),
+    ("focusraft", "train", 2, 96, 128, "bench_torch_focusraft.py", ["--model", "focusraft"]),
     ("pwcnet", "infer", 1, 96, 128, "bench_torch_pwc.py", []),
     ("pwcnet", "infer", 1, 96, 128, "bench_torch_pwc.py", ["--impl", "ptlflow"]),
     ("pwcnet", "train", 2, 96, 128, "bench_torch_pwc.py", []),
@@ -59,11 +63,14 @@ def main():
     ap.add_argument("--only", default="", help="only cases whose model name contains this")
     ap.add_argument("--python", default=sys.executable)
     ap.add_argument("--official", help="FlowFormer-Official checkout (FlowFormer rows)")
+    ap.add_argument("--focusflow-official", help="FocusFlow_official checkout (FocusRAFT rows)")
     ap.add_argument("--focusflow", default=os.path.join(ROOT, "target/release/focusflow"))
     a = ap.parse_args()
     cases = [c for c in CASES if a.only in c[0]]
     if not a.official:
         cases = [c for c in cases if not c[0].startswith("flowformer")]
+    if not a.focusflow_official:
+        cases = [c for c in cases if not c[0].startswith("focusraft")]
     results = {i: ([], []) for i in range(len(cases))}
     for r in range(a.rounds):
         for i, (model, mode, b, h, w, script, extra) in enumerate(cases):
@@ -72,6 +79,8 @@ def main():
             torch = [a.python, os.path.join(HERE, script)] + shape + extra
             if script == "bench_torch_flowformer.py":
                 torch += ["--official", a.official]
+            if script == "bench_torch_focusraft.py":
+                torch += ["--official", a.focusflow_official]
             print(f"round {r + 1}: {model} {mode} {' '.join(extra)}", file=sys.stderr)
             for side, cmd in enumerate([ours, torch]):
                 run = run_json(cmd)
@@ -86,6 +95,7 @@ def main():
         if not ours or not torch:
             continue
         impl = {"bench_torch_raft.py": "torchvision", "bench_torch_flowformer.py": "official",
+                "bench_torch_focusraft.py": "official",
                 "bench_torch_pwc.py": "ptlflow" if "ptlflow" in extra else "sniklaus"}[script]
         ts, tt = med(ours, "median_s"), med(torch, "median_s")
         print(f"| {model} | {mode} | {b}x{h}x{w} | {impl} | {ts:.3f} | {tt:.3f} | {ts / tt:.2f} "

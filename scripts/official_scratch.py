@@ -261,14 +261,16 @@ def torchvision_raft_small():
 
 
 def build_model(FF_RAFT_FUSION, net):
+    """`net` of NETWORKS, or `focusraft` (the official full-size FF-RAFT, `SMALL = false`: used
+    by scripts/bench_torch_focusraft.py), from random weights."""
     if net == "tv-raft-small":
         return torchvision_raft_small()
     cfg = official_cfg()
-    fusion = "parallel" if net == "focusraft-small" else None
+    fusion = "parallel" if net.startswith("focusraft") else None
     # as train.py: FF_RAFT_FUSION(pretrain=MODEL.PRETRAIN, load_raft=MODEL.LOAD_MODULE, ...)
     return FF_RAFT_FUSION(pretrain=None, load_raft=None, use_fusion=fusion, fusion_channels=256,
-                          raft_small=True, dropout=0.0, alternate_corr=False, abandon_fnet=False,
-                          fuse_cnet=True, freeze_flownet=False, cfg=cfg)
+                          raft_small=net != "focusraft", dropout=0.0, alternate_corr=False,
+                          abandon_fnet=False, fuse_cnet=True, freeze_flownet=False, cfg=cfg)
 
 
 def load_validation(datasets, data):
