@@ -13,7 +13,7 @@ use crate::experiments::study_schedule::Schedule;
 pub struct StudyArgs {
     /// `tiny` (RAFT-small, short fine-tunes, every table: 3 seeds, about 2 hours on 2 cores),
     /// `paper` (the paper's protocol: full RAFT, fine-tunes of 2.5x the pre-training, the main
-    /// and loss tables in their own settings: about 16 hours; see `--dry-run`), `quick` or
+    /// and loss tables in their own settings: about 21 hours on 2 cores; see `--dry-run`), `quick` or
     /// `paper-quick` (a few steps per run).
     #[arg(long, default_value = "tiny")]
     pub plan: String,
