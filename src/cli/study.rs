@@ -4,7 +4,7 @@
 use anyhow::{bail, Result};
 use clap::Args;
 
-use crate::experiments::study::{dry_run, run_study};
+use crate::experiments::study::{dry_run, report_finished, run_study};
 use crate::experiments::study_plan::StudyPlan;
 use crate::experiments::study_schedule::Schedule;
 
@@ -32,6 +32,10 @@ pub struct StudyArgs {
     /// rerun a study with the same value; `--dry-run` says which value finishes sooner.
     #[arg(long, default_value_t = 1)]
     pub jobs: usize,
+    /// Write the report of the runs finished so far (each row with its count of finished
+    /// seeds) and train nothing; works while the study trains in the same folder.
+    #[arg(long, conflicts_with = "dry_run")]
+    pub report: bool,
     /// Print the plan's runs, their steps and the estimated hours on this machine (from a few
     /// timed steps of each kind of run), and train nothing.
     #[arg(long)]
@@ -59,6 +63,14 @@ pub fn run(args: &StudyArgs) -> Result<()> {
     }
     if args.dry_run {
         print!("{}", dry_run(&plan, 3)?);
+        return Ok(());
+    }
+    if args.report {
+        let (path, done, planned) = report_finished(&args.out, &plan)?;
+        println!(
+            "report of {done} of {planned} cell runs: {}",
+            path.display()
+        );
         return Ok(());
     }
     let schedule = Schedule::new(args.jobs)?;

@@ -59,22 +59,11 @@ pub fn resolved_config(spec: &RunSpec, root: &Path) -> Config {
 /// the configs are compared as values, so a key added since with its default (a newer binary)
 /// still matches.
 pub fn execute(spec: &RunSpec, root: &Path, progress: bool) -> Result<RunResult> {
+    if let Some(result) = finished(spec, root)? {
+        return Ok(result);
+    }
     let dir = root.join(&spec.name);
     let config = resolved_config(spec, root);
-    let done = dir.join("validation.json");
-    ensure_same_config(&dir, &config, &spec.name)?;
-    if done.exists() {
-        let text = std::fs::read_to_string(&done)
-            .with_context(|| format!("reading {}", done.display()))?;
-        let report = serde_json::from_str(&text)
-            .with_context(|| format!("{}: not a validation report", done.display()))?;
-        return Ok(RunResult {
-            records: read_records(&dir)?,
-            dir,
-            report,
-            trained_now: false,
-        });
-    }
     // the trainer drops the records of steps after the checkpoint, which it trains again
     let resume = crate::train::checkpoint::latest(&dir)?.is_some();
     let summary = train(
@@ -96,6 +85,27 @@ pub fn execute(spec: &RunSpec, root: &Path, progress: bool) -> Result<RunResult>
         report,
         trained_now: true,
     })
+}
+
+/// `spec`'s run under `root` read back if it finished (its `validation.json` written), `None`
+/// if it did not; an error if its folder holds another config.
+pub fn finished(spec: &RunSpec, root: &Path) -> Result<Option<RunResult>> {
+    let dir = root.join(&spec.name);
+    let done = dir.join("validation.json");
+    ensure_same_config(&dir, &resolved_config(spec, root), &spec.name)?;
+    if !done.exists() {
+        return Ok(None);
+    }
+    let text =
+        std::fs::read_to_string(&done).with_context(|| format!("reading {}", done.display()))?;
+    let report = serde_json::from_str(&text)
+        .with_context(|| format!("{}: not a validation report", done.display()))?;
+    Ok(Some(RunResult {
+        records: read_records(&dir)?,
+        dir,
+        report,
+        trained_now: false,
+    }))
 }
 
 /// An error unless `dir` holds no `config.toml` or one whose values are `config`'s.

@@ -10,7 +10,7 @@ use std::time::Instant;
 
 use anyhow::Result;
 
-use super::runs::{execute, run_root, RunResult, RunSpec};
+use super::runs::{execute, finished, run_root, RunResult, RunSpec};
 use super::study_cells::{pretrain_run, CellRun, Setting};
 use super::study_plan::{seeds, StudyPlan};
 use super::study_schedule::{makespan, phases, run_parallel, Event, Schedule};
@@ -124,6 +124,37 @@ pub fn run_study(out: &Path, plan: &StudyPlan, schedule: Schedule) -> Result<Pat
         })
         .collect();
     super::study_report::write(out, plan, &cells)
+}
+
+/// Writes the report (`study.md`, `study.json`, the charts) of the runs of `plan` under `out`
+/// that have finished so far, each table row with its count of finished seeds, and returns its
+/// path with the counts of finished and planned cell runs (`focusflow study --report`). Trains
+/// nothing and takes no lock: a study may be training in `out` meanwhile (it writes the report
+/// again when it ends).
+pub fn report_finished(out: &Path, plan: &StudyPlan) -> Result<(PathBuf, usize, usize)> {
+    anyhow::ensure!(
+        out.join("runs").is_dir(),
+        "{}: no study here (no runs/ folder)",
+        out.display()
+    );
+    let out = &run_root(out)?;
+    let runs = all_runs(plan, &out.join("data"));
+    let mut cells = Vec::new();
+    let planned = runs.iter().filter(|(cell, _)| cell.is_some()).count();
+    for (cell, spec) in &runs {
+        let Some((setting, seed)) = *cell else {
+            continue;
+        };
+        if let Some(result) = finished(spec, &out.join("runs"))? {
+            cells.push(CellRun {
+                setting,
+                seed,
+                report: result.report,
+            });
+        }
+    }
+    let path = super::study_report::write(out, plan, &cells)?;
+    Ok((path, cells.len(), planned))
 }
 
 /// The study's lines as runs start and finish: the run, its thread count, the share of the

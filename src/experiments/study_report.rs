@@ -86,8 +86,10 @@ pub struct RowPair {
     pub paper: [f64; 2],
 }
 
-/// The verdict sentence on the paper's ordering of a table's rows.
-pub fn ordering(pairs: &[RowPair]) -> String {
+/// The verdict sentence on the paper's ordering of a table's rows; `fewest_seeds` is the
+/// fewest finished seeds of a compared row (under two: no spread, so no verdict yet, as in a
+/// report of a study still training).
+pub fn ordering(pairs: &[RowPair], fewest_seeds: usize) -> String {
     if pairs.is_empty() {
         return "The paper prints fewer than two comparable rows: no ordering to test.".into();
     }
@@ -101,6 +103,13 @@ pub fn ordering(pairs: &[RowPair]) -> String {
         reversed += (!same && separated) as usize;
     }
     let n = pairs.len();
+    if fewest_seeds < 2 {
+        return format!(
+            "The paper's ordering (key-point EPE) **is not judged yet**: a row has fewer than \
+             two finished seeds, so no spread ({agree} of {n} row pairs in the paper's order \
+             so far)."
+        );
+    }
     let verdict = if beyond == n {
         "**held**"
     } else if reversed > 0 {
@@ -119,7 +128,7 @@ pub fn ordering(pairs: &[RowPair]) -> String {
 fn section(t: &Table, runs: &[CellRun], n_seeds: usize) -> String {
     let mut md = format!("## {}\n\nRows differ in {}.\n\n", t.title, t.varies);
     md += "| row | Overall EPE (ours) | key-point EPE (ours) | Overall EPE (paper) | key-point EPE (paper) | runs |\n|---|---|---|---|---|---|\n";
-    let mut comparable = Vec::new();
+    let (mut comparable, mut fewest_seeds) = (Vec::new(), usize::MAX);
     for (name, s) in &t.rows {
         let c = cell(runs, s);
         let col = keypoint_column(s.detector);
@@ -136,6 +145,7 @@ fn section(t: &Table, runs: &[CellRun], n_seeds: usize) -> String {
         );
         if let (Some(k), Some(p)) = (c.keypoint, p_kp) {
             comparable.push((k, p));
+            fewest_seeds = fewest_seeds.min(c.runs);
         }
     }
     let mut pairs = Vec::new();
@@ -152,7 +162,7 @@ fn section(t: &Table, runs: &[CellRun], n_seeds: usize) -> String {
     }
     md += &format!(
         "\n{}\n\n![{}](study_{}.png)\n\n",
-        ordering(&pairs),
+        ordering(&pairs, fewest_seeds),
         t.title,
         t.key
     );
@@ -319,17 +329,23 @@ mod tests {
             ours: [(a, s), (b, s)],
             paper: [2.0, 3.0],
         };
-        let held = ordering(&[pair(1.0, 2.0, 0.1)]);
+        let held = ordering(&[pair(1.0, 2.0, 0.1)], 3);
         assert!(
             held.contains("**held**") && held.contains("1 of 1"),
             "{held}"
         );
-        let unresolved = ordering(&[pair(1.0, 2.0, 0.6)]);
+        let unresolved = ordering(&[pair(1.0, 2.0, 0.6)], 3);
         assert!(unresolved.contains("not resolved"), "{unresolved}");
-        let reversed = ordering(&[pair(2.0, 1.0, 0.1)]);
+        let reversed = ordering(&[pair(2.0, 1.0, 0.1)], 3);
         assert!(
             reversed.contains("did not hold") && reversed.contains("1 reversed"),
             "{reversed}"
+        );
+        // one finished seed: a spread of 0 separates everything, so no verdict
+        let early = ordering(&[pair(2.0, 1.0, 0.0)], 1);
+        assert!(
+            early.contains("not judged yet") && !early.contains("did not hold"),
+            "{early}"
         );
     }
 }

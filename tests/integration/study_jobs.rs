@@ -2,6 +2,7 @@
 //! fine-tunes at a time on one thread each; `RUN/threads.log` says so, and each fine-tune's
 //! numbers are those of the same config trained alone by `focusflow train` on one thread
 //! (training beside another run changes no number). `--jobs` beyond the threads is refused.
+//! `--report` on the same folder reports the finished runs only, each row with its count.
 
 use std::path::Path;
 use std::process::{Command, Output, Stdio};
@@ -80,6 +81,22 @@ fn parallel_fine_tunes_train_the_numbers_of_a_lone_one_thread_run() {
         assert!(a.lines().count() > 1, "{name} trained steps");
         assert_eq!(a, b, "{name}: the study's run and the lone one differ");
     }
+    // a run not finished (no validation.json) is left out of `--report`'s tables
+    std::fs::remove_file(runs.join("seed1/raft-lp/validation.json")).unwrap();
+    let res = Command::new(BIN)
+        .args([
+            "study", "--quick", "--seeds", "1", "--report", "--out", &out_arg,
+        ])
+        .output()
+        .expect("focusflow runs");
+    let said = String::from_utf8_lossy(&res.stdout);
+    let planned = cells.len();
+    assert!(
+        said.contains(&format!("report of {} of {planned} cell runs", planned - 1)),
+        "{said}"
+    );
+    let md = read(&out.join("study.md"));
+    assert!(md.contains("| 0/1 |") && md.contains("| 1/1 |"), "{md}");
 }
 
 #[test]
