@@ -18,6 +18,7 @@ use super::study_tables::{settings, tables};
 use super::tiny::{ensure_data, tiny_synth, TINY_SIZE};
 use crate::data::keypoints::detect::Detector;
 use crate::data::synthetic::write_chairs_detector_masks;
+use crate::train::progress::print_line;
 use crate::train::step_probe::{concurrent_train_seconds, median_train_seconds};
 
 /// Every run of the plan: the pre-training, then table by table every seed of its cells not
@@ -189,14 +190,14 @@ impl<'a> StudyProgress<'a> {
         } else {
             "unknown until a run has trained".into()
         };
-        println!(
+        print_line(&format!(
             "[run {}/{}] {} on {threads} thread{} ({:.0}% of the steps done, ETA {eta})",
             k + 1,
             self.specs.len(),
             self.specs[k].name,
             if threads == 1 { "" } else { "s" },
             100.0 * self.done / self.total
-        );
+        ));
     }
 
     fn finished(&mut self, k: usize, result: &RunResult, seconds: f64) {
@@ -206,7 +207,11 @@ impl<'a> StudyProgress<'a> {
             self.trained += c;
             self.spent += seconds;
         }
-        println!("      {}: {}", self.specs[k].name, result.report.one_line());
+        print_line(&format!(
+            "      {}: {}",
+            self.specs[k].name,
+            result.report.one_line()
+        ));
     }
 }
 

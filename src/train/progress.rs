@@ -18,6 +18,16 @@ fn bars() -> &'static MultiProgress {
     BARS.get_or_init(MultiProgress::new)
 }
 
+/// Prints `line` to stdout above the bars of runs training now (on a terminal a plain
+/// `println!` would be drawn over by them).
+pub fn print_line(line: &str) {
+    if std::io::stderr().is_terminal() && !bars().is_hidden() {
+        bars().suspend(|| println!("{line}"));
+    } else {
+        println!("{line}");
+    }
+}
+
 /// The progress of one invocation of a run, from step `first` of `total`.
 pub struct Progress {
     bar: ProgressBar,
