@@ -5,15 +5,13 @@
 //! `ratio_to_sgemm`: its GFLOP/s over the median GFLOP/s of sgemm runs interleaved with its own
 //! (sgemm, case, sgemm, case, ...), so that both figures see the same load on a shared machine.
 
-use std::time::Instant;
-
 use clap::{Args, Subcommand};
-use ndarray::{Array2, ArrayD, IxDyn};
+use ndarray::{ArrayD, IxDyn};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde_json::json;
 
-use crate::autograd::gemm::{matmul_into, Par};
+use super::bench_sgemm::{once, stats, Sgemm};
 use crate::autograd::ops::Conv2dOpts;
 use crate::autograd::tensor::uniform;
 use crate::autograd::{Tape, Var};
@@ -115,57 +113,6 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
     }
 }
 
-/// Seconds taken by one call of `f`.
-fn once(f: &mut dyn FnMut()) -> f64 {
-    let start = Instant::now();
-    f();
-    start.elapsed().as_secs_f64()
-}
-
-/// Median, min and max of a set of times.
-fn stats(mut t: Vec<f64>) -> (f64, f64, f64) {
-    t.sort_by(|a, b| a.total_cmp(b));
-    (t[t.len() / 2], t[0], t[t.len() - 1])
-}
-
-/// The 1024^3 sgemm every case is compared with.
-struct Sgemm {
-    a: Array2<f32>,
-    b: Array2<f32>,
-    c: Array2<f32>,
-}
-
-const SGEMM_N: usize = 1024;
-
-impl Sgemm {
-    fn new() -> Self {
-        let n = SGEMM_N;
-        Sgemm {
-            a: rand2(n, n, 1),
-            b: rand2(n, n, 2),
-            c: Array2::zeros((n, n)),
-        }
-    }
-    fn flops() -> f64 {
-        2.0 * (SGEMM_N * SGEMM_N * SGEMM_N) as f64
-    }
-    fn run(&mut self) {
-        let (a, b) = (self.a.view(), self.b.view());
-        matmul_into(self.c.view_mut(), a, b, 0.0, Par::Auto);
-    }
-}
-
-/// The median GFLOP/s of `runs` 1024^3 sgemms on the current pool: the machine's peak as
-/// `focusflow bench model` reports a step's fraction of it.
-pub(crate) fn sgemm_gflops(runs: usize) -> f64 {
-    let mut sgemm = Sgemm::new();
-    sgemm.run();
-    let times = (0..runs.max(1))
-        .map(|_| once(&mut || sgemm.run()))
-        .collect();
-    Sgemm::flops() / stats(times).0 / 1e9
-}
-
 /// The cases of `bench ops`: how many runs each, which ones, and the sgemm they are compared with.
 struct Cases {
     runs: usize,
@@ -244,10 +191,6 @@ impl Cases {
 
 fn rand(shape: &[usize], seed: u64) -> ArrayD<f32> {
     uniform(shape, -1.0, 1.0, &mut ChaCha8Rng::seed_from_u64(seed))
-}
-
-fn rand2(r: usize, c: usize, seed: u64) -> Array2<f32> {
-    rand(&[r, c], seed).into_dimensionality().expect("2-D")
 }
 
 fn bench_ops(cases: &mut Cases) {

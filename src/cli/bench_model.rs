@@ -108,13 +108,13 @@ pub fn run(a: &ModelBenchArgs) -> Result<()> {
         }
     };
     // the sgemm peak before and after the step runs, so both see about the same load
-    let mut peak = vec![super::bench::sgemm_gflops(3)];
+    let mut peak = vec![super::bench_sgemm::sgemm_gflops(3)];
     crate::autograd::profile::take_flops();
     once()?;
     let flops = crate::autograd::profile::take_flops() as f64;
     let mut t: Vec<f64> = (0..a.runs).map(|_| once()).collect::<Result<_>>()?;
     t.sort_by(f64::total_cmp);
-    peak.push(super::bench::sgemm_gflops(3));
+    peak.push(super::bench_sgemm::sgemm_gflops(3));
     let peak = peak.iter().sum::<f64>() / 2.0;
     let gflops = flops / t[t.len() / 2] / 1e9;
     let mode = if a.mode == Mode::Infer {

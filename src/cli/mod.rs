@@ -4,6 +4,7 @@
 
 pub mod bench;
 pub mod bench_model;
+pub mod bench_sgemm;
 pub mod convert;
 pub mod demo;
 pub mod eval;
