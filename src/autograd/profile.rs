@@ -26,7 +26,7 @@ pub(crate) fn count_gemm_flops(products: usize, m: usize, k: usize, n: usize) {
     FLOPS.with(|f| f.set(f.get() + flops));
 }
 
-/// The FLOPs this thread counted since the last call (see [`count_gemm_flops`]); starts a
+/// The FLOPs this thread counted since the last call (see `count_gemm_flops`); starts a
 /// new count.
 pub fn take_flops() -> u64 {
     FLOPS.with(|f| f.replace(0))
@@ -120,4 +120,57 @@ pub fn report() -> Option<String> {
         }
         Some(out)
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::take_flops;
+    use crate::autograd::gradcheck::random_input;
+    use crate::autograd::ops::Conv2dOpts;
+    use crate::autograd::{Tape, Var};
+
+    #[test]
+    fn conv_flops_are_counted_per_product_forward_and_backward() {
+        // x [2, 6, 5, 7], w [4, 3, 3, 3] in 2 groups, stride 2, padding 1: out 3 x 4, and
+        // for each of 2 images x 2 groups a [2, 27] x [27, 12] product of 2 * 2 * 27 * 12 FLOPs
+        let tape = Tape::new();
+        let x = tape.leaf(random_input(&[2, 6, 5, 7], 40));
+        let w = tape.leaf(random_input(&[4, 3, 3, 3], 41));
+        take_flops();
+        let y = x.conv2d(&w, None, Conv2dOpts::new().stride(2).padding(1).groups(2));
+        assert_eq!(y.shape(), &[2, 4, 3, 4]);
+        let product = 4 * (2 * 2 * 27 * 12);
+        assert_eq!(take_flops(), product);
+        y.sum_all().backward();
+        // the input and the weight gradient: one product each
+        assert_eq!(take_flops(), 2 * product);
+        // a constant input: the weight gradient alone
+        let y = Var::constant(random_input(&[2, 6, 5, 7], 42)).conv2d(
+            &w,
+            None,
+            Conv2dOpts::new().stride(2).padding(1).groups(2),
+        );
+        y.sum_all().backward();
+        assert_eq!(take_flops(), 2 * product);
+    }
+
+    #[test]
+    fn matmul_and_linear_flops_are_counted_per_product() {
+        let tape = Tape::new();
+        let (a, b) = (
+            tape.leaf(random_input(&[2, 3, 4], 50)),
+            tape.leaf(random_input(&[2, 4, 5], 51)),
+        );
+        take_flops();
+        let y = a.matmul(&b);
+        assert_eq!(take_flops(), 2 * 2 * 3 * 4 * 5);
+        y.sum_all().backward();
+        assert_eq!(take_flops(), 2 * (2 * 2 * 3 * 4 * 5));
+        // linear: [6, 4] rows by a [5, 4] weight; backward without the input's gradient
+        let w = tape.leaf(random_input(&[5, 4], 52));
+        let y = Var::constant(random_input(&[2, 3, 4], 53)).linear(&w, None);
+        assert_eq!(take_flops(), 2 * 6 * 4 * 5);
+        y.sum_all().backward();
+        assert_eq!(take_flops(), 2 * 6 * 4 * 5);
+    }
 }

@@ -435,31 +435,4 @@ mod tests {
         let w = Var::constant(ArrayD::<f32>::zeros(IxDyn(&[2, 4, 3, 3])));
         x.conv2d(&w, None, Conv2dOpts::new());
     }
-
-    #[test]
-    fn flops_are_counted_per_product_forward_and_backward() {
-        use crate::autograd::profile::take_flops;
-        use crate::autograd::Tape;
-        // x [2, 6, 5, 7], w [4, 3, 3, 3] in 2 groups, stride 2, padding 1: out 3 x 4, and
-        // for each of 2 images x 2 groups a [2, 27] x [27, 12] product of 2 * 2 * 27 * 12 FLOPs
-        let tape = Tape::new();
-        let x = tape.leaf(random_input(&[2, 6, 5, 7], 40));
-        let w = tape.leaf(random_input(&[4, 3, 3, 3], 41));
-        take_flops();
-        let y = x.conv2d(&w, None, Conv2dOpts::new().stride(2).padding(1).groups(2));
-        assert_eq!(y.shape(), &[2, 4, 3, 4]);
-        let product = 4 * (2 * 2 * 27 * 12);
-        assert_eq!(take_flops(), product);
-        y.sum_all().backward();
-        // the input and the weight gradient: one product each
-        assert_eq!(take_flops(), 2 * product);
-        // a constant input: the weight gradient alone
-        let y = Var::constant(random_input(&[2, 6, 5, 7], 42)).conv2d(
-            &w,
-            None,
-            Conv2dOpts::new().stride(2).padding(1).groups(2),
-        );
-        y.sum_all().backward();
-        assert_eq!(take_flops(), 2 * product);
-    }
 }

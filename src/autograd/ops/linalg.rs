@@ -269,25 +269,4 @@ mod tests {
         let b = Var::constant(ArrayD::<f32>::zeros(IxDyn(&[3, 4, 2])));
         a.matmul(&b);
     }
-
-    #[test]
-    fn flops_are_counted_per_product_forward_and_backward() {
-        use crate::autograd::profile::take_flops;
-        let tape = crate::autograd::Tape::new();
-        let (a, b) = (
-            tape.leaf(random_input(&[2, 3, 4], 50)),
-            tape.leaf(random_input(&[2, 4, 5], 51)),
-        );
-        take_flops();
-        let y = a.matmul(&b);
-        assert_eq!(take_flops(), 2 * 2 * 3 * 4 * 5);
-        y.sum_all().backward();
-        assert_eq!(take_flops(), 2 * (2 * 2 * 3 * 4 * 5));
-        // linear: [6, 4] rows by a [5, 4] weight; backward without the input's gradient
-        let w = tape.leaf(random_input(&[5, 4], 52));
-        let y = Var::constant(random_input(&[2, 3, 4], 53)).linear(&w, None);
-        assert_eq!(take_flops(), 2 * 6 * 4 * 5);
-        y.sum_all().backward();
-        assert_eq!(take_flops(), 2 * 6 * 4 * 5);
-    }
 }
