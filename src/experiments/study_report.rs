@@ -71,8 +71,13 @@ fn cell(runs: &[CellRun], s: &Setting) -> Cell {
     }
 }
 
-fn fmt(v: Option<(f64, f64)>) -> String {
-    v.map_or("-".into(), |(m, s)| format!("{m:.3} ± {s:.3}"))
+/// Mean ± spread over `runs` seeds; one seed has no spread, so its value stands alone.
+fn fmt(v: Option<(f64, f64)>, runs: usize) -> String {
+    match v {
+        None => "-".into(),
+        Some((m, _)) if runs < 2 => format!("{m:.3}"),
+        Some((m, s)) => format!("{m:.3} ± {s:.3}"),
+    }
 }
 
 fn fmt_paper(v: Option<f64>) -> String {
@@ -136,8 +141,8 @@ fn section(t: &Table, runs: &[CellRun], n_seeds: usize) -> String {
         let p_kp = paper(t.key, name, col);
         md += &format!(
             "| {name} | {} | {} ({}) | {} | {} | {}/{n_seeds} |\n",
-            fmt(c.overall),
-            fmt(c.keypoint),
+            fmt(c.overall, c.runs),
+            fmt(c.keypoint, c.runs),
             col.trim_end_matches(" EPE"),
             fmt_paper(p_overall),
             fmt_paper(p_kp),
@@ -320,6 +325,13 @@ mod tests {
         assert_eq!((m, s), (2.0, 1.0));
         assert_eq!(mean_spread(&[4.0]), Some((4.0, 0.0)));
         assert_eq!(mean_spread(&[]), None);
+    }
+
+    #[test]
+    fn one_seed_is_shown_without_a_spread() {
+        assert_eq!(fmt(Some((1.25, 0.0)), 1), "1.250");
+        assert_eq!(fmt(Some((1.25, 0.5)), 3), "1.250 ± 0.500");
+        assert_eq!(fmt(None, 0), "-");
     }
 
     #[test]
