@@ -25,20 +25,14 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.join(HERE, "fixtures"))
 sys.path.insert(0, HERE)
 from make_flowformer_fixtures import LITE, import_official, make_cfg  # noqa: E402
-from torch_timing import bench, print_json  # noqa: E402
+from torch_timing import add_bench_args, bench, print_json  # noqa: E402
 
 
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--official", required=True)
     ap.add_argument("--model", choices=["flowformer", "flowformer-lite"], required=True)
-    ap.add_argument("--mode", choices=["infer", "train"], default="infer")
-    ap.add_argument("--batch", type=int, default=1)
-    ap.add_argument("--height", type=int, default=368)
-    ap.add_argument("--width", type=int, default=496)
-    ap.add_argument("--iters", type=int, default=12)
-    ap.add_argument("--runs", type=int, default=5)
-    ap.add_argument("--threads", type=int, default=2)
+    add_bench_args(ap, height=368, width=496)
     ap.add_argument("--encoder", choices=["basic", "twins"], default="basic")
     a = ap.parse_args()
     torch.set_num_threads(a.threads)

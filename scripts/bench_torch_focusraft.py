@@ -39,7 +39,7 @@ import torch
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 from official_scratch import build_model, import_official  # noqa: E402
-from torch_timing import bench, print_json  # noqa: E402
+from torch_timing import add_bench_args, bench, print_json  # noqa: E402
 
 # `focusflow bench model`'s loss for a mask-reading model: MixLoss with the TRAIN defaults of
 # src/train/config.rs (LOSS_GAMMA, MAX_FLOW, LOSS_KERNEL_SIZE, LOSS_SIGMA, LOSS_LAMDA)
@@ -50,13 +50,7 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--official", required=True, help="a FocusFlow_official checkout")
     ap.add_argument("--model", choices=["focusraft", "focusraft-small"], default="focusraft-small")
-    ap.add_argument("--mode", choices=["infer", "train"], default="infer")
-    ap.add_argument("--batch", type=int, default=1)
-    ap.add_argument("--height", type=int, default=96)
-    ap.add_argument("--width", type=int, default=128)
-    ap.add_argument("--iters", type=int, default=12)
-    ap.add_argument("--runs", type=int, default=5)
-    ap.add_argument("--threads", type=int, default=2)
+    add_bench_args(ap)
     a = ap.parse_args()
     if a.batch < 1 or a.runs < 1 or a.iters < 1:
         ap.error("--batch, --runs and --iters must be at least 1")

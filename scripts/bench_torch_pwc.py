@@ -31,7 +31,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.join(HERE, "fixtures"))
 sys.path.insert(0, HERE)
 from make_pwc_fixtures import Network  # noqa: E402
-from torch_timing import bench, print_json  # noqa: E402
+from torch_timing import add_bench_args, bench, print_json  # noqa: E402
 
 WEIGHTS = [0.005, 0.01, 0.02, 0.08, 0.32]
 
@@ -67,12 +67,7 @@ def ptlflow_step(mode, img1, img2, target):
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--mode", choices=["infer", "train"], default="infer")
-    ap.add_argument("--batch", type=int, default=1)
-    ap.add_argument("--height", type=int, default=96)
-    ap.add_argument("--width", type=int, default=128)
-    ap.add_argument("--runs", type=int, default=5)
-    ap.add_argument("--threads", type=int, default=2)
+    add_bench_args(ap, iters=False)
     ap.add_argument("--impl", choices=["sniklaus", "ptlflow"], default="sniklaus")
     a = ap.parse_args()
     torch.set_num_threads(a.threads)

@@ -22,7 +22,7 @@ from torchvision.models.optical_flow import raft_large, raft_small
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
-from torch_timing import bench, print_json  # noqa: E402
+from torch_timing import add_bench_args, bench, print_json  # noqa: E402
 
 
 def build_pyramid_any_size(self, fmap1, fmap2):
@@ -46,13 +46,7 @@ def sequence_loss(predictions, target, gamma=0.8):
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--model", choices=["raft", "raft-small"], default="raft-small")
-    ap.add_argument("--mode", choices=["infer", "train"], default="infer")
-    ap.add_argument("--batch", type=int, default=1)
-    ap.add_argument("--height", type=int, default=96)
-    ap.add_argument("--width", type=int, default=128)
-    ap.add_argument("--iters", type=int, default=12)
-    ap.add_argument("--runs", type=int, default=5)
-    ap.add_argument("--threads", type=int, default=2)
+    add_bench_args(ap)
     a = ap.parse_args()
     torch.set_num_threads(a.threads)
     torch.manual_seed(0)

@@ -10,6 +10,19 @@ import statistics
 import time
 
 
+def add_bench_args(ap, height=96, width=128, iters=True):
+    """The arguments every `bench_torch_*.py` shares with `focusflow bench model`: --mode,
+    --batch, --height, --width, --iters (unless `iters` is False), --runs, --threads."""
+    ap.add_argument("--mode", choices=["infer", "train"], default="infer")
+    ap.add_argument("--batch", type=int, default=1)
+    ap.add_argument("--height", type=int, default=height)
+    ap.add_argument("--width", type=int, default=width)
+    if iters:
+        ap.add_argument("--iters", type=int, default=12)
+    ap.add_argument("--runs", type=int, default=5)
+    ap.add_argument("--threads", type=int, default=2)
+
+
 def bench(once, runs):
     """Calls `once()` 1 + `runs` times; returns the sorted timings of the last `runs`."""
     once()

@@ -131,30 +131,6 @@ pub fn record_threads(run: &Path, first_step: usize) -> Result<()> {
         .with_context(|| format!("writing {}", path.display()))
 }
 
-/// The thread count of each stretch of steps `RUN/threads.log` records, as `(from_step,
-/// threads)` in the order written (empty when there is no file).
-pub fn recorded_threads(run: &Path) -> Result<Vec<(usize, usize)>> {
-    let path = run.join("threads.log");
-    if !path.exists() {
-        return Ok(Vec::new());
-    }
-    let text =
-        std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
-    text.lines()
-        .filter(|l| !l.trim().is_empty())
-        .map(|l| {
-            let parsed = l
-                .strip_prefix("from step ")
-                .and_then(|r| r.strip_suffix(" threads").or(r.strip_suffix(" thread")))
-                .and_then(|r| r.split_once(": "))
-                .and_then(|(s, t)| Some((s.parse().ok()?, t.parse().ok()?)));
-            parsed.with_context(|| {
-                format!("{}: `{l}` is not `from step S: T threads`", path.display())
-            })
-        })
-        .collect()
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -169,7 +145,7 @@ mod tests {
     }
 
     #[test]
-    fn thread_records_read_back_in_order_and_bad_lines_are_named() {
+    fn thread_records_append_a_line_per_invocation() {
         let dir = std::env::temp_dir().join(format!("ff-threads-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let pool = rayon::ThreadPoolBuilder::new()
@@ -182,13 +158,8 @@ mod tests {
             .build()
             .unwrap();
         one.install(|| record_threads(&dir, 250)).unwrap();
-        assert_eq!(recorded_threads(&dir).unwrap(), [(0, 3), (250, 1)]);
-        std::fs::write(dir.join("threads.log"), "from step x: 2 threads\n").unwrap();
-        let err = recorded_threads(&dir).unwrap_err().to_string();
-        assert!(
-            err.contains("threads.log") && err.contains("from step x"),
-            "{err}"
-        );
+        let text = std::fs::read_to_string(dir.join("threads.log")).unwrap();
+        assert_eq!(text, "from step 0: 3 threads\nfrom step 250: 1 thread\n");
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }
