@@ -137,10 +137,11 @@ mod tests {
     use crate::viz::matches::{BLUE, GREEN};
     use ndarray::array;
 
-    fn temp(name: &str) -> PathBuf {
-        let dir = std::env::temp_dir().join(format!("focusflow-cli-viz-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        dir.join(name)
+    /// A fresh temp folder (removed when dropped) and a path maker in it.
+    fn temp_dir() -> (tempfile::TempDir, impl Fn(&str) -> PathBuf) {
+        let dir = tempfile::tempdir().unwrap();
+        let root = dir.path().to_path_buf();
+        (dir, move |name: &str| root.join(name))
     }
 
     fn args(flow: PathBuf, out: PathBuf, max_flow: Option<f32>) -> VizArgs {
@@ -157,6 +158,7 @@ mod tests {
 
     #[test]
     fn draws_matches_from_a_mask_with_ground_truth() {
+        let (_dir, temp) = temp_dir();
         let flow =
             Array3::from_shape_fn((20, 30, 2), |(_, _, c)| if c == 0 { 5.0f32 } else { 2.0 });
         let pred = temp("pred.flo");
@@ -187,6 +189,7 @@ mod tests {
 
     #[test]
     fn colours_flo_and_kitti_files_and_blacks_out_invalid_pixels() {
+        let (_dir, temp) = temp_dir();
         let flow = array![[[0.0f32, 0.0], [2.0, 0.0]], [[0.0, -2.0], [-1.0, 1.0]]];
         let flo = temp("f.flo");
         write_flo(&flo, &flow.view()).unwrap();
@@ -210,6 +213,7 @@ mod tests {
 
     #[test]
     fn rejects_bad_max_flow_and_unknown_extensions() {
+        let (_dir, temp) = temp_dir();
         let err = run(&args("a.flo".into(), temp("x.png"), Some(0.0)))
             .unwrap_err()
             .to_string();

@@ -3,7 +3,7 @@
 //! repeat the cause, because an error type put it in its message and also returned it as its
 //! `source()`, and the binary printed the whole chain.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::Command;
 
 use focusflow::autograd::params::ParamStore;
@@ -12,11 +12,9 @@ use focusflow::nets::raft::{Raft, RaftConfig};
 
 const BIN: &str = env!("CARGO_BIN_EXE_focusflow");
 
-fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("ff_errors_{}_{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+/// A fresh temp folder, removed when dropped.
+fn tmp() -> tempfile::TempDir {
+    tempfile::tempdir().expect("temp dir")
 }
 
 /// The error line the binary prints for `args` (it must fail).
@@ -58,7 +56,8 @@ const NOT_FOUND: &str = "No such file or directory";
 
 #[test]
 fn weights_and_config_errors_say_their_cause_once() {
-    let d = tmp("weights");
+    let dir = tmp();
+    let d = dir.path();
     let (img, out) = (d.join("a.png"), d.join("o.flo"));
     let infer = |weights: &Path| {
         error_of(&[
@@ -96,7 +95,8 @@ fn weights_and_config_errors_say_their_cause_once() {
 
 #[test]
 fn garbage_png_says_the_decoders_message_once() {
-    let d = tmp("png");
+    let dir = tmp();
+    let d = dir.path();
     // A PNG signature, then no IHDR chunk.
     let junk = d.join("junk.png");
     std::fs::write(&junk, b"\x89PNG\r\n\x1a\nnot really").unwrap();

@@ -165,13 +165,33 @@ pub fn read_flow(path: &Path) -> Result<FlowFile> {
 
 #[cfg(test)]
 pub(crate) mod test_util {
-    use std::path::PathBuf;
+    use std::ops::Deref;
+    use std::path::{Path, PathBuf};
 
-    /// A fresh path in the system temp folder, unique per process and name.
-    pub fn temp_path(name: &str) -> PathBuf {
-        let dir = std::env::temp_dir().join(format!("focusflow-io-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).expect("temp dir");
-        dir.join(name)
+    /// A path named `name` in a fresh temp folder, removed with the folder when dropped.
+    pub struct TempPath {
+        _dir: tempfile::TempDir,
+        path: PathBuf,
+    }
+
+    impl Deref for TempPath {
+        type Target = Path;
+        fn deref(&self) -> &Path {
+            &self.path
+        }
+    }
+
+    impl AsRef<Path> for TempPath {
+        fn as_ref(&self) -> &Path {
+            &self.path
+        }
+    }
+
+    /// A fresh path named `name` (so its extension is `name`'s) that nothing else uses.
+    pub fn temp_path(name: &str) -> TempPath {
+        let dir = tempfile::tempdir().expect("temp dir");
+        let path = dir.path().join(name);
+        TempPath { _dir: dir, path }
     }
 
     /// CRC-32 (ISO 3309, as PNG chunks use), bit by bit.
