@@ -45,6 +45,32 @@ pub struct EvalReport {
 }
 
 impl EvalReport {
+    /// A report of `pairs` pairs with the given Overall and ORB EPE and placeholder summaries
+    /// (one zero-error pixel): for tests of what reads reports.
+    #[cfg(test)]
+    pub fn with_epe(overall: f64, orb: f64) -> EvalReport {
+        let mut s = EpeStats::default();
+        let gt = Array3::<f32>::zeros((2, 1, 1));
+        s.add(
+            gt.view(),
+            gt.view(),
+            ndarray::Array2::from_elem((1, 1), true).view(),
+        );
+        let summary = s.summary().expect("one pixel added");
+        EvalReport {
+            dataset: "chairs".into(),
+            model: "m".into(),
+            pairs: 40,
+            overall_epe: overall,
+            keypoint_epe: [("orb".to_string(), orb)].into(),
+            fl_all: None,
+            overall: summary,
+            keypoints: [("orb".to_string(), summary)].into(),
+            lc: Some(0.5),
+            pca: None,
+        }
+    }
+
     /// `overall EPE 1.234  orb EPE 0.987  L_c 0.42`.
     pub fn one_line(&self) -> String {
         let mut s = format!("overall EPE {:.3}", self.overall_epe);

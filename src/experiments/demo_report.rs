@@ -65,12 +65,19 @@ pub fn verdict(results: &DemoResults) -> String {
     };
     let raft_orb: Vec<f64> = rafts.iter().filter_map(|r| orb(r)).collect();
     let best = raft_orb.iter().copied().fold(f64::INFINITY, f64::min);
-    let held = raft_orb.len() == rafts.len() && f < best;
+    let all_measured = raft_orb.len() == rafts.len();
+    // equal as printed (3 decimals): neither "held (-0.0%)" nor "did not hold (+0.0%)"
+    let printed = |x: f64| (x * 1000.0).round();
+    let (word, gap) = if all_measured && printed(f) == printed(best) {
+        ("was a tie", "equal at the printed precision".to_string())
+    } else {
+        let held = all_measured && f < best;
+        let word = if held { "held" } else { "did not hold" };
+        (word, format!("{:+.1}%", 100.0 * (f - best) / best))
+    };
     let mut md = format!(
-        "The paper's direction (FocusRAFT's ORB EPE below every RAFT row) **{}** in this run: \
-         FocusRAFT {f:.3} against the best RAFT row's {best:.3} ({:+.1}%). ",
-        if held { "held" } else { "did not hold" },
-        100.0 * (f - best) / best
+        "The paper's direction (FocusRAFT's ORB EPE below every RAFT row) **{word}** in this \
+         run: FocusRAFT {f:.3} against the best RAFT row's {best:.3} ({gap}). "
     );
     md += "This is one seed: the gap is not compared with the spread across seeds, which \
            `focusflow study` measures.\n";
@@ -154,29 +161,12 @@ pub fn write_report(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::eval::metrics::EpeStats;
     use crate::experiments::runs::{RunResult, RunSpec};
     use crate::train::config::Config;
-    use ndarray::{Array2, Array3};
 
     /// A report with the given Overall and ORB EPE.
     fn report(overall: f64, orb: f64) -> EvalReport {
-        let mut s = EpeStats::default();
-        let gt = Array3::<f32>::zeros((2, 1, 1));
-        s.add(gt.view(), gt.view(), Array2::from_elem((1, 1), true).view());
-        let summary = s.summary().unwrap();
-        EvalReport {
-            dataset: "chairs".into(),
-            model: "m".into(),
-            pairs: 40,
-            overall_epe: overall,
-            keypoint_epe: [("orb".to_string(), orb)].into(),
-            fl_all: None,
-            overall: summary,
-            keypoints: [("orb".to_string(), summary)].into(),
-            lc: Some(0.5),
-            pca: None,
-        }
+        EvalReport::with_epe(overall, orb)
     }
 
     fn results(rows: &[(f64, f64)]) -> DemoResults {
@@ -221,6 +211,14 @@ mod tests {
             v.contains("**did not hold**") && v.contains("(+7.1%)"),
             "{v}"
         );
+        // equal to three decimals: a tie, whichever side of it the fourth decimal falls
+        for focus in [2.6608, 2.6612] {
+            let v = verdict(&results(&[(1.2, 2.9), (1.0, 2.661), (1.0, focus)]));
+            assert!(
+                v.contains("**was a tie**") && v.contains("(equal at the printed precision)"),
+                "{v}"
+            );
+        }
         // one fine-tuned row at 1.6 / 4.0 misses the target, and the sentence says so
         let v = verdict(&results(&[(1.2, 2.0), (1.6, 1.8), (1.0, 1.5)]));
         assert!(

@@ -14,5 +14,6 @@ pub mod study_paper;
 pub mod study_plan;
 pub mod study_report;
 pub mod study_schedule;
+pub mod study_split;
 pub mod study_tables;
 pub mod tiny;

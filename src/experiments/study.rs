@@ -322,9 +322,10 @@ mod tests {
         let runs = all_runs(&scratch, Path::new("d"));
         assert_eq!(runs.len(), scratch.seeds * settings(&scratch).len());
         assert!(runs.iter().all(|(cell, _)| cell.is_some()));
-        // the main table over every seed before the loss table's own cells
+        // the main table over every seed, then the split table's own cells, then the loss
+        // table's
         let runs = all_runs(&StudyPlan::paper(), Path::new("d"));
-        let order: Vec<&str> = runs[1..11].iter().map(|(_, s)| s.name.as_str()).collect();
+        let order: Vec<&str> = runs[1..17].iter().map(|(_, s)| s.name.as_str()).collect();
         assert_eq!(
             order,
             [
@@ -337,6 +338,12 @@ mod tests {
                 "seed3/raft-lp",
                 "seed3/focusraft-mix-kaiming",
                 "seed3/focusraft-mix",
+                "seed1/raft-mix",
+                "seed1/focusraft-lp",
+                "seed2/raft-mix",
+                "seed2/focusraft-lp",
+                "seed3/raft-mix",
+                "seed3/focusraft-lp",
                 "seed1/raft-cpcl-mu31",
             ]
         );

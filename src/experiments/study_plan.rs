@@ -77,8 +77,9 @@ impl StudyPlan {
 
     /// The paper's protocol at tiny scale: full RAFT pre-trained from scratch, every cell
     /// fine-tuned from it for 2.5 times the pre-training steps (the paper's 250k iterations from
-    /// RAFT's 100k FlyingChairs checkpoint), the main comparison in the official main config and
-    /// the loss table in its own settings (concat fusion, context masks, mu = 31 and sigma = 5
+    /// RAFT's 100k FlyingChairs checkpoint), the main comparison in the official main config,
+    /// the split table (ours: the main table's gap split into the loss's part and the CCE's,
+    /// in the main table's settings) and the loss table in its own settings (concat fusion, context masks, mu = 31 and sigma = 5
     /// scaled to our 96 px crops: 9 and 1.3).
     ///
     /// Pre-training runs at the official 4e-4, not the tiny recipe's 1e-3: full RAFT collapses
@@ -95,7 +96,7 @@ impl StudyPlan {
             eval_iters: 12,
             small: false,
             pretrain_lr: PAPER_LR,
-            tables: &["main", "loss"],
+            tables: &["main", "split", "loss"],
             neighbourhood_scale: TINY_SIZE[0] as f64 / PAPER_CROP_HEIGHT,
             checkpoint_freq: 250,
             own_table_settings: true,

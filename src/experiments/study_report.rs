@@ -165,12 +165,13 @@ fn section(t: &Table, runs: &[CellRun], n_seeds: usize) -> String {
             }
         }
     }
-    md += &format!(
-        "\n{}\n\n![{}](study_{}.png)\n\n",
-        ordering(&pairs, fewest_seeds),
-        t.title,
-        t.key
-    );
+    // the split table is ours: no paper ordering to test, its reading is its parts
+    let reading = if t.key == "split" {
+        super::study_split::parts(t, runs)
+    } else {
+        ordering(&pairs, fewest_seeds)
+    };
+    md += &format!("\n{}\n\n![{}](study_{}.png)\n\n", reading, t.title, t.key);
     md
 }
 
@@ -255,7 +256,9 @@ fn protocol(plan: &StudyPlan) -> String {
              at {fine_lr:e} with the official OneCycle schedule (the paper: 250k from RAFT's 100k \
              FlyingChairs checkpoint). FocusRAFT's fusions start with the official Kaiming init; the main table adds \
              FocusRAFT with the fusion started at zero (ours). \
-             Main comparison: the official main config (`ffraft_chairs_orb`: L_mix with mu = 1, \
+             The split table (ours) adds RAFT with L_mix and FocusRAFT (fusion at zero) with \
+             L_p in the main table's settings, so that the main table's gap splits into the \
+             loss's part and the CCE's. Main comparison: the official main config (`ffraft_chairs_orb`: L_mix with mu = 1, \
              sigma = 0.01, lambda = 1, point masks of ORB, 1x1-conv fusion) against RAFT with L_p. \
              Loss table in its own settings: 31x31 neighbour-context input masks and concat \
              fusion, CPCL's mu = 31, sigma = 5, each scaled by our crop's 96 px over the paper's \

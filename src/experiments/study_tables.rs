@@ -72,6 +72,7 @@ fn all_tables(plan: &StudyPlan) -> Vec<Table> {
             varies: "the model, each with its paper loss",
             rows: main_rows,
         },
+        split_table(r),
         Table {
             key: "loss",
             title: "Loss",
@@ -180,6 +181,35 @@ fn all_tables(plan: &StudyPlan) -> Vec<Table> {
     ]
 }
 
+/// Ours (issue 34): the main table's gap between FocusRAFT with L_mix and RAFT with L_p split
+/// into the loss's part and the CCE's, each cell in the main table's settings (mu = 1) with the
+/// fusion started at zero (the Kaiming start's own cost is the main table's third row).
+fn split_table(r: Setting) -> Table {
+    let raft = |loss, mu| Setting {
+        focus: false,
+        loss,
+        mu,
+        ..r
+    };
+    let focus = |loss, mu| Setting {
+        loss,
+        mu,
+        fusion_init: "zero",
+        ..r
+    };
+    Table {
+        key: "split",
+        title: "Main comparison split into the loss and the CCE (ours)",
+        varies: "the network (RAFT, or FocusRAFT with the fusion started at zero) and the loss",
+        rows: vec![
+            ("RAFT L_p", raft("EPELoss", 1)),
+            ("RAFT L_mix", raft(r.loss, r.mu)),
+            ("FocusRAFT L_p", focus("EPELoss", 1)),
+            ("FocusRAFT L_mix", focus(r.loss, r.mu)),
+        ],
+    }
+}
+
 /// Ours (issue 34, item 4): RAFT and FocusRAFT from random weights with L_p for equal steps,
 /// FocusRAFT under the official recipe and under three others chosen before any run.
 fn scratch_table(r: Setting) -> Table {
@@ -265,6 +295,8 @@ mod tests {
                 "raft-lp",
                 "focusraft-mix-kaiming",
                 "focusraft-mix",
+                "raft-mix",
+                "focusraft-lp",
                 "raft-cpcl-mu31",
                 "raft-mix-mu31",
                 "focusraft-lp-concat-context-kaiming",
@@ -289,7 +321,7 @@ mod tests {
             assert_eq!(run.config.optimizer.lr, 4e-4);
         }
         // the loss table's neighbourhoods scaled from 368 px crops to 96 px: 31 -> 9, 5 -> 1.3
-        let mix = tables(&plan)[1].rows[5].1.run(&plan, data, 1).config;
+        let mix = tables(&plan)[2].rows[5].1.run(&plan, data, 1).config;
         assert_eq!(
             (mix.train.loss_type.as_str(), mix.model.fusion_type.as_str()),
             ("MixLoss", "concat")
