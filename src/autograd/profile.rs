@@ -40,6 +40,16 @@ struct Profile {
     last_mark: Option<Instant>,
     /// `name -> (forward time, forward calls, backward time)`.
     by_op: HashMap<&'static str, (Duration, u64, Duration)>,
+    /// `conv shape -> (calls, [forward, input gradient, weight gradient] times)`.
+    by_conv: HashMap<String, (u64, [Duration; 3])>,
+}
+
+/// The three parts of a conv's time in [`conv_part`].
+#[derive(Clone, Copy, Debug)]
+pub(crate) enum ConvPart {
+    Forward = 0,
+    InputGrad = 1,
+    WeightGrad = 2,
 }
 
 thread_local! {
@@ -91,6 +101,53 @@ pub(crate) fn backward<R>(name: &'static str, f: impl FnOnce() -> R) -> R {
     let took = start.elapsed();
     PROFILE.with(|p| p.borrow_mut().by_op.entry(name).or_default().2 += took);
     r
+}
+
+/// Runs one part of a conv (`key` names its shape and path), charging its time to that shape.
+/// The conv's backward runs its two gradients one after the other while profiling, so that
+/// each one's time is its own.
+pub(crate) fn conv_part<R>(
+    key: impl FnOnce() -> String,
+    part: ConvPart,
+    f: impl FnOnce() -> R,
+) -> R {
+    if !enabled() {
+        return f();
+    }
+    let start = Instant::now();
+    let r = f();
+    let took = start.elapsed();
+    PROFILE.with(|p| {
+        let mut p = p.borrow_mut();
+        let entry = p.by_conv.entry(key()).or_default();
+        entry.0 += matches!(part, ConvPart::Forward) as u64;
+        entry.1[part as usize] += took;
+    });
+    r
+}
+
+/// The convs' time by shape (forward, input and weight gradient), descending, or `None`.
+pub fn conv_report() -> Option<String> {
+    if !enabled() {
+        return None;
+    }
+    PROFILE.with(|p| {
+        let p = p.borrow();
+        let mut rows: Vec<_> = p.by_conv.iter().collect();
+        let sum = |t: &[Duration; 3]| t.iter().sum::<Duration>();
+        rows.sort_by_key(|(_, (_, t))| std::cmp::Reverse(sum(t)));
+        let total: f64 = rows.iter().map(|(_, (_, t))| sum(t).as_secs_f64()).sum();
+        let mut out = format!(
+            "{:<44} {:>6} {:>8} {:>8} {:>8} {:>6}\n",
+            "conv (k/stride cin->cout NxHxW, path)", "calls", "fwd_s", "dx_s", "dw_s", "share"
+        );
+        for (key, (calls, t)) in rows {
+            let share = 100.0 * sum(t).as_secs_f64() / total.max(1e-12);
+            let [f, dx, dw] = t.map(|d| d.as_secs_f64());
+            out += &format!("{key:<44} {calls:>6} {f:>8.4} {dx:>8.4} {dw:>8.4} {share:>5.1}%\n");
+        }
+        Some(out)
+    })
 }
 
 /// The table so far (ops by total time, descending), or `None` when profiling is off.

@@ -137,5 +137,8 @@ pub fn run(a: &ModelBenchArgs) -> Result<()> {
     if let Some(table) = crate::autograd::profile::report() {
         eprintln!("time by op over all runs (FOCUSFLOW_PROFILE):\n{table}");
     }
+    if let Some(table) = crate::autograd::profile::conv_report() {
+        eprintln!("conv2d by shape over all runs (FOCUSFLOW_PROFILE):\n{table}");
+    }
     Ok(())
 }

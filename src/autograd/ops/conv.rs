@@ -18,6 +18,7 @@ use super::conv_input::{relu_in_place, ConvInput};
 use super::conv_weight_grad;
 use super::im2col::ConvGeom;
 use super::layout::{array, contiguous};
+use crate::autograd::profile::{self, ConvPart};
 use crate::autograd::tensor::zip_map;
 use crate::autograd::{Float, Var};
 
@@ -222,15 +223,20 @@ fn conv2d_of<F: Float>(
         crate::autograd::profile::count_gemm_flops(products * geom.n * geom.groups, m, k, n)
     };
     flops(1);
-    let taps = conv_gemm::forward_taps(&geom, &w);
-    // The implicit GEMM reads the parts (through the relu) in place; im2col joins them.
-    let mut y = match (taps.as_deref(), input.planes()) {
-        (Some(taps), Some(planes)) => conv_implicit::forward(&geom, &planes, taps, b.as_deref()),
-        (taps, _) => {
-            let x = input.joined();
-            conv_gemm::forward(&geom, &x, &contiguous(&w), taps, b.as_deref())
+    let key = || geom.profile_key();
+    let mut y = profile::conv_part(key, ConvPart::Forward, || {
+        let taps = conv_gemm::forward_taps(&geom, &w);
+        // The implicit GEMM reads the parts (through the relu) in place; im2col joins them.
+        match (taps.as_deref(), input.planes()) {
+            (Some(taps), Some(planes)) => {
+                conv_implicit::forward(&geom, &planes, taps, b.as_deref())
+            }
+            (taps, _) => {
+                let x = input.joined();
+                conv_gemm::forward(&geom, &x, &contiguous(&w), taps, b.as_deref())
+            }
         }
-    };
+    });
     if relu {
         relu_in_place(&mut y);
     }
@@ -267,14 +273,24 @@ fn conv2d_of<F: Float>(
             .flatten()
             .filter(|_| conv_implicit::applies(&geom));
         let x = (need_w && planes.is_none()).then(|| input.joined());
-        // The two gradients are independent: run them side by side on the pool.
-        let (dx, dw) = rayon::join(
-            || need_x.then(|| conv_gemm::grad_input(&geom, &gy, &ws, taps)),
-            || match (&planes, &x) {
+        let key = || geom.profile_key();
+        let dx = || {
+            let dx = || need_x.then(|| conv_gemm::grad_input(&geom, &gy, &ws, taps));
+            profile::conv_part(key, ConvPart::InputGrad, dx)
+        };
+        let dw = || {
+            let dw = || match (&planes, &x) {
                 (Some(planes), _) => Some(conv_weight_grad::grad_weight(&geom, planes, &gy)),
                 (None, x) => x.as_ref().map(|x| conv_gemm::grad_weight(&geom, x, &gy)),
-            },
-        );
+            };
+            profile::conv_part(key, ConvPart::WeightGrad, dw)
+        };
+        // The two gradients are independent: run them side by side on the pool (one after
+        // the other while profiling, so that each one's time is its own).
+        let (dx, dw) = match profile::enabled() {
+            true => (dx(), dw()),
+            false => rayon::join(dx, dw),
+        };
         let mut grads = match dx {
             Some(dx) => input.part_grads(dx, &need[..n_parts]),
             None => vec![None; n_parts],

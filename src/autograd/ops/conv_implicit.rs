@@ -16,11 +16,12 @@
 use rayon::prelude::*;
 
 use super::conv_input::Planes;
+use super::conv_kernel::{self, Dst, Product};
 use super::conv_taps::TapMajor;
 use super::conv_tile::{block_par, tiles, Tile};
 use super::im2col::ConvGeom;
 use super::send_ptr::SendPtr;
-use crate::autograd::gemm::{gemm_strided, Strided};
+use crate::autograd::gemm::{gemm_strided, Par, Strided};
 use crate::autograd::Float;
 
 /// Whether the implicit formulation applies: stride 1, not the cheaper 1x1 case, at least
@@ -153,7 +154,39 @@ pub(crate) fn forward<F: Float>(
             let m = block_rows(geom, t).next_multiple_of(GEMM_ROWS);
             tmp.resize(co_n * m, F::zero());
             let chan = (block_in_rows(geom, t) * wp) as isize;
-            for (i, &(xo, _)) in taps.iter().enumerate() {
+            // Our kernel runs a block on its own thread (with fewer blocks than threads, the
+            // `gemm` crate's GEMMs thread themselves).
+            let ours = par == Par::Seq && conv_kernel::available::<F>();
+            if ours {
+                // All taps in one pass of our kernel: tap i's weights start where `w.tap` says.
+                let base = w.data.as_ptr();
+                let offsets: Vec<(usize, usize)> = (taps.iter())
+                    .map(|&(xo, tap)| (xo, w.tap(t.g, tap).ptr as usize - base as usize))
+                    .map(|(xo, bytes)| (xo, bytes / std::mem::size_of::<F>()))
+                    .collect();
+                let p = Product {
+                    m,
+                    n: co_n,
+                    k: c,
+                    a: xp.as_ptr(),
+                    a_ks: chan as usize,
+                    b: base,
+                    b_ns: c,
+                    taps: &offsets,
+                };
+                let dst = Dst {
+                    ptr: tmp.as_mut_ptr(),
+                    rs: 1,
+                    cs: m,
+                    accumulate: false,
+                };
+                // SAFETY: as for the GEMMs below (A: each tap's `m` rows of every channel's
+                // padded rows, within the slack of `fill_padded`; B: each tap's `[co][ci]`
+                // weights inside `w.data`); `tmp` is this block's own m x co_n buffer.
+                unsafe { conv_kernel::run(&p, dst) };
+            }
+            let gemm_taps = if ours { &taps[..0] } else { &taps[..] };
+            for (i, &(xo, _)) in gemm_taps.iter().enumerate() {
                 let lhs = Strided {
                     ptr: xp[xo..].as_ptr(),
                     rs: 1,

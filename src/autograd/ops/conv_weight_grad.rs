@@ -17,6 +17,7 @@ use rayon::prelude::*;
 
 use super::conv_implicit::{block_in_rows, block_rows, fill_padded, padded_width, taps};
 use super::conv_input::Planes;
+use super::conv_kernel::{self, Dst, Product};
 use super::conv_taps::TapMajor;
 use super::conv_tile::{block_par, tiles, Tile};
 use super::im2col::ConvGeom;
@@ -114,8 +115,30 @@ fn tap_product<F: Float>(
         rs: 1,
         cs: grad_cs as isize,
     };
-    let beta = if accumulate { F::one() } else { F::zero() };
     let (m, n) = (ci.len(), co.len());
+    if par == Par::Seq && conv_kernel::available::<F>() {
+        let p = Product {
+            m,
+            n,
+            k,
+            a: lhs.ptr,
+            a_ks: c,
+            b: rhs.ptr,
+            b_ns: grad_cs,
+            taps: &[(0, 0)],
+        };
+        let dst = Dst {
+            ptr: dst,
+            rs: dst_rs,
+            cs: dst_cs,
+            accumulate,
+        };
+        // SAFETY: the operands as for the GEMM below (A: rows `ci` contiguous, `c` apart per
+        // pixel; B: columns `co`, `grad_cs` apart), `dst` the caller's; the kernel is available.
+        unsafe { conv_kernel::run(&p, dst) };
+        return;
+    }
+    let beta = if accumulate { F::one() } else { F::zero() };
     let (rs, cs) = (dst_rs as isize, dst_cs as isize);
     // SAFETY: lhs reads channels `ci` of pixels offset..offset + k and rhs k pixels of channels
     // `co` (both checked above); the caller owns `dst` (m x n, strides dst_rs and dst_cs).
@@ -237,6 +260,9 @@ fn by_tap<F: Float>(geom: &ConvGeom, x: &Planes<F>, gy: &[F]) -> Vec<F> {
             (pixels, grad)
         })
         .collect();
+    if conv_kernel::available::<F>() {
+        return by_tap_kernel(geom, &operands, k, &offsets);
+    }
     // Tasks: input channel ranges >= MIN_TAP_ROWS (the GEMM's rows), then output channel
     // ranges until every thread has two. Each task does every tap of its part, so its writes
     // into the PyTorch layout (taps innermost) are runs no other thread touches.
@@ -283,6 +309,55 @@ fn by_tap<F: Float>(geom: &ConvGeom, x: &Planes<F>, gy: &[F]) -> Vec<F> {
         });
     out
 }
+
+/// [`by_tap`]'s products on our kernel (`conv_kernel`): one task per group, 64 input channels
+/// (the kernel's rows) and range of output channels (a multiple of its 6 columns, as few as
+/// give every thread two tasks), each doing every tap of its part, so that its writes into
+/// the PyTorch layout (taps innermost) are runs no other thread touches (with one task per
+/// tap, threads would write the same cache lines). RAFT-small's
+/// 242 GRU channels make 4 tasks of 64, 64, 64 and 50 rows, where the `gemm` crate's split
+/// (for its packing) made six of 64 and 114 rows by half the output channels.
+fn by_tap_kernel<F: Float>(
+    geom: &ConvGeom,
+    operands: &[(Vec<F>, Vec<F>)],
+    k: usize,
+    offsets: &[(usize, usize)],
+) -> Vec<F> {
+    let (co_n, c, kk) = (geom.cout_g(), geom.cin_g(), geom.kh * geom.kw);
+    let tiles = c.div_ceil(KERNEL_ROWS);
+    let want = (2 * rayon::current_num_threads()).div_ceil(tiles * geom.groups);
+    let co_cols = co_n.div_ceil(want.max(1)).next_multiple_of(6);
+    let co_chunks = co_n.div_ceil(co_cols);
+    let mut out = vec![F::zero(); geom.cout * c * kk];
+    let (out_len, outp) = (out.len(), SendPtr(out.as_mut_ptr()));
+    (0..geom.groups * tiles * co_chunks)
+        .into_par_iter()
+        .for_each(|task| {
+            let (g, i, j) = (
+                task / (tiles * co_chunks),
+                task / co_chunks % tiles,
+                task % co_chunks,
+            );
+            let ci = i * KERNEL_ROWS..((i + 1) * KERNEL_ROWS).min(c);
+            let co = j * co_cols..((j + 1) * co_cols).min(co_n);
+            let (pixels, grad) = &operands[g];
+            let ops = (pixels.as_slice(), grad.as_slice(), k);
+            for &(offset, tap) in offsets {
+                // As in `by_tap`: straight into the PyTorch layout (`[co][ci][tap]`).
+                let at = ((g * co_n + co.start) * c + ci.start) * kk + tap;
+                assert!(at + (co.len() - 1) * c * kk + (ci.len() - 1) * kk < out_len);
+                // SAFETY: in bounds (checked above); this task alone owns channels `ci` x `co`
+                // of group g, all taps, and writes nothing else.
+                let dst = (unsafe { outp.get().add(at) }, kk, c * kk);
+                let part = (ci.clone(), co.clone());
+                tap_product(geom, ops, (offset, k), part, dst, false, Par::Seq);
+            }
+        });
+    out
+}
+
+/// Rows of [`by_tap_kernel`]'s tasks: the kernel's micro-tile.
+const KERNEL_ROWS: usize = 64;
 
 #[cfg(test)]
 mod tests {

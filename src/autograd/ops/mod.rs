@@ -14,6 +14,7 @@ mod conv;
 mod conv_gemm;
 mod conv_implicit;
 mod conv_input;
+mod conv_kernel;
 mod conv_taps;
 mod conv_tile;
 mod conv_transpose;

@@ -357,5 +357,40 @@ proptest! {
     }
 }
 
+/// The shapes RAFT's convs have (and odd variants), each against the reference in f32 (our
+/// AVX-512 kernel where the CPU has it, `conv_kernel`) and f64 (the `gemm` crate) on both
+/// pools: the update block's 3x3 GRU conv at 2x12x16 (weight gradient by tap, 242 input
+/// channels: tiles of 64 rows and a last one of 50), its 1x5 and 5x1 convs (130 channels), an
+/// encoder 3x3 on an odd-sized map (weight gradient by block), a dilated 3x3, the 3x3 and 1x1
+/// stride-2 convs and the 7x7 stride-2 stem.
+#[test]
+fn raft_shapes_match_reference() {
+    let pad = |p: (usize, usize)| Conv2dOpts::new().padding2(p);
+    let cases = [
+        ([2, 242, 12, 16], [96, 242, 3, 3], pad((1, 1))),
+        ([2, 130, 12, 16], [64, 130, 1, 5], pad((0, 2))),
+        ([2, 130, 12, 16], [64, 130, 5, 1], pad((2, 0))),
+        ([1, 64, 24, 37], [64, 64, 3, 3], pad((1, 1))),
+        ([1, 20, 13, 17], [13, 20, 3, 3], pad((2, 2)).dilation(2)),
+        ([1, 64, 23, 31], [96, 64, 3, 3], pad((1, 1)).stride(2)),
+        ([1, 64, 23, 31], [96, 64, 1, 1], Conv2dOpts::new().stride(2)),
+        ([1, 3, 45, 61], [32, 3, 7, 7], pad((3, 3)).stride(2)),
+    ];
+    for (i, (x, w, o)) in cases.into_iter().enumerate() {
+        let c = Case {
+            x,
+            w,
+            o,
+            bias: true,
+            seed: 90 + 4 * i as u64,
+        };
+        let r = want(&c, false, false).unwrap();
+        for pool in pools() {
+            check_op_in::<f32>(Op::Conv2d, &c, &r, pool).unwrap();
+            check_op_in::<f64>(Op::Conv2d, &c, &r, pool).unwrap();
+        }
+    }
+}
+
 #[path = "reference_fused_tests.rs"]
 mod fused;
