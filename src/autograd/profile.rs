@@ -126,6 +126,21 @@ pub(crate) fn conv_part<R>(
     r
 }
 
+/// A conv's input and weight gradients (`dx`, `dw`): side by side on the pool, or one after the
+/// other while profiling, so that each one's time is its own.
+pub(crate) fn conv_grads<A: Send, B: Send>(
+    key: impl Fn() -> String + Sync,
+    dx: impl FnOnce() -> A + Send,
+    dw: impl FnOnce() -> B + Send,
+) -> (A, B) {
+    let dx = || conv_part(&key, ConvPart::InputGrad, dx);
+    let dw = || conv_part(&key, ConvPart::WeightGrad, dw);
+    match enabled() {
+        true => (dx(), dw()),
+        false => rayon::join(dx, dw),
+    }
+}
+
 /// The convs' time by shape (forward, input and weight gradient), descending, or `None`.
 pub fn conv_report() -> Option<String> {
     if !enabled() {

@@ -1,9 +1,9 @@
 //! The one matrix-product kernel every op calls: `C = beta * C + A B`.
 //!
 //! Every product here runs the [`gemm`](https://docs.rs/gemm) crate (0.19, with its AVX2 and
-//! AVX-512 micro-kernels chosen at run time). The stride-1 convs' f32 products on AVX-512 CPUs
-//! run a kernel of our own instead (`ops/conv_kernel.rs`); `docs/performance.md` has the
-//! history of both.
+//! AVX-512 micro-kernels chosen at run time). The stride-1 convs' f32 products on AVX-512 and
+//! AVX2 + FMA CPUs run a kernel of our own instead (`ops/conv_kernel/`); `docs/performance.md`
+//! has the history of both.
 //! Operands are strided views, so a transposed operand (`a.t()`) or a channel-major image
 //! (im2col's `[K, pixels]` layout read as `[pixels, K]`) costs no copy.
 //!

@@ -273,24 +273,13 @@ fn conv2d_of<F: Float>(
             .flatten()
             .filter(|_| conv_implicit::applies(&geom));
         let x = (need_w && planes.is_none()).then(|| input.joined());
-        let key = || geom.profile_key();
-        let dx = || {
-            let dx = || need_x.then(|| conv_gemm::grad_input(&geom, &gy, &ws, taps));
-            profile::conv_part(key, ConvPart::InputGrad, dx)
+        let dx = || need_x.then(|| conv_gemm::grad_input(&geom, &gy, &ws, taps));
+        let dw = || match (&planes, &x) {
+            (Some(planes), _) => Some(conv_weight_grad::grad_weight(&geom, planes, &gy)),
+            (None, x) => x.as_ref().map(|x| conv_gemm::grad_weight(&geom, x, &gy)),
         };
-        let dw = || {
-            let dw = || match (&planes, &x) {
-                (Some(planes), _) => Some(conv_weight_grad::grad_weight(&geom, planes, &gy)),
-                (None, x) => x.as_ref().map(|x| conv_gemm::grad_weight(&geom, x, &gy)),
-            };
-            profile::conv_part(key, ConvPart::WeightGrad, dw)
-        };
-        // The two gradients are independent: run them side by side on the pool (one after
-        // the other while profiling, so that each one's time is its own).
-        let (dx, dw) = match profile::enabled() {
-            true => (dx(), dw()),
-            false => rayon::join(dx, dw),
-        };
+        // The two gradients are independent: side by side on the pool.
+        let (dx, dw) = profile::conv_grads(|| geom.profile_key(), dx, dw);
         let mut grads = match dx {
             Some(dx) => input.part_grads(dx, &need[..n_parts]),
             None => vec![None; n_parts],

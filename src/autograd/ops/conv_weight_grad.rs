@@ -311,7 +311,7 @@ fn by_tap<F: Float>(geom: &ConvGeom, x: &Planes<F>, gy: &[F]) -> Vec<F> {
 }
 
 /// [`by_tap`]'s products on our kernel (`conv_kernel`): one task per group, 64 input channels
-/// (the kernel's rows) and range of output channels (a multiple of its 6 columns, as few as
+/// (the AVX-512 kernel's rows, four AVX2 tiles) and range of output channels (a multiple of its 6 columns, as few as
 /// give every thread two tasks), each doing every tap of its part, so that its writes into
 /// the PyTorch layout (taps innermost) are runs no other thread touches (with one task per
 /// tap, threads would write the same cache lines). RAFT-small's
@@ -356,7 +356,8 @@ fn by_tap_kernel<F: Float>(
     out
 }
 
-/// Rows of [`by_tap_kernel`]'s tasks: the kernel's micro-tile.
+/// Rows of [`by_tap_kernel`]'s tasks: the AVX-512 kernel's micro-tile (the same split on
+/// either kernel; it changes no result, each element being one task's own sum).
 const KERNEL_ROWS: usize = 64;
 
 #[cfg(test)]

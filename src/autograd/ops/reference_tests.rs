@@ -358,8 +358,8 @@ proptest! {
 }
 
 /// The shapes RAFT's convs have (and odd variants), each against the reference in f32 (our
-/// AVX-512 kernel where the CPU has it, `conv_kernel`) and f64 (the `gemm` crate) on both
-/// pools: the update block's 3x3 GRU conv at 2x12x16 (weight gradient by tap, 242 input
+/// AVX-512 or AVX2 kernel where the CPU has one, `conv_kernel`) and f64 (the `gemm` crate) on
+/// both pools: the update block's 3x3 GRU conv at 2x12x16 (weight gradient by tap, 242 input
 /// channels: tiles of 64 rows and a last one of 50), its 1x5 and 5x1 convs (130 channels), an
 /// encoder 3x3 on an odd-sized map (weight gradient by block), a dilated 3x3, the 3x3 and 1x1
 /// stride-2 convs and the 7x7 stride-2 stem.
