@@ -238,10 +238,34 @@ impl StudyPlan {
     }
 }
 
+/// Mean and sample standard deviation (0 for one value); `None` for none.
+pub fn mean_spread(v: &[f64]) -> Option<(f64, f64)> {
+    if v.is_empty() {
+        return None;
+    }
+    let n = v.len() as f64;
+    let mean = v.iter().sum::<f64>() / n;
+    let var = if v.len() > 1 {
+        v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0)
+    } else {
+        0.0
+    };
+    Some((mean, var.sqrt()))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
     use crate::experiments::tiny::TINY_SCRATCH_LR;
+
+    #[test]
+    fn spread_is_the_sample_standard_deviation() {
+        let (m, s) = mean_spread(&[1.0, 2.0, 3.0]).unwrap();
+        assert_eq!((m, s), (2.0, 1.0));
+        assert_eq!(mean_spread(&[4.0]), Some((4.0, 0.0)));
+        assert_eq!(mean_spread(&[]), None);
+    }
 
     #[test]
     fn cells_change_one_thing_of_the_reference() {

@@ -12,27 +12,12 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result};
 use serde_json::json;
 
-use super::study_cells::{CellRun, Setting};
+use super::study_cells::{mean_spread, CellRun, Setting};
 use super::study_paper::PAPER_CELLS;
 use super::study_plan::{seeds, StudyPlan};
 use super::study_tables::{settings, tables, Table};
 use crate::viz::bar::{bar_chart, Bar, BarGroup, BarSeries};
 use crate::viz::plot::Plot;
-
-/// Mean and sample standard deviation (0 for one value); `None` for none.
-pub fn mean_spread(v: &[f64]) -> Option<(f64, f64)> {
-    if v.is_empty() {
-        return None;
-    }
-    let n = v.len() as f64;
-    let mean = v.iter().sum::<f64>() / n;
-    let var = if v.len() > 1 {
-        v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0)
-    } else {
-        0.0
-    };
-    Some((mean, var.sqrt()))
-}
 
 /// The paper's column name of a detector's key-point EPE.
 fn keypoint_column(detector: &str) -> &'static str {
@@ -321,14 +306,6 @@ pub fn write(out: &Path, plan: &StudyPlan, runs: &[CellRun]) -> Result<PathBuf> 
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn spread_is_the_sample_standard_deviation() {
-        let (m, s) = mean_spread(&[1.0, 2.0, 3.0]).unwrap();
-        assert_eq!((m, s), (2.0, 1.0));
-        assert_eq!(mean_spread(&[4.0]), Some((4.0, 0.0)));
-        assert_eq!(mean_spread(&[]), None);
-    }
 
     #[test]
     fn one_seed_is_shown_without_a_spread() {

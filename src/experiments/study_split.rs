@@ -8,8 +8,7 @@
 //! deviation over the seeds with both cells finished, each seed's value, and whether every seed
 //! has the same sign: with three seeds, the plainest test that a part is not noise.
 
-use super::study_cells::CellRun;
-use super::study_report::mean_spread;
+use super::study_cells::{mean_spread, CellRun};
 use super::study_tables::Table;
 
 /// `(what the part is, minuend row, subtrahend row)`, rows by their names in the split table.

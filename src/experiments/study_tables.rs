@@ -199,7 +199,7 @@ fn split_table(r: Setting) -> Table {
     };
     Table {
         key: "split",
-        title: "Main comparison split into the loss and the CCE (ours)",
+        title: "Main table split: loss and CCE (ours)",
         varies: "the network (RAFT, or FocusRAFT with the fusion started at zero) and the loss",
         rows: vec![
             ("RAFT L_p", raft("EPELoss", 1)),

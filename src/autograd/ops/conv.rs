@@ -223,7 +223,7 @@ fn conv2d_of<F: Float>(
         crate::autograd::profile::count_gemm_flops(products * geom.n * geom.groups, m, k, n)
     };
     flops(1);
-    let key = || geom.profile_key();
+    let key = || conv_gemm::profile_key(&geom);
     let mut y = profile::conv_part(key, ConvPart::Forward, || {
         let taps = conv_gemm::forward_taps(&geom, &w);
         // The implicit GEMM reads the parts (through the relu) in place; im2col joins them.
@@ -279,7 +279,7 @@ fn conv2d_of<F: Float>(
             (None, x) => x.as_ref().map(|x| conv_gemm::grad_weight(&geom, x, &gy)),
         };
         // The two gradients are independent: side by side on the pool.
-        let (dx, dw) = profile::conv_grads(|| geom.profile_key(), dx, dw);
+        let (dx, dw) = profile::conv_grads(|| conv_gemm::profile_key(&geom), dx, dw);
         let mut grads = match dx {
             Some(dx) => input.part_grads(dx, &need[..n_parts]),
             None => vec![None; n_parts],

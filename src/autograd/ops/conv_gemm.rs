@@ -33,6 +33,24 @@ use crate::autograd::gemm::{gemm_strided, Strided};
 use crate::autograd::ordered::{runs_per_part, sum_parts};
 use crate::autograd::Float;
 
+/// The conv's shape as the profile names it (`FOCUSFLOW_PROFILE`): `kh x kw / stride`,
+/// `cin -> cout`, the input's `n x h x w`, and which kernels run it.
+pub(super) fn profile_key(geom: &ConvGeom) -> String {
+    let path = match () {
+        _ if geom.pointwise() => "1x1",
+        _ if implicit::applies(geom) => "implicit",
+        _ => "im2col",
+    };
+    let groups = match geom.groups {
+        1 => String::new(),
+        g => format!(" g{g}"),
+    };
+    format!(
+        "{}x{}/{} {}->{}{groups} {}x{}x{} {path}",
+        geom.kh, geom.kw, geom.stride.0, geom.cin, geom.cout, geom.n, geom.h, geom.w
+    )
+}
+
 /// The tap-major weights of a stride-1 conv's forward (see [`forward`]), `None` for convs that
 /// take the im2col path. Cached per weight buffer ([`TapMajor::cached`]).
 pub(crate) fn forward_taps<F: Float>(

@@ -51,24 +51,6 @@ impl ConvGeom {
         self.cin_g() * self.kh * self.kw
     }
 
-    /// The conv's shape as the profile names it (`FOCUSFLOW_PROFILE`): `kh x kw / stride`,
-    /// `cin -> cout`, the input's `n x h x w`, and which kernels run it.
-    pub fn profile_key(&self) -> String {
-        let path = match () {
-            _ if self.pointwise() => "1x1",
-            _ if super::conv_implicit::applies(self) => "implicit",
-            _ => "im2col",
-        };
-        let groups = match self.groups {
-            1 => String::new(),
-            g => format!(" g{g}"),
-        };
-        format!(
-            "{}x{}/{} {}->{}{groups} {}x{}x{} {path}",
-            self.kh, self.kw, self.stride.0, self.cin, self.cout, self.n, self.h, self.w
-        )
-    }
-
     /// A 1x1 stride-1 unpadded conv: the input plane already is the `[K, P]` matrix.
     pub fn pointwise(&self) -> bool {
         self.kh == 1 && self.kw == 1 && self.stride == (1, 1) && self.padding == (0, 0)
