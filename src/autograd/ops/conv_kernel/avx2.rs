@@ -63,11 +63,10 @@ unsafe fn tile<const V: usize, const MASKED: bool>(
     let col = |j: usize| (j0 + j.min(cols - 1)) * p.b_ns;
     let cols_b = [col(0), col(1), col(2), col(3), col(4), col(5)];
     for &(a_off, b_off) in p.taps {
-        // SAFETY: this and the pointer arithmetic and loads below address element
-        // (i0 + i, l) of A_t for the valid rows i < rows (the masked load reads no other lane;
-        // each register's first lane is a valid row, so its address is in bounds) and l < k,
-        // and element (l, j0 + j) of B_t for j < cols (columns past `cols` read column
-        // cols - 1): inside the operands by the caller's contract.
+        // SAFETY: these offsets and the loads below address (i0 + i, l) of A_t for valid rows
+        // i < rows (masked lanes are not read; each register's first lane is a valid row) and
+        // l < k, and (l, j0 + j) of B_t for j < cols (later columns reread column cols - 1):
+        // inside the operands by the caller's contract.
         let (mut al, b) = unsafe { (p.a.add(a_off + i0), p.b.add(b_off)) };
         for l in 0..p.k {
             let mut av = [_mm256_setzero_ps(); V];
