@@ -4,7 +4,10 @@
 Each round runs, for every case, binary A, binary B (e.g. a branch's build) and then the PyTorch
 script with the same shape, so slow spells of a shared machine hit all three alike; it prints
 each case's ratios per round (A / PyTorch and B / A) and their medians. Train rows: 2x96x128,
-6 iterations (FlowFormer 12); inference: 12 iterations.
+6 iterations (FlowFormer 12); inference: 12 iterations. The case names are the rows of
+docs/performance.md's table ("raft train", "raft infer 1x368x496", "flowformer (Twins) train",
+...); `--only S` keeps the cases whose name contains S, ignoring case (`--only train`,
+`--only infer`, `--only twins`).
 
     python3 scripts/bench_three_way.py --a target/release/focusflow --b ../wt/target/release/focusflow \
         --focusflow-official /path/to/FocusFlow_official --official /path/to/FlowFormer-Official \
@@ -35,14 +38,18 @@ def cases(a):
         s = shape("train", 2, 96, 128, 6)
         out.append((f"{m} train", ["--model", m] + s, ["bench_torch_focusraft.py", "--model", m,
                                                       "--official", a.focusflow_official] + s))
+    def flowformer(name, enc, s):
+        out.append((name, ["--model", "flowformer", "--encoder", enc] + s,
+                    ["bench_torch_flowformer.py", "--model", "flowformer", "--encoder", enc,
+                     "--official", a.official] + s))
+
+    flowformer("flowformer train", "basic", shape("train", 2, 96, 128, 12))
+    flowformer("flowformer (Twins) train", "twins", shape("train", 2, 96, 128, 12))
     s = shape("infer", 1, 368, 496, 12)
-    out.append(("raft infer 368x496", ["--model", "raft"] + s,
+    out.append(("raft infer 1x368x496", ["--model", "raft"] + s,
                 ["bench_torch_raft.py", "--model", "raft"] + s))
-    for enc in ["basic", "twins"]:
-        for s in [shape("infer", 1, 96, 128, 12), shape("train", 2, 96, 128, 12)]:
-            out.append((f"flowformer-{enc} {s[1]}", ["--model", "flowformer", "--encoder", enc] + s,
-                        ["bench_torch_flowformer.py", "--model", "flowformer", "--encoder", enc,
-                         "--official", a.official] + s))
+    flowformer("flowformer infer 1x96x128", "basic", shape("infer", 1, 96, 128, 12))
+    flowformer("flowformer (Twins) infer", "twins", shape("infer", 1, 96, 128, 12))
     return out
 
 
@@ -53,9 +60,10 @@ def main():
     ap.add_argument("--focusflow-official", required=True, help="FocusFlow_official checkout")
     ap.add_argument("--official", required=True, help="FlowFormer-Official checkout")
     ap.add_argument("--rounds", type=int, default=3)
-    ap.add_argument("--only", default="", help="only cases whose name contains this")
+    ap.add_argument("--only", default="",
+                    help="only cases whose name contains this (ignoring case)")
     a = ap.parse_args()
-    todo = [c for c in cases(a) if a.only in c[0]]
+    todo = [c for c in cases(a) if a.only.lower() in c[0].lower()]
     res = {name: {"A": [], "B": [], "T": []} for name, _, _ in todo}
     for r in range(a.rounds):
         for name, ours, torch in todo:

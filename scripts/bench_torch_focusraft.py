@@ -3,7 +3,7 @@
 
 The network is the official `FF_RAFT_FUSION` (ZhonghuaYi/FocusFlow_official at commit
 dd2a771e6c05448f84db41114842e4d3e7059394, `core/models/ff-raft/FF_RAFT_Core/ff_raft.py`),
-imported from the `--official` checkout by scripts/official_scratch.py (`import_official`, with
+imported from the `--official` checkout by scripts/official_common.py (`import_official`, with
 its `bilinear_sampler` patched to torch 2.0's zeros at the non-finite positions of a 1-pixel
 correlation level, which 96x128 frames have) and built there (`build_model`, `official_cfg`) as
 the official `train.py` builds it, from random weights (the official init), with the config
@@ -38,7 +38,7 @@ import torch
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
-from official_scratch import build_model, import_official  # noqa: E402
+from official_common import build_model, import_official  # noqa: E402
 from torch_timing import add_bench_args, bench, print_json  # noqa: E402
 
 # `focusflow bench model`'s loss for a mask-reading model: MixLoss with the TRAIN defaults of

@@ -8,7 +8,7 @@ The recipe is read from the study's own record, `RUN/record/pretrain/config.toml
 committed in results/pretrain-torchvision/), and checked field by field against what this loop
 can do; every value comes from there except the seed (`--seed`; the Rust run's `GLOBAL.SEED`
 seeds a different random-number stream anyway). Everything else is reused, by import, from
-scripts/official_scratch.py: the official `core/datasets.py` FlyingChairs with FocusFlow's
+scripts/official_common.py: the official `core/datasets.py` FlyingChairs with FocusFlow's
 `FlowAugmentor` re-parameterised for the 96x128 crop (`tiny_augmentor_class`), the official
 `EPELoss` and `common.setup`, the validation (`evaluate`). The training loop is the one of
 `official_scratch.train_one`, statement for statement, plus checkpoints: every
@@ -41,15 +41,12 @@ import tomllib
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-import official_scratch as osc  # noqa: E402  (reused, not modified)
+from official_common import (  # noqa: E402
+    evaluate, fail, import_official, load_validation, official_commit, tiny_augmentor_class,
+    torchvision_raft, window_mean)
 
 MARK_EVERY = 250
 WINDOWS = (50, 250)
-
-
-def fail(msg):
-    print(f"torchvision_pretrain.py: {msg}", file=sys.stderr)
-    sys.exit(2)
 
 
 def read_recipe(path):
@@ -61,13 +58,15 @@ def read_recipe(path):
     except (OSError, tomllib.TOMLDecodeError) as e:
         fail(f"{path}: {e}")
     try:
-        t, m, o, s, a, cr = (c["TRAIN"], c["MODEL"], c["OPTIMIZER"], c["SCHEDULER"], c["AUGMENT"],
-                             c["CRITERION"])
+        t, m, o, s, a, cr = (c["TRAIN"], c["MODEL"], c["OPTIMIZER"], c["SCHEDULER"],
+                             c["AUGMENT"], c["CRITERION"])
         checks = {
             "MODEL.NAME": (m["NAME"], "raft"), "MODEL.SMALL": (m["SMALL"], False),
-            "MODEL.DROPOUT": (m["DROPOUT"], 0.0), "MODEL.ALTERNATE_CORR": (m["ALTERNATE_CORR"], False),
+            "MODEL.DROPOUT": (m["DROPOUT"], 0.0),
+            "MODEL.ALTERNATE_CORR": (m["ALTERNATE_CORR"], False),
             "MODEL.LOAD_MODULE": (m["LOAD_MODULE"], ""), "TRAIN.STAGE": (t["STAGE"], "chairs"),
-            "TRAIN.LOSS_TYPE": (t["LOSS_TYPE"], "EPELoss"), "TRAIN.ADD_NOISE": (t["ADD_NOISE"], False),
+            "TRAIN.LOSS_TYPE": (t["LOSS_TYPE"], "EPELoss"),
+            "TRAIN.ADD_NOISE": (t["ADD_NOISE"], False),
             "TRAIN.MASK_AUG": (t["MASK_AUG"], "official"), "SCHEDULER.LR": (s["LR"], o["LR"]),
             "CRITERION.VAL_DATASET": (cr["VAL_DATASET"], ["chairs"]),
         }
@@ -78,8 +77,9 @@ def read_recipe(path):
             "batch_size": t["BATCH_SIZE"], "image_size": list(t["IMAGE_SIZE"]),
             "loss_type": t["LOSS_TYPE"], "mask_type": t["MASK_TYPE"], "train_iters": m["ITERS"],
             "val_iters": cr["VAL_ITERS"], "lr": o["LR"], "weight_decay": o["WEIGHT_DECAY"],
-            "epsilon": o["EPSILON"], "pct_start": s["PCT_START"], "anneal_strategy": s["ANNEAL_STRATEGY"],
-            "extra_steps": s["EXTRA_STEPS"], "clip": t["CLIP"], "gamma": t["LOSS_GAMMA"],
+            "epsilon": o["EPSILON"], "pct_start": s["PCT_START"],
+            "anneal_strategy": s["ANNEAL_STRATEGY"], "extra_steps": s["EXTRA_STEPS"],
+            "clip": t["CLIP"], "gamma": t["LOSS_GAMMA"],
             "max_flow": t["MAX_FLOW"], "add_noise": t["ADD_NOISE"], "min_scale": a["MIN_SCALE"],
             "max_scale": a["MAX_SCALE"], "min_scale_pad": a["MIN_SCALE_PAD"],
             "max_stretch": a["MAX_STRETCH"], "eraser_size": list(a["ERASER_SIZE"]),
@@ -99,12 +99,12 @@ def read_recipe(path):
 
 def torchvision_raft_large():
     """torchvision's `raft_large(weights=None)` behind `FF_RAFT_FUSION`'s call signature
-    (`official_scratch.torchvision_raft`, shared with raft_small).
+    (`official_common.torchvision_raft`, shared with raft_small).
     torchvision's own corr lookup is kept: on the 1x2 fourth level (96x128 crops) its
     `grid_sample` leaves y unnormalised (`if h > 1`), so every y samples the single row,
     where the official code at torch 2.0 (and focusflow) sample 0 (README)."""
     from torchvision.models.optical_flow import raft_large
-    return osc.torchvision_raft(raft_large)
+    return torchvision_raft(raft_large)
 
 
 def resumable_sampler_class(torch):
@@ -142,7 +142,7 @@ def moving_means(epes, end_steps):
     for s in end_steps:
         row = {"step": s}
         for w in WINDOWS:
-            row[f"mean_{w}"] = osc.window_mean(epes, s, w) if len(epes) >= s else None
+            row[f"mean_{w}"] = window_mean(epes, s, w) if len(epes) >= s else None
         out.append(row)
     return out
 
@@ -170,12 +170,15 @@ def comparison(ours_path, tv_path, steps):
 
 def print_tables(result):
     """The comparison and the validations as Markdown (for the README)."""
-    fmt = lambda v: "-" if v is None else f"{v:.3f}"
+    def fmt(v):
+        return "-" if v is None else f"{v:.3f}"
     mm = result["training_epe_moving_means"]
-    print("| step | ours, mean of 50 | torchvision, mean of 50 | ours, mean of 250 | torchvision, mean of 250 |")
+    print("| step | ours, mean of 50 | torchvision, mean of 50 | ours, mean of 250 "
+          "| torchvision, mean of 250 |")
     print("|---|---|---|---|---|")
     for o, t in zip(mm["ours"], mm["torchvision"]):
-        print(f"| {o['step']} | {fmt(o['mean_50'])} | {fmt(t['mean_50'])} | {fmt(o['mean_250'])} | {fmt(t['mean_250'])} |")
+        print(f"| {o['step']} | {fmt(o['mean_50'])} | {fmt(t['mean_50'])} "
+              f"| {fmt(o['mean_250'])} | {fmt(t['mean_250'])} |")
     print()
     print("| step | Overall EPE | ORB EPE | Overall EPE, valid pixels | ORB EPE, valid pixels |")
     print("|---|---|---|---|---|")
@@ -190,20 +193,29 @@ def print_tables(result):
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--official", required=True, help="a FocusFlow_official checkout")
-    ap.add_argument("--official-commit", default=None, help="its commit, if --official is not a git checkout")
-    ap.add_argument("--config", required=True, help="the paper plan's RUN/record/pretrain/config.toml (or a copy)")
-    ap.add_argument("--data", default="results/study-paper/data", help="synthetic chairs (read only)")
+    ap.add_argument("--official-commit", default=None,
+                    help="its commit, if --official is not a git checkout")
+    ap.add_argument("--config", required=True,
+                    help="the paper plan's RUN/record/pretrain/config.toml (or a copy)")
+    ap.add_argument("--data", default="results/study-paper/data",
+                    help="synthetic chairs (read only)")
     ap.add_argument("--seed", type=int, default=None, help="default: the config's GLOBAL.SEED")
-    ap.add_argument("--val-every", type=int, default=500, help="validate every N steps (and at the end)")
+    ap.add_argument("--val-every", type=int, default=500,
+                    help="validate every N steps (and at the end)")
     ap.add_argument("--threads", type=int, default=1, help="torch CPU threads")
-    ap.add_argument("--out", required=True, help="folder for metrics.jsonl and torchvision_pretrain.json")
+    ap.add_argument("--out", required=True,
+                    help="folder for metrics.jsonl and torchvision_pretrain.json")
     ap.add_argument("--checkpoints", required=True, help="folder for latest.pt (not committed)")
-    ap.add_argument("--resume", action="store_true", help="continue from CHECKPOINTS/latest.pt if there is one")
-    ap.add_argument("--compare", default=None, help="focusflow's RUN/metrics.jsonl of the same recipe")
-    ap.add_argument("--compare-only", action="store_true", help="only recompute the comparison into the JSON")
+    ap.add_argument("--resume", action="store_true",
+                    help="continue from CHECKPOINTS/latest.pt if there is one")
+    ap.add_argument("--compare", default=None,
+                    help="focusflow's RUN/metrics.jsonl of the same recipe")
+    ap.add_argument("--compare-only", action="store_true",
+                    help="only recompute the comparison into the JSON")
     ap.add_argument("--zero-flow-batches", action="store_true",
-                    help="only write OUT/train_zero_flow.json: zero flow's training EPE on exactly the "
-                         "batches the run trains on (the plateau's level on the training curve)")
+                    help="only write OUT/train_zero_flow.json: zero flow's training EPE on "
+                         "exactly the batches the run trains on (the plateau's level on the "
+                         "training curve)")
     args = ap.parse_args()
 
     recipe, steps, ckpt_every, config_seed = read_recipe(args.config)
@@ -233,19 +245,16 @@ def main():
     if os.path.exists(ckpt_path) and not args.resume and not args.zero_flow_batches:
         fail(f"{ckpt_path} exists: pass --resume to continue it, or remove it to start over")
 
-    # official_scratch's loop pieces read its RECIPE (evaluate: val_iters): set it to this one
-    osc.RECIPE.clear()
-    osc.RECIPE.update(recipe)
     import torch
     torch.set_num_threads(args.threads)
-    mods = osc.import_official(os.path.abspath(args.official))
+    mods = import_official(os.path.abspath(args.official))
     datasets, FlowAugmentor, _, build_losses, setup = mods
 
     def log(msg):
         print(f"[{datetime.datetime.now(datetime.timezone.utc):%H:%M:%S}] {msg}", flush=True)
 
-    val_pairs = osc.load_validation(datasets, args.data)
-    zero = osc.evaluate(None, val_pairs, torch, zero=True)
+    val_pairs = load_validation(datasets, args.data, recipe["mask_type"])
+    zero = evaluate(None, val_pairs, torch, recipe["val_iters"], zero=True)
     log(f"zero flow: overall {zero['overall_epe']:.3f} ORB {zero['orb_epe']:.3f} "
         f"({zero['pairs']} pairs, {zero['pairs_with_keypoints']} with key points)")
 
@@ -255,22 +264,26 @@ def main():
                                       os.path.join(args.data, "mask", "FlyingChairs_release"),
                                       aug_params={"crop_size": recipe["image_size"],
                                                   "min_scale": recipe["min_scale"],
-                                                  "max_scale": recipe["max_scale"], "do_flip": True},
+                                                  "max_scale": recipe["max_scale"],
+                                                  "do_flip": True},
                                       split="training", mask_type=recipe["mask_type"])
-    Aug = osc.tiny_augmentor_class(FlowAugmentor)
+    Aug = tiny_augmentor_class(FlowAugmentor)
     train_set.augmentor = Aug(recipe["image_size"], recipe["min_scale"], recipe["max_scale"],
-                              recipe["max_stretch"], recipe["eraser_size"], recipe["min_scale_pad"])
+                              recipe["max_stretch"], recipe["eraser_size"],
+                              recipe["min_scale_pad"])
     sampler = resumable_sampler_class(torch)(len(train_set))
-    loader = torch.utils.data.DataLoader(train_set, batch_size=recipe["batch_size"], sampler=sampler,
-                                         num_workers=0, drop_last=True)
+    loader = torch.utils.data.DataLoader(train_set, batch_size=recipe["batch_size"],
+                                         sampler=sampler, num_workers=0, drop_last=True)
     model = torchvision_raft_large()
     params = sum(p.numel() for p in model.parameters() if p.requires_grad)
     optimizer = torch.optim.AdamW(filter(lambda p: p.requires_grad, model.parameters()),
-                                  lr=recipe["lr"], weight_decay=recipe["weight_decay"], eps=recipe["epsilon"])
+                                  lr=recipe["lr"], weight_decay=recipe["weight_decay"],
+                                  eps=recipe["epsilon"])
     scheduler = torch.optim.lr_scheduler.OneCycleLR(
         optimizer, recipe["lr"], steps + recipe["extra_steps"], pct_start=recipe["pct_start"],
         cycle_momentum=False, anneal_strategy=recipe["anneal_strategy"])
-    loss_function = build_losses(recipe["loss_type"], gamma=recipe["gamma"], max_flow=recipe["max_flow"])
+    loss_function = build_losses(recipe["loss_type"], gamma=recipe["gamma"],
+                                 max_flow=recipe["max_flow"])
 
     if args.zero_flow_batches:
         # the same draws as the run (the forward and backward passes draw no random numbers)
@@ -287,7 +300,8 @@ def main():
         with open(os.path.join(args.out, "train_zero_flow.json"), "w") as f:
             json.dump({"what": "zero flow's training EPE on the run's own batches (seed "
                                f"{seed}), per step and as moving means", "seed": seed,
-                       "mean": float(np.mean(zero_epes)), "moving_means": moving_means(zero_epes, marks),
+                       "mean": float(np.mean(zero_epes)),
+                       "moving_means": moving_means(zero_epes, marks),
                        "per_step": [round(x, 5) for x in zero_epes]}, f, indent=1)
         log(f"zero flow on the training batches: mean {np.mean(zero_epes):.3f} over {steps} steps")
         return
@@ -300,7 +314,8 @@ def main():
         except Exception as e:
             fail(f"{ckpt_path}: cannot be read ({e}); remove it to start over")
         if ck["recipe"] != recipe or ck["seed"] != seed or ck["steps"] != steps:
-            fail(f"{ckpt_path}: written for another recipe or seed (seed {ck['seed']}); remove it to start over")
+            fail(f"{ckpt_path}: written for another recipe or seed (seed {ck['seed']}); "
+                 "remove it to start over")
         model.load_state_dict(ck["model"])
         optimizer.load_state_dict(ck["optimizer"])
         scheduler.load_state_dict(ck["scheduler"])
@@ -315,7 +330,8 @@ def main():
     if step > 0 and os.path.exists(metrics_path):
         with open(metrics_path) as f:
             kept = f.readlines()[:step]
-        if len(kept) != step or any(json.loads(line)["step"] != i + 1 for i, line in enumerate(kept)):
+        if len(kept) != step or any(json.loads(line)["step"] != i + 1
+                                    for i, line in enumerate(kept)):
             fail(f"{metrics_path}: does not hold the checkpoint's {step} steps in order")
     with open(metrics_path, "w") as f:
         f.writelines(kept)
@@ -328,17 +344,20 @@ def main():
                 "paper plan's pre-training recipe (issue 34)",
         "network": "torchvision raft_large", "parameters": params, "seed": seed,
         "config": os.path.abspath(args.config), "config_seed": config_seed,
-        "official_commit": osc.official_commit(args.official, args.official_commit),
-        "torch": torch.__version__, "torchvision": torchvision.__version__, "numpy": np.__version__,
+        "official_commit": official_commit(args.official, args.official_commit),
+        "torch": torch.__version__, "torchvision": torchvision.__version__,
+        "numpy": np.__version__,
         "opencv": __import__("cv2").__version__, "python": platform.python_version(),
         "threads": args.threads, "data": os.path.abspath(args.data),
-        "recipe": {**recipe, "steps": steps, "checkpoint_every": ckpt_every}, "command": " ".join(sys.argv),
+        "recipe": {**recipe, "steps": steps, "checkpoint_every": ckpt_every},
+        "command": " ".join(sys.argv),
         "zero_flow": zero,
     }
 
     def write_json(final=None):
-        result.update({"steps_done": step, "resumed_at": resumes, "val_checkpoints": val_checkpoints,
-                       "val": final, "seconds_per_step": train_seconds / step if step else None})
+        result.update({"steps_done": step, "resumed_at": resumes,
+                       "val_checkpoints": val_checkpoints, "val": final,
+                       "seconds_per_step": train_seconds / step if step else None})
         if args.compare:
             metrics_file.flush()
             result["training_epe_moving_means"] = comparison(args.compare, metrics_path, steps)
@@ -351,8 +370,9 @@ def main():
         metrics_file.flush()
         os.fsync(metrics_file.fileno())
         os.makedirs(args.checkpoints, exist_ok=True)
-        torch.save({"step": step, "in_epoch": in_epoch, "perm": sampler.perm, "seed": seed, "steps": steps,
-                    "recipe": recipe, "model": model.state_dict(), "optimizer": optimizer.state_dict(),
+        torch.save({"step": step, "in_epoch": in_epoch, "perm": sampler.perm, "seed": seed,
+                    "steps": steps, "recipe": recipe, "model": model.state_dict(),
+                    "optimizer": optimizer.state_dict(),
                     "scheduler": scheduler.state_dict(), "train_seconds": train_seconds,
                     "val_checkpoints": val_checkpoints, "resumes": resumes,
                     "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state(),
@@ -377,15 +397,16 @@ def main():
             model.train()
             optimizer.zero_grad()
             image1, image2, flow, mask1, mask2, valid = blob
-            flow_predictions = model(image1, image2, mask1, mask2, raft_iters=recipe["train_iters"])
+            flow_predictions = model(image1, image2, mask1, mask2,
+                                     raft_iters=recipe["train_iters"])
             loss, metrics = loss_function(flow_predictions, flow, valid, mask1)
             lr = optimizer.param_groups[0]["lr"]
             skipped = not np.isfinite(float(metrics["loss"]))
             gnorm = float("nan")
             if not skipped:
                 loss.backward()
-                skipped = not all(bool(torch.isfinite(p.grad).all()) for p in model.parameters()
-                                  if p.grad is not None)
+                skipped = not all(bool(torch.isfinite(p.grad).all())
+                                  for p in model.parameters() if p.grad is not None)
             if not skipped:
                 gnorm = float(torch.nn.utils.clip_grad_norm_(model.parameters(), recipe["clip"]))
                 optimizer.step()
@@ -397,8 +418,9 @@ def main():
             step += 1
             in_epoch += 1
             epes.append(float(metrics["epe"]))
-            metrics_file.write(json.dumps({"step": step, "loss": float(metrics["loss"]), "epe": epes[-1],
-                                           "lr": lr, "grad_norm": None if np.isnan(gnorm) else gnorm,
+            metrics_file.write(json.dumps({"step": step, "loss": float(metrics["loss"]),
+                                           "epe": epes[-1], "lr": lr,
+                                           "grad_norm": None if np.isnan(gnorm) else gnorm,
                                            "skipped": skipped}) + "\n")
             if step % 50 == 0 or step == steps:
                 metrics_file.flush()
@@ -406,7 +428,7 @@ def main():
                     f"lr {lr:.2e}, {train_seconds / step:.2f} s/step")
             if step % args.val_every == 0 or step == steps:
                 t1 = time.time()
-                r = osc.evaluate(model, val_pairs, torch)
+                r = evaluate(model, val_pairs, torch, recipe["val_iters"])
                 val_checkpoints.append({"step": step, **r, "seconds": time.time() - t1})
                 log(f"val at {step}: overall {r['overall_epe']:.3f} ORB {r['orb_epe']:.3f} "
                     f"(zero flow {zero['overall_epe']:.3f} / {zero['orb_epe']:.3f})")
@@ -418,7 +440,8 @@ def main():
                 break
     write_json(val_checkpoints[-1])
     metrics_file.close()
-    log(f"final: overall {val_checkpoints[-1]['overall_epe']:.3f} ORB {val_checkpoints[-1]['orb_epe']:.3f}")
+    last = val_checkpoints[-1]
+    log(f"final: overall {last['overall_epe']:.3f} ORB {last['orb_epe']:.3f}")
 
 
 if __name__ == "__main__":
