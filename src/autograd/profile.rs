@@ -143,63 +143,69 @@ pub(crate) fn conv_grads<A: Send, B: Send>(
 
 /// The convs' time by shape (forward, input and weight gradient), descending, or `None`.
 pub fn conv_report() -> Option<String> {
-    if !enabled() {
-        return None;
-    }
-    PROFILE.with(|p| {
-        let p = p.borrow();
-        let mut rows: Vec<_> = p.by_conv.iter().collect();
-        let sum = |t: &[Duration; 3]| t.iter().sum::<Duration>();
-        rows.sort_by_key(|(_, (_, t))| std::cmp::Reverse(sum(t)));
-        let total: f64 = rows.iter().map(|(_, (_, t))| sum(t).as_secs_f64()).sum();
-        let mut out = format!(
-            "{:<44} {:>6} {:>8} {:>8} {:>8} {:>6}\n",
-            "conv (k/stride cin->cout NxHxW, path)", "calls", "fwd_s", "dx_s", "dw_s", "share"
-        );
-        for (key, (calls, t)) in rows {
-            let share = 100.0 * sum(t).as_secs_f64() / total.max(1e-12);
-            let [f, dx, dw] = t.map(|d| d.as_secs_f64());
-            out += &format!("{key:<44} {calls:>6} {f:>8.4} {dx:>8.4} {dw:>8.4} {share:>5.1}%\n");
-        }
-        Some(out)
-    })
+    let rows = |p: &Profile| {
+        let rows = p
+            .by_conv
+            .iter()
+            .map(|(key, (calls, t))| (key.clone(), *calls, t.to_vec()));
+        time_table(
+            "conv (k/stride cin->cout NxHxW, path)",
+            &["fwd_s", "dx_s", "dw_s"],
+            rows,
+        )
+    };
+    enabled().then(|| PROFILE.with(|p| rows(&p.borrow())))
 }
 
 /// The table so far (ops by total time, descending), or `None` when profiling is off.
 pub fn report() -> Option<String> {
-    if !enabled() {
-        return None;
-    }
-    PROFILE.with(|p| {
-        let p = p.borrow();
-        let mut rows: Vec<_> = p.by_op.iter().collect();
-        rows.sort_by_key(|(_, (f, _, b))| std::cmp::Reverse(*f + *b));
-        let total: f64 = rows
+    let rows = |p: &Profile| {
+        let rows = p
+            .by_op
             .iter()
-            .map(|(_, (f, _, b))| (*f + *b).as_secs_f64())
-            .sum();
-        let mut out = format!(
-            "{:<24} {:>8} {:>10} {:>10} {:>6}\n",
-            "op", "calls", "fwd_s", "bwd_s", "share"
-        );
-        for (name, (f, calls, b)) in rows {
-            let share = 100.0 * (*f + *b).as_secs_f64() / total.max(1e-12);
-            out += &format!(
-                "{name:<24} {calls:>8} {:>10.4} {:>10.4} {share:>5.1}%\n",
-                f.as_secs_f64(),
-                b.as_secs_f64()
-            );
-        }
-        Some(out)
-    })
+            .map(|(name, (f, calls, b))| (name.to_string(), *calls, vec![*f, *b]));
+        time_table("op", &["fwd_s", "bwd_s"], rows)
+    };
+    enabled().then(|| PROFILE.with(|p| rows(&p.borrow())))
+}
+
+/// A table of `(name, calls, times of the parts)` rows, by total time descending, with each
+/// row's share of the whole.
+fn time_table(
+    name: &str,
+    parts: &[&str],
+    rows: impl Iterator<Item = (String, u64, Vec<Duration>)>,
+) -> String {
+    let mut rows: Vec<_> = rows.collect();
+    let sum = |t: &[Duration]| t.iter().sum::<Duration>();
+    rows.sort_by_key(|(_, _, t)| std::cmp::Reverse(sum(t)));
+    let total: f64 = rows.iter().map(|(_, _, t)| sum(t).as_secs_f64()).sum();
+    let width = rows
+        .iter()
+        .map(|r| r.0.len())
+        .chain([name.len()])
+        .max()
+        .unwrap_or(0);
+    let mut out = format!("{name:<width$} {:>8}", "calls");
+    parts.iter().for_each(|part| out += &format!(" {part:>10}"));
+    out += &format!(" {:>6}\n", "share");
+    for (key, calls, t) in rows {
+        out += &format!("{key:<width$} {calls:>8}");
+        t.iter()
+            .for_each(|d| out += &format!(" {:>10.4}", d.as_secs_f64()));
+        let share = 100.0 * sum(&t).as_secs_f64() / total.max(1e-12);
+        out += &format!(" {share:>5.1}%\n");
+    }
+    out
 }
 
 #[cfg(test)]
 mod tests {
-    use super::take_flops;
+    use super::{take_flops, time_table};
     use crate::autograd::gradcheck::random_input;
     use crate::autograd::ops::Conv2dOpts;
     use crate::autograd::{Tape, Var};
+    use std::time::Duration;
 
     #[test]
     fn conv_flops_are_counted_per_product_forward_and_backward() {
@@ -244,5 +250,23 @@ mod tests {
         assert_eq!(take_flops(), 2 * 6 * 4 * 5);
         y.sum_all().backward();
         assert_eq!(take_flops(), 2 * 6 * 4 * 5);
+    }
+
+    #[test]
+    fn time_table_sorts_by_total_and_gives_shares() {
+        let ms = Duration::from_millis;
+        let rows = [
+            ("small".to_string(), 2, vec![ms(10), ms(15)]),
+            ("a-longer-name".to_string(), 1, vec![ms(50), ms(25)]),
+        ];
+        let table = time_table("op", &["fwd_s", "bwd_s"], rows.into_iter());
+        let lines: Vec<&str> = table.lines().collect();
+        assert_eq!(lines.len(), 3);
+        let header: Vec<&str> = lines[0].split_whitespace().collect();
+        assert_eq!(header, ["op", "calls", "fwd_s", "bwd_s", "share"]);
+        let first: Vec<&str> = lines[1].split_whitespace().collect();
+        assert_eq!(first, ["a-longer-name", "1", "0.0500", "0.0250", "75.0%"]);
+        let second: Vec<&str> = lines[2].split_whitespace().collect();
+        assert_eq!(second, ["small", "2", "0.0100", "0.0150", "25.0%"]);
     }
 }

@@ -45,8 +45,8 @@ pub struct EvalReport {
 }
 
 impl EvalReport {
-    /// A report of `pairs` pairs with the given Overall and ORB EPE and placeholder summaries
-    /// (one zero-error pixel): for tests of what reads reports.
+    /// A report (of 40 chairs pairs) with the given Overall and ORB EPE, and summaries of one
+    /// zero-error pixel as placeholders: for tests of what reads reports.
     #[cfg(test)]
     pub fn with_epe(overall: f64, orb: f64) -> EvalReport {
         let mut s = EpeStats::default();

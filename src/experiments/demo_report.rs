@@ -67,7 +67,7 @@ pub fn verdict(results: &DemoResults) -> String {
     let best = raft_orb.iter().copied().fold(f64::INFINITY, f64::min);
     let all_measured = raft_orb.len() == rafts.len();
     // equal as printed (3 decimals): neither "held (-0.0%)" nor "did not hold (+0.0%)"
-    let printed = |x: f64| (x * 1000.0).round();
+    let printed = |x: f64| format!("{x:.3}");
     let (word, gap) = if all_measured && printed(f) == printed(best) {
         ("was a tie", "equal at the printed precision".to_string())
     } else {

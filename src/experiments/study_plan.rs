@@ -78,9 +78,10 @@ impl StudyPlan {
     /// The paper's protocol at tiny scale: full RAFT pre-trained from scratch, every cell
     /// fine-tuned from it for 2.5 times the pre-training steps (the paper's 250k iterations from
     /// RAFT's 100k FlyingChairs checkpoint), the main comparison in the official main config,
-    /// the split table (ours: the main table's gap split into the loss's part and the CCE's,
-    /// in the main table's settings) and the loss table in its own settings (concat fusion, context masks, mu = 31 and sigma = 5
-    /// scaled to our 96 px crops: 9 and 1.3).
+    /// the split table (ours: the gap between the zero-started FocusRAFT and RAFT split into
+    /// the loss's part and the CCE's, in the main table's settings) and the loss table in its
+    /// own settings (concat fusion, context masks, mu = 31 and sigma = 5 scaled to our 96 px
+    /// crops: 9 and 1.3).
     ///
     /// Pre-training runs at the official 4e-4, not the tiny recipe's 1e-3: full RAFT collapses
     /// to zero flow at 1e-3 (issue 34, item 5); 4e-4 was not tuned on this data. The

@@ -239,12 +239,13 @@ fn protocol(plan: &StudyPlan) -> String {
              pre-trained {} steps from random weights with L_p at the official peak rate {:e}; \
              every cell, RAFT rows included, is fine-tuned from it for {:.1} times as many steps \
              at {fine_lr:e} with the official OneCycle schedule (the paper: 250k from RAFT's 100k \
-             FlyingChairs checkpoint). FocusRAFT's fusions start with the official Kaiming init; the main table adds \
-             FocusRAFT with the fusion started at zero (ours). \
-             The split table (ours) adds RAFT with L_mix and FocusRAFT (fusion at zero) with \
-             L_p in the main table's settings, so that the main table's gap splits into the \
-             loss's part and the CCE's. Main comparison: the official main config (`ffraft_chairs_orb`: L_mix with mu = 1, \
-             sigma = 0.01, lambda = 1, point masks of ORB, 1x1-conv fusion) against RAFT with L_p. \
+             FlyingChairs checkpoint). FocusRAFT's fusions start with the official Kaiming \
+             init; the main table adds FocusRAFT with the fusion started at zero (ours). The \
+             split table (ours) adds RAFT with L_mix and FocusRAFT (fusion at zero) with L_p in \
+             the main table's settings, so that the gap between the zero-started FocusRAFT and \
+             RAFT splits into the loss's part and the CCE's. Main comparison: the official main \
+             config (`ffraft_chairs_orb`: L_mix with mu = 1, sigma = 0.01, lambda = 1, point \
+             masks of ORB, 1x1-conv fusion) against RAFT with L_p. \
              Loss table in its own settings: 31x31 neighbour-context input masks and concat \
              fusion, CPCL's mu = 31, sigma = 5, each scaled by our crop's 96 px over the paper's \
              368 (masks: kernel {}, sigma {:.2}, dilation {}; CPCL: mu {}, sigma {:.2}).\n\n",

@@ -1,7 +1,9 @@
-//! The reading of the study's split table (ours, issue 34): the main table's gap between
-//! FocusRAFT with L_mix and RAFT with L_p is the loss's part (RAFT L_mix - RAFT L_p) plus the
-//! CCE's part with that loss (FocusRAFT L_mix - RAFT L_mix); the CCE's part under L_p stands
-//! beside it, so a reader sees whether the two parts add up or interact.
+//! The reading of the study's split table (ours, issue 34). The gap between FocusRAFT (the
+//! fusion started at zero) with L_mix and RAFT with L_p, in the main table's settings, is the
+//! loss's part (RAFT L_mix - RAFT L_p) plus the part of the CCE (the paper's Condition Control
+//! Encoder, Sec. III "Conditional Modeling") with that loss (FocusRAFT L_mix - RAFT L_mix); the
+//! CCE's part under L_p stands beside it, so a reader sees whether the two parts add up or
+//! interact.
 //!
 //! Each part is a difference of one seed's two cells (the cells of a seed share their batches
 //! and augmentation, so the seed's noise partly cancels), shown as the mean ± sample standard
@@ -46,24 +48,42 @@ fn differences(
         .collect()
 }
 
-/// One difference column: `mean ± spread (seed values; sign)`, `-` before any seed.
+/// One difference column: `mean ± spread (seed values; sign)`, `-` before any seed. A seed
+/// whose difference is not finite (a diverged cell) is left out of the mean and named.
 fn column(d: &[(u64, f64)]) -> String {
-    let values: Vec<f64> = d.iter().map(|(_, v)| *v).collect();
-    let Some((mean, spread)) = mean_spread(&values) else {
-        return "-".into();
+    let values: Vec<f64> = d
+        .iter()
+        .map(|(_, v)| *v)
+        .filter(|v| v.is_finite())
+        .collect();
+    let diverged: Vec<String> = (d.iter().filter(|(_, v)| !v.is_finite()))
+        .map(|(seed, _)| format!("seed {seed} not finite"))
+        .collect();
+    let note = |text: String| match diverged.is_empty() {
+        true => text,
+        false => format!("{text}; {}", diverged.join(", ")),
     };
-    let each: Vec<String> = values.iter().map(|v| format!("{v:+.3}")).collect();
-    let sign = if values.len() < 2 {
-        "one seed"
-    } else if values.iter().all(|v| *v > 0.0) || values.iter().all(|v| *v < 0.0) {
-        "every seed one sign"
-    } else {
-        "signs differ"
+    let Some((mean, spread)) = mean_spread(&values) else {
+        return match d.is_empty() {
+            true => "-".into(),
+            false => format!("- ({})", diverged.join(", ")),
+        };
     };
     if values.len() < 2 {
-        return format!("{mean:+.3} ({sign})");
+        return format!("{mean:+.3} ({})", note("one seed".into()));
     }
-    format!("{mean:+.3} ± {spread:.3} ({}; {sign})", each.join(" / "))
+    let each: Vec<String> = values.iter().map(|v| format!("{v:+.3}")).collect();
+    let one_sign = values.iter().all(|v| *v > 0.0) || values.iter().all(|v| *v < 0.0);
+    let sign = if one_sign {
+        "every seed one sign"
+    } else {
+        "not every seed one sign"
+    };
+    format!(
+        "{mean:+.3} ± {spread:.3} ({}; {})",
+        each.join(" / "),
+        note(sign.into())
+    )
 }
 
 /// The split table's paragraph: each part of the gap at key points and overall.
@@ -75,16 +95,22 @@ pub fn parts(t: &Table, runs: &[CellRun]) -> String {
          value:\n\n| part | rows | key-point EPE difference | Overall EPE difference |\n\
          |---|---|---|---|\n",
     );
+    let mut seed_sets = Vec::new();
     for (what, a, b) in PARTS {
         let kp = differences(runs, t, a, b, |r| {
             r.report.keypoint_epe.get(detector).copied()
         });
         let overall = differences(runs, t, a, b, |r| Some(r.report.overall_epe));
+        seed_sets.push(overall.iter().map(|(seed, _)| *seed).collect::<Vec<_>>());
         md += &format!(
             "| {what} | {a} - {b} | {} | {} |\n",
             column(&kp),
             column(&overall)
         );
+    }
+    if seed_sets.windows(2).any(|w| w[0] != w[1]) {
+        md += "\nNot every part has the same seeds yet (each uses the seeds that have both of \
+               its rows), so the parts need not add up to the whole gap.\n";
     }
     md
 }
@@ -141,6 +167,7 @@ mod tests {
         );
         assert!(line("the CCE's, with L_p").ends_with("| - | - |"), "{md}");
         assert!(line("the whole gap").contains("+0.200 (one seed)"), "{md}");
+        assert!(md.contains("need not add up to the whole gap"), "{md}");
     }
 
     #[test]
@@ -151,6 +178,13 @@ mod tests {
             column(&[(1, 0.1), (2, 0.2), (3, 0.3)]),
             "+0.200 ± 0.100 (+0.100 / +0.200 / +0.300; every seed one sign)"
         );
-        assert!(column(&[(1, -0.1), (2, 0.3)]).ends_with("signs differ)"));
+        assert!(column(&[(1, -0.1), (2, 0.3)]).ends_with("; not every seed one sign)"));
+        assert!(column(&[(1, 0.0), (2, 0.3)]).ends_with("; not every seed one sign)"));
+        // a diverged cell: named, and left out of the mean
+        assert_eq!(
+            column(&[(1, 0.1), (2, f64::NAN), (3, 0.3)]),
+            "+0.200 ± 0.141 (+0.100 / +0.300; every seed one sign; seed 2 not finite)"
+        );
+        assert_eq!(column(&[(2, f64::INFINITY)]), "- (seed 2 not finite)");
     }
 }

@@ -22,17 +22,22 @@ pub fn tables(plan: &StudyPlan) -> Vec<Table> {
     all
 }
 
-/// Every table the study knows, for the host and settings of `plan`.
-fn all_tables(plan: &StudyPlan) -> Vec<Table> {
-    let r = plan.reference();
-    // RAFT has no input masks: only its loss (and CPCL's neighbourhood) sets its cell apart,
-    // so RAFT L_p of the main and the loss table is one run.
-    let raft = |loss, mu| Setting {
+/// RAFT with `loss` (and CPCL's neighbourhood `mu`) in the settings of `r`. RAFT has no input
+/// masks: only its loss sets its cell apart, so RAFT L_p of the main and the loss table is one
+/// run.
+fn raft_cell(r: Setting, loss: &'static str, mu: usize) -> Setting {
+    Setting {
         focus: false,
         loss,
         mu,
         ..r
-    };
+    }
+}
+
+/// Every table the study knows, for the host and settings of `plan`.
+fn all_tables(plan: &StudyPlan) -> Vec<Table> {
+    let r = plan.reference();
+    let raft = |loss, mu| raft_cell(r, loss, mu);
     // the paper's loss table: "fine-tuned for 250k iterations, with input masks of the 31x31
     // neighbor context, and fusion methods of concatenation"; lambda, mu, sigma = 1, 31, 5
     let (loss_mu, loss_cell) = if plan.own_table_settings {
@@ -181,16 +186,12 @@ fn all_tables(plan: &StudyPlan) -> Vec<Table> {
     ]
 }
 
-/// Ours (issue 34): the main table's gap between FocusRAFT with L_mix and RAFT with L_p split
-/// into the loss's part and the CCE's, each cell in the main table's settings (mu = 1) with the
-/// fusion started at zero (the Kaiming start's own cost is the main table's third row).
+/// Ours (issue 34): the gap between FocusRAFT with L_mix (the fusion started at zero, the main
+/// table's third row) and RAFT with L_p split into the loss's part and the CCE's, each cell in
+/// the main table's settings (mu = 1). The Kaiming start's own cost is the main table's second
+/// row minus its third.
 fn split_table(r: Setting) -> Table {
-    let raft = |loss, mu| Setting {
-        focus: false,
-        loss,
-        mu,
-        ..r
-    };
+    let raft = |loss, mu| raft_cell(r, loss, mu);
     let focus = |loss, mu| Setting {
         loss,
         mu,
@@ -321,7 +322,8 @@ mod tests {
             assert_eq!(run.config.optimizer.lr, 4e-4);
         }
         // the loss table's neighbourhoods scaled from 368 px crops to 96 px: 31 -> 9, 5 -> 1.3
-        let mix = tables(&plan)[2].rows[5].1.run(&plan, data, 1).config;
+        let loss = tables(&plan).into_iter().find(|t| t.key == "loss").unwrap();
+        let mix = loss.rows[5].1.run(&plan, data, 1).config;
         assert_eq!(
             (mix.train.loss_type.as_str(), mix.model.fusion_type.as_str()),
             ("MixLoss", "concat")

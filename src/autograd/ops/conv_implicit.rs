@@ -126,6 +126,84 @@ pub(super) fn block_rows(geom: &ConvGeom, t: &Tile) -> usize {
 /// read the next channel's padded rows (or the slack of [`fill_padded`]) and are dropped.
 const GEMM_ROWS: usize = 16;
 
+/// One block's forward product: `tmp` (`m x co_n`, column-major) = the sum over taps of the
+/// padded input rows `xp` from the tap's offset (`chan` apart per channel) times the tap's
+/// weights.
+struct Block<'a, F> {
+    xp: &'a [F],
+    chan: usize,
+    m: usize,
+    c: usize,
+    co_n: usize,
+}
+
+impl<F: Float> Block<'_, F> {
+    /// All taps in one pass of our kernel (`taps`: input offset, weight offset in `w.data`).
+    fn product_on_kernel(&self, w: &TapMajor<F>, taps: &[(usize, usize)], tmp: &mut [F]) {
+        let p = Product {
+            m: self.m,
+            n: self.co_n,
+            k: self.c,
+            a: self.xp.as_ptr(),
+            a_ks: self.chan,
+            b: w.data.as_ptr(),
+            b_ns: self.c,
+            taps,
+        };
+        assert!(tmp.len() >= self.m * self.co_n);
+        let dst = Dst {
+            ptr: tmp.as_mut_ptr(),
+            rs: 1,
+            cs: self.m,
+            accumulate: false,
+        };
+        // SAFETY: as for the GEMMs of `product_on_gemm` (A: each tap's `m` rows of every
+        // channel's padded rows, within the slack of `fill_padded`; B: each tap's `[co][ci]`
+        // weights inside `w.data`); `tmp` holds the block's m x co_n (asserted above).
+        unsafe { conv_kernel::run(&p, dst) };
+    }
+
+    /// One `gemm` crate GEMM per tap of group `g`, summed into `tmp`.
+    fn product_on_gemm(
+        &self,
+        w: &TapMajor<F>,
+        g: usize,
+        taps: &[(usize, usize)],
+        par: Par,
+        tmp: &mut [F],
+    ) {
+        assert!(tmp.len() >= self.m * self.co_n);
+        for (i, &(xo, tap)) in taps.iter().enumerate() {
+            let lhs = Strided {
+                ptr: self.xp[xo..].as_ptr(),
+                rs: 1,
+                cs: self.chan as isize,
+            };
+            // tap `tap` of group g: `w`'s `[c, co_n]` matrix (row stride 1, column stride c)
+            let rhs = w.tap(g, tap);
+            let beta = if i == 0 { F::zero() } else { F::one() };
+            // SAFETY: tmp is m x co_n column-major (asserted above); lhs reads at most up to
+            // the last pixel of each channel's padded rows (see `block_rows`) plus the
+            // rounding, which stays in the slack of `fill_padded`; rhs is this tap's weights
+            // inside `w.data`, which outlives the call and is not written during it.
+            unsafe {
+                gemm_strided(
+                    self.m,
+                    self.co_n,
+                    self.c,
+                    tmp.as_mut_ptr(),
+                    1,
+                    self.m as isize,
+                    beta,
+                    lhs,
+                    rhs,
+                    par,
+                )
+            };
+        }
+    }
+}
+
 /// `conv2d` forward for a stride-1 geometry (see the module doc), weights tap-major.
 pub(crate) fn forward<F: Float>(
     geom: &ConvGeom,
@@ -148,71 +226,30 @@ pub(crate) fn forward<F: Float>(
     let all = tiles(geom);
     let par = block_par(&all);
     let taps = taps(geom);
+    // Our kernel runs a block on its own thread (with fewer blocks than threads, the `gemm`
+    // crate's GEMMs thread themselves). Its taps: input offset and weight offset in `w.data`.
+    let ours = par == Par::Seq && conv_kernel::available::<F>();
+    let kernel_taps: Vec<Vec<(usize, usize)>> = match ours {
+        true => (0..geom.groups).map(|g| w.tap_offsets(g, &taps)).collect(),
+        false => Vec::new(),
+    };
     all.par_iter()
         .for_each_init(init, |(xp, tmp): &mut (Vec<F>, Vec<F>), t| {
             fill_padded(geom, x, t, xp);
             let m = block_rows(geom, t).next_multiple_of(GEMM_ROWS);
             tmp.resize(co_n * m, F::zero());
-            let chan = (block_in_rows(geom, t) * wp) as isize;
-            // Our kernel runs a block on its own thread (with fewer blocks than threads, the
-            // `gemm` crate's GEMMs thread themselves).
-            let ours = par == Par::Seq && conv_kernel::available::<F>();
+            let chan = block_in_rows(geom, t) * wp;
+            let block = Block {
+                xp: &xp[..],
+                chan,
+                m,
+                c,
+                co_n,
+            };
             if ours {
-                // All taps in one pass of our kernel: tap i's weights start where `w.tap` says.
-                let base = w.data.as_ptr();
-                let offsets: Vec<(usize, usize)> = (taps.iter())
-                    .map(|&(xo, tap)| (xo, w.tap(t.g, tap).ptr as usize - base as usize))
-                    .map(|(xo, bytes)| (xo, bytes / std::mem::size_of::<F>()))
-                    .collect();
-                let p = Product {
-                    m,
-                    n: co_n,
-                    k: c,
-                    a: xp.as_ptr(),
-                    a_ks: chan as usize,
-                    b: base,
-                    b_ns: c,
-                    taps: &offsets,
-                };
-                let dst = Dst {
-                    ptr: tmp.as_mut_ptr(),
-                    rs: 1,
-                    cs: m,
-                    accumulate: false,
-                };
-                // SAFETY: as for the GEMMs below (A: each tap's `m` rows of every channel's
-                // padded rows, within the slack of `fill_padded`; B: each tap's `[co][ci]`
-                // weights inside `w.data`); `tmp` is this block's own m x co_n buffer.
-                unsafe { conv_kernel::run(&p, dst) };
-            }
-            let gemm_taps = if ours { &taps[..0] } else { &taps[..] };
-            for (i, &(xo, _)) in gemm_taps.iter().enumerate() {
-                let lhs = Strided {
-                    ptr: xp[xo..].as_ptr(),
-                    rs: 1,
-                    cs: chan,
-                };
-                // tap i of group g: `w`'s `[c, co_n]` matrix (row stride 1, column stride c)
-                let rhs = w.tap(t.g, taps[i].1);
-                let beta = if i == 0 { F::zero() } else { F::one() };
-                // SAFETY: tmp is m x co_n column-major; lhs reads at most up to the last pixel of
-                // each channel's padded rows (see `block_rows`) plus the rounding, which stays in
-                // the slack of `fill_padded`; rhs is this tap's weights inside `w.data`, which
-                // outlives the call and is not written during it.
-                unsafe {
-                    gemm_strided(
-                        m,
-                        co_n,
-                        c,
-                        tmp.as_mut_ptr(),
-                        1,
-                        m as isize,
-                        beta,
-                        lhs,
-                        rhs,
-                        par,
-                    )
-                };
+                block.product_on_kernel(w, &kernel_taps[t.g], tmp);
+            } else {
+                block.product_on_gemm(w, t.g, &taps, par, tmp);
             }
             for co in 0..co_n {
                 let b = bias.map_or(F::zero(), |b| b[t.g * co_n + co]);

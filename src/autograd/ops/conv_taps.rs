@@ -166,6 +166,13 @@ impl<F: Float> TapMajor<F> {
         (self.data[at..].as_mut_ptr(), self.cin_g)
     }
 
+    /// `(input offset, tap)` pairs of group `g` as `(input offset, the tap's start in data)`.
+    pub fn tap_offsets(&self, g: usize, taps: &[(usize, usize)]) -> Vec<(usize, usize)> {
+        (taps.iter())
+            .map(|&(xo, t)| (xo, self.tap_offset(g, t)))
+            .collect()
+    }
+
     fn tap_offset(&self, g: usize, t: usize) -> usize {
         (g * self.taps + t) * self.cout_g * self.cin_g
     }

@@ -13,11 +13,13 @@
 //! operand is column-major; read channel-major it is row-major and the `gemm` crate transposes
 //! it into its packing buffer once per tap.
 
+use std::ops::Range;
+
 use rayon::prelude::*;
 
 use super::conv_implicit::{block_in_rows, block_rows, fill_padded, padded_width, taps};
 use super::conv_input::Planes;
-use super::conv_kernel::{self, Dst, Product};
+use super::conv_kernel::{self, Dst, Product, TILE_ROWS};
 use super::conv_taps::TapMajor;
 use super::conv_tile::{block_par, tiles, Tile};
 use super::im2col::ConvGeom;
@@ -98,7 +100,7 @@ fn tap_product<F: Float>(
     geom: &ConvGeom,
     (xp, grad, grad_cs): (&[F], &[F], usize),
     (offset, k): (usize, usize),
-    (ci, co): (std::ops::Range<usize>, std::ops::Range<usize>),
+    (ci, co): (Range<usize>, Range<usize>),
     (dst, dst_rs, dst_cs): (*mut F, usize, usize),
     accumulate: bool,
     par: Par,
@@ -260,12 +262,20 @@ fn by_tap<F: Float>(geom: &ConvGeom, x: &Planes<F>, gy: &[F]) -> Vec<F> {
             (pixels, grad)
         })
         .collect();
-    if conv_kernel::available::<F>() {
-        return by_tap_kernel(geom, &operands, k, &offsets);
-    }
-    // Tasks: input channel ranges >= MIN_TAP_ROWS (the GEMM's rows), then output channel
-    // ranges until every thread has two. Each task does every tap of its part, so its writes
-    // into the PyTorch layout (taps innermost) are runs no other thread touches.
+    let parts = match conv_kernel::available::<F>() {
+        true => kernel_parts(geom),
+        false => gemm_parts(geom),
+    };
+    parts_into_layout(geom, &operands, k, &offsets, &parts)
+}
+
+/// A task of [`by_tap`]: group, input channels and output channels (within the group).
+type Part = (usize, Range<usize>, Range<usize>);
+
+/// [`by_tap`]'s tasks on the `gemm` crate: input channel ranges >= MIN_TAP_ROWS (the GEMM's
+/// rows), then output channel ranges until every thread has two.
+fn gemm_parts(geom: &ConvGeom) -> Vec<Part> {
+    let (co_n, c) = (geom.cout_g(), geom.cin_g());
     let threads = rayon::current_num_threads();
     let ci_chunks = (c / MIN_TAP_ROWS).clamp(1, 4 * threads);
     // Chunk i starts at `i c / ci_chunks` rounded down to a multiple of the micro-kernel's
@@ -278,87 +288,73 @@ fn by_tap<F: Float>(geom: &ConvGeom, x: &Planes<F>, gy: &[F]) -> Vec<F> {
         i if i >= ci_chunks => c,
         i => i * c / ci_chunks / unit * unit,
     };
+    let ci: Vec<Range<usize>> = (0..ci_chunks)
+        .map(|i| ci_start(i)..ci_start(i + 1))
+        .collect();
     let co_cols = co_n.div_ceil((2 * threads).div_ceil(ci_chunks).min(co_n / 16).max(1));
-    let co_chunks = co_n.div_ceil(co_cols);
-    let mut out = vec![F::zero(); geom.cout * c * kk];
-    let (out_len, outp) = (out.len(), SendPtr(out.as_mut_ptr()));
-    (0..geom.groups * ci_chunks * co_chunks)
-        .into_par_iter()
-        .for_each(|task| {
-            let (g, i, j) = (
-                task / (ci_chunks * co_chunks),
-                task / co_chunks % ci_chunks,
-                task % co_chunks,
-            );
-            let ci = ci_start(i)..ci_start(i + 1);
-            let co = j * co_cols..((j + 1) * co_cols).min(co_n);
-            let (pixels, grad) = &operands[g];
-            let ops = (pixels.as_slice(), grad.as_slice(), k);
-            for &(offset, tap) in &offsets {
-                // Each tap's GEMM writes its `[ci, co]` part straight into the PyTorch layout
-                // (`[co][ci][tap]`: rows `kk` apart, columns `c kk`): a tap-major scratch and
-                // its strided copy out were 2% of a raft-small training step.
-                let at = ((g * co_n + co.start) * c + ci.start) * kk + tap;
-                assert!(at + (co.len() - 1) * c * kk + (ci.len() - 1) * kk < out_len);
-                // SAFETY: in bounds (checked above); this task alone owns channels `ci` x `co`
-                // of group g, all taps, and writes nothing else.
-                let dst = (unsafe { outp.get().add(at) }, kk, c * kk);
-                let part = (ci.clone(), co.clone());
-                tap_product(geom, ops, (offset, k), part, dst, false, Par::Seq);
-            }
-        });
-    out
+    parts(geom.groups, &ci, co_n, co_cols)
 }
 
-/// [`by_tap`]'s products on our kernel (`conv_kernel`): one task per group, 64 input channels
-/// (the AVX-512 kernel's rows, four AVX2 tiles) and range of output channels (a multiple of its 6 columns, as few as
-/// give every thread two tasks), each doing every tap of its part, so that its writes into
-/// the PyTorch layout (taps innermost) are runs no other thread touches (with one task per
-/// tap, threads would write the same cache lines). RAFT-small's
-/// 242 GRU channels make 4 tasks of 64, 64, 64 and 50 rows, where the `gemm` crate's split
-/// (for its packing) made six of 64 and 114 rows by half the output channels.
-fn by_tap_kernel<F: Float>(
+/// [`by_tap`]'s tasks on our kernel (`conv_kernel`): [`TILE_ROWS`] input channels by a range
+/// of output channels (a multiple of the kernel's 6 columns, as few as give every thread two
+/// tasks). On 2 threads, RAFT-small's 242 GRU input channels make 4 tasks of 64, 64, 64 and 50
+/// rows by all output channels; [`gemm_parts`] (for the crate's packing) makes six: rows 64,
+/// 64 and 114, each by half the output channels. The split changes no result: each element
+/// is one task's own sum.
+fn kernel_parts(geom: &ConvGeom) -> Vec<Part> {
+    let (co_n, c) = (geom.cout_g(), geom.cin_g());
+    let tiles = c.div_ceil(TILE_ROWS);
+    let ci: Vec<Range<usize>> = (0..tiles)
+        .map(|i| i * TILE_ROWS..((i + 1) * TILE_ROWS).min(c))
+        .collect();
+    let want = (2 * rayon::current_num_threads()).div_ceil(tiles * geom.groups);
+    let co_cols = co_n.div_ceil(want.max(1)).next_multiple_of(6);
+    parts(geom.groups, &ci, co_n, co_cols)
+}
+
+/// Every group x input channel range x output channel range of `co_cols` columns.
+fn parts(groups: usize, ci: &[Range<usize>], co_n: usize, co_cols: usize) -> Vec<Part> {
+    let co_chunks = co_n.div_ceil(co_cols);
+    let co = |j: usize| j * co_cols..((j + 1) * co_cols).min(co_n);
+    (0..groups)
+        .flat_map(|g| {
+            ci.iter()
+                .flat_map(move |ci| (0..co_chunks).map(move |j| (g, ci.clone(), co(j))))
+        })
+        .collect()
+}
+
+/// Runs [`by_tap`]'s tasks on the pool. Each task does every tap of its part, so that its
+/// writes into the PyTorch layout (taps innermost) are runs no other thread touches (with
+/// one task per tap, threads would write the same cache lines).
+fn parts_into_layout<F: Float>(
     geom: &ConvGeom,
     operands: &[(Vec<F>, Vec<F>)],
     k: usize,
     offsets: &[(usize, usize)],
+    parts: &[Part],
 ) -> Vec<F> {
     let (co_n, c, kk) = (geom.cout_g(), geom.cin_g(), geom.kh * geom.kw);
-    let tiles = c.div_ceil(KERNEL_ROWS);
-    let want = (2 * rayon::current_num_threads()).div_ceil(tiles * geom.groups);
-    let co_cols = co_n.div_ceil(want.max(1)).next_multiple_of(6);
-    let co_chunks = co_n.div_ceil(co_cols);
     let mut out = vec![F::zero(); geom.cout * c * kk];
     let (out_len, outp) = (out.len(), SendPtr(out.as_mut_ptr()));
-    (0..geom.groups * tiles * co_chunks)
-        .into_par_iter()
-        .for_each(|task| {
-            let (g, i, j) = (
-                task / (tiles * co_chunks),
-                task / co_chunks % tiles,
-                task % co_chunks,
-            );
-            let ci = i * KERNEL_ROWS..((i + 1) * KERNEL_ROWS).min(c);
-            let co = j * co_cols..((j + 1) * co_cols).min(co_n);
-            let (pixels, grad) = &operands[g];
-            let ops = (pixels.as_slice(), grad.as_slice(), k);
-            for &(offset, tap) in offsets {
-                // As in `by_tap`: straight into the PyTorch layout (`[co][ci][tap]`).
-                let at = ((g * co_n + co.start) * c + ci.start) * kk + tap;
-                assert!(at + (co.len() - 1) * c * kk + (ci.len() - 1) * kk < out_len);
-                // SAFETY: in bounds (checked above); this task alone owns channels `ci` x `co`
-                // of group g, all taps, and writes nothing else.
-                let dst = (unsafe { outp.get().add(at) }, kk, c * kk);
-                let part = (ci.clone(), co.clone());
-                tap_product(geom, ops, (offset, k), part, dst, false, Par::Seq);
-            }
-        });
+    parts.par_iter().for_each(|(g, ci, co)| {
+        let (pixels, grad) = &operands[*g];
+        let ops = (pixels.as_slice(), grad.as_slice(), k);
+        for &(offset, tap) in offsets {
+            // Each tap's GEMM writes its `[ci, co]` part straight into the PyTorch layout
+            // (`[co][ci][tap]`: rows `kk` apart, columns `c kk`): a tap-major scratch and
+            // its strided copy out were 2% of a raft-small training step.
+            let at = ((g * co_n + co.start) * c + ci.start) * kk + tap;
+            assert!(at + (co.len() - 1) * c * kk + (ci.len() - 1) * kk < out_len);
+            // SAFETY: in bounds (checked above); this task alone owns channels `ci` x `co`
+            // of group g, all taps, and writes nothing else.
+            let dst = (unsafe { outp.get().add(at) }, kk, c * kk);
+            let part = (ci.clone(), co.clone());
+            tap_product(geom, ops, (offset, k), part, dst, false, Par::Seq);
+        }
+    });
     out
 }
-
-/// Rows of [`by_tap_kernel`]'s tasks: the AVX-512 kernel's micro-tile (the same split on
-/// either kernel; it changes no result, each element being one task's own sum).
-const KERNEL_ROWS: usize = 64;
 
 #[cfg(test)]
 mod tests {

@@ -392,5 +392,35 @@ fn raft_shapes_match_reference() {
     }
 }
 
+/// [`raft_shapes_match_reference`] on our AVX2 kernel on a CPU whose default is AVX-512 (the
+/// kernel is chosen once per process, so the test binary runs that test again in a child
+/// process with `FOCUSFLOW_CONV_KERNEL=avx2`). Elsewhere the default run covers it already.
+#[test]
+fn raft_shapes_match_reference_on_the_avx2_kernel() {
+    #[cfg(target_arch = "x86_64")]
+    let both = std::arch::is_x86_feature_detected!("avx512f")
+        && std::arch::is_x86_feature_detected!("avx2")
+        && std::arch::is_x86_feature_detected!("fma");
+    #[cfg(not(target_arch = "x86_64"))]
+    let both = false;
+    if !both || std::env::var("FOCUSFLOW_CONV_KERNEL").is_ok() {
+        return;
+    }
+    let name = "autograd::ops::reference::tests::raft_shapes_match_reference";
+    let me = std::env::current_exe().expect("the test binary's path");
+    let out = std::process::Command::new(me)
+        .args(["--exact", name, "--test-threads", "1"])
+        .env("FOCUSFLOW_CONV_KERNEL", "avx2")
+        .output()
+        .expect("the test binary runs");
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{text}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(text.contains("1 passed"), "the child ran no test:\n{text}");
+}
+
 #[path = "reference_fused_tests.rs"]
 mod fused;

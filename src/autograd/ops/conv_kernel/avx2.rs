@@ -37,7 +37,8 @@ pub(super) unsafe fn run(p: &Product<f32>, dst: Dst<f32>) {
                 match (regs, last == 8) {
                     (2, true) => tile::<2, false>(p, dst, t, mask),
                     (2, false) => tile::<2, true>(p, dst, t, mask),
-                    _ => tile::<1, true>(p, dst, t, mask),
+                    (_, true) => tile::<1, false>(p, dst, t, mask),
+                    (_, false) => tile::<1, true>(p, dst, t, mask),
                 }
             }
         }

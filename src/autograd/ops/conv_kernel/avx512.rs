@@ -3,10 +3,10 @@
 
 use std::arch::x86_64::*;
 
-use super::{Dst, Product, COLS};
+use super::{Dst, Product, COLS, TILE_ROWS};
 
 /// Rows per micro-tile: four 16-lane registers.
-const ROWS: usize = 64;
+const ROWS: usize = TILE_ROWS;
 
 /// The micro-tiles of `p`: rows in tiles of [`ROWS`] (outer), columns of [`COLS`] (inner),
 /// so that a tile's rows of `A` stay in cache while every column tile reads them. (Passes
@@ -28,7 +28,7 @@ pub(super) unsafe fn run(p: &Product<f32>, dst: Dst<f32>) {
         for j0 in (0..p.n).step_by(COLS) {
             let cols = (p.n - j0).min(COLS);
             let t = (i0, j0, rows, cols);
-            // SAFETY: the tile's rows i0..i0 + rows < m and columns j0..j0 + cols < n lie
+            // SAFETY: the tile's rows i0..i0 + rows <= m and columns j0..j0 + cols <= n lie
             // inside the product; AVX-512F is present.
             unsafe {
                 match rows.div_ceil(16) {

@@ -1,9 +1,10 @@
 //! The stride-1 convs' f32 products on a micro-kernel of our own, summing all of a conv's
 //! kernel taps in registers: AVX-512F where the CPU has it (`avx512.rs`), else AVX2 with FMA
-//! (`avx2.rs`, e.g. Zen 3, Intel since Haswell without AVX-512), else none: the `gemm` crate's
-//! path, which also stays for f64 and `FOCUSFLOW_CONV_KERNEL=gemm-crate`, and is what the
-//! tests compare with besides the reference conv. `FOCUSFLOW_CONV_KERNEL=avx2` takes the AVX2
-//! kernel on an AVX-512 CPU too (to test and time it there).
+//! (`avx2.rs`, e.g. Zen 3, Intel Core from Haswell to Comet Lake), else none: the `gemm`
+//! crate's path, which also stays for f64 and `FOCUSFLOW_CONV_KERNEL=gemm-crate`.
+//! `FOCUSFLOW_CONV_KERNEL=avx2` takes the AVX2 kernel on an AVX-512 CPU too (to test and time
+//! it there). `tests.rs` checks both kernels against plain f64 loops and each other; the convs'
+//! reference tests (`ops/reference_tests.rs`) check the convs that run them.
 //!
 //! A [`Product`] is `C = sum_t A_t B_t`: for tap `t`, `A_t` (`m x k`) has its rows contiguous
 //! (element `(i, l)` at `a + a_off_t + l a_ks + i`) and `B_t` (`k x n`) its columns
@@ -24,10 +25,11 @@
 //! (`docs/performance.md`).
 //!
 //! Each element of `C` is one running fused multiply-add sum from zero, taps in order, `l`
-//! ascending within a tap, then added once onto the destination if it accumulates. Neither the
-//! tile shape nor the thread count changes that order, so both kernels give the same bits, for
-//! any thread count (`tests.rs` checks the two against each other bit for bit); the `gemm`
-//! crate sums in another order and rounds differently.
+//! ascending within a tap, then added once onto the destination if it accumulates. The tile
+//! shape does not change that order, so both kernels give the same bits (`tests.rs` checks the
+//! two against each other bit for bit); the `gemm` crate sums in another order and rounds
+//! differently. Which of the two a conv takes can depend on the thread count: a conv with fewer
+//! row blocks than threads runs on the crate's own threads (`conv_tile::block_par`).
 
 use std::any::TypeId;
 use std::sync::OnceLock;
@@ -38,6 +40,10 @@ mod avx2;
 mod avx512;
 #[cfg(test)]
 mod tests;
+
+/// Rows of the AVX-512 micro-tile (four 16-lane registers; four AVX2 tiles of 16): the unit
+/// callers split a product's rows by, so that only the last part has a partial tile.
+pub(super) const TILE_ROWS: usize = 64;
 
 /// Columns of both kernels' micro-tiles.
 const COLS: usize = 6;

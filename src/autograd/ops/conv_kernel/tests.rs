@@ -25,10 +25,11 @@ struct Case {
     start: Vec<f32>,
 }
 
-/// `m x n x k` on every tile shape of both kernels: rows that fill 1-4 AVX-512 registers and
-/// end mid-register (50, 130, 208), AVX2 tiles of one and two registers, full and masked (8,
-/// 9, 16, 23, 24), 1-6 columns in the last column tile; `A`'s values times `2^-20..2^20` if
-/// `wide` (large cancellations, so that any other summation order would show in the bits).
+/// `m x n x k` on every tile shape of both kernels. Last row tiles of 1-4 AVX-512 registers,
+/// full (16, 208; 32; 48; 64) and masked (1, 8, 9, 130; 23, 24, 29; 37, 40, 100; 50); of one
+/// and two AVX2 registers, full (8, 24, 40; 16, 32, 64) and masked (1, 23, 37, 50; 9, 29);
+/// last column tiles of 1-6 columns. `A`'s values are scaled by `2^-20..2^20` if `wide` (large
+/// cancellations, so that any other summation order would show in the bits).
 fn cases(wide: bool) -> Vec<Case> {
     let shapes = [
         (64, 6, 9),
@@ -41,6 +42,12 @@ fn cases(wide: bool) -> Vec<Case> {
         (16, 7, 2),
         (23, 6, 6),
         (24, 12, 5),
+        (32, 4, 3),
+        (48, 3, 2),
+        (40, 8, 3),
+        (100, 9, 5),
+        (37, 10, 2),
+        (29, 2, 4),
     ];
     let case = |(s, (m, n, k)): (usize, (usize, usize, usize))| {
         let (a_ks, b_ns) = (m + 3, k + 2);
@@ -165,10 +172,22 @@ fn avx2_equals_avx512_bit_for_bit() {
     }
 }
 
-/// `FOCUSFLOW_CONV_KERNEL`'s values (passed in, not set: the variable is process-wide).
+/// `FOCUSFLOW_CONV_KERNEL`'s values (passed in, not set: the variable is process-wide),
+/// against the CPU's features read here.
 #[test]
 fn choice_follows_cpu_and_setting() {
-    let best = paths().first().copied();
+    #[cfg(target_arch = "x86_64")]
+    let (avx512, avx2) = (
+        std::arch::is_x86_feature_detected!("avx512f"),
+        std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma"),
+    );
+    #[cfg(not(target_arch = "x86_64"))]
+    let (avx512, avx2) = (false, false);
+    let best = match (avx512, avx2) {
+        (true, _) => Some(Path::Avx512),
+        (false, true) => Some(Path::Avx2),
+        (false, false) => None,
+    };
     assert_eq!(choose(None), best);
     assert_eq!(choose(Some("gemm-crate")), None);
     assert_eq!(
@@ -176,9 +195,6 @@ fn choice_follows_cpu_and_setting() {
         best,
         "unknown values keep the default"
     );
-    let avx2 = Path::Avx2.supported().then_some(Path::Avx2);
-    assert_eq!(choose(Some("avx2")), avx2.or(best));
-    if Path::Avx512.supported() {
-        assert_eq!(best, Some(Path::Avx512));
-    }
+    let want_avx2 = if avx2 { Some(Path::Avx2) } else { best };
+    assert_eq!(choose(Some("avx2")), want_avx2);
 }
